@@ -1,0 +1,46 @@
+"""bitrate-etc: event-triggered control of linear systems under bounded bit rates.
+
+An implementation of P. Tallapragada and J. Cortés, "Event-Triggered Stabilization of
+Linear Systems Under Bounded Bit Rates" (IEEE TAC), with real bitstreams, exact
+simulation, and the paper's Section VI reproduced.
+"""
+
+from ._version import __version__ as __version__
+from .channel import ConstantDelay as ConstantDelay
+from .channel import Instantaneous as Instantaneous
+from .channel import RateLimited as RateLimited
+from .design import Design as Design
+from .design import build_design as build_design
+from .errors import BitrateEtcError as BitrateEtcError
+from .errors import GuaranteeViolated as GuaranteeViolated
+from .errors import InfeasibleDesign as InfeasibleDesign
+from .errors import InvalidExperiment as InvalidExperiment
+from .errors import InvalidPolicy as InvalidPolicy
+from .experiment import Experiment as Experiment
+from .experiment import load_experiment as load_experiment
+from .experiment import loads_experiment as loads_experiment
+from .plant import Plant as Plant
+from .result import SimulationResult as SimulationResult
+from .simulate import simulate as simulate
+from .triggers import BitContext as BitContext
+
+__all__ = [
+    "BitContext",
+    "BitrateEtcError",
+    "ConstantDelay",
+    "Design",
+    "Experiment",
+    "GuaranteeViolated",
+    "InfeasibleDesign",
+    "Instantaneous",
+    "InvalidExperiment",
+    "InvalidPolicy",
+    "Plant",
+    "RateLimited",
+    "SimulationResult",
+    "__version__",
+    "build_design",
+    "load_experiment",
+    "loads_experiment",
+    "simulate",
+]

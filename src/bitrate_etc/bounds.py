@@ -1,0 +1,377 @@
+"""The functions of the paper that bound the performance ratio and the channel trigger.
+
+Every function cites the equation it implements. All of them take a
+:class:`LemmaConstants` ``k`` (the constants of Lemma IV.1, built by the design) first.
+Symbols follow the paper: ``btilde`` is b̃ of (16), ``gamma1`` is Γ1 of (17), ``rho_T``
+is ρ_T of (18), ``h_ch`` is (21), ``hbar_ch`` is h̄_ch of (22), ``gamma2`` is Γ2 of
+Lemma IV.6, ``gamma2_tilde`` is Γ̃2 of (27), ``phi`` is φ of the proof of Theorem IV.7,
+and ``T_star`` is T* of Section V.
+
+The first-crossing times (Γ1, Γ2, Γ̃2, T*) are found by bracketing, then root finding,
+to 1e-12 relative (the issue asks for 1e-10). Γ1 uses the structure proved in Lemma V.2:
+f1 - f2 decreases, then increases, so its first zero after the turning point is the only
+one. For h̄_ch (not monotone in general, because ‖e^{Aτ}‖∞ need not be) the bracket is
+scanned on a sub-grid before the root is refined, and the first sign change is taken.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from ._linalg import FloatArray
+
+__all__ = [
+    "LemmaConstants",
+    "T_star",
+    "alpha",
+    "btilde",
+    "btilde_coefficients",
+    "dbtilde_dtau",
+    "expA_inf",
+    "gamma1",
+    "gamma2",
+    "gamma2_tilde",
+    "h_ch",
+    "hbar_ch",
+    "phi",
+    "pk_lower_bounded",
+    "pk_lower_delayed",
+    "pk_lower_finite",
+    "rho_T",
+    "smallest_power_of_two",
+]
+
+_RTOL = 1e-13
+_TAU_MAX = 1e6
+
+
+@dataclass(frozen=True, eq=False)
+class LemmaConstants:
+    """The constants of Lemma IV.1 and the design parameters the bounds need.
+
+    Attributes
+    ----------
+    A : the plant matrix (for ‖e^{Aτ}‖∞ in (12a), (22)).
+    n : state dimension.
+    beta : the convergence rate β of (7).
+    W : λm(Q)/λM(P) − aβ of (15a).
+    w : λm(Q)/λM(P) − β (Lemma IV.1).
+    theta : ‖A‖₂ + β/2 (Lemma IV.1).
+    c, c1, c2 : Lemma IV.1.
+    normA : ‖A‖₂.
+    nu : the disturbance bound ν of (3).
+    V0 : the steady-state value of V_d in (7).
+    T : the design parameter of (18).
+    pbar : at most n·p̄ bits per transmission.
+    """
+
+    A: FloatArray
+    n: int
+    beta: float
+    W: float
+    w: float
+    theta: float
+    c: float
+    c1: float
+    c2: float
+    normA: float
+    nu: float
+    V0: float
+    T: float
+    pbar: int
+    _cache: dict[float, float] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def c3(self) -> float:
+        """Minus the coefficient of b0 in ρ_T of (18): (w+θ) / (W (e^{(w+θ)T} − 1))."""
+        return (self.w + self.theta) / (self.W * math.expm1((self.w + self.theta) * self.T))
+
+    @property
+    def theta_bar(self) -> float:
+        """θ̄ = ‖A‖∞ + β/2 (Section V, before Corollary V.6)."""
+        return float(np.max(np.sum(np.abs(self.A), axis=1))) + self.beta / 2.0
+
+
+def _expm1_over(rate: float, tau: float) -> float:
+    """(e^{rate τ} − 1) / rate, with its limit τ at rate = 0."""
+    if rate == 0.0:
+        return tau
+    return math.expm1(rate * tau) / rate
+
+
+def expA_inf(k: LemmaConstants, tau: float) -> float:
+    """‖e^{Aτ}‖∞, the growth factor of the hypercube bound in (12a); cached by τ."""
+    hit = k._cache.get(tau)
+    if hit is None:
+        hit = float(np.max(np.sum(np.abs(expm(k.A * tau)), axis=1)))
+        if len(k._cache) < 4096:
+            k._cache[tau] = hit
+    return hit
+
+
+def btilde_coefficients(k: LemmaConstants, tau: float) -> tuple[float, float, float]:
+    """Coefficients (a_b, a_ε, a_0) with b̃(τ, b0, ε0) = a_b b0 + a_ε ε0 + a_0, from (16).
+
+    b̃ = f1 / f2 is affine in (b0, ε0) for fixed τ; every trigger of the paper is then an
+    affine condition on (b(t), ε(t)), which the event detector exploits.
+    """
+    w, theta, W = k.w, k.theta, k.W
+    emw = math.exp(-w * tau)
+    a_b = emw
+    # W/(w+θ) (e^{(w+θ)τ} − 1) e^{−wτ} = W/(w+θ) (e^{θτ} − e^{−wτ})
+    a_eps = W * emw * _expm1_over(w + theta, tau)
+    a_0 = emw * ((k.c1 - k.c2) * _expm1_over(w, tau) + k.c2 * _expm1_over(w + k.normA, tau))
+    return a_b, a_eps, a_0
+
+
+def btilde(k: LemmaConstants, tau: float, b0: float, eps0: float) -> float:
+    """b̃(τ, b0, ε0) = f1(τ, b0, ε0) / f2(τ) of (16) (Lemma IV.1): b(t_k + τ) ≤ b̃."""
+    a_b, a_eps, a_0 = btilde_coefficients(k, tau)
+    return a_b * b0 + a_eps * eps0 + a_0
+
+
+def dbtilde_dtau(k: LemmaConstants, tau: float, b0: float, eps0: float) -> float:
+    """db̃/dτ of the comparison system (32): −w b̃ + W ε0 e^{θτ} + c1 + c2 (e^{‖A‖τ} − 1)."""
+    return (
+        -k.w * btilde(k, tau, b0, eps0)
+        + k.W * eps0 * math.exp(k.theta * tau)
+        + k.c1
+        + k.c2 * math.expm1(k.normA * tau)
+    )
+
+
+def rho_T(k: LemmaConstants, b0: float) -> float:
+    """ρ_T(b0) = (w+θ)(1 − b0) / (W (e^{(w+θ)T} − 1)) + 1, eq. (18).
+
+    Decreasing in b0; ≥ 1 on [0, 1] and negative for b0 > 1 + 1/c3 (notes, item 2).
+    """
+    return k.c3 * (1.0 - b0) + 1.0
+
+
+def h_ch(k: LemmaConstants, eps: float, b: float) -> float:
+    """The channel-trigger function h_ch = ε / ρ_T(b), eq. (21); +inf where ρ_T(b) ≤ 0."""
+    r = rho_T(k, b)
+    return eps / r if r > 0 else math.inf
+
+
+def alpha(k: LemmaConstants, tau: float) -> float:
+    """α(τ) = ν (e^{‖A‖τ} − 1) / (c ‖A‖ √V0) of Corollary V.6 (0 without disturbance)."""
+    if k.nu == 0.0:
+        return 0.0
+    return k.nu * _expm1_over(k.normA, tau) / (k.c * math.sqrt(k.V0))
+
+
+def hbar_ch(k: LemmaConstants, tau: float, b0: float, eps0: float, psi0: float) -> float:
+    """h̄_ch(τ, b0, ε0, ψ0) of (22) (Lemma IV.6): h_ch(t_k + τ) ≤ h̄_ch.
+
+    ``+inf`` where ρ_T(b̃(τ, b0, ε0)) ≤ 0: the bound is only meaningful while b̃ ≤ 1
+    (notes, item 2), and beyond that point the channel trigger has certainly fired.
+    """
+    r = rho_T(k, btilde(k, tau, b0, eps0))
+    num = expA_inf(k, tau) * math.exp(k.beta * tau / 2.0) * psi0 + alpha(k, tau)
+    return num / r if r > 0 else math.inf
+
+
+def phi(k: LemmaConstants, tau: float, phi0: float) -> float:
+    """φ(τ, φ0) = ‖e^{Aτ}‖∞ e^{βτ/2} φ1(τ, φ0) + φ2(τ), proof of Theorem IV.7.
+
+    φ1(τ, φ0) = φ0 + φ0 ρ_T(0) c3 [W ρ_T(0)/θ (e^{θτ} − 1) + c2/‖A‖ (e^{‖A‖τ} − 1)
+    + (c1 − c2) τ]; φ2(τ) = ν (e^{‖A‖τ} − 1) / (c ‖A‖ ρ_T(b̃(τ, 1, 1)) √V0) (+inf where
+    ρ_T(b̃(τ,1,1)) ≤ 0). Upper bound (25) on h̄_ch.
+    """
+    r0 = rho_T(k, 0.0)
+    bracket = (
+        k.W * r0 * _expm1_over(k.theta, tau)
+        + k.c2 * _expm1_over(k.normA, tau)
+        + (k.c1 - k.c2) * tau
+    )
+    phi1 = phi0 + phi0 * r0 * k.c3 * bracket
+    if k.nu == 0.0:
+        phi2 = 0.0
+    else:
+        r = rho_T(k, btilde(k, tau, 1.0, 1.0))
+        phi2 = alpha(k, tau) / r if r > 0 else math.inf
+    return expA_inf(k, tau) * math.exp(k.beta * tau / 2.0) * phi1 + phi2
+
+
+# --------------------------------------------------------------------------- crossings
+
+
+def _refine(f: Callable[[float], float], lo: float, hi: float) -> float:
+    """Smallest root of f in [lo, hi] given f(lo) < 0 <= f(hi); f may be +inf to the right."""
+    # bisect until f(hi) is finite so that brentq can be used
+    for _ in range(200):
+        if math.isfinite(f(hi)):
+            break
+        mid = 0.5 * (lo + hi)
+        if f(mid) >= 0:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo <= _RTOL * hi:
+            return hi
+    if f(hi) == 0.0:
+        return hi
+    return float(brentq(f, lo, hi, xtol=1e-300 + 1e-15 * abs(hi), rtol=_RTOL, maxiter=500))
+
+
+def _first_crossing(f: Callable[[float], float], *, start: float, subgrid: int = 0) -> float:
+    """First τ ≥ 0 with f(τ) ≥ 0, given f(0) < 0 (``inf`` if none below 1e6).
+
+    The bracket is found by doubling from ``start``; with ``subgrid`` > 0 each doubling
+    interval is sampled at ``subgrid`` points so that an early, narrow crossing is not
+    skipped when f is not known to be monotone.
+    """
+    lo, hi = 0.0, start
+    while hi <= _TAU_MAX:
+        if subgrid:
+            pts = np.linspace(lo, hi, subgrid + 1)[1:]
+            prev = lo
+            for p in pts:
+                if f(float(p)) >= 0:
+                    return _refine(f, prev, float(p))
+                prev = float(p)
+        elif f(hi) >= 0:
+            return _refine(f, lo, hi)
+        lo, hi = hi, 2.0 * hi
+    return math.inf
+
+
+def gamma1(k: LemmaConstants, b0: float, eps0: float) -> float:
+    """Γ1(b0, ε0) = min{τ ≥ 0 : b̃(τ, b0, ε0) = 1, db̃/dτ ≥ 0}, eq. (17).
+
+    Lower bound on the time b takes from b0 to 1 with ε(t_k) = ε0 (Lemmas IV.1, IV.2).
+    ``inf`` when b̃ never reaches 1; 0 when b0 ≥ 1 and b̃ is not decreasing at 0
+    (b0 > 1 is outside the lemma: 0 is returned, the conservative answer).
+
+    Lemma V.2's proof: (f1 − f2)' e^{−wτ} = W ε0 e^{θτ} + c2 e^{‖A‖τ} + c1 − c2 − w is
+    increasing, so f1 − f2 decreases until its unique turning point τ1, then increases.
+    """
+    s0 = k.W * eps0 + k.c1 - k.w  # (f1 - f2)'(0)
+    if b0 >= 1.0:
+        if b0 > 1.0 or s0 >= 0.0:
+            return 0.0
+    elif b0 < 0.0 or eps0 < 0.0:
+        raise ValueError(f"gamma1 needs b0 >= 0 and eps0 >= 0; got b0 = {b0!r}, eps0 = {eps0!r}")
+
+    def s(tau: float) -> float:
+        return (
+            k.W * eps0 * math.exp(k.theta * tau)
+            + k.c2 * math.exp(k.normA * tau)
+            + k.c1
+            - k.c2
+            - k.w
+        )
+
+    if s0 >= 0.0:
+        tau1 = 0.0
+    else:
+        if eps0 == 0.0 and k.c2 == 0.0:
+            return math.inf  # s is constant and negative: b̃ decreases for ever
+        hi = 1.0 / k.theta
+        while s(hi) < 0.0:
+            hi *= 2.0
+            if hi > _TAU_MAX:
+                return math.inf
+        tau1 = float(brentq(s, 0.0, hi, xtol=1e-15 * hi, rtol=_RTOL))
+
+    def g(tau: float) -> float:
+        return btilde(k, tau, b0, eps0) - 1.0
+
+    lo = tau1
+    if g(lo) >= 0.0:  # only possible with b0 < 1 and s0 >= 0 -> lo = 0 and g(0) < 0
+        return lo
+    hi = max(2.0 * lo, lo + 1.0 / (k.theta + k.w))
+    while g(hi) < 0.0:
+        lo, hi = hi, 2.0 * hi
+        if hi > _TAU_MAX:
+            return math.inf
+    return float(brentq(g, lo, hi, xtol=1e-15 * hi, rtol=_RTOL, maxiter=500))
+
+
+def _hbar_crossing(k: LemmaConstants, b0: float, eps0: float, psi0: float, level: float) -> float:
+    def f(tau: float) -> float:
+        r = rho_T(k, btilde(k, tau, b0, eps0))
+        if r <= 0.0:
+            return math.inf
+        num = expA_inf(k, tau) * math.exp(k.beta * tau / 2.0) * psi0 + alpha(k, tau)
+        return num - level * r
+
+    if f(0.0) >= 0.0:
+        return 0.0
+    g1 = gamma1(k, min(b0, 1.0), eps0)
+    start = min(g1, k.T) if math.isfinite(g1) else k.T
+    return _first_crossing(f, start=max(start, 1e-12), subgrid=16)
+
+
+def gamma2(k: LemmaConstants, b0: float, eps0: float, psi0: float) -> float:
+    """Γ2(b0, ε0, ψ0) = min{τ ≥ 0 : h̄_ch(τ, b0, ε0, ψ0) / 2^p̄ = 1} (Lemma IV.6)."""
+    return _hbar_crossing(k, b0, eps0, psi0, float(2.0**k.pbar))
+
+
+def gamma2_tilde(k: LemmaConstants, b0: float, eps0: float, psi0: float) -> float:
+    """Γ̃2(b0, ε0, ψ0) = min{τ ≥ 0 : h̄_ch(τ, b0, ε0, ψ0) = 1}, eq. (27)."""
+    return _hbar_crossing(k, b0, eps0, psi0, 1.0)
+
+
+def T_star(k: LemmaConstants) -> float:
+    """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A))."""
+    phi0 = 2.0 ** (-k.pbar)
+
+    def f(tau: float) -> float:
+        return phi(k, tau, phi0) - 1.0
+
+    if f(0.0) >= 0.0:
+        return 0.0
+    g1 = gamma1(k, 1.0, 1.0)
+    start = min(g1, k.T) if math.isfinite(g1) else k.T
+    return _first_crossing(f, start=start, subgrid=16)
+
+
+# --------------------------------------------------------------------- bits per transmission
+
+
+def smallest_power_of_two(x: float, y: float) -> int:
+    """The smallest integer p with x ≤ 2^p · y (x, y > 0), decided exactly.
+
+    Multiplying by a power of two is exact in binary floating point, so the comparison
+    ``x <= ldexp(y, p)`` has no rounding: this is ⌈log2(x / y)⌉ without its rounding
+    trap at the crossings (notes, item 3).
+    """
+    if not (x > 0.0 and y > 0.0) or not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"smallest_power_of_two needs finite x, y > 0; got {x!r}, {y!r}")
+    p = math.ceil(math.log2(x) - math.log2(y))
+    while x <= math.ldexp(y, p - 1):
+        p -= 1
+    while x > math.ldexp(y, p):
+        p += 1
+    return p
+
+
+def pk_lower_finite(k: LemmaConstants, eps_minus: float) -> int:
+    """p_k lower bound of (20): ⌈log2(d_e(t_k^-) / (c √V_d(t_k)))⌉ = ⌈log2 ε(t_k^-)⌉."""
+    return smallest_power_of_two(eps_minus, 1.0)
+
+
+def pk_lower_bounded(k: LemmaConstants, eps_minus: float, b: float) -> int:
+    """p_k lower bound of (24): ⌈log2(d_e(t_k^-) / (c ρ_T(b(t_k)) √V_d(t_k)))⌉."""
+    return smallest_power_of_two(eps_minus, rho_T(k, b))
+
+
+def pk_lower_delayed(k: LemmaConstants, T_M: float, eps: float, b: float) -> int | None:
+    """p_k lower bound of (29): min{p ∈ ℤ₊ : h̄_ch(T_M, b, ε, ε/2^p) ≤ 1}.
+
+    h̄_ch ≤ 1 ⇔ ‖e^{A T_M}‖∞ e^{β T_M/2} ε / 2^p ≤ ρ_T(b̃(T_M, b, ε)) − α(T_M); ``None``
+    when the right side is not positive (no number of bits would do).
+    """
+    room = rho_T(k, btilde(k, T_M, b, eps)) - alpha(k, T_M)
+    if not room > 0.0:
+        return None
+    growth = expA_inf(k, T_M) * math.exp(k.beta * T_M / 2.0)
+    return max(1, smallest_power_of_two(growth * eps, room))

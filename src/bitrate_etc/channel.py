@@ -1,0 +1,92 @@
+"""Channel models Δ(t, p): the communication time of a packet of n·p bits (Section II).
+
+* :class:`Instantaneous` — Δ ≡ 0 (Section IV);
+* :class:`ConstantDelay` — Δ ≡ d (Section VI uses d = T_M);
+* :class:`RateLimited` — Δ(t, p) = latency + n·p / rate_bps.
+
+All are independent of t, which is what lets the decoder recover t_k = r_k − Δ(p_k)
+(Section II: synchronized clocks, known communication time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Channel", "ConstantDelay", "Instantaneous", "RateLimited"]
+
+
+@dataclass(frozen=True)
+class Channel:
+    """Base class: ``delay(p)`` returns Δ(t, p) in seconds (independent of t here)."""
+
+    def delay(self, p: int) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def instantaneous(self) -> bool:
+        return False
+
+    def describe(self) -> str:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def to_dict(self) -> dict[str, object]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Instantaneous(Channel):
+    """Δ ≡ 0: the packet arrives when it is sent (r_k = t_k)."""
+
+    def delay(self, p: int) -> float:
+        return 0.0
+
+    @property
+    def instantaneous(self) -> bool:
+        return True
+
+    def describe(self) -> str:
+        return "instantaneous"
+
+    def to_dict(self) -> dict[str, object]:
+        return {"kind": "instantaneous"}
+
+
+@dataclass(frozen=True)
+class ConstantDelay(Channel):
+    """Δ ≡ ``seconds`` for every packet."""
+
+    seconds: float
+
+    def delay(self, p: int) -> float:
+        return self.seconds
+
+    @property
+    def instantaneous(self) -> bool:
+        return self.seconds == 0.0
+
+    def describe(self) -> str:
+        return f"constant delay {self.seconds!r} s"
+
+    def to_dict(self) -> dict[str, object]:
+        return {"kind": "constant", "delay": self.seconds}
+
+
+@dataclass(frozen=True)
+class RateLimited(Channel):
+    """Δ(t, p) = latency + n·p / rate_bps: a link of ``rate_bps`` bits per second.
+
+    The header that carries p_k is not counted (as in the paper's n·p_k).
+    """
+
+    rate_bps: float
+    n: int
+    latency: float = 0.0
+
+    def delay(self, p: int) -> float:
+        return self.latency + self.n * p / self.rate_bps
+
+    def describe(self) -> str:
+        return f"rate-limited: {self.latency!r} s + n*p / {self.rate_bps!r} bit/s"
+
+    def to_dict(self) -> dict[str, object]:
+        return {"kind": "rate", "rate_bps": self.rate_bps, "latency": self.latency, "n": self.n}

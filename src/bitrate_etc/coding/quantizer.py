@@ -1,0 +1,67 @@
+"""The hypercube quantizer of (13): state → cell indices → centroid.
+
+The box S(x̂(t_k^-), d_e(t_k^-)) = {ξ : ‖ξ − x̂‖∞ ≤ d_e} is cut, along each coordinate,
+into 2^p equal cells; the encoder sends the index of the cell that holds x_i(t_k),
+counted from the lower edge x̂_i − d_e, and both ends take its centroid.
+
+Tie rule (the common deterministic rule the paper asks for): a coordinate on an interior
+cell boundary goes to the upper cell; the upper edge x̂_i + d_e belongs to the top cell.
+A coordinate outside the box (impossible when ‖x_e‖∞ ≤ d_e holds) is clipped to the
+nearest cell, and the encoder reports it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from .._linalg import FloatArray
+
+__all__ = ["HypercubeQuantizer", "Quantizer"]
+
+
+class Quantizer(Protocol):
+    """What an encoder and a decoder need from a quantizer (pluggable)."""
+
+    name: str
+
+    def encode(self, x: FloatArray, center: FloatArray, half_width: float, p: int) -> list[int]:
+        """Cell indices (one per coordinate, each in [0, 2^p)) of ``x``."""
+        ...
+
+    def decode(
+        self, indices: list[int], center: FloatArray, half_width: float, p: int
+    ) -> FloatArray:
+        """The centroid of the cell with these indices."""
+        ...
+
+
+class HypercubeQuantizer:
+    """The paper's uniform hypercube quantizer (13), p bits per coordinate."""
+
+    name = "hypercube"
+
+    def encode(self, x: FloatArray, center: FloatArray, half_width: float, p: int) -> list[int]:
+        if not (half_width > 0 and math.isfinite(half_width)):
+            raise ValueError(f"the quantization box needs 0 < d_e < inf; got {half_width!r}")
+        if not 1 <= p <= 52:
+            raise ValueError(f"p must lie in [1, 52] bits per coordinate; got {p}")
+        top = (1 << p) - 1
+        # u = (x − (x̂ − d_e)) 2^p / (2 d_e): the scaling by 2^p is exact in binary floats
+        u = (np.asarray(x, dtype=float) - (center - half_width)) / (2.0 * half_width)
+        u = np.ldexp(u, p)
+        idx = np.floor(u)  # interior boundaries go to the upper cell
+        return [int(min(max(i, 0), top)) for i in idx]  # upper edge -> top cell
+
+    def decode(
+        self, indices: list[int], center: FloatArray, half_width: float, p: int
+    ) -> FloatArray:
+        # centroid = x̂ − d_e + (i + 1/2) 2 d_e / 2^p = x̂ + d_e ((2 i + 1 − 2^p) / 2^p)
+        num = np.array([2 * i + 1 - (1 << p) for i in indices], dtype=float)  # exact integers
+        return np.asarray(center, dtype=float) + half_width * np.ldexp(num, -p)
+
+    def cell_half_width(self, half_width: float, p: int) -> float:
+        """The post-transmission bound d_e(t_k) = d_e(t_k^-) / 2^p of (12b)."""
+        return math.ldexp(half_width, -p)

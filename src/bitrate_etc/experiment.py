@@ -1,0 +1,315 @@
+"""Experiment files: the TOML schema (pydantic v2), loading and dumping.
+
+Every key is documented in ``docs/experiment-file.md``. Unknown keys are rejected with
+their location (``extra="forbid"``); numbers must be finite.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import InvalidExperiment
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "ChannelSpec",
+    "ControllerSpec",
+    "DisturbanceSpec",
+    "Experiment",
+    "InitialSpec",
+    "LqrSpec",
+    "PerformanceSpec",
+    "PlantSpec",
+    "QuantizerSpec",
+    "SimulationSpec",
+    "dump_experiment",
+    "load_experiment",
+    "parse_experiment",
+]
+
+SCHEMA_VERSION = 1
+
+Matrix = list[list[float]]
+Vector = list[float]
+PositiveFloat = Annotated[float, Field(gt=0.0)]
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class PlantSpec(_Spec):
+    """``[plant]``: the matrices of (2)."""
+
+    A: Matrix
+    B: Matrix
+
+
+class LqrSpec(_Spec):
+    Q: Matrix
+    R: Matrix
+
+
+class ControllerSpec(_Spec):
+    """``[controller]``: exactly one of ``K``, ``poles`` or ``lqr`` (u = K x̂, Ā = A + BK)."""
+
+    K: Matrix | None = None
+    poles: list[float] | list[list[float]] | None = None
+    lqr: LqrSpec | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> ControllerSpec:
+        given = [k for k in ("K", "poles", "lqr") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(
+                "give exactly one of `K`, `poles` or `lqr`"
+                + (f" (got {', '.join(given)})" if given else "")
+            )
+        return self
+
+
+class PerformanceSpec(_Spec):
+    """``[performance]``: Q of (6), beta and V_d of (7), a of (15a), sigma of (15b)."""
+
+    Q: Matrix
+    beta_fraction: PositiveFloat | None = None
+    beta: PositiveFloat | None = None
+    a: float = Field(default=1.2, gt=1.0)
+    sigma: float = Field(default=0.9, gt=0.0, lt=1.0)
+    V0: Literal["auto"] | Annotated[float, Field(ge=0.0)] = "auto"
+    Vd0_factor: PositiveFloat | None = None
+    Vd0: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> PerformanceSpec:
+        if (self.beta_fraction is None) == (self.beta is None):
+            raise ValueError("give exactly one of `beta_fraction` or `beta`")
+        if self.Vd0_factor is not None and self.Vd0 is not None:
+            raise ValueError("give at most one of `Vd0_factor` or `Vd0`")
+        return self
+
+
+class ChannelSpec(_Spec):
+    """``[channel]``: pbar, T of (18), T_M of Assumption (A), and the delay model.
+
+    Delay models: ``delay`` (a constant Delta_k in seconds, or ``"T_M"``), or a
+    rate-limited channel ``Delta(p) = latency + n p / rate_bps``.
+    """
+
+    pbar: int = Field(default=12, ge=1, le=52)
+    T_fraction: PositiveFloat | None = None
+    T: PositiveFloat | None = None
+    T_M: Literal["auto"] | Annotated[float, Field(ge=0.0)] = "auto"
+    delay: Literal["T_M"] | Annotated[float, Field(ge=0.0)] = 0.0
+    rate_bps: PositiveFloat | None = None
+    latency: Annotated[float, Field(ge=0.0)] = 0.0
+    header_bits: int | None = Field(default=None, ge=0)
+
+    @model_validator(mode="after")
+    def _one_of(self) -> ChannelSpec:
+        if self.T_fraction is not None and self.T is not None:
+            raise ValueError("give at most one of `T_fraction` or `T`")
+        if self.rate_bps is not None and self.delay not in (0.0, 0):
+            raise ValueError("give either `delay` or `rate_bps` (a rate-limited channel), not both")
+        if self.rate_bps is None and self.latency != 0.0:
+            raise ValueError("`latency` needs `rate_bps` (Delta(p) = latency + n p / rate_bps)")
+        return self
+
+
+class DisturbanceSpec(_Spec):
+    """``[disturbance]``: the bound nu of (3) and the signal actually applied.
+
+    ``signal``: ``"zero"``; ``"rotating"`` (v = nu (sin wt, cos wt, 0, ...));
+    ``"constant"`` (v = nu * direction / ||direction||); ``"exosystem"``
+    (dw/dt = S w, v = E w, w(t0) = w0; nu must bound ||E w(t)||); ``"random"``
+    (piecewise constant, uniform in the nu-ball, held for ``hold`` seconds, seeded).
+    """
+
+    nu: Annotated[float, Field(ge=0.0)] = 0.0
+    signal: Literal["zero", "rotating", "constant", "exosystem", "random"] = "zero"
+    omega: float = 0.5
+    direction: Vector | None = None
+    S: Matrix | None = None
+    E: Matrix | None = None
+    w0: Vector | None = None
+    hold: PositiveFloat = 0.5
+    seed: int | None = Field(default=None, ge=0)
+
+
+class InitialSpec(_Spec):
+    """``[initial]``: x(t0), x̂(t0) and d_e(t0) (the end of the zoom-out stage)."""
+
+    x0: Vector
+    xhat0: Vector | None = None
+    de0_factor: PositiveFloat | None = None
+    de0: PositiveFloat | None = None
+    t0: float = 0.0
+
+    @model_validator(mode="after")
+    def _one_of(self) -> InitialSpec:
+        if self.de0_factor is not None and self.de0 is not None:
+            raise ValueError("give at most one of `de0_factor` or `de0`")
+        return self
+
+
+BitsSpec = Literal["minimum", "max"] | list[Annotated[int, Field(ge=1)]]
+
+
+class SimulationSpec(_Spec):
+    """``[simulation]``: horizon, which theorem's trigger, the bit policy, output grid."""
+
+    horizon: float = 40.0
+    trigger: Literal["finite", "bounded", "delayed"] = "bounded"
+    bits: BitsSpec = "minimum"
+    grid: int = Field(default=4000, ge=1, le=10_000_000)
+    seed: int | None = Field(default=None, ge=0)
+    max_transmissions: int = Field(default=100_000, ge=1)
+
+
+class QuantizerSpec(_Spec):
+    """``[quantizer]``: the coding scheme. ``"hypercube"`` is the paper's (13)."""
+
+    kind: Literal["hypercube"] = "hypercube"
+
+
+class Experiment(_Spec):
+    """A whole experiment file."""
+
+    title: str = ""
+    schema_version: int = SCHEMA_VERSION
+    plant: PlantSpec
+    controller: ControllerSpec
+    performance: PerformanceSpec
+    channel: ChannelSpec = ChannelSpec()
+    disturbance: DisturbanceSpec = DisturbanceSpec()
+    initial: InitialSpec
+    simulation: SimulationSpec = SimulationSpec()
+    quantizer: QuantizerSpec = QuantizerSpec()
+
+    def with_updates(self, updates: dict[str, Any]) -> Experiment:
+        """A copy with dotted keys replaced, validated again (``{"channel.pbar": 20}``)."""
+        data = self.model_dump(mode="python", exclude_none=True)
+        for dotted, value in updates.items():
+            parts = dotted.split(".")
+            node = data
+            for part in parts[:-1]:
+                node = node.setdefault(part, {})
+                if not isinstance(node, dict):
+                    raise InvalidExperiment(
+                        f"`{dotted}` is not a key of the experiment file", parameter=dotted
+                    )
+            node[parts[-1]] = value
+        return parse_experiment(data, source="<updated experiment>")
+
+
+def _format_validation_error(exc: ValidationError, source: str) -> InvalidExperiment:
+    first = exc.errors()[0]
+    loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in first["loc"]).replace(
+        ".[", "["
+    )
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        msg = f"{source}: unknown key `{loc}`"
+    elif kind == "missing":
+        msg = f"{source}: missing required key `{loc}`"
+    elif kind in ("finite_number",):
+        msg = f"{source}: `{loc}` must be a finite number; got {first.get('input')!r}"
+    else:
+        text = first["msg"]
+        if text.startswith("Value error, "):
+            text = text[len("Value error, ") :]
+        where = f"`{loc}`" if loc else "the experiment"
+        msg = f"{source}: {where}: {text}"
+        if (
+            "input" in first
+            and kind not in ("value_error",)
+            and not isinstance(first["input"], dict)
+        ):
+            msg += f" (got {first['input']!r})"
+    extra = len(exc.errors()) - 1
+    if extra:
+        msg += f" (and {extra} more problem{'s' if extra > 1 else ''})"
+    return InvalidExperiment(msg, parameter=loc or None)
+
+
+def _reject_nonfinite(obj: Any, path: str = "") -> None:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        raise InvalidExperiment(f"`{path}` must be finite; got {obj!r}", parameter=path)
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _reject_nonfinite(v, f"{path}.{k}" if path else str(k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            _reject_nonfinite(v, f"{path}[{i}]")
+
+
+def parse_experiment(data: dict[str, Any], *, source: str = "<experiment>") -> Experiment:
+    """Validate a mapping (e.g. parsed TOML) into an :class:`Experiment`."""
+    _reject_nonfinite(data)
+    try:
+        return Experiment.model_validate(data)
+    except ValidationError as exc:
+        raise _format_validation_error(exc, source) from exc
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and validate an experiment file (TOML). ``"-"`` reads standard input."""
+    import sys
+
+    if str(path) == "-":
+        text, source = sys.stdin.read(), "<stdin>"
+    else:
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except FileNotFoundError as exc:
+            raise InvalidExperiment(f"{p}: no such file", parameter="path") from exc
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InvalidExperiment(f"{p}: cannot be read: {exc}", parameter="path") from exc
+        source = str(p)
+    return loads_experiment(text, source=source)
+
+
+def loads_experiment(text: str, *, source: str = "<string>") -> Experiment:
+    """Parse and validate experiment TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidExperiment(f"{source}: not valid TOML: {exc}", parameter="file") from exc
+    return parse_experiment(data, source=source)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_experiment(exp: Experiment) -> str:
+    """Write an experiment as TOML text (floats in shortest round-trip form)."""
+    data = exp.model_dump(mode="python", exclude_none=True)
+    lines: list[str] = []
+    for key in ("title", "schema_version"):
+        if key in data:
+            lines.append(f"{key} = {_toml_value(data.pop(key))}")
+    for section, body in data.items():
+        lines.append("")
+        lines.append(f"[{section}]")
+        for k, v in body.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,144 @@
+"""Exact propagation of the closed loop between events.
+
+Between receptions the loop is linear in the augmented state z = (x, x̂, w):
+
+    dx/dt = A x + B K x̂ + E w,   dx̂/dt = Ā x̂,   dw/dt = S w,
+
+so z(t + τ) = e^{Mτ} z(t) with M = [[A, BK, E], [0, Ā, 0], [0, 0, S]]. The top-left
+block of e^{Mτ} is e^{Aτ}, which also propagates Φ(t) = e^{A(t − t_k)} for the
+hypercube bound d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
+
+:class:`LinearFlow` factors the matrix exponentials once per design: a ladder of
+dyadic steps e^{M h_top 2^{-j}} (used by the event detector) and a cache of
+arbitrary steps. It also holds the quadratic forms whose values bound V's
+derivatives on an interval (used to certify that no crossing is skipped).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from ._linalg import FloatArray
+from .design import Design
+from .disturbance import Disturbance
+
+__all__ = ["LinearFlow", "Point"]
+
+LEVELS = 56  # dyadic levels: h_top / 2^55 is below 1e-14 h_top
+
+
+@dataclass
+class Point:
+    """The loop at one instant, with what the trigger and its certificate need."""
+
+    t: float
+    z: FloatArray
+    Phi: FloatArray  # e^{A (t - t_ref)}
+    V: float
+    dV: float
+    d2V: float
+    z2: float  # ||z||_2^2
+    Phi_inf: float
+    Vd: float
+    de: float
+
+
+class LinearFlow:
+    """The augmented linear flow of one design and one exosystem disturbance."""
+
+    def __init__(self, design: Design, dist: Disturbance) -> None:
+        n = design.n
+        q = dist.q
+        A, B, K = design.A, design.B, design.K
+        N = 2 * n + q
+        M = np.zeros((N, N))
+        M[:n, :n] = A
+        M[:n, n : 2 * n] = B @ K
+        M[n : 2 * n, n : 2 * n] = design.Abar
+        if q:
+            M[:n, 2 * n :] = dist.E
+            M[2 * n :, 2 * n :] = dist.S
+        self.design = design
+        self.n, self.q, self.N = n, q, N
+        self.M = M
+        P = design.P
+        C = np.zeros((n, N))
+        C[:, :n] = np.eye(n)
+        CM = C @ M
+        CM2 = CM @ M
+        self.CM = CM
+        self.PC = P @ C
+        # V = z'C'PCz; V' = 2 z'C'P CM z; V'' = z'H z; V''' = z'(M'H + HM) z
+        G1 = C.T @ P @ CM
+        self.G1 = G1 + G1.T
+        Hh = C.T @ P @ CM2
+        H = 2.0 * CM.T @ P @ CM + Hh + Hh.T
+        self.H = 0.5 * (H + H.T)
+        H3 = M.T @ self.H + self.H @ M
+        self.norm_H3 = float(np.linalg.norm(H3, 2))
+        self.mu = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))  # log-norm of M
+        self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
+        self.normA = design.normA
+        self.nu = design.nu
+        normM = float(np.linalg.norm(M, 2))
+        scale = max(normM, 1e-3)
+        self.h_top = 2.0 ** math.floor(math.log2(2.0 / scale))
+        self._ladder: list[FloatArray | None] = [None] * LEVELS
+        self._cache: dict[float, FloatArray] = {}
+
+    # ------------------------------------------------------------------ exponentials
+    def step_matrix(self, j: int) -> FloatArray:
+        """e^{M h_j}, h_j = h_top / 2^j."""
+        E = self._ladder[j]
+        if E is None:
+            E = expm(self.M * math.ldexp(self.h_top, -j))
+            self._ladder[j] = E
+        return E
+
+    def h(self, j: int) -> float:
+        return math.ldexp(self.h_top, -j)
+
+    def expm(self, tau: float) -> FloatArray:
+        """e^{Mτ}, cached by τ."""
+        E = self._cache.get(tau)
+        if E is None:
+            E = expm(self.M * tau)
+            if len(self._cache) > 8192:
+                self._cache.clear()
+            self._cache[tau] = E
+        return E
+
+    def advance(
+        self, z: FloatArray, Phi: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        n = self.n
+        return E @ z, E[:n, :n] @ Phi
+
+    # ------------------------------------------------------------------ evaluation
+    def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
+        n = self.n
+        d = self.design
+        x = z[:n]
+        Px = self.PC @ z
+        V = float(x @ Px)
+        dV = 2.0 * float(Px @ (self.CM @ z))
+        d2V = float(z @ self.H @ z)
+        Phi_inf = float(np.max(np.sum(np.abs(Phi), axis=1)))
+        tau = t - t_ref
+        grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
+        return Point(
+            t=t,
+            z=z,
+            Phi=Phi,
+            V=V,
+            dV=dV,
+            d2V=d2V,
+            z2=float(z @ z),
+            Phi_inf=Phi_inf,
+            Vd=d.Vd(t),
+            de=Phi_inf * delta + grow,
+        )

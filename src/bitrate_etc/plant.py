@@ -1,0 +1,136 @@
+"""The plant dx/dt = A x + B u + v of (2), with its checks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._linalg import FloatArray, as_matrix
+from .errors import InfeasibleDesign, InvalidExperiment
+
+__all__ = ["Plant", "design_gain"]
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A linear time-invariant plant ``dx/dt = A x + B u + v`` (eq. (2)).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+
+    The pair (A, B) must be stabilizable (Section II); this is checked with the
+    Popov-Belevitch-Hautus test on every eigenvalue of ``A`` with a non-negative real part.
+    """
+
+    A: FloatArray
+    B: FloatArray
+
+    def __post_init__(self) -> None:
+        A = as_matrix(self.A, "plant.A", (None, None))
+        if A.shape[0] != A.shape[1]:
+            raise InvalidExperiment(
+                f"`plant.A` must be square; got shape {A.shape[0]}x{A.shape[1]}",
+                parameter="plant.A",
+            )
+        B = as_matrix(self.B, "plant.B", (A.shape[0], None))
+        A.setflags(write=False)
+        B.setflags(write=False)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+
+    @property
+    def n(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def m(self) -> int:
+        return int(self.B.shape[1])
+
+    @classmethod
+    def from_statespace(cls, sys: Any) -> Plant:
+        """Build from a ``control.StateSpace`` (only its A and B are used)."""
+        return cls(np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float))
+
+    @classmethod
+    def coerce(cls, obj: Any) -> Plant:
+        if isinstance(obj, Plant):
+            return obj
+        if hasattr(obj, "A") and hasattr(obj, "B"):
+            return cls.from_statespace(obj)
+        raise InvalidExperiment(
+            f"expected a Plant or a control.StateSpace; got {type(obj).__name__}",
+            parameter="plant",
+        )
+
+    def uncontrollable_unstable_modes(self, tol: float = 1e-9) -> list[complex]:
+        """Eigenvalues with Re >= 0 that fail the PBH rank test (empty when stabilizable)."""
+        bad: list[complex] = []
+        n = self.n
+        scale = max(1.0, float(np.linalg.norm(self.A)), float(np.linalg.norm(self.B)))
+        for lam in np.linalg.eigvals(self.A):
+            if lam.real < 0:
+                continue
+            pbh = np.hstack([self.A - lam * np.eye(n), self.B.astype(complex)])
+            s = np.linalg.svd(pbh, compute_uv=False)
+            if s[-1] <= tol * scale:
+                bad.append(complex(lam))
+        return bad
+
+    def check_stabilizable(self) -> None:
+        bad = self.uncontrollable_unstable_modes()
+        if bad:
+            raise InfeasibleDesign(
+                "(A, B) is not stabilizable (Section II assumes it is): the eigenvalue(s) "
+                + ", ".join(f"{z.real:.6g}{z.imag:+.6g}j" for z in bad)
+                + " of A with Re >= 0 are uncontrollable (PBH test)",
+                parameter="plant",
+                rule="Section II (stabilizability)",
+            )
+
+
+def design_gain(
+    plant: Plant,
+    *,
+    poles: list[complex] | None = None,
+    lqr: tuple[FloatArray, FloatArray] | None = None,
+) -> FloatArray:
+    """Design ``K`` (with ``u = K x``, so ``A + B K`` is Hurwitz) with python-control.
+
+    ``control.place`` and ``control.lqr`` return ``K`` for ``u = -K x``; the sign is
+    flipped here to match the paper's convention ``Abar = A + B K``.
+    """
+    import control  # lazy: python-control is slow to import
+
+    if (poles is None) == (lqr is None):
+        raise InvalidExperiment(
+            "give exactly one of `controller.poles` or `controller.lqr`", parameter="controller"
+        )
+    if poles is not None:
+        if len(poles) != plant.n:
+            raise InvalidExperiment(
+                f"`controller.poles` must have n = {plant.n} entries; got {len(poles)}",
+                parameter="controller.poles",
+            )
+        try:
+            K = -np.asarray(control.place(plant.A, plant.B, poles), dtype=float)
+        except Exception as exc:  # python-control raises several types here
+            raise InfeasibleDesign(
+                f"`controller.poles` = {poles} cannot be placed: {exc}",
+                parameter="controller.poles",
+                rule="pole placement",
+            ) from exc
+        return K.reshape(plant.m, plant.n)
+    if lqr is None:  # unreachable: exactly one of the two was checked above
+        raise InvalidExperiment("`controller.lqr` is missing", parameter="controller.lqr")
+    Qc, Rc = lqr
+    try:
+        Kl, _, _ = control.lqr(plant.A, plant.B, Qc, Rc)
+    except Exception as exc:
+        raise InfeasibleDesign(
+            f"`controller.lqr` has no solution: {exc}", parameter="controller.lqr", rule="LQR"
+        ) from exc
+    return -np.asarray(Kl, dtype=float).reshape(plant.m, plant.n)

@@ -1,0 +1,228 @@
+"""Results: transmissions, the dense trajectory, the monitors and the summary.
+
+All are frozen dataclasses. Numbers written to files use the shortest repr that round
+trips (``repr(float)``: at most 17 significant digits), so a reader of
+``trajectory.csv`` or ``result.json`` can recompute what the tool computed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from ._linalg import FloatArray
+from ._version import __version__
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from .design import Design
+
+__all__ = ["Monitor", "SimulationResult", "Summary", "Trajectory", "Transmission"]
+
+Status = Literal["success", "violation"]
+
+
+@dataclass(frozen=True)
+class Transmission:
+    """The k-th transmission: sent at t_k with n·p_k payload bits, received at r_k."""
+
+    k: int
+    t: float
+    r: float | None
+    p: int
+    p_lower: int
+    bits: int
+    header_bits: int
+    reason: str
+    payload: str  # hex of the payload (the n fields of p bits, zero padded)
+    packet: str  # hex of header + payload, as sent
+    b: float  # b(t_k)
+    eps_minus: float  # ε(t_k^-)
+    de_minus: float  # d_e(t_k^-)
+    Vd: float  # V_d(t_k)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Monitor:
+    """One guarantee checked on every run."""
+
+    name: str
+    rule: str
+    ok: bool
+    worst: float
+    limit: float
+    tolerance: float
+    where: float | None
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: _jsonable(v) for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """The dense trajectory: a uniform ``flow`` grid plus ``pre``/``post`` rows at each r_k."""
+
+    t: FloatArray
+    phase: tuple[str, ...]
+    x: FloatArray
+    xhat: FloatArray
+    V: FloatArray
+    Vd: FloatArray
+    b: FloatArray
+    de: FloatArray
+    xe_inf: FloatArray
+
+    @property
+    def columns(self) -> list[str]:
+        n = self.x.shape[1]
+        return (
+            ["t", "phase"]
+            + [f"x{i + 1}" for i in range(n)]
+            + [f"xhat{i + 1}" for i in range(n)]
+            + ["V", "Vd", "b", "de", "xe_inf"]
+        )
+
+    def to_csv(self, path: str | Path) -> None:
+        n = self.x.shape[1]
+        with open(path, "w", encoding="utf-8", newline="") as fh:
+            fh.write(",".join(self.columns) + "\n")
+            for i in range(self.t.size):
+                row = [repr(float(self.t[i])), self.phase[i]]
+                row += [repr(float(v)) for v in self.x[i]]
+                row += [repr(float(v)) for v in self.xhat[i]]
+                row += [
+                    repr(float(self.V[i])),
+                    repr(float(self.Vd[i])),
+                    repr(float(self.b[i])),
+                    repr(float(self.de[i])),
+                    repr(float(self.xe_inf[i])),
+                ]
+                fh.write(",".join(row) + "\n")
+        del n
+
+    def to_pandas(self) -> pd.DataFrame:
+        import pandas as pd
+
+        data: dict[str, Any] = {"t": self.t, "phase": list(self.phase)}
+        for i in range(self.x.shape[1]):
+            data[f"x{i + 1}"] = self.x[:, i]
+        for i in range(self.xhat.shape[1]):
+            data[f"xhat{i + 1}"] = self.xhat[:, i]
+        data.update(V=self.V, Vd=self.Vd, b=self.b, de=self.de, xe_inf=self.xe_inf)
+        return pd.DataFrame(data)
+
+
+@dataclass(frozen=True)
+class Summary:
+    count: int
+    mean_inter_transmission: float  # mean of t_{k+1} - t_k, k >= 1 (the paper's T_k)
+    min_inter_transmission: float  # min of t_{k+1} - t_k, k >= 1
+    max_inter_transmission: float
+    horizon_over_count: float  # (horizon - t0) / count, the other reading of "average"
+    first_transmission: float | None
+    total_bits: int  # Σ n p_k (the paper's count, headers excluded)
+    header_bits: int  # Σ header bits, reported apart
+    max_bits: int
+    rate_bps: float  # total_bits / (horizon - t0)
+    max_performance_ratio: float  # max V/V_d over the rows and the events
+    min_inter_reception: float
+    status: Status
+    steps: int  # certified steps taken by the event detector
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: _jsonable(v) for k, v in asdict(self).items()}
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, np.floating):
+        return _jsonable(float(v))
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """What :func:`bitrate_etc.simulate` returns."""
+
+    design: Design
+    transmissions: tuple[Transmission, ...]
+    trajectory: Trajectory
+    monitors: tuple[Monitor, ...]
+    summary: Summary
+    status: Status
+    message: str
+    horizon: float
+    seed: int | None
+    disturbance: dict[str, Any]
+    flow: Literal["exact", "numerical"]
+    policy: str
+    title: str = ""
+    received_packets: tuple[bytes, ...] = field(default=(), repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "success"
+
+    # ------------------------------------------------------------------ views
+    def times(self) -> FloatArray:
+        return np.array([tr.t for tr in self.transmissions])
+
+    def bits(self) -> FloatArray:
+        return np.array([tr.bits for tr in self.transmissions], dtype=float)
+
+    def cumulative_bits(self) -> FloatArray:
+        return np.cumsum(self.bits())
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The transmissions as a DataFrame (the trajectory: ``result.trajectory.to_pandas()``)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            [t.to_dict() for t in self.transmissions],
+            columns=list(Transmission.__dataclass_fields__),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "tool": "bitrate-etc",
+            "version": __version__,
+            "title": self.title,
+            "status": self.status,
+            "message": self.message,
+            "seed": self.seed,
+            "horizon": self.horizon,
+            "flow": self.flow,
+            "policy": self.policy,
+            "disturbance": self.disturbance,
+            "design": self.design.to_dict(),
+            "summary": self.summary.to_dict(),
+            "monitors": [m.to_dict() for m in self.monitors],
+            "transmissions": [
+                {k: _jsonable(v) for k, v in t.to_dict().items()} for t in self.transmissions
+            ],
+        }
+
+    def to_json(self, path: str | Path | None = None, *, indent: int = 1) -> str:
+        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+        if path is not None:
+            Path(path).write_text(text + "\n", encoding="utf-8")
+        return text
+
+    def plot(self, kind: str = "overview", **kwargs: Any) -> Any:
+        """Draw a standard figure (see :mod:`bitrate_etc.plots`)."""
+        from . import plots
+
+        return plots.plot(self, kind, **kwargs)

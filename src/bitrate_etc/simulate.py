@@ -1,0 +1,545 @@
+"""The event loop: flow → find the event → encode → channel → decode, with monitors.
+
+The sensor side (trigger and :class:`~bitrate_etc.coding.Encoder`) reads the plant
+state; the controller side (:class:`~bitrate_etc.coding.Decoder`) gets the packet
+bytes only, and its x̂ is what drives the plant (u = K x̂). Between receptions the loop
+is propagated exactly (:mod:`bitrate_etc.flow`) and events are found by the certified
+detector of :mod:`bitrate_etc.events`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._linalg import FloatArray
+from .coding import Decoder, Encoder, HypercubeQuantizer, SharedKnowledge
+from .coding.wire import HEADER_BITS
+from .design import Design
+from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
+from .errors import GuaranteeViolated, InvalidExperiment
+from .events import scan
+from .experiment import Experiment
+from .flow import LinearFlow
+from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
+from .triggers import BitContext, as_policy, checked_bits, conditions_for, p_lower_bound
+
+__all__ = ["simulate"]
+
+#: Monitor tolerances (relative). Events are placed where V < V_d exactly as computed;
+#: grid rows are recomputed along another path, so they get a rounding allowance.
+TOL_V = 1e-12
+TOL_XE = 1e-9
+TOL_SYNC = 1e-9
+
+
+@dataclass
+class _Segment:
+    t0: float  # start (a reception r_k, t0, or a disturbance breakpoint)
+    t1: float  # end
+    z: FloatArray
+    Phi: FloatArray
+    delta: float
+    t_ref: float
+
+
+def _policy_name(spec: Any) -> str:
+    if isinstance(spec, str):
+        return spec
+    if isinstance(spec, list | tuple):
+        return "schedule " + str(list(spec))
+    return getattr(spec, "__name__", type(spec).__name__)
+
+
+def simulate(
+    experiment: Experiment | Design,
+    *,
+    bits: Any = None,
+    disturbance: Disturbance | CallableDisturbance | None = None,
+    horizon: float | None = None,
+    grid: int | None = None,
+    seed: int | None = None,
+    throw: bool = False,
+) -> SimulationResult:
+    """Run the closed loop of the paper, exactly, with real packets.
+
+    Parameters
+    ----------
+    experiment : an :class:`~bitrate_etc.experiment.Experiment` (its design, disturbance,
+        bit policy, horizon and grid are used) or a :class:`~bitrate_etc.design.Design`.
+    bits : bit policy: ``"minimum"``, ``"max"``, a list (then minimum), or a callable
+        ``f(BitContext) -> int``; overrides the experiment's.
+    disturbance : overrides the experiment's (default with a Design: zero).
+    horizon, grid : the time horizon (s) and the number of uniform output intervals.
+    seed : for random disturbances without their own seed; recorded in the result.
+    throw : raise :class:`~bitrate_etc.errors.GuaranteeViolated` if a monitor fires.
+    """
+    if isinstance(experiment, Experiment):
+        design = Design.from_experiment(experiment)
+        sim = experiment.simulation
+        horizon = sim.horizon if horizon is None else horizon
+        grid = sim.grid if grid is None else grid
+        seed = sim.seed if seed is None else seed
+        if disturbance is None:
+            disturbance, seed_used = disturbance_from_spec(
+                experiment.disturbance, design.n, float(horizon) - design.t0, design.t0, seed
+            )
+            seed = seed_used if seed_used is not None else seed
+        bits = sim.bits if bits is None else bits
+        title = experiment.title
+    elif isinstance(experiment, Design):
+        design = experiment
+        horizon = 40.0 if horizon is None else horizon
+        grid = 4000 if grid is None else grid
+        title = design.title
+        if disturbance is None:
+            disturbance = ZeroDisturbance(design.n)
+    else:
+        raise InvalidExperiment(
+            f"simulate() takes an Experiment or a Design; got {type(experiment).__name__}",
+            parameter="experiment",
+        )
+    if not (isinstance(horizon, int | float) and math.isfinite(horizon) and horizon > design.t0):
+        raise InvalidExperiment(
+            f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
+            parameter="simulation.horizon",
+        )
+    if isinstance(disturbance, CallableDisturbance):
+        from .numerical import simulate_numerical
+
+        return simulate_numerical(
+            design,
+            disturbance,
+            bits=bits,
+            horizon=float(horizon),
+            grid=int(grid),
+            throw=throw,
+            title=title,
+        )
+    return _run(design, disturbance, bits, float(horizon), int(grid), seed, throw, title)
+
+
+class _Track:
+    """The piecewise-linear history: segments cut at receptions and disturbance resets."""
+
+    def __init__(
+        self,
+        flow: LinearFlow,
+        breaks: list[tuple[float, FloatArray]],
+        t: float,
+        z: FloatArray,
+        Phi: FloatArray,
+        delta: float,
+        t_ref: float,
+    ) -> None:
+        self.flow, self.breaks, self.bi = flow, breaks, 0
+        self.segments: list[_Segment] = []
+        self.t, self.z, self.Phi, self.delta, self.t_ref = t, z, Phi, delta, t_ref
+
+    @property
+    def next_break(self) -> float:
+        return self.breaks[self.bi][0] if self.bi < len(self.breaks) else math.inf
+
+    def _close(self, t_end: float) -> None:
+        self.segments.append(_Segment(self.t, t_end, self.z, self.Phi, self.delta, self.t_ref))
+
+    def restart(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> None:
+        """Close the running segment at t and start a new one from (z, Phi)."""
+        self._close(t)
+        self.t, self.z, self.Phi, self.delta, self.t_ref = t, z, Phi, delta, t_ref
+
+    def reset_disturbance(self, z: FloatArray, Phi: FloatArray) -> None:
+        """At the next breakpoint (where the loop is (z, Phi)), w jumps."""
+        tb, wb = self.breaks[self.bi]
+        self.bi += 1
+        n = self.flow.n
+        z = z.copy()
+        z[2 * n :] = wb
+        self.restart(tb, z, Phi, self.delta, self.t_ref)
+
+    def coast(
+        self, t_from: float, z: FloatArray, Phi: FloatArray, t_to: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Propagate from (t_from, z, Phi) to t_to without triggering, across resets."""
+        while self.next_break <= t_to:
+            tb = self.next_break
+            z, Phi = _flow_between(self.flow, z, Phi, t_from, tb)
+            self.reset_disturbance(z, Phi)
+            t_from, z, Phi = tb, self.z, self.Phi
+        return _flow_between(self.flow, z, Phi, t_from, t_to)
+
+    def finish(self, horizon: float) -> list[_Segment]:
+        self._close(horizon)
+        return self.segments
+
+
+def _run(
+    design: Design,
+    dist: Disturbance,
+    bits: Any,
+    horizon: float,
+    grid: int,
+    seed: int | None,
+    throw: bool,
+    title: str,
+) -> SimulationResult:
+    n = design.n
+    policy = as_policy(bits)
+    conds = conditions_for(design)
+    flow = LinearFlow(design, dist)
+    shared = SharedKnowledge(
+        A=design.A,
+        Abar=design.Abar,
+        nu=design.nu,
+        t0=design.t0,
+        xhat0=design.xhat0.copy(),
+        de0=design.de0,
+        channel=design.channel,
+        quantizer=HypercubeQuantizer(),
+    )
+    encoder = Encoder(shared)
+    decoder = Decoder(shared)
+    bounded = design.trigger in ("bounded", "delayed")
+    pbar = design.pbar if bounded else None
+    breaks = [(tb, wb) for tb, wb in dist.breakpoints if design.t0 < tb < horizon]
+    track = _Track(
+        flow,
+        breaks,
+        design.t0,
+        np.concatenate([design.x0, design.xhat0, dist.w0]),
+        np.eye(n),
+        encoder.delta,
+        encoder.t_ref,
+    )
+    txs: list[Transmission] = []
+    history: list[int] = []
+    sync_err, sync_where = 0.0, None
+    jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
+    steps_total = 0
+
+    point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
+    while True:
+        t_end = min(track.next_break, horizon)
+        found, last, steps = scan(flow, conds, point, track.delta, track.t_ref, t_end)
+        steps_total += steps
+        if found is None:
+            if t_end >= horizon:
+                break
+            track.reset_disturbance(last.z, last.Phi)
+            point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
+            continue
+        ev = found.point
+        t_k, x_k, Vd_k = ev.t, ev.z[:n], ev.Vd
+        de_minus = encoder.de(t_k)
+        eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
+        b_k = ev.V / Vd_k
+        k = len(txs) + 1
+        p_low = p_lower_bound(design, b_k, eps_minus)
+        if p_low is None:
+            raise GuaranteeViolated(
+                f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
+                "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the design's guarantee is broken",
+                parameter="channel.T_M",
+            )
+        ctx = BitContext(
+            k=k,
+            t=t_k,
+            reason=found.reason,
+            p_lower=p_low,
+            pbar=pbar,
+            b=b_k,
+            eps=eps_minus,
+            history=tuple(history),
+        )
+        p = checked_bits(policy, ctx)
+        packet = encoder.encode(x_k, t_k, p)
+        r_k = t_k + design.channel.delay(p)
+        history.append(p)
+        received = r_k <= horizon
+        txs.append(
+            Transmission(
+                k,
+                t_k,
+                r_k if received else None,
+                p,
+                p_low,
+                n * p,
+                HEADER_BITS,
+                found.reason,
+                packet[1:].hex(),
+                packet.hex(),
+                b_k,
+                eps_minus,
+                de_minus,
+                Vd_k,
+            )
+        )
+        if not received:  # in flight at the horizon: sent, not received within it
+            break
+        # Theorem V.4 triggers again only from r_k on: coast to r_k
+        z_r, _Phi_r = track.coast(t_k, ev.z, ev.Phi, r_k)
+        de_pre = encoder.de(r_k)
+        xhat_dec = decoder.receive(packet, r_k)  # bytes only
+        encoder.deliver(r_k)
+        err = float(np.max(np.abs(encoder.xhat_r - xhat_dec))) / max(
+            1.0, float(np.max(np.abs(xhat_dec)))
+        )
+        err = max(
+            err,
+            abs(encoder.delta - decoder.delta) / encoder.delta,
+            abs(encoder.t_ref - decoder.t_ref) / max(1.0, abs(encoder.t_ref)),
+        )
+        if err > sync_err:
+            sync_err, sync_where = err, r_k
+        z_post = z_r.copy()
+        z_post[n : 2 * n] = xhat_dec
+        Phi_post = flow.expm(r_k - t_k)[:n, :n] if r_k > t_k else np.eye(n)
+        track.restart(r_k, z_post, Phi_post, encoder.delta, encoder.t_ref)
+        jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
+        point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
+
+    segments = track.finish(horizon)
+    traj = _dense(design, flow, segments, jumps, horizon, grid)
+    monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
+    bad = [m for m in monitors if not m.ok]
+    status: Any = "violation" if bad else "success"
+    message = (
+        ("all guarantees held: " + ", ".join(m.name for m in monitors))
+        if not bad
+        else ("GUARANTEE VIOLATED: " + "; ".join(m.message for m in bad))
+    )
+    summary = _summary(design, txs, traj, horizon, status, steps_total)
+    result = SimulationResult(
+        design=design,
+        transmissions=tuple(txs),
+        trajectory=traj,
+        monitors=tuple(monitors),
+        summary=summary,
+        status=status,
+        message=message,
+        horizon=horizon,
+        seed=seed,
+        disturbance=dist.describe(),
+        flow="exact",
+        policy=_policy_name(bits or "minimum"),
+        title=title,
+        received_packets=tuple(decoder.received),
+    )
+    if bad and throw:
+        raise GuaranteeViolated(message)
+    return result
+
+
+def _flow_between(
+    flow: LinearFlow, z: FloatArray, Phi: FloatArray, t_from: float, t_to: float
+) -> tuple[FloatArray, FloatArray]:
+    if t_to <= t_from:
+        return z, Phi
+    return flow.advance(z, Phi, flow.expm(t_to - t_from))
+
+
+_PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
+
+
+def _dense(
+    design: Design,
+    flow: LinearFlow,
+    segments: list[_Segment],
+    jumps: list[tuple[float, FloatArray, FloatArray, float, float]],
+    horizon: float,
+    grid: int,
+) -> Trajectory:
+    """Rows on the uniform grid (``flow``) plus ``pre``/``post`` rows at every r_k."""
+    n = design.n
+    t0 = design.t0
+    ts = t0 + (horizon - t0) * (np.arange(grid + 1) / grid)
+    ts[-1] = horizon
+    rows_t: list[float] = []
+    rows_phase: list[str] = []
+    rows_z: list[FloatArray] = []
+    rows_de: list[float] = []
+    nu, normA = design.nu, design.normA
+
+    def de_of(Phi: FloatArray, delta: float, tau: float) -> float:
+        grow = nu * (math.expm1(normA * tau) / normA) if nu else 0.0
+        return float(np.max(np.sum(np.abs(Phi), axis=1))) * delta + grow
+
+    hg = (horizon - t0) / grid
+    Eg = flow.expm(hg)
+    for si, seg in enumerate(segments):
+        lastseg = si == len(segments) - 1
+        lo = int(np.searchsorted(ts, seg.t0, side="left"))
+        hi = int(np.searchsorted(ts, seg.t1, side="right" if lastseg else "left"))
+        if hi <= lo:
+            continue
+        E = flow.expm(float(ts[lo] - seg.t0))
+        z, Phi = flow.advance(seg.z, seg.Phi, E)
+        for i in range(lo, hi):
+            if i > lo:
+                # recompute from the segment start every 64 rows to keep rounding small
+                if (i - lo) % 64 == 0:
+                    z, Phi = flow.advance(seg.z, seg.Phi, flow.expm(float(ts[i] - seg.t0)))
+                else:
+                    z, Phi = flow.advance(z, Phi, Eg)
+            rows_t.append(float(ts[i]))
+            rows_phase.append("flow")
+            rows_z.append(z)
+            rows_de.append(de_of(Phi, seg.delta, float(ts[i]) - seg.t_ref))
+    for r, zm, zp, dem, dep in jumps:
+        rows_t += [r, r]
+        rows_phase += ["pre", "post"]
+        rows_z += [zm, zp]
+        rows_de += [dem, dep]
+    order = sorted(range(len(rows_t)), key=lambda i: (rows_t[i], _PHASE_ORDER[rows_phase[i]]))
+    t_arr = np.array([rows_t[i] for i in order])
+    Z = np.array([rows_z[i] for i in order]).reshape(len(order), -1)
+    x = Z[:, :n]
+    xhat = Z[:, n : 2 * n]
+    V = np.einsum("ij,jk,ik->i", x, design.P, x)
+    Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
+    de = np.array([rows_de[i] for i in order])
+    for arr in (t_arr, x, xhat, V, Vd, de):
+        arr.setflags(write=False)
+    b = V / Vd
+    xe = np.max(np.abs(x - xhat), axis=1)
+    b.setflags(write=False)
+    xe.setflags(write=False)
+    return Trajectory(
+        t=t_arr,
+        phase=tuple(rows_phase[i] for i in order),
+        x=x,
+        xhat=xhat,
+        V=V,
+        Vd=Vd,
+        b=b,
+        de=de,
+        xe_inf=xe,
+    )
+
+
+def _monitors(
+    design: Design,
+    traj: Trajectory,
+    txs: list[Transmission],
+    sync_err: float,
+    sync_where: float | None,
+    encoder: Encoder,
+    bounded: bool,
+) -> list[Monitor]:
+    out: list[Monitor] = []
+    i = int(np.argmax(traj.b))
+    worst_rows = float(traj.b[i])
+    ev_b = max((tx.b for tx in txs), default=0.0)
+    ok = worst_rows <= 1.0 + TOL_V and ev_b <= 1.0
+    out.append(
+        Monitor(
+            "performance",
+            "V(x(t)) <= V_d(t) (Theorems IV.3, IV.7, V.4)",
+            ok,
+            max(worst_rows, ev_b),
+            1.0,
+            TOL_V,
+            float(traj.t[i]),
+            f"V/V_d reached {max(worst_rows, ev_b):.17g} at t = {float(traj.t[i]):.9g} "
+            f"(limit 1, tolerance {TOL_V:g} on grid rows, 0 at events)",
+        )
+    )
+    ratio = np.where(traj.de > 0, traj.xe_inf / np.where(traj.de > 0, traj.de, 1.0), 0.0)
+    j = int(np.argmax(ratio))
+    ok = float(ratio[j]) <= 1.0 + TOL_XE and not encoder.out_of_box
+    msg = f"||x_e||_inf / d_e reached {float(ratio[j]):.17g} at t = {float(traj.t[j]):.9g}" + (
+        f"; x outside the quantization box at transmissions {encoder.out_of_box}"
+        if encoder.out_of_box
+        else ""
+    )
+    out.append(
+        Monitor(
+            "encoding_error",
+            "||x_e(t)||_inf <= d_e(t) ((12), Lemma V.1)",
+            ok,
+            float(ratio[j]),
+            1.0,
+            TOL_XE,
+            float(traj.t[j]),
+            msg,
+        )
+    )
+    if bounded:
+        worst = max((tx.bits for tx in txs), default=0)
+        limit = design.n * design.pbar
+        out.append(
+            Monitor(
+                "bits",
+                "n p_k <= n pbar (Theorems IV.7, V.4)",
+                worst <= limit,
+                float(worst),
+                float(limit),
+                0.0,
+                next((tx.t for tx in txs if tx.bits == worst), None),
+                f"a transmission carried {worst} bits; the channel allows {limit}",
+            )
+        )
+    out.append(
+        Monitor(
+            "encoder_decoder_sync",
+            "Lemma V.1 (Algorithms 1 and 2 agree)",
+            sync_err <= TOL_SYNC,
+            sync_err,
+            0.0,
+            TOL_SYNC,
+            sync_where,
+            f"encoder and decoder states differ by {sync_err:.3g} (relative)",
+        )
+    )
+    gaps = np.diff([tx.t for tx in txs]) if len(txs) > 1 else np.array([math.inf])
+    g = float(np.min(gaps))
+    out.append(
+        Monitor(
+            "inter_transmission",
+            "uniform positive lower bound (Theorems)",
+            g > 0,
+            g,
+            0.0,
+            0.0,
+            None,
+            f"minimum inter-transmission time {g:.6g} s",
+        )
+    )
+    return out
+
+
+def _summary(
+    design: Design,
+    txs: list[Transmission],
+    traj: Trajectory,
+    horizon: float,
+    status: Any,
+    steps: int,
+) -> Summary:
+    times = np.array([tx.t for tx in txs])
+    gaps = np.diff(times) if times.size > 1 else np.array([])
+    recs = np.array([tx.r for tx in txs if tx.r is not None])
+    rgaps = np.diff(recs) if recs.size > 1 else np.array([])
+    total = int(sum(tx.bits for tx in txs))
+    span = horizon - design.t0
+    return Summary(
+        count=len(txs),
+        mean_inter_transmission=float(gaps.mean()) if gaps.size else math.nan,
+        min_inter_transmission=float(gaps.min()) if gaps.size else math.nan,
+        max_inter_transmission=float(gaps.max()) if gaps.size else math.nan,
+        horizon_over_count=span / len(txs) if txs else math.inf,
+        first_transmission=float(times[0]) if times.size else None,
+        total_bits=total,
+        header_bits=int(sum(tx.header_bits for tx in txs)),
+        max_bits=int(max((tx.bits for tx in txs), default=0)),
+        rate_bps=total / span,
+        max_performance_ratio=float(
+            max(float(np.max(traj.b)), max((tx.b for tx in txs), default=0.0))
+        ),
+        min_inter_reception=float(rgaps.min()) if rgaps.size else math.nan,
+        status=status,
+        steps=steps,
+    )
