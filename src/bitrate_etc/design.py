@@ -49,7 +49,7 @@ class Check:
             "value": _json_float(self.value),
             "limit": _json_float(self.limit),
             "relation": self.relation,
-            "ok": self.ok,
+            "ok": bool(self.ok),
             "detail": self.detail,
         }
 

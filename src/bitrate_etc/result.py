@@ -150,6 +150,8 @@ def _jsonable(v: Any) -> Any:
         return _jsonable(float(v))
     if isinstance(v, np.integer):
         return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
     return v
 
 
