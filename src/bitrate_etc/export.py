@@ -97,8 +97,12 @@ def write_netcdf(result: SimulationResult, path: str | Path) -> None:
             "tx_reason": ("k", np.array([t.reason for t in txs], dtype="U11")),
         },
         coords={"t": ("row", tr.t), "state": np.arange(1, n + 1), "k": [t.k for t in txs]},
-        attrs={"title": result.title, "status": result.status, "tool": "bitrate-etc",
-               "seed": -1 if result.seed is None else int(result.seed)},
+        attrs={
+            "title": result.title,
+            "status": result.status,
+            "tool": "bitrate-etc",
+            "seed": -1 if result.seed is None else int(result.seed),
+        },
     )
     ds.to_netcdf(path, engine="h5netcdf")
 
@@ -108,21 +112,37 @@ def write_mat(result: SimulationResult, path: str | Path) -> None:
 
     tr = result.trajectory
     txs = result.transmissions
-    savemat(str(path), {
-        "t": tr.t, "phase": np.array(tr.phase, dtype=object), "x": tr.x, "xhat": tr.xhat,
-        "V": tr.V, "Vd": tr.Vd, "b": tr.b, "de": tr.de, "xe_inf": tr.xe_inf,
-        "tx_k": np.array([t.k for t in txs], dtype=float),
-        "tx_t": np.array([t.t for t in txs], dtype=float),
-        "tx_r": np.array([np.nan if t.r is None else t.r for t in txs], dtype=float),
-        "tx_p": np.array([t.p for t in txs], dtype=float),
-        "tx_bits": np.array([t.bits for t in txs], dtype=float),
-        "P": result.design.P, "K": result.design.K,
-    }, do_compression=True)
+    savemat(
+        str(path),
+        {
+            "t": tr.t,
+            "phase": np.array(tr.phase, dtype=object),
+            "x": tr.x,
+            "xhat": tr.xhat,
+            "V": tr.V,
+            "Vd": tr.Vd,
+            "b": tr.b,
+            "de": tr.de,
+            "xe_inf": tr.xe_inf,
+            "tx_k": np.array([t.k for t in txs], dtype=float),
+            "tx_t": np.array([t.t for t in txs], dtype=float),
+            "tx_r": np.array([np.nan if t.r is None else t.r for t in txs], dtype=float),
+            "tx_p": np.array([t.p for t in txs], dtype=float),
+            "tx_bits": np.array([t.bits for t in txs], dtype=float),
+            "P": result.design.P,
+            "K": result.design.K,
+        },
+        do_compression=True,
+    )
 
 
-def write_simulation(result: SimulationResult, out: str | Path,
-                     formats: Iterable[str] = ("csv",), *, experiment_text: str | None = None
-                     ) -> Path:
+def write_simulation(
+    result: SimulationResult,
+    out: str | Path,
+    formats: Iterable[str] = ("csv",),
+    *,
+    experiment_text: str | None = None,
+) -> Path:
     """Write ``result.json``, ``trajectory.csv``, ``transmissions.csv`` (and the extra
     ``formats``) into ``out``, atomically. Returns the folder."""
     formats = tuple(formats)

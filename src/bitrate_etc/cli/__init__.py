@@ -22,7 +22,7 @@ from ._app import app, state
 __all__ = ["app", "main"]
 
 # Register the commands (each module adds itself to ``app``).
-from . import design_cmd, simulate_cmd  # noqa: E402,F401
+from . import design_cmd, simulate_cmd  # noqa: F401
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,9 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # an internal error: say so, exit 1
         if state.debug:
             traceback.print_exc()
-        print(f"bitrate-etc: internal error: {type(exc).__name__}: {exc} "
-              f"(bitrate-etc {__version__}; rerun with --debug for the traceback)",
-              file=sys.stderr)
+        print(
+            f"bitrate-etc: internal error: {type(exc).__name__}: {exc} "
+            f"(bitrate-etc {__version__}; rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
         return 1
     return state.exit_code
 

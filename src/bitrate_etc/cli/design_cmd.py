@@ -42,13 +42,21 @@ def design_command(
 
     rows = [
         ("P", str([[round(v, 4) for v in r] for r in d.P.tolist()]), "(6)"),
-        ("beta", f(d.beta), "(7)"), ("W", f(d.W), "(15a)"), ("w", f(d.w), "Lemma IV.1"),
-        ("theta", f(d.theta), "Lemma IV.1"), ("c", f(d.c), "Lemma IV.1"),
-        ("c1", f(d.c1), "Lemma IV.1"), ("c2", f(d.c2), "Lemma IV.1"),
-        ("V0", f(d.V0), "(15b)"), ("Gamma1(1,1)", f(d.gamma1), "(17)"),
-        ("T", f(d.T), "(18)"), ("T*", f(d.T_star), "Section V"),
-        ("T_M", f(d.T_M), "Assumption (A)"), ("pbar", str(d.pbar), "(23)"),
-        ("eps(t0)", f(d.eps0), "(16)"), ("b(t0)", f(d.b0), "(14)"),
+        ("beta", f(d.beta), "(7)"),
+        ("W", f(d.W), "(15a)"),
+        ("w", f(d.w), "Lemma IV.1"),
+        ("theta", f(d.theta), "Lemma IV.1"),
+        ("c", f(d.c), "Lemma IV.1"),
+        ("c1", f(d.c1), "Lemma IV.1"),
+        ("c2", f(d.c2), "Lemma IV.1"),
+        ("V0", f(d.V0), "(15b)"),
+        ("Gamma1(1,1)", f(d.gamma1), "(17)"),
+        ("T", f(d.T), "(18)"),
+        ("T*", f(d.T_star), "Section V"),
+        ("T_M", f(d.T_M), "Assumption (A)"),
+        ("pbar", str(d.pbar), "(23)"),
+        ("eps(t0)", f(d.eps0), "(16)"),
+        ("b(t0)", f(d.b0), "(14)"),
         ("necessary rate", f(d.necessary_rate_bps) + " bit/s", "Prop. III.2"),
         ("sufficient rate", f(d.sufficient_rate_bps) + " bit/s", "Cor. IV.4"),
     ]
@@ -59,6 +67,7 @@ def design_command(
     for col in ("check", "rule", "value", "limit", "verdict"):
         a.add_column(col)
     for c in d.checks:
-        a.add_row(c.name, c.rule, f(c.value), f"{c.relation} {f(c.limit)}",
-                  "ok" if c.ok else "FAILS")
+        a.add_row(
+            c.name, c.rule, f(c.value), f"{c.relation} {f(c.limit)}", "ok" if c.ok else "FAILS"
+        )
     con.print(a)

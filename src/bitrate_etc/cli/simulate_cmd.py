@@ -13,10 +13,12 @@ from ._app import app, state
 @app.command("simulate")
 def simulate_command(
     experiment: str = typer.Argument(..., help="Experiment file (TOML), or - for stdin."),
-    out: str = typer.Option(None, "--out", "-o",
-                            help="Folder for result.json, trajectory.csv, transmissions.csv."),
-    fmt: list[str] = typer.Option([], "--format", "-f",
-                                  help="Extra export: netcdf, mat (repeatable)."),
+    out: str = typer.Option(
+        None, "--out", "-o", help="Folder for result.json, trajectory.csv, transmissions.csv."
+    ),
+    fmt: list[str] = typer.Option(
+        [], "--format", "-f", help="Extra export: netcdf, mat (repeatable)."
+    ),
     grid: int = typer.Option(None, "--grid", help="Uniform output intervals (default 4000)."),
     horizon: float = typer.Option(None, "--horizon", help="Override simulation.horizon (s)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -34,8 +36,9 @@ def simulate_command(
 
     for f in fmt:
         if f not in FORMATS or f == "csv":
-            raise typer.BadParameter(f"unknown format {f!r}; choose netcdf or mat",
-                                     param_hint="--format")
+            raise typer.BadParameter(
+                f"unknown format {f!r}; choose netcdf or mat", param_hint="--format"
+            )
     exp = load_experiment(experiment)
     result = simulate(exp, grid=grid, horizon=horizon)
     if out is not None:
@@ -46,15 +49,19 @@ def simulate_command(
             save_standard_figures(result, out)
     s = result.summary
     if as_json:
-        typer.echo(json.dumps({"status": result.status, "message": result.message,
-                               "summary": s.to_dict()}, indent=1))
+        typer.echo(
+            json.dumps(
+                {"status": result.status, "message": result.message, "summary": s.to_dict()},
+                indent=1,
+            )
+        )
     else:
         typer.echo(
             f"{result.title or experiment}: {s.count} transmissions, {s.total_bits} bits "
             f"({s.rate_bps:.4g} bit/s), mean / min inter-transmission "
             f"{s.mean_inter_transmission:.4g} / {s.min_inter_transmission:.4g} s, "
-            f"max V/V_d = {s.max_performance_ratio:.12g}"
-            + (f"; written to {out}" if out else ""))
+            f"max V/V_d = {s.max_performance_ratio:.12g}" + (f"; written to {out}" if out else "")
+        )
     if not result.success:
         print(f"bitrate-etc: {result.message}", file=sys.stderr)
         state.exit_code = 1

@@ -1,0 +1,175 @@
+"""The paper's Section VI in one place: its scenarios and its published numbers.
+
+Each :class:`Published` number carries where it is printed and the tolerance we hold
+ourselves to, with the reason for that tolerance. Scenario files live in
+``examples/paper/`` and ship inside the package (see :func:`scenario_path`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["PUBLISHED", "SCENARIOS", "Published", "Scenario", "scenario_path", "scenario_text"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str  # file stem in examples/paper/
+    label: str
+    figures: tuple[str, ...]
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("inst-p12", "instantaneous, no disturbance, pbar = 12", ("Fig. 1a", "Fig. 2b")),
+    Scenario(
+        "inst-p20", "instantaneous, no disturbance, pbar = 20", ("Fig. 1b", "Fig. 2a", "Fig. 2b")
+    ),
+    Scenario(
+        "delayed-disturbed",
+        "delayed (Delta_k = T_M), nu = 0.01, pbar = 20",
+        ("Fig. 3a", "Fig. 3b", "Fig. 4a", "Fig. 4b"),
+    ),
+    Scenario("delayed-sim1", "delayed, no disturbance, Sim1 (p_k minimal)", ("Fig. 5b",)),
+    Scenario(
+        "delayed-sim2",
+        "delayed, no disturbance, Sim2 (p_k = pbar for k <= 4)",
+        ("Fig. 5a", "Fig. 5b"),
+    ),
+)
+
+
+@dataclass(frozen=True)
+class Published:
+    """One number printed in the paper and how closely we must match it."""
+
+    key: str
+    scenario: str | None  # None: a design constant common to the scenario named in `what`
+    what: str
+    value: float
+    abs_tol: float
+    source: str
+    why: str
+
+    def matches(self, ours: float) -> bool:
+        return abs(ours - self.value) <= self.abs_tol
+
+
+_ROUND4 = "printed to 4 decimals"
+_TRAJ = (
+    "quantization makes trajectories sensitive to rounding (shared/paper/README.md); "
+    "counts are held to +-2"
+)
+
+PUBLISHED: tuple[Published, ...] = (
+    Published("P11", None, "P[0,0] (Lyapunov solution (6))", 2.2500, 5e-5, "Section VI", _ROUND4),
+    Published("P12", None, "P[0,1]", -0.9167, 5e-5, "Section VI", _ROUND4),
+    Published("P22", None, "P[1,1]", 0.5833, 5e-5, "Section VI", _ROUND4),
+    Published(
+        "gamma1_nodist", "inst-p12", "Gamma1(1,1), nu = 0", 0.5699, 5e-5, "Section VI", _ROUND4
+    ),
+    Published(
+        "V0_dist",
+        "delayed-disturbed",
+        "V0 from (15b), nu = 0.01, sigma = 0.9",
+        5.3942,
+        5e-5,
+        "Section VI",
+        _ROUND4,
+    ),
+    Published(
+        "gamma1_dist",
+        "delayed-disturbed",
+        "Gamma1(1,1), nu = 0.01",
+        0.0347,
+        5e-5,
+        "Section VI",
+        _ROUND4,
+    ),
+    Published(
+        "T_M_dist",
+        "delayed-disturbed",
+        "T_M = 0.8 min{Gamma1(1,1), T, T*}",
+        1.1e-3,
+        5e-5,
+        "Section VI",
+        "printed as 1.1e-3 (two significant digits)",
+    ),
+    Published("count_p12", "inst-p12", "transmissions in [0, 40]", 18, 2, "Section VI", _TRAJ),
+    Published("count_p20", "inst-p20", "transmissions in [0, 40]", 16, 2, "Section VI", _TRAJ),
+    Published(
+        "count_delayed", "delayed-disturbed", "transmissions in [0, 40]", 22, 2, "Section VI", _TRAJ
+    ),
+    Published(
+        "mean_p12",
+        "inst-p12",
+        "average inter-transmission time (s)",
+        2.2995,
+        0.25,
+        "Section VI",
+        "the paper does not say how it averages; trajectory-sensitive",
+    ),
+    Published(
+        "min_p12",
+        "inst-p12",
+        "minimum inter-transmission time (s)",
+        0.8585,
+        0.6,
+        "Section VI",
+        "trajectory-sensitive: one close pair of events sets it",
+    ),
+    Published(
+        "mean_p20",
+        "inst-p20",
+        "average inter-transmission time (s)",
+        2.63,
+        0.25,
+        "Section VI",
+        "the paper does not say how it averages; trajectory-sensitive",
+    ),
+    Published(
+        "min_p20",
+        "inst-p20",
+        "minimum inter-transmission time (s)",
+        2.048,
+        0.6,
+        "Section VI",
+        "trajectory-sensitive: one close pair of events sets it",
+    ),
+    Published(
+        "mean_delayed",
+        "delayed-disturbed",
+        "average inter-transmission time (s)",
+        1.8182,
+        0.25,
+        "Section VI",
+        "1.8182 = 40/22; trajectory-sensitive",
+    ),
+    Published(
+        "min_delayed",
+        "delayed-disturbed",
+        "minimum inter-transmission time (s)",
+        1.5739,
+        0.6,
+        "Section VI",
+        "trajectory-sensitive: one close pair of events sets it",
+    ),
+)
+
+
+def scenario_path(name: str) -> Path:
+    """Path of a shipped scenario file (``inst-p12``, ``delayed-sim2``, ...)."""
+    names = [s.name for s in SCENARIOS]
+    if name not in names:
+        from .errors import InvalidExperiment
+
+        raise InvalidExperiment(
+            f"unknown example {name!r}; choose from {', '.join(names)}", parameter="example"
+        )
+    ref = resources.files("bitrate_etc") / "examples" / f"{name}.toml"
+    return Path(str(ref))
+
+
+def scenario_text(name: str) -> str:
+    return scenario_path(name).read_text(encoding="utf-8")
