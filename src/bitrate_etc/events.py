@@ -26,11 +26,42 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
-from .flow import LEVELS, LinearFlow, Point
+from ._linalg import FloatArray
+from .design import Design
+from .flow import LEVELS, Point
 from .triggers import Condition, Reason
 
-__all__ = ["Found", "scan"]
+__all__ = ["Flow", "Found", "scan"]
+
+
+class Flow(Protocol):
+    """What the detector needs of a flow (exact: LinearFlow; numerical: NumericalFlow)."""
+
+    design: Design
+    n: int
+    normA_inf: float
+    exact: bool
+
+    def h(self, j: int) -> float: ...
+
+    def ladder(
+        self, t: float, z: FloatArray, Phi: FloatArray, j: int
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    def propagate(
+        self, t: float, z: FloatArray, Phi: FloatArray, tau: float
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    def eA(self, tau: float) -> FloatArray: ...
+
+    def point(
+        self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float
+    ) -> Point: ...
+
+    def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float: ...
+
 
 _J0 = 2
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
@@ -51,7 +82,7 @@ def _values(conds: tuple[Condition, ...], p: Point, c: float) -> list[float]:
 
 
 def scan(
-    flow: LinearFlow,
+    flow: Flow,
     conds: tuple[Condition, ...],
     start: Point,
     delta: float,
@@ -61,17 +92,12 @@ def scan(
     rtol: float = 1e-12,
 ) -> tuple[Found | None, Point, int]:
     """Walk from ``start`` to ``t_end``; return (event or None, last point, steps)."""
-    d = flow.design
-    c = d.c
-    beta, V0 = d.beta, d.V0
-    mu_pos = max(flow.mu, 0.0)
+    c = flow.design.c
     LA = flow.normA_inf
-    K3n = flow.norm_H3
     a = start
     j = _J0
     grow_ok = True
     steps = 0
-    _values(conds, a, c)
     while True:
         remaining = t_end - a.t
         if remaining <= 0.0:
@@ -80,12 +106,11 @@ def scan(
         last = h >= remaining
         if last:
             h = remaining
-            E = flow.expm(h)
             tb = t_end
+            zb, Phib = flow.propagate(a.t, a.z, a.Phi, h)
         else:
-            E = flow.step_matrix(j)
             tb = a.t + h
-        zb, Phib = flow.advance(a.z, a.Phi, E)
+            zb, Phib = flow.ladder(a.t, a.z, a.Phi, j)
         b = flow.point(tb, zb, Phib, delta, t_ref)
         steps += 1
         vb = _values(conds, b, c)
@@ -94,22 +119,11 @@ def scan(
         worst = -1
         if not fired:
             certified = True
-            sup_z2 = math.exp(2.0 * mu_pos * h) * a.z2
-            supV2 = 0.5 * (abs(a.d2V) + abs(b.d2V) + K3n * sup_z2 * h)
             Phi_sup = math.sqrt(a.Phi_inf * b.Phi_inf) * math.exp(0.5 * LA * h)
-            grow_b = b.de - b.Phi_inf * delta  # the ν-term at t_b (increasing in t)
-            de_sup = Phi_sup * delta + grow_b
+            de_sup = Phi_sup * delta + (b.de - b.Phi_inf * delta)  # + the ν-term at t_b
             root_a = math.sqrt(a.Vd)
-            dVd_a = -beta * (a.Vd - V0)
-            dVd_b = -beta * (b.Vd - V0)
             for i, k in enumerate(conds):
-                L = k.alpha * supV2 + abs(k.kappa) * beta * beta * (a.Vd - V0)
-                sa = k.alpha * a.V + k.kappa * a.Vd
-                sb = k.alpha * b.V + k.kappa * b.Vd
-                dsa = k.alpha * a.dV + k.kappa * dVd_a
-                dsb = k.alpha * b.dV + k.kappa * dVd_b
-                q = L * h * h / 8.0
-                s_up = max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
+                s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
                 de_term = (k.gamma / c) * de_sup * root_a
                 scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
                 if s_up + de_term + _SAFETY * scale >= 0.0:
@@ -117,7 +131,7 @@ def scan(
                     worst = i
                     break
         if certified:
-            a, _va = b, vb
+            a = b
             if last:
                 return None, a, steps
             if grow_ok and j > 0:

@@ -118,6 +118,47 @@ class LinearFlow:
         n = self.n
         return E @ z, E[:n, :n] @ Phi
 
+    # ------------------------------------------------------------------ the flow interface
+    # (shared with :class:`bitrate_etc.numerical.NumericalFlow`)
+    exact = True
+
+    def ladder(
+        self, t: float, z: FloatArray, Phi: FloatArray, j: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """The loop after the dyadic step h_j from (t, z, Φ)."""
+        return self.advance(z, Phi, self.step_matrix(j))
+
+    def propagate(
+        self, t: float, z: FloatArray, Phi: FloatArray, tau: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The loop τ ≥ 0 after (t, z, Φ)."""
+        if tau <= 0.0:
+            return z, Phi
+        return self.advance(z, Phi, self.expm(tau))
+
+    def eA(self, tau: float) -> FloatArray:
+        """e^{Aτ} (the top-left block of e^{Mτ})."""
+        return self.expm(tau)[: self.n, : self.n]
+
+    def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float:
+        """An upper bound of s = α V + κ V_d on [t_a, t_b] (h = t_b − t_a).
+
+        Convex Taylor bounds from both ends with L ≥ sup |s''|, where
+        sup |V''| ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2,
+        sup |V'''| ≤ ‖M'H + HM‖ e^{2 max(μ,0) h} ‖z(t_a)‖² and |V_d''| ≤ β² (V_d(t_a) − V0).
+        """
+        d = self.design
+        beta, V0 = d.beta, d.V0
+        sup_z2 = math.exp(2.0 * max(self.mu, 0.0) * h) * a.z2
+        supV2 = 0.5 * (abs(a.d2V) + abs(b.d2V) + self.norm_H3 * sup_z2 * h)
+        L = alpha * supV2 + abs(kappa) * beta * beta * (a.Vd - V0)
+        sa = alpha * a.V + kappa * a.Vd
+        sb = alpha * b.V + kappa * b.Vd
+        dsa = alpha * a.dV - kappa * beta * (a.Vd - V0)
+        dsb = alpha * b.dV - kappa * beta * (b.Vd - V0)
+        q = L * h * h / 8.0
+        return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
+
     # ------------------------------------------------------------------ evaluation
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
         n = self.n

@@ -21,7 +21,7 @@ from .coding.wire import HEADER_BITS
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
 from .errors import GuaranteeViolated, InvalidExperiment
-from .events import scan
+from .events import Flow, scan
 from .experiment import Experiment
 from .flow import LinearFlow
 from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
@@ -107,18 +107,6 @@ def simulate(
             f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
             parameter="simulation.horizon",
         )
-    if isinstance(disturbance, CallableDisturbance):
-        from .numerical import simulate_numerical
-
-        return simulate_numerical(
-            design,
-            disturbance,
-            bits=bits,
-            horizon=float(horizon),
-            grid=int(grid),
-            throw=throw,
-            title=title,
-        )
     return _run(design, disturbance, bits, float(horizon), int(grid), seed, throw, title)
 
 
@@ -127,7 +115,7 @@ class _Track:
 
     def __init__(
         self,
-        flow: LinearFlow,
+        flow: Flow,
         breaks: list[tuple[float, FloatArray]],
         t: float,
         z: FloatArray,
@@ -178,7 +166,7 @@ class _Track:
 
 def _run(
     design: Design,
-    dist: Disturbance,
+    dist: Disturbance | CallableDisturbance,
     bits: Any,
     horizon: float,
     grid: int,
@@ -189,7 +177,17 @@ def _run(
     n = design.n
     policy = as_policy(bits)
     conds = conditions_for(design)
-    flow = LinearFlow(design, dist)
+    flow: Flow
+    if isinstance(dist, CallableDisturbance):
+        from .numerical import NumericalFlow
+
+        flow = NumericalFlow(design, dist)
+        breaks: list[tuple[float, FloatArray]] = []
+        w0 = np.zeros(0)
+    else:
+        flow = LinearFlow(design, dist)
+        breaks = [(tb, wb) for tb, wb in dist.breakpoints if design.t0 < tb < horizon]
+        w0 = dist.w0
     shared = SharedKnowledge(
         A=design.A,
         Abar=design.Abar,
@@ -204,12 +202,11 @@ def _run(
     decoder = Decoder(shared)
     bounded = design.trigger in ("bounded", "delayed")
     pbar = design.pbar if bounded else None
-    breaks = [(tb, wb) for tb, wb in dist.breakpoints if design.t0 < tb < horizon]
     track = _Track(
         flow,
         breaks,
         design.t0,
-        np.concatenate([design.x0, design.xhat0, dist.w0]),
+        np.concatenate([design.x0, design.xhat0, w0]),
         np.eye(n),
         encoder.delta,
         encoder.t_ref,
@@ -296,7 +293,7 @@ def _run(
             sync_err, sync_where = err, r_k
         z_post = z_r.copy()
         z_post[n : 2 * n] = xhat_dec
-        Phi_post = flow.expm(r_k - t_k)[:n, :n] if r_k > t_k else np.eye(n)
+        Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
         track.restart(r_k, z_post, Phi_post, encoder.delta, encoder.t_ref)
         jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
         point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
@@ -323,7 +320,7 @@ def _run(
         horizon=horizon,
         seed=seed,
         disturbance=dist.describe(),
-        flow="exact",
+        flow="exact" if flow.exact else "numerical",
         policy=_policy_name(bits or "minimum"),
         title=title,
         received_packets=tuple(decoder.received),
@@ -334,11 +331,9 @@ def _run(
 
 
 def _flow_between(
-    flow: LinearFlow, z: FloatArray, Phi: FloatArray, t_from: float, t_to: float
+    flow: Flow, z: FloatArray, Phi: FloatArray, t_from: float, t_to: float
 ) -> tuple[FloatArray, FloatArray]:
-    if t_to <= t_from:
-        return z, Phi
-    return flow.advance(z, Phi, flow.expm(t_to - t_from))
+    return flow.propagate(t_from, z, Phi, t_to - t_from)
 
 
 _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
@@ -346,7 +341,7 @@ _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
 
 def _dense(
     design: Design,
-    flow: LinearFlow,
+    flow: Flow,
     segments: list[_Segment],
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]],
     horizon: float,
@@ -368,22 +363,20 @@ def _dense(
         return float(np.max(np.sum(np.abs(Phi), axis=1))) * delta + grow
 
     hg = (horizon - t0) / grid
-    Eg = flow.expm(hg)
     for si, seg in enumerate(segments):
         lastseg = si == len(segments) - 1
         lo = int(np.searchsorted(ts, seg.t0, side="left"))
         hi = int(np.searchsorted(ts, seg.t1, side="right" if lastseg else "left"))
         if hi <= lo:
             continue
-        E = flow.expm(float(ts[lo] - seg.t0))
-        z, Phi = flow.advance(seg.z, seg.Phi, E)
+        z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[lo] - seg.t0))
         for i in range(lo, hi):
             if i > lo:
                 # recompute from the segment start every 64 rows to keep rounding small
-                if (i - lo) % 64 == 0:
-                    z, Phi = flow.advance(seg.z, seg.Phi, flow.expm(float(ts[i] - seg.t0)))
+                if flow.exact and (i - lo) % 64 == 0:
+                    z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[i] - seg.t0))
                 else:
-                    z, Phi = flow.advance(z, Phi, Eg)
+                    z, Phi = flow.propagate(float(ts[i - 1]), z, Phi, hg)
             rows_t.append(float(ts[i]))
             rows_phase.append("flow")
             rows_z.append(z)
