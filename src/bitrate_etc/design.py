@@ -658,6 +658,23 @@ def build_design(
             "channel.pbar",
         )
     if trigger == "delayed":
+        bt0 = bd.btilde(k, T_M_val, b0, eps0)
+        g1_0 = bd.gamma1(k, b0, eps0)
+        record(
+            Check(
+                "btilde_t0",
+                "proof of Theorem V.4(iii) at k = 0",
+                bt0,
+                1.0,
+                "<=",
+                bt0 <= 1.0,
+                f"`channel.T_M` = {T_M_val:.6g} is too large for the initial uncertainty: "
+                f"btilde(T_M, b(t0), eps(t0)) = {bt0:.6g} exceeds 1 with eps(t0) = {eps0:.6g} "
+                "(the proof of Theorem V.4(iii) needs it <= 1 at k = 0; the largest T_M "
+                f"that would do is Gamma1(b(t0), eps(t0)) = {g1_0:.6g})",
+            ),
+            "channel.T_M",
+        )
         hb = bd.hbar_ch(k, T_M_val, b0, eps0, eps0 / 2.0**pbar)
         need = bd.pk_lower_delayed(k, T_M_val, eps0, b0)  # smallest pbar that would do
         record(
@@ -677,23 +694,6 @@ def build_design(
                 ),
             ),
             "channel.pbar",
-        )
-        bt0 = bd.btilde(k, T_M_val, b0, eps0)
-        g1_0 = bd.gamma1(k, b0, eps0)
-        record(
-            Check(
-                "btilde_t0",
-                "proof of Theorem V.4(iii) at k = 0",
-                bt0,
-                1.0,
-                "<=",
-                bt0 <= 1.0,
-                f"`channel.T_M` = {T_M_val:.6g} is too large for the initial uncertainty: "
-                f"btilde(T_M, b(t0), eps(t0)) = {bt0:.6g} exceeds 1 with eps(t0) = {eps0:.6g} "
-                "(the proof of Theorem V.4(iii) needs it <= 1 at k = 0; the largest T_M "
-                f"that would do is Gamma1(b(t0), eps(t0)) = {g1_0:.6g})",
-            ),
-            "channel.T_M",
         )
     return Design(
         title=title,
@@ -796,7 +796,7 @@ def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
                 parameter="channel.delay",
             )
         # T_M may be "auto": build once to learn it, then with the delay it implies
-        probe = build_design(plant, K, perf.Q, channel=Instantaneous(), strict=False, **kwargs)
+        probe = build_design(plant, K, perf.Q, channel=Instantaneous(), strict=strict, **kwargs)
         return build_design(
             plant, K, perf.Q, channel=ConstantDelay(probe.T_M), strict=strict, **kwargs
         )
