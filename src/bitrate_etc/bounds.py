@@ -131,19 +131,39 @@ def btilde_coefficients(k: LemmaConstants, tau: float) -> tuple[float, float, fl
 
 
 def btilde(k: LemmaConstants, tau: float, b0: float, eps0: float) -> float:
-    """b̃(τ, b0, ε0) = f1(τ, b0, ε0) / f2(τ) of (16) (Lemma IV.1): b(t_k + τ) ≤ b̃."""
-    a_b, a_eps, a_0 = btilde_coefficients(k, tau)
-    return a_b * b0 + a_eps * eps0 + a_0
+    """b̃(τ, b0, ε0) = f1(τ, b0, ε0) / f2(τ) of (16) (Lemma IV.1): b(t_k + τ) ≤ b̃.
+
+    ``inf`` where the exponentials overflow (τ far beyond any crossing).
+    """
+    try:
+        a_b, a_eps, a_0 = btilde_coefficients(k, tau)
+        if math.isfinite(a_eps) and math.isfinite(a_0):
+            return a_b * b0 + a_eps * eps0 + a_0
+    except OverflowError:
+        pass
+    # Far out (e^{(w+θ)τ} overflows): the same terms, rearranged so that a tiny ε0 times
+    # a huge e^{θτ} is formed in log space (its crossing may lie out there).
+    try:
+        emw = math.exp(-k.w * tau)
+        grow = math.exp(k.theta * tau + math.log(eps0)) if eps0 > 0 else 0.0
+        eps_term = k.W * (grow - eps0 * emw) / (k.w + k.theta)
+        a_0 = (k.c1 - k.c2) * (-math.expm1(-k.w * tau)) / k.w
+        if k.c2:
+            a_0 += k.c2 * (math.exp(k.normA * tau) - emw) / (k.w + k.normA)
+    except OverflowError:
+        return math.inf
+    return emw * b0 + eps_term + a_0
 
 
 def dbtilde_dtau(k: LemmaConstants, tau: float, b0: float, eps0: float) -> float:
     """db̃/dτ of the comparison system (32): −w b̃ + W ε0 e^{θτ} + c1 + c2 (e^{‖A‖τ} − 1)."""
-    return (
-        -k.w * btilde(k, tau, b0, eps0)
-        + k.W * eps0 * math.exp(k.theta * tau)
-        + k.c1
-        + k.c2 * math.expm1(k.normA * tau)
-    )
+    try:
+        grow = math.exp(k.theta * tau + math.log(eps0)) if eps0 > 0 else 0.0
+        return (
+            -k.w * btilde(k, tau, b0, eps0) + k.W * grow + k.c1 + k.c2 * math.expm1(k.normA * tau)
+        )
+    except OverflowError:
+        return math.inf
 
 
 def rho_T(k: LemmaConstants, b0: float) -> float:
@@ -261,13 +281,16 @@ def gamma1(k: LemmaConstants, b0: float, eps0: float) -> float:
         raise ValueError(f"gamma1 needs b0 >= 0 and eps0 >= 0; got b0 = {b0!r}, eps0 = {eps0!r}")
 
     def s(tau: float) -> float:
-        return (
-            k.W * eps0 * math.exp(k.theta * tau)
-            + k.c2 * math.exp(k.normA * tau)
-            + k.c1
-            - k.c2
-            - k.w
-        )
+        try:
+            return (
+                k.W * eps0 * math.exp(k.theta * tau)
+                + k.c2 * math.exp(k.normA * tau)
+                + k.c1
+                - k.c2
+                - k.w
+            )
+        except OverflowError:
+            return math.inf
 
     if s0 >= 0.0:
         tau1 = 0.0

@@ -237,20 +237,22 @@ def _format_validation_error(exc: ValidationError, source: str) -> InvalidExperi
     return InvalidExperiment(msg, parameter=loc or None)
 
 
-def _reject_nonfinite(obj: Any, path: str = "") -> None:
+def _reject_nonfinite(obj: Any, source: str, path: str = "") -> None:
     if isinstance(obj, float) and not math.isfinite(obj):
-        raise InvalidExperiment(f"`{path}` must be finite; got {obj!r}", parameter=path)
+        raise InvalidExperiment(
+            f"{source}: `{path}` must be a finite number; got {obj!r}", parameter=path
+        )
     if isinstance(obj, dict):
         for k, v in obj.items():
-            _reject_nonfinite(v, f"{path}.{k}" if path else str(k))
+            _reject_nonfinite(v, source, f"{path}.{k}" if path else str(k))
     elif isinstance(obj, list):
         for i, v in enumerate(obj):
-            _reject_nonfinite(v, f"{path}[{i}]")
+            _reject_nonfinite(v, source, f"{path}[{i}]")
 
 
 def parse_experiment(data: dict[str, Any], *, source: str = "<experiment>") -> Experiment:
     """Validate a mapping (e.g. parsed TOML) into an :class:`Experiment`."""
-    _reject_nonfinite(data)
+    _reject_nonfinite(data, source)
     try:
         return Experiment.model_validate(data)
     except ValidationError as exc:

@@ -216,6 +216,7 @@ def _run(
     sync_err, sync_where = 0.0, None
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
     steps_total = 0
+    fatal: str | None = None
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
@@ -235,12 +236,12 @@ def _run(
         b_k = ev.V / Vd_k
         k = len(txs) + 1
         p_low = p_lower_bound(design, b_k, eps_minus)
-        if p_low is None:
-            raise GuaranteeViolated(
+        if p_low is None:  # only when a guarantee already broke (e.g. nu exceeded)
+            fatal = (
                 f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
-                "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the design's guarantee is broken",
-                parameter="channel.T_M",
+                "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here"
             )
+            break
         ctx = BitContext(
             k=k,
             t=t_k,
@@ -301,6 +302,19 @@ def _run(
     segments = track.finish(horizon)
     traj = _dense(design, flow, segments, jumps, horizon, grid)
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
+    if fatal is not None:
+        monitors.append(
+            Monitor(
+                "bits_exist",
+                "p_k of (29) exists (Theorem V.4(i))",
+                False,
+                math.nan,
+                math.nan,
+                0.0,
+                traj.t[-1] if traj.t.size else None,
+                fatal,
+            )
+        )
     bad = [m for m in monitors if not m.ok]
     status: Any = "violation" if bad else "success"
     message = (

@@ -123,7 +123,10 @@ class Encoder(_Endpoint):
         q = self.shared.quantizer
         idx = q.encode(x, z_k, half, p)
         excess = float(np.max(np.abs(np.asarray(x) - z_k))) - half
-        if excess > 0:
+        # a coordinate exactly on the box edge (a tie of the quantizer rule, e.g. n = 1 with
+        # the paper's d_e(t0) = 2|x0|) may land an ulp outside by rounding: not a violation
+        slack = 1e-12 * (float(np.max(np.abs(x))) + half)
+        if excess > slack:
             self.out_of_box.append((self.k + 1, excess))
         packet = Packet(p=p, indices=tuple(idx))
         self._pending = (packet, z_k, math.ldexp(half, -p), t_k)

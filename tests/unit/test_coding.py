@@ -1,0 +1,125 @@
+"""The quantizer (13), the wire format, and the encoder/decoder pair (Algorithms 1, 2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bitrate_etc.channel import ConstantDelay, Instantaneous
+from bitrate_etc.coding import (
+    Decoder,
+    Encoder,
+    HypercubeQuantizer,
+    Packet,
+    SharedKnowledge,
+    pack_fields,
+    unpack_fields,
+)
+
+Q = HypercubeQuantizer()
+
+
+def test_cells_and_centroids() -> None:
+    c, d, p = np.array([0.0]), 1.0, 2  # cells of width 0.5 on [-1, 1]
+    assert Q.encode(np.array([-1.0]), c, d, p) == [0]  # lower edge: bottom cell
+    assert Q.encode(np.array([-0.75]), c, d, p) == [0]
+    assert Q.encode(np.array([-0.5]), c, d, p) == [1]  # interior boundary: upper cell
+    assert Q.encode(np.array([0.0]), c, d, p) == [2]
+    assert Q.encode(np.array([0.999]), c, d, p) == [3]
+    assert Q.encode(np.array([1.0]), c, d, p) == [3]  # upper edge: top cell
+    np.testing.assert_array_equal(Q.decode([0], c, d, p), [-0.75])
+    np.testing.assert_array_equal(Q.decode([3], c, d, p), [0.75])
+
+
+def test_outside_the_box_is_clipped() -> None:
+    assert Q.encode(np.array([5.0, -5.0]), np.zeros(2), 1.0, 3) == [7, 0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 30), st.floats(1e-6, 1e6), st.integers(0, 2**32 - 1))
+def test_quantization_error_is_half_a_cell(n: int, p: int, d: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    c = rng.normal(size=n) * d
+    x = c + rng.uniform(-d, d, size=n)
+    idx = Q.encode(x, c, d, p)
+    assert all(0 <= i < 2**p for i in idx)
+    xq = Q.decode(idx, c, d, p)
+    slack = 8 * np.finfo(float).eps * (np.max(np.abs(c)) + d)
+    assert np.max(np.abs(x - xq)) <= math.ldexp(d, -p) + slack
+
+
+@pytest.mark.parametrize("widths", [[1], [3, 3], [7, 7, 7], [12, 12], [13] * 5, [52, 52]])
+def test_pack_unpack_round_trip(widths: list[int]) -> None:
+    rng = np.random.default_rng(sum(widths))
+    vals = [int(rng.integers(0, 2**w)) for w in widths]
+    data = pack_fields(vals, widths)
+    assert len(data) == math.ceil(sum(widths) / 8)
+    assert unpack_fields(data, widths) == vals
+
+
+def test_wire_layout_msb_first_zero_padding() -> None:
+    # n = 3 fields of p = 3 bits: 101 011 111 -> 10101111 1(0000000); n p = 9, not a multiple of 8
+    assert pack_fields([5, 3, 7], [3, 3, 3]) == bytes([0b10101111, 0b10000000])
+    with pytest.raises(ValueError, match="padding"):
+        unpack_fields(bytes([0b10101111, 0b10000001]), [3, 3, 3])
+    with pytest.raises(ValueError, match="does not fit"):
+        pack_fields([8], [3])
+
+
+def test_packet_header_carries_p() -> None:
+    pk = Packet(p=12, indices=(0xBCF, 0x573))
+    data = pk.to_bytes()
+    assert data == bytes([12]) + bytes.fromhex("bcf573")
+    assert Packet.from_bytes(data, 2) == pk
+    assert pk.payload_bits == 24
+    with pytest.raises(ValueError, match="bad header"):
+        Packet.from_bytes(bytes([0, 1, 2]), 2)
+
+
+def test_paper_first_packet_decodes_to_the_recorded_centroid(scenario_results) -> None:  # type: ignore[no-untyped-def]
+    """The payload in result.json is the real one: decoding it gives the controller's x̂."""
+    r = scenario_results["inst-p12"]
+    tx = r.transmissions[0]
+    pk = Packet.from_bytes(bytes.fromhex(tx.packet), 2)
+    xq = Q.decode(list(pk.indices), r.design.xhat0, tx.de_minus, tx.p)  # x̂(t1^-) = 0 (u = 0)
+    post = [i for i, ph in enumerate(r.trajectory.phase) if ph == "post"][0]
+    np.testing.assert_allclose(xq, r.trajectory.xhat[post], rtol=0, atol=1e-15)
+
+
+def _shared(delay: float) -> SharedKnowledge:
+    A = np.array([[1.0, -2.0], [1.0, 4.0]])
+    Abar = A + np.array([[0.0], [1.0]]) @ np.array([[2.0, -8.0]])
+    ch = Instantaneous() if delay == 0 else ConstantDelay(delay)
+    return SharedKnowledge(
+        A=A, Abar=Abar, nu=0.01, t0=0.0, xhat0=np.zeros(2), de0=12.0, channel=ch, quantizer=Q
+    )
+
+
+@pytest.mark.parametrize("delay", [0.0, 1.1e-3, 0.05])
+def test_decoder_follows_encoder_from_bytes_only(delay: float) -> None:
+    """Lemma V.1: Algorithms 1 and 2 keep x̂ and d_e identical at every r_k."""
+    enc, dec = Encoder(_shared(delay)), Decoder(_shared(delay))
+    rng = np.random.default_rng(0)
+    t = 0.0
+    for k in range(1, 12):
+        t += float(rng.uniform(0.2, 1.0))
+        x = enc.xhat(t) + rng.uniform(-1, 1, 2) * enc.de(t)
+        data = enc.encode(x, t, int(rng.integers(3, 16)))
+        r = t + delay
+        xd = dec.receive(data, r)
+        enc.deliver(r)
+        np.testing.assert_allclose(xd, enc.xhat_r, rtol=1e-12, atol=1e-12)
+        assert dec.de(r + 0.3) == pytest.approx(enc.de(r + 0.3), rel=1e-12)
+        assert dec.k == enc.k == k
+        t = r
+
+
+def test_encoder_refuses_a_second_packet_in_flight() -> None:
+    enc = Encoder(_shared(0.01))
+    enc.encode(np.array([1.0, 1.0]), 0.1, 4)
+    with pytest.raises(RuntimeError, match="waiting"):
+        enc.encode(np.array([1.0, 1.0]), 0.105, 4)
