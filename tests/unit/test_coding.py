@@ -86,7 +86,7 @@ def test_paper_first_packet_decodes_to_the_recorded_centroid(scenario_results) -
     tx = r.transmissions[0]
     pk = Packet.from_bytes(bytes.fromhex(tx.packet), 2)
     xq = Q.decode(list(pk.indices), r.design.xhat0, tx.de_minus, tx.p)  # x̂(t1^-) = 0 (u = 0)
-    post = [i for i, ph in enumerate(r.trajectory.phase) if ph == "post"][0]
+    post = next(i for i, ph in enumerate(r.trajectory.phase) if ph == "post")
     np.testing.assert_allclose(xq, r.trajectory.xhat[post], rtol=0, atol=1e-15)
 
 
