@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -9,7 +11,17 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FloatArray", "as_matrix", "inf_norm", "is_hurwitz", "two_norm"]
+__all__ = ["FloatArray", "as_matrix", "inf_norm", "is_hurwitz", "single_threaded_blas", "two_norm"]
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Limit BLAS to one thread: the loop's matrices are tiny, and a multi-threaded BLAS
+    on a busy machine makes each 4x4 ``expm`` orders of magnitude slower."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> FloatArray:

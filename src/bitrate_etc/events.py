@@ -63,7 +63,7 @@ class Flow(Protocol):
     def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float: ...
 
 
-_J0 = 2
+_J0 = 5
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
 
 
@@ -144,5 +144,13 @@ def scan(
             reasons = [conds[i].reason for i in hits]
             reason: Reason = "performance" if "performance" in reasons else "channel"
             return Found(point=a, reason=reason, steps=steps), a, steps
-        j += 1
+        if fired:
+            # jump straight to the scale of the crossing: the secant of max g between t_a
+            # and t_b estimates how far it is; the certificate still vets every step
+            ga, gb = max(_values(conds, a, c)), max(vb)
+            frac = ga / (ga - gb) if gb > ga else 0.5
+            skip = math.ceil(-math.log2(max(0.9 * frac, 2.0**-30))) if frac < 0.5 else 1
+            j = min(j + max(1, skip), LEVELS - 1)
+        else:
+            j += 1
         grow_ok = False

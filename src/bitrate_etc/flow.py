@@ -28,7 +28,8 @@ from .disturbance import Disturbance
 
 __all__ = ["LinearFlow", "Point"]
 
-LEVELS = 56  # dyadic levels: h_top / 2^55 is below 1e-14 h_top
+LEVELS = 60  # dyadic levels: h_top / 2^59 is below 2e-18 h_top
+_LADDERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
 
 
 @dataclass
@@ -45,6 +46,7 @@ class Point:
     Phi_inf: float
     Vd: float
     de: float
+    d3V: float = float("nan")  # V''' (exact flows only)
 
 
 class LinearFlow:
@@ -78,17 +80,31 @@ class LinearFlow:
         Hh = C.T @ P @ CM2
         H = 2.0 * CM.T @ P @ CM + Hh + Hh.T
         self.H = 0.5 * (H + H.T)
-        H3 = M.T @ self.H + self.H @ M
+        H3 = M.T @ self.H + self.H @ M  # V''' = z'H3 z
+        H3 = 0.5 * (H3 + H3.T)
+        H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
         self.norm_H3 = float(np.linalg.norm(H3, 2))
+        self.norm_H4 = float(np.linalg.norm(H4, 2))
+        # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
+        self._stack = np.vstack([self.PC, CM, self.H, H3])
         self.mu = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))  # log-norm of M
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
         self.normA = design.normA
         self.nu = design.nu
         normM = float(np.linalg.norm(M, 2))
         scale = max(normM, 1e-3)
-        self.h_top = 2.0 ** math.floor(math.log2(2.0 / scale))
-        self._ladder: list[FloatArray | None] = [None] * LEVELS
+        self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
+        # the dyadic ladder depends on M only: shared by every flow of the same loop
+        key = (M.tobytes(), M.shape, self.h_top)
+        ladder = _LADDERS.get(key)
+        if ladder is None:
+            if len(_LADDERS) >= 64:
+                _LADDERS.pop(next(iter(_LADDERS)))
+            ladder = _LADDERS[key] = [None] * LEVELS
+        self._ladder: list[FloatArray | None] = ladder
         self._cache: dict[float, FloatArray] = {}
+        self._powers: dict[float, FloatArray] = {}
+        self._E64 = np.eye(N)
 
     # ------------------------------------------------------------------ exponentials
     def step_matrix(self, j: int) -> FloatArray:
@@ -136,6 +152,37 @@ class LinearFlow:
             return z, Phi
         return self.advance(z, Phi, self.expm(tau))
 
+    def grid(
+        self, z: FloatArray, Phi: FloatArray, h: float, count: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """The loop at ``count`` points spaced ``h`` apart from (z, Φ), vectorized.
+
+        Powers e^{Mhj}, j < 64, are formed once; the state is re-anchored every 64
+        points, so rounding compounds over at most 64 products.
+        """
+        n, N = self.n, self.N
+        need = min(64, count)
+        cached = self._powers.get(h)
+        if cached is None or len(cached) < need:
+            E = self.expm(h)
+            pows_list = [np.eye(N)] if cached is None else list(cached)
+            while len(pows_list) < need:  # only the powers a segment needs: no overflow
+                pows_list.append(E @ pows_list[-1])
+            cached = np.array(pows_list)
+            self._powers = {h: cached}
+            if len(cached) == 64:
+                self._E64 = E @ cached[63]
+        pows = cached
+        E64 = self._E64
+        Z = np.empty((count, N))
+        Ph = np.empty((count, n, n))
+        for start in range(0, count, 64):
+            m = min(64, count - start)
+            Z[start : start + m] = pows[:m] @ z
+            Ph[start : start + m] = pows[:m, :n, :n] @ Phi
+            z, Phi = E64 @ z, E64[:n, :n] @ Phi
+        return Z, Ph
+
     def eA(self, tau: float) -> FloatArray:
         """e^{Aτ} (the top-left block of e^{Mτ})."""
         return self.expm(tau)[: self.n, : self.n]
@@ -150,7 +197,9 @@ class LinearFlow:
         d = self.design
         beta, V0 = d.beta, d.V0
         sup_z2 = math.exp(2.0 * max(self.mu, 0.0) * h) * a.z2
-        supV2 = 0.5 * (abs(a.d2V) + abs(b.d2V) + self.norm_H3 * sup_z2 * h)
+        # sup |V''| from V'' and V''' at both ends and sup |V''''| <= ||H4|| sup ||z||^2
+        K4h = self.norm_H4 * sup_z2 * h * h / 8.0
+        supV2 = max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
         L = alpha * supV2 + abs(kappa) * beta * beta * (a.Vd - V0)
         sa = alpha * a.V + kappa * a.Vd
         sb = alpha * b.V + kappa * b.Vd
@@ -164,11 +213,14 @@ class LinearFlow:
         n = self.n
         d = self.design
         x = z[:n]
-        Px = self.PC @ z
+        w = self._stack @ z
+        N = self.N
+        Px = w[:n]
         V = float(x @ Px)
-        dV = 2.0 * float(Px @ (self.CM @ z))
-        d2V = float(z @ self.H @ z)
-        Phi_inf = float(np.max(np.sum(np.abs(Phi), axis=1)))
+        dV = 2.0 * float(Px @ w[n : 2 * n])
+        d2V = float(z @ w[2 * n : 2 * n + N])
+        d3V = float(z @ w[2 * n + N :])
+        Phi_inf = float(np.abs(Phi).sum(axis=1).max())
         tau = t - t_ref
         grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
         return Point(
@@ -178,6 +230,7 @@ class LinearFlow:
             V=V,
             dV=dV,
             d2V=d2V,
+            d3V=d3V,
             z2=float(z @ z),
             Phi_inf=Phi_inf,
             Vd=d.Vd(t),

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, single_threaded_blas
 from .coding import Decoder, Encoder, HypercubeQuantizer, SharedKnowledge
 from .coding.wire import HEADER_BITS
 from .design import Design
@@ -107,7 +107,8 @@ def simulate(
             f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
             parameter="simulation.horizon",
         )
-    return _run(design, disturbance, bits, float(horizon), int(grid), seed, throw, title)
+    with single_threaded_blas():
+        return _run(design, disturbance, bits, float(horizon), int(grid), seed, throw, title)
 
 
 class _Track:
@@ -366,17 +367,11 @@ def _dense(
     t0 = design.t0
     ts = t0 + (horizon - t0) * (np.arange(grid + 1) / grid)
     ts[-1] = horizon
-    rows_t: list[float] = []
-    rows_phase: list[str] = []
-    rows_z: list[FloatArray] = []
-    rows_de: list[float] = []
     nu, normA = design.nu, design.normA
-
-    def de_of(Phi: FloatArray, delta: float, tau: float) -> float:
-        grow = nu * (math.expm1(normA * tau) / normA) if nu else 0.0
-        return float(np.max(np.sum(np.abs(Phi), axis=1))) * delta + grow
-
     hg = (horizon - t0) / grid
+    T_parts: list[FloatArray] = []
+    Z_parts: list[FloatArray] = []
+    D_parts: list[FloatArray] = []
     for si, seg in enumerate(segments):
         lastseg = si == len(segments) - 1
         lo = int(np.searchsorted(ts, seg.t0, side="left"))
@@ -384,30 +379,36 @@ def _dense(
         if hi <= lo:
             continue
         z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[lo] - seg.t0))
-        for i in range(lo, hi):
-            if i > lo:
-                # recompute from the segment start every 64 rows to keep rounding small
-                if flow.exact and (i - lo) % 64 == 0:
-                    z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[i] - seg.t0))
-                else:
-                    z, Phi = flow.propagate(float(ts[i - 1]), z, Phi, hg)
-            rows_t.append(float(ts[i]))
-            rows_phase.append("flow")
-            rows_z.append(z)
-            rows_de.append(de_of(Phi, seg.delta, float(ts[i]) - seg.t_ref))
-    for r, zm, zp, dem, dep in jumps:
-        rows_t += [r, r]
-        rows_phase += ["pre", "post"]
-        rows_z += [zm, zp]
-        rows_de += [dem, dep]
-    order = sorted(range(len(rows_t)), key=lambda i: (rows_t[i], _PHASE_ORDER[rows_phase[i]]))
-    t_arr = np.array([rows_t[i] for i in order])
-    Z = np.array([rows_z[i] for i in order]).reshape(len(order), -1)
+        if isinstance(flow, LinearFlow):
+            Z, Ph = flow.grid(z, Phi, hg, hi - lo)
+        else:
+            zs, ps = [z], [Phi]
+            for i in range(lo + 1, hi):
+                z, Phi = flow.propagate(float(ts[i - 1]), z, Phi, hg)
+                zs.append(z)
+                ps.append(Phi)
+            Z, Ph = np.array(zs), np.array(ps)
+        tau = ts[lo:hi] - seg.t_ref
+        grow = nu * (np.expm1(normA * tau) / normA) if nu else np.zeros(hi - lo)
+        T_parts.append(ts[lo:hi])
+        Z_parts.append(Z)
+        D_parts.append(np.abs(Ph).sum(axis=2).max(axis=1) * seg.delta + grow)
+    phases = ["flow"] * sum(len(p) for p in T_parts)
+    if jumps:
+        T_parts.append(np.array([r for r, *_ in jumps for _ in (0, 1)]))
+        Z_parts.append(np.array([z for _, zm, zp, _, _ in jumps for z in (zm, zp)]))
+        D_parts.append(np.array([d for *_, dm, dp in jumps for d in (dm, dp)]))
+        phases += ["pre", "post"] * len(jumps)
+    t_all = np.concatenate(T_parts)
+    rank = np.array([_PHASE_ORDER[p] for p in phases])
+    order = np.lexsort((rank, t_all))  # by time, then pre < post < flow
+    t_arr = t_all[order]
+    Z = np.concatenate(Z_parts)[order]
     x = Z[:, :n]
     xhat = Z[:, n : 2 * n]
     V = np.einsum("ij,jk,ik->i", x, design.P, x)
     Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
-    de = np.array([rows_de[i] for i in order])
+    de = np.concatenate(D_parts)[order]
     for arr in (t_arr, x, xhat, V, Vd, de):
         arr.setflags(write=False)
     b = V / Vd
@@ -416,7 +417,7 @@ def _dense(
     xe.setflags(write=False)
     return Trajectory(
         t=t_arr,
-        phase=tuple(rows_phase[i] for i in order),
+        phase=tuple(phases[i] for i in order),
         x=x,
         xhat=xhat,
         V=V,

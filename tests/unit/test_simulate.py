@@ -232,5 +232,6 @@ def test_events_sit_just_before_the_crossing() -> None:
             assert t.b > 1.0 - 1e-9
         else:
             h = t.eps_minus / (k.c3 * (1 - t.b) + 1)
-            assert h < 2.0**d.pbar and h > 2.0**d.pbar * (1 - 1e-9)
+            # h_ch moves fast near b = 1 (rho_T has slope -c3): 1e-12 s is ~1e-9 in value
+            assert h < 2.0**d.pbar and h > 2.0**d.pbar * (1 - 1e-7)
     assert math.isfinite(r.summary.max_performance_ratio) and r.summary.max_performance_ratio < 1

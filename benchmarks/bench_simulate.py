@@ -1,0 +1,158 @@
+"""Speed and accuracy of ``simulate`` against a competent ``solve_ivp`` implementation.
+
+Run: ``python benchmarks/bench_simulate.py`` (not a test; takes about a minute).
+
+The baseline integrates the same closed loop of the paper's pbar = 12 scenario
+(Theorem IV.7) with ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-9, atol 1e-12) and
+terminal event functions in closed form: b(t) − 1 with V_d of (7), and
+h_ch(t) / 2^p̄ − 1 with d_e(t) = ‖e^{A(t − t_k)}‖∞ d_e(t_k) (12a) evaluated by
+``scipy.linalg.expm``. After each event it quantizes with the same hypercube quantizer
+and restarts. Both run in this process; the ratio of their medians is reported.
+
+The channel event is written as ε − 2^p̄ ρ_T(b) (as bitrate-etc does): written as
+h_ch / 2^p̄ − 1 it changes sign a second time where ρ_T(b) crosses zero, and solve_ivp,
+which only compares signs at step ends, then misses the first transmission entirely.
+
+Accuracy: quantization makes event times sensitive to the tiniest perturbation (an
+error of 1e-10 in one event time grows by orders of magnitude per event), so the event
+times of both methods are compared with a reference (solve_ivp, DOP853, rtol 1e-13,
+atol 1e-15, same events) over the first events only, before the runs part ways.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from threadpoolctl import threadpool_limits
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import bitrate_etc as be
+from bitrate_etc.bounds import pk_lower_bounded, rho_T
+from bitrate_etc.coding import HypercubeQuantizer
+from bitrate_etc.paper import scenario_path
+
+
+def solve_ivp_loop(
+    d: be.Design, horizon: float, *, method: str = "RK45", rtol: float = 1e-9, atol: float = 1e-12
+) -> list[float]:
+    """The pbar = 12 loop with solve_ivp and event functions; returns the event times."""
+    n = d.n
+    A, BK, Abar, P = d.A, d.B @ d.K, d.Abar, d.P
+    k = d.constants
+    Q = HypercubeQuantizer()
+    two_p = 2.0**d.pbar
+    M = np.block([[A, BK], [np.zeros((n, n)), Abar]])
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        return M @ y
+
+    t, y = d.t0, np.concatenate([d.x0, d.xhat0])
+    de_k, t_k = d.de0, d.t0
+    times: list[float] = []
+
+    # closed-form e^{Aτ} = V e^{Λτ} V^{-1}, factored once (A is diagonalizable here)
+    lam, Vec = np.linalg.eig(A)
+    Vinv = np.linalg.inv(Vec)
+    if np.linalg.cond(Vec) > 1e8:
+        raise ValueError("the baseline needs a diagonalizable A")
+
+    def eAt(tau: float) -> np.ndarray:
+        return ((Vec * np.exp(lam * tau)) @ Vinv).real
+
+    def de(tt: float) -> float:
+        return float(np.abs(eAt(tt - t_k)).sum(axis=1).max()) * de_k
+
+    def perf(tt: float, yy: np.ndarray) -> float:
+        x = yy[:n]
+        return float(x @ P @ x) / d.Vd(tt) - 1.0
+
+    def chan(tt: float, yy: np.ndarray) -> float:
+        # (23) as eps - 2^pbar rho_T(b) >= 0: the ratio h_ch / 2^pbar - 1 changes sign again
+        # where rho_T(b) crosses 0 (b > 1 + 1/c3), so within one step its crossing can
+        # cancel out and be missed by solve_ivp's end-of-step sign test
+        x = yy[:n]
+        b = float(x @ P @ x) / d.Vd(tt)
+        eps = de(tt) / (d.c * math.sqrt(d.Vd(tt)))
+        return (eps - two_p * rho_T(k, b)) / two_p
+
+    for ev in (perf, chan):
+        ev.terminal = True  # type: ignore[attr-defined]
+        ev.direction = 1.0  # type: ignore[attr-defined]
+    while t < horizon:
+        sol = solve_ivp(
+            rhs, (t, horizon), y, method=method, rtol=rtol, atol=atol, events=(perf, chan)
+        )
+        if sol.status != 1:
+            break
+        te = min(e[0] for e in sol.t_events if len(e))
+        ye = (
+            sol.y_events[0][0]
+            if len(sol.t_events[0]) and sol.t_events[0][0] == te
+            else (sol.y_events[1][0])
+        )
+        x, xhat = ye[:n], ye[n:]
+        b = float(x @ P @ x) / d.Vd(te)
+        de_minus = de(te)
+        eps = de_minus / (d.c * math.sqrt(d.Vd(te)))
+        p = min(d.pbar, max(1, pk_lower_bounded(k, eps, b)))
+        xq = Q.decode(Q.encode(x, xhat, de_minus, p), xhat, de_minus, p)
+        times.append(te)
+        t_k, de_k = te, math.ldexp(de_minus, -p)
+        # restart just after the event, as event-driven integrators must
+        t, y = te, np.concatenate([x, xq])
+    return times
+
+
+def median_time(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def main() -> None:
+    exp = be.load_experiment(scenario_path("inst-p12"))
+    d = be.Design.from_experiment(exp)
+    horizon = exp.simulation.horizon
+    be.simulate(exp)  # warm caches of imports
+    ours = be.simulate(exp)
+    base = solve_ivp_loop(d, horizon)
+    with threadpool_limits(limits=1, user_api="blas"):  # both single-threaded: tiny matrices
+        t_ours = median_time(lambda: be.simulate(exp), 9)
+        t_base = median_time(lambda: solve_ivp_loop(d, horizon), 5)
+    ref = solve_ivp_loop(d, horizon, method="DOP853", rtol=1e-13, atol=1e-15)
+    m = 4
+    err_ours = max(abs(a - b) for a, b in zip(ours.times()[:m], ref[:m], strict=True))
+    err_base = max(abs(a - b) for a, b in zip(base[:m], ref[:m], strict=True))
+    print(f"pbar = 12 scenario, horizon {horizon} s")
+    print(
+        f"  simulate (exact flow, certified events): {t_ours * 1e3:8.1f} ms, "
+        f"{ours.summary.count} transmissions"
+    )
+    print(
+        f"  solve_ivp RK45 rtol 1e-9 with events:    {t_base * 1e3:8.1f} ms, "
+        f"{len(base)} transmissions"
+    )
+    print(f"  speed ratio (solve_ivp / simulate):      {t_base / t_ours:8.1f}x")
+    print(
+        f"  max |t_k - t_k(ref)| over the first {m} events: simulate {err_ours:.2e} s, "
+        f"solve_ivp {err_base:.2e} s (reference: DOP853 rtol 1e-13)"
+    )
+    k = next(
+        (i for i, (a, b) in enumerate(zip(ours.times(), base, strict=False)) if abs(a - b) > 1e-3),
+        None,
+    )
+    print(f"  the two runs part ways (>1 ms) at transmission {None if k is None else k + 1}")
+
+
+if __name__ == "__main__":
+    main()
