@@ -16,15 +16,22 @@ import csv
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .result import SimulationResult, Transmission
+from .errors import InvalidExperiment
+from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
 
-__all__ = ["FORMATS", "atomic_dir", "write_simulation", "write_transmissions_csv"]
+__all__ = [
+    "FORMATS",
+    "atomic_dir",
+    "load_simulation",
+    "write_simulation",
+    "write_transmissions_csv",
+]
 
 FORMATS = ("csv", "netcdf", "mat")
 
@@ -142,9 +149,14 @@ def write_simulation(
     formats: Iterable[str] = ("csv",),
     *,
     experiment_text: str | None = None,
+    extra: Callable[[Path], object] | None = None,
 ) -> Path:
     """Write ``result.json``, ``trajectory.csv``, ``transmissions.csv`` (and the extra
-    ``formats``) into ``out``, atomically. Returns the folder."""
+    ``formats``) into ``out``, atomically. Returns the folder.
+
+    ``extra(tmp)`` is called on the temporary folder before it is renamed to ``out``
+    (e.g. to draw figures into it), so that its files, too, appear whole or not at all.
+    """
     formats = tuple(formats)
     for f in formats:
         if f not in FORMATS:
@@ -159,4 +171,173 @@ def write_simulation(
             write_mat(result, tmp / "result.mat")
         if experiment_text is not None:
             (tmp / "experiment.toml").write_text(experiment_text, encoding="utf-8")
+        if extra is not None:
+            extra(tmp)
     return Path(out)
+
+
+# ============================================================================ reading
+
+
+def _unjson(v: Any) -> Any:
+    """Undo :func:`bitrate_etc.result._jsonable` for floats written as strings."""
+    if v == "inf":
+        return float("inf")
+    if v == "-inf":
+        return float("-inf")
+    return v
+
+
+def _float(v: Any) -> float:
+    v = _unjson(v)
+    return float("nan") if v is None else float(v)
+
+
+def _design_from_dict(d: dict[str, Any], source: str) -> Any:
+    """Rebuild the :class:`~bitrate_etc.design.Design` that ``design.to_dict()`` wrote."""
+    from .channel import ConstantDelay, Instantaneous, RateLimited
+    from .design import build_design
+    from .plant import Plant
+
+    ch = d["channel"]
+    kind = ch.get("kind")
+    channel: Any
+    if kind == "instantaneous":
+        channel = Instantaneous()
+    elif kind == "constant":
+        channel = ConstantDelay(float(ch["delay"]))
+    elif kind == "rate":
+        channel = RateLimited(
+            rate_bps=float(ch["rate_bps"]), n=int(ch["n"]), latency=float(ch["latency"])
+        )
+    else:
+        raise InvalidExperiment(f"{source}: unknown channel kind {kind!r}", parameter="channel")
+    return build_design(
+        Plant(np.asarray(d["A"], dtype=float), np.asarray(d["B"], dtype=float)),
+        d["K"],
+        d["Q"],
+        x0=d["x0"],
+        xhat0=d["xhat0"],
+        de0=float(d["de0"]),
+        Vd0=float(d["Vd0"]),
+        t0=float(d["t0"]),
+        beta=float(d["beta"]),
+        a=float(d["a"]),
+        sigma=float(d["sigma"]),
+        V0=float(d["V0"]),
+        nu=float(d["nu"]),
+        pbar=int(d["pbar"]),
+        T=float(d["T"]),
+        T_M=float(d["T_M"]),
+        channel=channel,
+        trigger=d["trigger"],
+        title=d.get("title", ""),
+        strict=False,
+    )
+
+
+def _read_trajectory(path: Path) -> Trajectory:
+    with open(path, encoding="utf-8", newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise InvalidExperiment(f"{path}: empty file", parameter="trajectory.csv")
+    head, body = rows[0], rows[1:]
+    col = {name: i for i, name in enumerate(head)}
+    needed = ["t", "phase", "V", "Vd", "b", "de", "xe_inf"]
+    missing = [c for c in needed if c not in col]
+    if missing:
+        raise InvalidExperiment(
+            f"{path}: missing column(s) {', '.join(missing)}", parameter="trajectory.csv"
+        )
+    n = sum(1 for c in head if c.startswith("x") and c[1:].isdigit())
+
+    def column(name: str) -> np.ndarray:
+        i = col[name]
+        return np.array([float(r[i]) for r in body], dtype=float)
+
+    def block(prefix: str) -> np.ndarray:
+        if n == 0:
+            return np.zeros((len(body), 0))
+        return np.column_stack([column(f"{prefix}{j + 1}") for j in range(n)])
+
+    return Trajectory(
+        t=column("t"),
+        phase=tuple(r[col["phase"]] for r in body),
+        x=block("x"),
+        xhat=block("xhat"),
+        V=column("V"),
+        Vd=column("Vd"),
+        b=column("b"),
+        de=column("de"),
+        xe_inf=column("xe_inf"),
+    )
+
+
+def load_simulation(folder: str | Path) -> SimulationResult:
+    """Read back what :func:`write_simulation` wrote (``result.json`` + ``trajectory.csv``).
+
+    The design is rebuilt from its constants in ``result.json`` (no checks enforced);
+    received packet bytes are not restored. Raises
+    :class:`~bitrate_etc.errors.InvalidExperiment` for a folder that is not a result.
+    """
+    import json
+
+    folder = Path(folder)
+    rj, tc = folder / "result.json", folder / "trajectory.csv"
+    for p in (rj, tc):
+        if not p.is_file():
+            raise InvalidExperiment(
+                f"{folder}: not a simulation output folder ({p.name} is missing; "
+                "write one with `bitrate-etc simulate EXPERIMENT --out DIR`)",
+                parameter="DIR",
+            )
+    try:
+        data = json.loads(rj.read_text(encoding="utf-8"))
+        design = _design_from_dict(data["design"], str(rj))
+        fields = Transmission.__dataclass_fields__
+        txs = tuple(
+            Transmission(**{k: _unjson(v) for k, v in tx.items() if k in fields})
+            for tx in data["transmissions"]
+        )
+        monitors = tuple(
+            Monitor(
+                **{
+                    **m,
+                    "worst": _float(m["worst"]),
+                    "limit": _float(m["limit"]),
+                    "tolerance": _float(m["tolerance"]),
+                }
+            )
+            for m in data["monitors"]
+        )
+        sfields = Summary.__dataclass_fields__
+        summary = Summary(
+            **{
+                k: (_float(v) if sfields[k].type == "float" else _unjson(v))
+                for k, v in data["summary"].items()
+                if k in sfields
+            }
+        )
+        trajectory = _read_trajectory(tc)
+        return SimulationResult(
+            design=design,
+            transmissions=txs,
+            trajectory=trajectory,
+            monitors=monitors,
+            summary=summary,
+            status=data["status"],
+            message=data["message"],
+            horizon=float(data["horizon"]),
+            seed=data.get("seed"),
+            disturbance=data.get("disturbance", {}),
+            flow=data.get("flow", "exact"),
+            policy=data.get("policy", ""),
+            title=data.get("title", ""),
+        )
+    except InvalidExperiment:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise InvalidExperiment(
+            f"{folder}: cannot read the simulation output: {type(exc).__name__}: {exc}",
+            parameter="DIR",
+        ) from exc

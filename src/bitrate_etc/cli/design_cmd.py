@@ -8,6 +8,7 @@ import math
 import typer
 
 from ._app import app
+from ._common import load_checked
 
 
 @app.command("design")
@@ -20,9 +21,8 @@ def design_command(
     Example: bitrate-etc design examples/paper/inst-p12.toml --json
     """
     from ..design import Design
-    from ..experiment import load_experiment
 
-    exp = load_experiment(experiment)
+    exp = load_checked(experiment)
     d = Design.from_experiment(exp)
     if as_json:
         typer.echo(json.dumps(d.to_dict(), indent=1, allow_nan=False))

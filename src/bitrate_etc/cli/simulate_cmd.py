@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import typer
 
 from ._app import app, state
+from ._common import load_checked
 
 
 @app.command("simulate")
@@ -30,7 +32,7 @@ def simulate_command(
 
     Example: bitrate-etc simulate examples/paper/inst-p12.toml --out runs/p12 -f netcdf
     """
-    from ..experiment import dump_experiment, load_experiment
+    from ..experiment import dump_experiment
     from ..export import FORMATS, write_simulation
     from ..simulate import simulate
 
@@ -39,14 +41,19 @@ def simulate_command(
             raise typer.BadParameter(
                 f"unknown format {f!r}; choose netcdf or mat", param_hint="--format"
             )
-    exp = load_experiment(experiment)
+    exp = load_checked(experiment)
     result = simulate(exp, grid=grid, horizon=horizon)
     if out is not None:
-        write_simulation(result, out, ["csv", *fmt], experiment_text=dump_experiment(exp))
+        draw = None
         if plot:
             from ..plots import save_standard_figures
 
-            save_standard_figures(result, out)
+            def draw(tmp: Path) -> None:
+                save_standard_figures(result, tmp)
+
+        write_simulation(
+            result, out, ["csv", *fmt], experiment_text=dump_experiment(exp), extra=draw
+        )
     s = result.summary
     if as_json:
         typer.echo(
