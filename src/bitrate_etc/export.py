@@ -311,13 +311,12 @@ def load_simulation(folder: str | Path) -> SimulationResult:
             for m in data["monitors"]
         )
         sfields = Summary.__dataclass_fields__
-        summary = Summary(
-            **{
-                k: (_float(v) if sfields[k].type == "float" else _unjson(v))
-                for k, v in data["summary"].items()
-                if k in sfields
-            }
-        )
+        sdata: dict[str, Any] = {
+            k: (_float(v) if sfields[k].type == "float" else _unjson(v))
+            for k, v in data["summary"].items()
+            if k in sfields
+        }
+        summary = Summary(**sdata)
         trajectory = _read_trajectory(tc)
         return SimulationResult(
             design=design,
