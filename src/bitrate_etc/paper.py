@@ -11,7 +11,16 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["PUBLISHED", "SCENARIOS", "Published", "Scenario", "scenario_path", "scenario_text"]
+__all__ = [
+    "FACTS",
+    "PUBLISHED",
+    "SCENARIOS",
+    "Published",
+    "PublishedFact",
+    "Scenario",
+    "scenario_path",
+    "scenario_text",
+]
 
 
 @dataclass(frozen=True)
@@ -154,6 +163,54 @@ PUBLISHED: tuple[Published, ...] = (
         0.6,
         "Section VI",
         "trajectory-sensitive: one close pair of events sets it",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class PublishedFact:
+    """A statement of Section VI that is not a number: checked by :mod:`bitrate_etc.report`."""
+
+    key: str
+    scenarios: tuple[str, ...]
+    statement: str  # what the paper says
+    source: str
+    check: str  # how we read it into a test on our runs
+
+
+FACTS: tuple[PublishedFact, ...] = (
+    PublishedFact(
+        "pk_eq_pbar_p12",
+        ("inst-p12",),
+        "pbar = 12: the minimal p_k equals pbar on each transmission",
+        "Section VI, discussion of Fig. 1",
+        "p_k == pbar on every transmission in [0, 40]",
+    ),
+    PublishedFact(
+        "pk_lt_pbar_p20",
+        ("inst-p20",),
+        "pbar = 20: p_k < pbar on all transmissions",
+        "Section VI, Fig. 2a",
+        "p_k < pbar on every transmission in [0, 40]",
+    ),
+    PublishedFact(
+        "gap_p20_p12",
+        ("inst-p12", "inst-p20"),
+        "pbar = 20 transmits more bits initially than pbar = 12; the gap in the cumulative "
+        "bit counts then diminishes",
+        "Section VI, Fig. 2b",
+        "with C12 the interpolated cumulative bits of pbar = 12 (the paper's reading), "
+        "C20(t_k) - C12(t_k) > 0 at some of pbar = 20's first four transmissions, and the "
+        "gap at the horizon is smaller than that largest early gap",
+    ),
+    PublishedFact(
+        "sim2_vs_sim1",
+        ("delayed-sim1", "delayed-sim2"),
+        "Sim2's cumulative bit count exceeds Sim1's until Sim2's 5th transmission, where the "
+        "gap closes; thereafter it stays slightly lower",
+        "Section VI, Fig. 5b",
+        "with C1 the interpolated cumulative bits of Sim1, C2(t_k) > C1(t_k) at Sim2's "
+        "transmissions k = 1..4 and C2(t_k) <= C1(t_k) at every k >= 5",
     ),
 )
 

@@ -101,8 +101,11 @@ def _mark_transmissions(ax: Axes, result: SimulationResult, *, label: bool = Tru
     )
 
 
-def _xlim(ax: Axes, result: SimulationResult) -> None:
-    ax.set_xlim(result.design.t0, result.horizon)
+def _xlim(ax: Axes, result: SimulationResult, margin: float = 0.0) -> None:
+    """[t0, horizon], widened by ``margin`` of the span (so stems at t0+ stay visible)."""
+    t0, h = result.design.t0, result.horizon
+    pad = margin * (h - t0)
+    ax.set_xlim(t0 - pad, h + pad)
 
 
 # ============================================================================ figures
@@ -222,7 +225,7 @@ def bits_per_transmission(
     ax.set_xlabel("t (s)")
     ax.set_ylabel("bits per transmission")
     ax.set_ylim(0.0, d.n * d.pbar * 1.15)
-    _xlim(ax, result)
+    _xlim(ax, result, 0.015)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize="small")
     if title is not None:
@@ -336,7 +339,7 @@ def cumulative_bits(
     ax.set_xlabel("t (s)")
     ax.set_ylabel("cumulative bits")
     ax.set_ylim(bottom=0.0)
-    _xlim(ax, result)
+    _xlim(ax, result, 0.015)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize="small")
     if title is not None:
@@ -371,7 +374,7 @@ def inter_transmission_times(
         ax.set_ylim(0.0, float(np.max(dt)) * 1.3)
     ax.set_xlabel(r"$t_k$ (s)")
     ax.set_ylabel("inter-transmission time (s)")
-    _xlim(ax, result)
+    _xlim(ax, result, 0.015)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize="small")
     if title is not None:

@@ -1,0 +1,72 @@
+"""``bitrate-etc reproduce --out DIR``: the paper's Section VI from nothing."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import typer
+
+from ._app import app, state
+
+
+@app.command("reproduce")
+def reproduce_command(
+    out: str = typer.Option(
+        "reproduction", "--out", "-o", help="Folder for report.md, figures/, runs/."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
+    no_runs: bool = typer.Option(False, "--no-runs", help="Do not write each run's files."),
+) -> None:
+    """Run every Section VI scenario, draw Fig. 1-5 and compare every published number.
+
+    Writes DIR/report.md (the paper's numbers beside ours, each marked as matching within
+    its tolerance or not, with the figures), report.json, figures/fig1..fig5 (PNG, PDF),
+    experiments/ and runs/. Exits 0 only if every guarantee held and every published
+    number is matched; otherwise lists what failed and exits 1.
+
+    Example: bitrate-etc reproduce --out paper && open paper/report.md
+    """
+    from ..report import reproduce
+
+    progress_cb = None
+    bar = None
+    if sys.stderr.isatty() and not as_json:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(
+            TextColumn("{task.description:<28}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        )
+        task = bar.add_task("reproducing Section VI", total=1)
+
+        def progress_cb(done: int, total: int, what: str) -> None:
+            bar.update(task, completed=done, total=total, description=what)
+
+        bar.start()
+    try:
+        rep = reproduce(out, progress=progress_cb, write_runs=not no_runs)
+    finally:
+        if bar is not None:
+            bar.stop()
+    if as_json:
+        typer.echo(json.dumps(rep.to_dict(), indent=1, allow_nan=False))
+    else:
+        n_ok = sum(c.ok for c in rep.numbers)
+        f_ok = sum(f.ok for f in rep.facts)
+        g_ok = sum(g.ok for g in rep.guarantees)
+        typer.echo(
+            f"Section VI {'reproduced' if rep.success else 'NOT reproduced'}: "
+            f"{n_ok}/{len(rep.numbers)} published numbers, {f_ok}/{len(rep.facts)} facts, "
+            f"{g_ok}/{len(rep.guarantees)} guarantees; {rep.elapsed_s:.1f} s; "
+            f"report: {out}/report.md"
+        )
+    if not rep.success:
+        for line in rep.failures():
+            print(f"bitrate-etc: {line}", file=sys.stderr)
+        state.exit_code = 1
