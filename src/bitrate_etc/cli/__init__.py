@@ -9,10 +9,10 @@ Each command lives in its own module and registers itself on :data:`app`.
 
 from __future__ import annotations
 
+import importlib
 import sys
 import traceback
 
-import click
 import typer
 
 from .._version import __version__
@@ -31,10 +31,36 @@ from . import (  # noqa: F401
 )
 
 
+def _click_classes(name: str) -> tuple[type[BaseException], ...]:
+    """``name`` from click and from the copy of click that typer (>= 0.20) vendors."""
+    found: list[type[BaseException]] = []
+    for module in ("click.exceptions", "typer._click.exceptions"):
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:  # pragma: no cover - depends on the typer version
+            continue
+        cls = getattr(mod, name, None)
+        if isinstance(cls, type) and cls not in found:
+            found.append(cls)
+    return tuple(found)
+
+
+_NO_ARGS = _click_classes("NoArgsIsHelpError")
+_USAGE = _click_classes("UsageError")
+_CLICK = _click_classes("ClickException")
+_INTERRUPT: tuple[type[BaseException], ...] = (
+    *_click_classes("Abort"),
+    typer.Abort,
+    KeyboardInterrupt,
+)
+_EXIT: tuple[type[BaseException], ...] = (*_click_classes("Exit"), typer.Exit)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bitrate-etc`` command."""
     args = list(sys.argv[1:] if argv is None else argv)
     state.debug = "--debug" in args
+    state.exit_code = 0
     try:
         app(args=args, prog_name="bitrate-etc", standalone_mode=False)
     except BitrateEtcError as exc:
@@ -42,19 +68,21 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"bitrate-etc: error: {exc}", file=sys.stderr)
         return 2
-    except click.exceptions.UsageError as exc:
-        exc.show(file=sys.stderr)
+    except _NO_ARGS as exc:  # `bitrate-etc` alone: the help, on stdout
+        ctx = getattr(exc, "ctx", None)
+        print(ctx.get_help() if ctx is not None else str(exc))
+        return 0
+    except _USAGE as exc:  # bad option, missing argument, unknown command: exit 2
+        exc.show(file=sys.stderr)  # type: ignore[attr-defined]
         return 2
-    except click.exceptions.Abort:
+    except _CLICK as exc:
+        exc.show(file=sys.stderr)  # type: ignore[attr-defined]
+        return 2
+    except _INTERRUPT:
         print("bitrate-etc: interrupted", file=sys.stderr)
         return 130
-    except KeyboardInterrupt:
-        print("bitrate-etc: interrupted", file=sys.stderr)
-        return 130
-    except click.exceptions.Exit as exc:
-        return int(exc.exit_code or 0)
-    except typer.Exit as exc:  # pragma: no cover - typer re-exports click's Exit
-        return int(exc.exit_code or 0)
+    except _EXIT as exc:
+        return int(getattr(exc, "exit_code", 0) or 0)
     except SystemExit as exc:
         return int(exc.code or 0) if isinstance(exc.code, int) else 1
     except Exception as exc:  # an internal error: say so, exit 1
