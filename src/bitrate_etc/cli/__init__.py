@@ -62,7 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     state.debug = "--debug" in args
     state.exit_code = 0
     try:
-        app(args=args, prog_name="bitrate-etc", standalone_mode=False)
+        rv = app(args=args, prog_name="bitrate-etc", standalone_mode=False)
+        # Without standalone mode typer returns the code of an Exit, and turns
+        # KeyboardInterrupt into Exit(130), instead of raising.
+        if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
+            if rv == 130:
+                print("bitrate-etc: interrupted", file=sys.stderr)
+            return rv
     except BitrateEtcError as exc:
         if state.debug:
             traceback.print_exc()

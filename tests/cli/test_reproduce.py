@@ -1,0 +1,128 @@
+"""`bitrate-etc reproduce`: Section VI from nothing, once, within the time budget."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from bitrate_etc.paper import FACTS, PUBLISHED, SCENARIOS, Published
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    from bitrate_etc.cli import main
+
+    out = tmp_path_factory.mktemp("repro") / "paper"
+    so, se = io.StringIO(), io.StringIO()
+    start = time.perf_counter()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["reproduce", "--out", str(out)])
+    return rc, so.getvalue(), se.getvalue(), out, time.perf_counter() - start
+
+
+def test_reproduce_succeeds_quickly(reproduced):
+    rc, out, err, _folder, elapsed = reproduced
+    assert rc == 0, err
+    assert "Section VI reproduced" in out
+    assert err == ""  # quiet when not on a terminal: no progress bar
+    assert elapsed < 120.0
+
+
+def test_reproduce_writes_every_figure(reproduced):
+    *_, folder, _ = reproduced
+    for i in range(1, 6):
+        png = folder / "figures" / f"fig{i}.png"
+        pdf = folder / "figures" / f"fig{i}.pdf"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert pdf.read_bytes()[:5] == b"%PDF-"
+        assert png.stat().st_size > 20_000  # a drawn figure, not an empty canvas
+
+
+def test_report_lists_every_published_number_and_fact(reproduced):
+    *_, folder, _ = reproduced
+    md = (folder / "report.md").read_text()
+    assert "**REPRODUCED**" in md
+    for pub in PUBLISHED:
+        (row,) = [line for line in md.splitlines() if line.startswith(f"| `{pub.key}` ")]
+        assert "| yes |" in row, row
+    for fact in FACTS:
+        assert f"| `{fact.key}` " in md
+    for i in range(1, 6):
+        assert f"](figures/fig{i}.png)" in md
+    assert "bitrate-etc 0." in md
+    for sc in SCENARIOS:
+        assert f"experiments/{sc.name}.toml" in md
+        assert (folder / "experiments" / f"{sc.name}.toml").is_file()
+        assert (folder / "runs" / sc.name / "result.json").is_file()
+    data = json.loads((folder / "report.json").read_text())
+    assert data["success"] is True
+    assert data["failures"] == []
+
+
+def test_the_numbers_we_know(reproduced):
+    *_, folder, _ = reproduced
+    data = json.loads((folder / "report.json").read_text())
+    ours = {c["key"]: c["ours"] for c in data["numbers"]}
+    assert ours["count_p12"] == 18 and ours["count_p20"] == 16 and ours["count_delayed"] == 22
+    assert abs(ours["gamma1_nodist"] - 0.5699) < 5e-5
+
+
+def test_a_missed_number_fails_with_its_name(reproduced, monkeypatch, tmp_path):
+    """Exit 1 and say which when a published number is not matched."""
+    import bitrate_etc.report as report
+    from bitrate_etc.cli import main
+
+    results = report.run_scenarios()
+    wrong = Published("count_p12", "inst-p12", "transmissions in [0, 40]", 30, 2, "test", "test")
+    monkeypatch.setattr(report, "PUBLISHED", (*PUBLISHED, wrong))
+    monkeypatch.setattr(report, "run_scenarios", lambda *a, **k: results)
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["reproduce", "--out", str(tmp_path / "p"), "--no-runs"])
+    assert rc == 1
+    assert "NOT reproduced" in so.getvalue()
+    assert "count_p12" in se.getvalue() and "30" in se.getvalue()
+    md = (tmp_path / "p" / "report.md").read_text()
+    assert "**NOT REPRODUCED**" in md
+
+
+def test_compare_checks_facts_and_guarantees():
+    import dataclasses
+
+    from bitrate_etc.report import compare, run_scenarios
+
+    results = run_scenarios()
+    rep = compare(results)
+    assert rep.success
+    # Sim2 sending fewer bits than Sim1 from the start would break the Fig. 5b fact
+    r1 = results["delayed-sim1"]
+    broken = dict(results, **{"delayed-sim2": r1})
+    rep2 = compare(broken)
+    assert not rep2.success
+    assert any("sim2_vs_sim1" in f for f in rep2.failures())
+    # a failed monitor is a failed guarantee
+    bad = dataclasses.replace(
+        results["inst-p12"],
+        monitors=tuple(dataclasses.replace(m, ok=False) for m in results["inst-p12"].monitors),
+    )
+    rep3 = compare(dict(results, **{"inst-p12": bad}))
+    assert any(f.startswith("guarantee performance failed on inst-p12") for f in rep3.failures())
+
+
+def test_reproduce_library_call(tmp_path):
+    from bitrate_etc.report import reproduce
+
+    calls = []
+    rep = reproduce(
+        tmp_path / "r", progress=lambda d, t, w: calls.append((d, t, w)), write_runs=False
+    )
+    assert rep.success
+    assert calls[-1][0] == calls[-1][1]  # finished
+    assert [c[0] for c in calls] == sorted(c[0] for c in calls)
+    assert not (tmp_path / "r" / "runs").exists()
+    assert Path(rep.figures[0]).is_file()
