@@ -152,10 +152,10 @@ def test_plot_default_writes_every_standard_figure(cli, example, tmp_path):
 
     out = tmp_path / "run"
     assert cli("simulate", example("inst-p12"), "--out", out).rc == 0
-    r = cli("plot", out)
+    r = cli("plot", out, "-f", "png")  # PDFs: see test_simulate_plot_then_plot_command
     assert r.rc == 0, r.err
     names = {p.name for p in (out / "figures").iterdir()}
-    assert names == {f"{k}.{e}" for k in STANDARD for e in ("png", "pdf")}
+    assert names == {f"{k}.png" for k in STANDARD}
 
 
 def test_plot_on_a_folder_that_is_not_a_result(cli, tmp_path):
