@@ -18,14 +18,14 @@ def reproduce_command(
     as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
     no_runs: bool = typer.Option(False, "--no-runs", help="Do not write each run's files."),
 ) -> None:
-    """Run every Section VI scenario, draw Fig. 1-5 and compare every published number.
+    """Reproduce the paper's Section VI: its runs, its figures and every published number.
 
     Writes DIR/report.md (the paper's numbers beside ours, each marked as matching within
     its tolerance or not, with the figures), report.json, figures/fig1..fig5 (PNG, PDF),
     experiments/ and runs/. Exits 0 only if every guarantee held and every published
     number is matched; otherwise lists what failed and exits 1.
 
-    Example: bitrate-etc reproduce --out paper && open paper/report.md
+    Example: bitrate-etc reproduce --out paper && less paper/report.md
     """
     from ..report import reproduce
 
