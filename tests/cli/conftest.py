@@ -12,7 +12,6 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "src" / "bitrate_etc" / "examples"
-NAMES = ("inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2")
 
 
 @dataclass

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import NAMES
 
 from bitrate_etc import __version__
+from bitrate_etc.paper import SCENARIOS
+
+NAMES = [s.name for s in SCENARIOS]
 
 
 def test_version(cli):
