@@ -18,6 +18,7 @@ __all__ = [
     "InfeasibleDesign",
     "InvalidExperiment",
     "InvalidPolicy",
+    "OutputExists",
 ]
 
 
@@ -57,3 +58,7 @@ class InvalidPolicy(BitrateEtcError, ValueError):
 
 class GuaranteeViolated(BitrateEtcError, RuntimeError):
     """A run-time monitor found a violated guarantee (raised only with ``throw=True``)."""
+
+
+class OutputExists(BitrateEtcError, FileExistsError):
+    """An output folder exists and is not ours to replace (``--out`` never deletes user data)."""

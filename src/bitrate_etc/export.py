@@ -22,12 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InvalidExperiment
+from .errors import InvalidExperiment, OutputExists
 from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
 
 __all__ = [
     "FORMATS",
     "atomic_dir",
+    "is_figure_dir",
+    "is_simulation_dir",
     "load_simulation",
     "write_simulation",
     "write_transmissions_csv",
@@ -37,14 +39,22 @@ FORMATS = ("csv", "netcdf", "mat")
 
 
 @contextlib.contextmanager
-def atomic_dir(target: str | Path) -> Iterator[Path]:
+def atomic_dir(
+    target: str | Path, *, replaces: Callable[[Path], bool] | None = None
+) -> Iterator[Path]:
     """Yield a temporary folder beside ``target``; on success it replaces ``target``.
 
     On any exception (KeyboardInterrupt included) the temporary folder is removed and
     ``target`` is left as it was: results appear whole or not at all.
+
+    An existing ``target`` is replaced only if it is an empty folder or ``replaces(target)``
+    says it is an output of ours (e.g. it holds ``result.json``); anything else raises
+    :class:`~bitrate_etc.errors.OutputExists` before anything is written, so that
+    ``--out ~/important`` never deletes a user's folder.
     """
-    target = Path(target)
-    parent = target.resolve().parent
+    target = Path(target).resolve()
+    _check_replaceable(target, replaces)
+    parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=parent))
     try:
@@ -61,6 +71,40 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
     os.replace(tmp, target)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def _check_replaceable(target: Path, replaces: Callable[[Path], bool] | None) -> None:
+    if not target.exists() and not target.is_symlink():
+        return
+    if not target.is_dir() or target.is_symlink():
+        raise OutputExists(
+            f"output folder {target} exists and is not a folder; choose another --out",
+            parameter="--out",
+        )
+    cwd = Path.cwd().resolve()
+    if cwd == target or target in cwd.parents:
+        raise OutputExists(
+            f"output folder {target} contains the current directory; choose another --out",
+            parameter="--out",
+        )
+    if next(target.iterdir(), None) is None:
+        return
+    if replaces is None or not replaces(target):
+        raise OutputExists(
+            f"output folder {target} exists and does not look like a bitrate-etc output; "
+            "refusing to replace it (remove it or choose another --out)",
+            parameter="--out",
+        )
+
+
+def is_simulation_dir(folder: Path) -> bool:
+    """A folder :func:`write_simulation` wrote (it holds ``result.json``)."""
+    return (folder / "result.json").is_file()
+
+
+def is_figure_dir(folder: Path) -> bool:
+    """A folder of figures only (``.png``, ``.pdf``, ``.svg`` files)."""
+    return all(p.is_file() and p.suffix in (".png", ".pdf", ".svg") for p in folder.iterdir())
 
 
 def _fmt(v: Any) -> str:
@@ -161,7 +205,7 @@ def write_simulation(
     for f in formats:
         if f not in FORMATS:
             raise ValueError(f"unknown format {f!r}; choose from {FORMATS}")
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, replaces=is_simulation_dir) as tmp:
         result.to_json(tmp / "result.json")
         result.trajectory.to_csv(tmp / "trajectory.csv")
         write_transmissions_csv(result.transmissions, tmp / "transmissions.csv")

@@ -648,10 +648,11 @@ def reproduce(
     start = time.perf_counter()
     n_sc = len(SCENARIOS)
     total = n_sc + len(FIGURES) + 1
-    results = run_scenarios(progress, total)
-    rep = compare(results)
     out = Path(out_dir)
-    with atomic_dir(out) as tmp:
+    # enter first: an --out that is not ours is refused before any work is done
+    with atomic_dir(out, replaces=lambda p: (p / "report.md").is_file()) as tmp:
+        results = run_scenarios(progress, total)
+        rep = compare(results)
         figs = draw_paper_figures(
             results, tmp / "figures", formats=formats, progress=progress, step=n_sc, total=total
         )

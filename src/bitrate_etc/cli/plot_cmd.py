@@ -27,7 +27,7 @@ def plot_command(
 
     Example: bitrate-etc simulate examples/paper/inst-p20.toml -o p20 && bitrate-etc plot p20
     """
-    from ..export import atomic_dir, load_simulation
+    from ..export import atomic_dir, is_figure_dir, load_simulation
     from ..plots import STANDARD, save_standard_figures
 
     for k in kinds:
@@ -44,7 +44,7 @@ def plot_command(
             )
     result = load_simulation(folder)
     target = Path(out) if out is not None else Path(folder) / "figures"
-    with atomic_dir(target) as tmp:
+    with atomic_dir(target, replaces=is_figure_dir) as tmp:
         written = save_standard_figures(
             result, tmp, formats=formats, kinds=kinds or STANDARD, subdir=None
         )
