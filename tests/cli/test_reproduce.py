@@ -126,3 +126,25 @@ def test_reproduce_library_call(tmp_path):
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
     assert not (tmp_path / "r" / "runs").exists()
     assert Path(rep.figures[0]).is_file()
+
+
+def test_progress_bar_on_a_terminal(cli, monkeypatch, tmp_path):
+    """On a terminal the CLI draws a rich progress bar on stderr, fed by reproduce()."""
+    import sys
+
+    import bitrate_etc.report as report
+
+    seen = []
+
+    def fake(out_dir, *, progress=None, write_runs=True):
+        for i, what in enumerate(["simulating inst-p12", "drawing Fig. 1", "done"]):
+            progress(i, 2, what)
+            seen.append(what)
+        return report.ReproductionResult(None, (), (), ())
+
+    monkeypatch.setattr(report, "reproduce", fake)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    r = cli("reproduce", "--out", tmp_path / "p")
+    assert r.rc == 0
+    assert seen == ["simulating inst-p12", "drawing Fig. 1", "done"]
+    assert "Section VI reproduced" in r.out
