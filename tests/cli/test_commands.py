@@ -129,6 +129,13 @@ def test_simulate_writes_csv_json_netcdf_mat(cli, example, tmp_path):
     assert m["x"].shape == (len(traj), 2)
 
 
+def test_simulate_plot_and_format_need_out(cli, example):
+    for extra in (["--plot"], ["-f", "mat"]):
+        r = cli("simulate", example("inst-p12"), *extra)
+        assert r.rc == 2, extra
+        assert "--out" in r.err
+
+
 def test_simulate_rejects_an_unknown_format(cli, example, tmp_path):
     r = cli("simulate", example("inst-p12"), "--out", tmp_path / "o", "-f", "xlsx")
     assert r.rc == 2

@@ -41,6 +41,11 @@ def simulate_command(
             raise typer.BadParameter(
                 f"unknown format {f!r}; choose netcdf or mat", param_hint="--format"
             )
+    if (plot or fmt) and out is None:
+        raise typer.BadParameter(
+            "needs --out DIR (the folder to write into)",
+            param_hint="--plot" if plot else "--format",
+        )
     exp = load_checked(experiment)
     result = simulate(exp, grid=grid, horizon=horizon)
     if out is not None:
