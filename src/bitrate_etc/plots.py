@@ -469,6 +469,8 @@ def save_standard_figures(
         elif kind in KINDS:
             fig, axs = new_figure()
             KINDS[kind](result, axs[0, 0])
+            if result.title:
+                fig.suptitle(result.title, fontsize="small")
         else:
             raise ValueError(f"unknown figure kind {kind!r}; choose from {', '.join(STANDARD)}")
         written += save_figure(fig, folder / kind, formats)
