@@ -81,6 +81,7 @@ def test_a_missed_number_fails_with_its_name(reproduced, monkeypatch, tmp_path):
     wrong = Published("count_p12", "inst-p12", "transmissions in [0, 40]", 30, 2, "test", "test")
     monkeypatch.setattr(report, "PUBLISHED", (*PUBLISHED, wrong))
     monkeypatch.setattr(report, "run_scenarios", lambda *a, **k: results)
+    monkeypatch.setattr(report, "draw_paper_figures", lambda *a, **k: [])  # not under test
     so, se = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
         rc = main(["reproduce", "--out", str(tmp_path / "p"), "--no-runs"])
@@ -119,7 +120,10 @@ def test_reproduce_library_call(tmp_path):
 
     calls = []
     rep = reproduce(
-        tmp_path / "r", progress=lambda d, t, w: calls.append((d, t, w)), write_runs=False
+        tmp_path / "r",
+        progress=lambda d, t, w: calls.append((d, t, w)),
+        write_runs=False,
+        formats=("png",),
     )
     assert rep.success
     assert calls[-1][0] == calls[-1][1]  # finished
