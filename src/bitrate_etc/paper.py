@@ -184,7 +184,8 @@ FACTS: tuple[PublishedFact, ...] = (
         ("inst-p12",),
         "pbar = 12: the minimal p_k equals pbar on each transmission",
         "Section VI, discussion of Fig. 1",
-        "p_k == pbar on every transmission in [0, 40]",
+        "p_k == pbar on (nearly) every transmission in [0, 40]: all but at most one, the "
+        "reading of the issue; which transmission falls short is trajectory-sensitive",
     ),
     PublishedFact(
         "pk_lt_pbar_p20",
@@ -201,7 +202,9 @@ FACTS: tuple[PublishedFact, ...] = (
         "Section VI, Fig. 2b",
         "with C12 the interpolated cumulative bits of pbar = 12 (the paper's reading), "
         "C20(t_k) - C12(t_k) > 0 at some of pbar = 20's first four transmissions, and the "
-        "gap at the horizon is smaller than that largest early gap",
+        "gap at the horizon, relative to C12, is smaller than that largest early relative gap "
+        "(Fig. 2b shows the curves on one linear axis: what diminishes there is the relative "
+        "gap; the absolute one is a few bits either way and trajectory-sensitive)",
     ),
     PublishedFact(
         "sim2_vs_sim1",

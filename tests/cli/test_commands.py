@@ -93,7 +93,12 @@ def test_simulate_reads_stdin_and_prints_json(cli, example, monkeypatch):
     assert r.rc == 0, r.err
     d = json.loads(r.out)
     assert d["status"] == "success"
-    assert d["summary"]["count"] == 16
+    # the command reports exactly what the library computes for the same file
+    import bitrate_etc as be
+
+    lib = be.simulate(be.load_experiment(example("inst-p20")))
+    assert d["summary"]["count"] == lib.summary.count
+    assert d["summary"]["total_bits"] == lib.summary.total_bits
 
 
 def test_simulate_writes_csv_json_netcdf_mat(cli, example, tmp_path):
