@@ -1,0 +1,44 @@
+"""How much do the paper's statistics depend on where, within its tolerance, an event sits?
+
+Run: ``python benchmarks/sensitivity.py``. Each row re-runs the Section VI scenarios with the
+event detector's time tolerance set to ``rtol`` (every event then sits at another point of the
+same [t* - rtol t, t*] window before its true crossing) and prints the statistics the paper
+publishes. All rows are correct simulations of the same loop; their spread is the
+trajectory sensitivity that quantization creates (docs/numerics.md).
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import bitrate_etc as be  # noqa: E402
+from bitrate_etc import events  # noqa: E402
+from bitrate_etc.paper import scenario_path  # noqa: E402
+
+simulate_module = sys.modules["bitrate_etc.simulate"]
+
+
+def main() -> None:
+    exps = {n: be.load_experiment(scenario_path(n)) for n in
+            ("inst-p12", "inst-p20", "delayed-disturbed")}
+    print("| event rtol | pbar 12: count, p_k = 12, bits | pbar 20: count, max p_k, bits "
+          "| delayed: count, bits |")
+    print("|---|---|---|---|")
+    for rtol in (1e-10, 3e-11, 1e-11, 3e-12, 1e-12, 3e-13, 1e-13):
+        simulate_module.scan = functools.partial(events.scan, rtol=rtol)  # type: ignore[attr-defined]
+        r = {n: be.simulate(e) for n, e in exps.items()}
+        p12 = [t.p for t in r["inst-p12"].transmissions]
+        p20 = [t.p for t in r["inst-p20"].transmissions]
+        print(f"| {rtol:g} | {len(p12)}, {sum(p == 12 for p in p12)}, "
+              f"{r['inst-p12'].summary.total_bits} | {len(p20)}, {max(p20)}, "
+              f"{r['inst-p20'].summary.total_bits} | {r['delayed-disturbed'].summary.count}, "
+              f"{r['delayed-disturbed'].summary.total_bits} |")
+    simulate_module.scan = events.scan  # type: ignore[attr-defined]
+
+
+if __name__ == "__main__":
+    main()
