@@ -41,9 +41,12 @@ class Check:
     relation: str
     ok: bool
     detail: str = ""
+    #: False for checks that inform but do not make the design infeasible
+    binding: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "binding": self.binding,
             "name": self.name,
             "rule": self.rule,
             "value": _json_float(self.value),
@@ -277,7 +280,7 @@ def build_design(
 
     def record(check: Check, parameter: str) -> None:
         checks.append(check)
-        if strict and not check.ok:
+        if strict and check.binding and not check.ok:
             raise _fail(check, parameter)
 
     # --- structure: stabilizability, Hurwitz, Q > 0 ---------------------------------
@@ -386,6 +389,23 @@ def build_design(
         "performance.beta",
     )
     w = ratio - beta
+    min_re = float(np.min(np.linalg.eigvals(plant.A).real))
+    record(
+        Check(
+            "prop_III2_hypothesis",
+            "Proposition III.2",
+            min_re + beta,
+            0.0,
+            ">=",
+            min_re + beta >= 0,
+            f"min Re eig(A + beta I) = {min_re + beta:.6g} < 0: Proposition III.2's necessary "
+            "rate (tr A + n beta/2) log2 e assumes min Re eig(A + beta I) >= 0; the modes "
+            "faster than -beta need no bits and the reported necessary rate is then only a "
+            "lower bound of a lower bound (informational, not a design requirement)",
+            binding=False,
+        ),
+        "plant.A",
+    )
     normA = two_norm(plant.A)
     theta = normA + beta / 2.0
     normPBK = two_norm(P @ plant.B @ K)

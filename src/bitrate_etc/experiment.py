@@ -108,7 +108,6 @@ class ChannelSpec(_Spec):
     delay: Literal["T_M"] | Annotated[float, Field(ge=0.0)] = 0.0
     rate_bps: PositiveFloat | None = None
     latency: Annotated[float, Field(ge=0.0)] = 0.0
-    header_bits: int | None = Field(default=None, ge=0)
 
     @model_validator(mode="after")
     def _one_of(self) -> ChannelSpec:

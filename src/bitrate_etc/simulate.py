@@ -63,6 +63,7 @@ def simulate(
     grid: int | None = None,
     seed: int | None = None,
     throw: bool = False,
+    max_transmissions: int | None = None,
 ) -> SimulationResult:
     """Run the closed loop of the paper, exactly, with real packets.
 
@@ -76,6 +77,8 @@ def simulate(
     horizon, grid : the time horizon (s) and the number of uniform output intervals.
     seed : for random disturbances without their own seed; recorded in the result.
     throw : raise :class:`~bitrate_etc.errors.GuaranteeViolated` if a monitor fires.
+    max_transmissions : stop (with a failed ``transmission_cap`` monitor) after this many
+        transmissions; default ``simulation.max_transmissions`` (100000).
     """
     if isinstance(experiment, Experiment):
         design = Design.from_experiment(experiment)
@@ -89,6 +92,8 @@ def simulate(
             )
             seed = seed_used if seed_used is not None else seed
         bits = sim.bits if bits is None else bits
+        if max_transmissions is None:
+            max_transmissions = sim.max_transmissions
         title = experiment.title
     elif isinstance(experiment, Design):
         design = experiment
@@ -108,7 +113,17 @@ def simulate(
             parameter="simulation.horizon",
         )
     with single_threaded_blas():
-        return _run(design, disturbance, bits, float(horizon), int(grid), seed, throw, title)
+        return _run(
+            design,
+            disturbance,
+            bits,
+            float(horizon),
+            int(grid),
+            seed,
+            throw,
+            title,
+            100_000 if max_transmissions is None else int(max_transmissions),
+        )
 
 
 class _Track:
@@ -174,6 +189,7 @@ def _run(
     seed: int | None,
     throw: bool,
     title: str,
+    max_transmissions: int = 100_000,
 ) -> SimulationResult:
     n = design.n
     policy = as_policy(bits)
@@ -218,6 +234,7 @@ def _run(
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
     steps_total = 0
     fatal: str | None = None
+    fatal_name = "bits_exist"
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
@@ -230,6 +247,14 @@ def _run(
             track.reset_disturbance(last.z, last.Phi)
             point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
             continue
+        if len(txs) >= max_transmissions:
+            fatal = (
+                f"the run stopped at simulation.max_transmissions = {max_transmissions} "
+                f"transmissions, at t = {found.point.t:.9g} before the horizon {horizon}; "
+                "raise it to run on"
+            )
+            fatal_name = "transmission_cap"
+            break
         ev = found.point
         t_k, x_k, Vd_k = ev.t, ev.z[:n], ev.Vd
         de_minus = encoder.de(t_k)
@@ -306,8 +331,10 @@ def _run(
     if fatal is not None:
         monitors.append(
             Monitor(
-                "bits_exist",
-                "p_k of (29) exists (Theorem V.4(i))",
+                fatal_name,
+                "p_k of (29) exists (Theorem V.4(i))"
+                if fatal_name == "bits_exist"
+                else "the run reaches its horizon",
                 False,
                 math.nan,
                 math.nan,

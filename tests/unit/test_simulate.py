@@ -235,3 +235,24 @@ def test_events_sit_just_before_the_crossing() -> None:
             # h_ch moves fast near b = 1 (rho_T has slope -c3): 1e-12 s is ~1e-9 in value
             assert h < 2.0**d.pbar and h > 2.0**d.pbar * (1 - 1e-7)
     assert math.isfinite(r.summary.max_performance_ratio) and r.summary.max_performance_ratio < 1
+
+
+def test_max_transmissions_stops_the_run_loudly() -> None:
+    r = be.simulate(short(**{"simulation.max_transmissions": 2}))
+    assert r.summary.count == 2 and r.status == "violation"
+    cap = next(m for m in r.monitors if m.name == "transmission_cap")
+    assert not cap.ok and "max_transmissions = 2" in cap.message
+
+
+def test_prop_III2_hypothesis_is_reported_not_binding() -> None:
+    d = be.build_design(
+        be.Plant([[-3.0, 0.0], [0.0, 1.0]], [[1.0], [1.0]]),
+        [[0.0, -3.0]],
+        np.eye(2),
+        x0=[1.0, 1.0],
+        beta_fraction=0.5,
+        pbar=20,
+    )
+    chk = next(c for c in d.checks if c.name == "prop_III2_hypothesis")
+    assert not chk.ok and not chk.binding
+    assert "Proposition III.2" in chk.detail
