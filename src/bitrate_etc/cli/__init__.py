@@ -22,7 +22,7 @@ from ._app import app, state
 __all__ = ["app", "main"]
 
 # Register the commands (each module adds itself to ``app``).
-from . import design_cmd, simulate_cmd  # noqa: F401
+from . import design_cmd, simulate_cmd, sweep_cmd  # noqa: F401
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -112,7 +112,9 @@ def _one_run(
     try:
         exp = base.with_updates(params) if params else base
         sim_seed = None if exp.simulation.seed is not None else seed
-        result = simulate(exp, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed)
+        result = simulate(
+            exp, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
+        )
     except InfeasibleDesign as exc:
         return _failed_row("infeasible", str(exc))
     except InvalidExperiment as exc:
@@ -177,7 +179,7 @@ class ExecutorHandle:
     description: str
     restart: Callable[[], Executor] | None = None
     dashboard: str | None = None
-    _closers: list[Callable[[], None]] = field(default_factory=list)
+    _closers: list[Callable[[], object]] = field(default_factory=list)
 
     def close(self) -> None:
         for f in reversed(self._closers):
@@ -264,10 +266,12 @@ def open_executor(
         ex, slots = _dask_client_executor(client)
         link = client.dashboard_link if dash is not None else None
         handle = ExecutorHandle(
-            ex, slots, f"a Dask LocalCluster of {n} workers ({cluster.scheduler_address})",
+            ex,
+            slots,
+            f"a Dask LocalCluster of {n} workers ({cluster.scheduler_address})",
             dashboard=link,
         )
-        handle._closers += [cluster.close, client.close]
+        handle._closers += [lambda: cluster.close(), lambda: client.close()]
     else:
         try:
             client = Client(scheduler, timeout="20s")
@@ -278,7 +282,9 @@ def open_executor(
             ) from exc
         ex, slots = _dask_client_executor(client)
         handle = ExecutorHandle(
-            ex, slots, f"the Dask cluster at {scheduler} ({slots} worker threads)",
+            ex,
+            slots,
+            f"the Dask cluster at {scheduler} ({slots} worker threads)",
             dashboard=client.dashboard_link,
         )
         handle._closers.append(client.close)
@@ -349,8 +355,10 @@ def run_sweep(
     on_start : called once with ``(total, already_done)`` before running.
     """
     t_start = time.perf_counter()
-    if executor is not None and hasattr(executor, "get_executor") and not isinstance(
-        executor, Executor
+    if (
+        executor is not None
+        and hasattr(executor, "get_executor")
+        and not isinstance(executor, Executor)
     ):
         ex, guessed = _dask_client_executor(executor)
         executor, slots = ex, slots or guessed
@@ -397,7 +405,9 @@ def run_sweep(
         if executor is None:
             while pending:
                 batch = [pending.popleft() for _ in range(min(next_size(), len(pending)))]
-                store_batch(execute_batch(sweep.base, [_payload(r) for r in batch], settings, kinds))
+                store_batch(
+                    execute_batch(sweep.base, [_payload(r) for r in batch], settings, kinds)
+                )
         else:
             if batch_size is None and pending:  # measure one run here to size the tasks
                 first = pending.popleft()

@@ -82,7 +82,8 @@ class Sampler(_Spec):
         kinds = [k for k in _SAMPLER_KINDS if getattr(self, k) is not None]
         if len(kinds) != 1:
             raise ValueError(
-                "give exactly one of " + ", ".join(f"`{k}`" for k in _SAMPLER_KINDS)
+                "give exactly one of "
+                + ", ".join(f"`{k}`" for k in _SAMPLER_KINDS)
                 + (f" (got {', '.join(kinds)})" if kinds else "")
             )
         kind = kinds[0]
@@ -236,9 +237,9 @@ def _sampler_dim(key: str, s: Sampler, base: Experiment) -> int:
 
 def _draw(key: str, s: Sampler, rng: np.random.Generator, dim: int | None) -> Any:
     if s.box is not None:
-        lo = np.array([b[0] for b in s.box])
-        hi = np.array([b[1] for b in s.box])
-        return [float(v) for v in lo + (hi - lo) * rng.random(lo.size)]
+        lo_v = np.array([b[0] for b in s.box])
+        hi_v = np.array([b[1] for b in s.box])
+        return [float(v) for v in lo_v + (hi_v - lo_v) * rng.random(lo_v.size)]
     if s.sphere is not None or s.ball is not None:
         assert dim is not None
         g = rng.standard_normal(dim)
@@ -365,7 +366,9 @@ def _format(exc: ValidationError, source: str) -> InvalidExperiment:
     return InvalidExperiment(msg, parameter=loc or None)
 
 
-def parse_sweep(data: dict[str, Any], *, source: str = "<sweep>", here: Path | None = None) -> Sweep:
+def parse_sweep(
+    data: dict[str, Any], *, source: str = "<sweep>", here: Path | None = None
+) -> Sweep:
     """Validate a mapping (parsed TOML) into a :class:`Sweep`, loading its base experiment."""
     try:
         spec = SweepSpec.model_validate(data)
@@ -462,7 +465,8 @@ def _kind_of(values: list[Any]) -> Kind:
     if all(isinstance(v, str) for v in values):
         return "str"
     if all(
-        isinstance(v, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        isinstance(v, list)
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
         for v in values
     ):
         return "floats"

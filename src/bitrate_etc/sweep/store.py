@@ -281,7 +281,9 @@ class SweepStore:
         for row in rows:
             for k in columns:
                 columns[k].append(row.get(k))
-        atomic_write_table(pa.table(columns, schema=schema), parts / f"runs-{name}", fsync=self.fsync)
+        atomic_write_table(
+            pa.table(columns, schema=schema), parts / f"runs-{name}", fsync=self.fsync
+        )
         return name
 
     def consolidate(self) -> tuple[int, int]:
@@ -329,7 +331,9 @@ def _load_tables(
     if not keep_tx:
         return runs, tx_schema.empty_table()
     committed = {p.name[len("runs-") :] for p in run_parts}
-    tx_paths = [parts / f"tx-{name}" for name in sorted(committed) if (parts / f"tx-{name}").exists()]
+    tx_paths = [
+        parts / f"tx-{name}" for name in sorted(committed) if (parts / f"tx-{name}").exists()
+    ]
     if (root / TRANSMISSIONS).exists():
         tx_paths.insert(0, root / TRANSMISSIONS)
     tx = _dedupe_sorted(_read_tables(tx_paths, tx_schema), ["run_id", "k"])
