@@ -1,0 +1,140 @@
+"""Benchmark of ``bitrate-etc sweep`` (a script, not a timed test).
+
+Measures, in one process, on a 400-run sweep of the paper's pbar = 12 scenario
+(4 values of pbar x 2 of beta_fraction x 50 initial states sampled in a box, 40 s
+horizon, output grid 200):
+
+* ``plain``: the 400 ``simulate()`` calls alone, on experiments built beforehand, in a
+  plain loop (BLAS limited to one thread, as in the sweep's workers);
+* ``sweep -w 1``: the whole sweep in this process (expansion, experiment updates,
+  batching, Parquet parts with fsync, consolidation);
+* ``sweep -w 2``: the same with a pool of 2 worker processes (pool start included).
+
+Prints the speed-up ``w1 / w2`` (target >= 1.7 on 2 cores) and the sweep's overhead per
+run ``(w1 - plain) / 400`` relative to a run ``plain / 400`` (target < 10 %), in wall
+time and in this process's CPU time (which other load on the machine disturbs less).
+
+Also prints a calibration of the machine at that moment: the speed-up of two processes
+running a pure-Python loop over one. On a shared or hyper-threaded host it is below 2,
+and bounds what any process pool can reach there.
+
+Run: ``PYTHONPATH=src python benchmarks/bench_sweep.py [--runs-per-point 50] [--repeat 1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+SWEEP = """
+title = "benchmark: pbar x beta x 50 initial states"
+base = "paper:inst-p12"
+mode = "product"
+[grid]
+"channel.pbar" = [12, 16, 20, 24]
+"performance.beta_fraction" = [0.5, 0.8]
+[monte_carlo]
+runs = {runs}
+seed = 2026
+[monte_carlo.sample]
+"initial.x0" = {{ box = [[-6.0, 6.0], [-6.0, 6.0]] }}
+[run]
+output_grid = 200
+"""
+
+
+_LOOP = "import time\nt=time.perf_counter()\ns=0\nfor i in range(6_000_000): s+=i\nprint(time.perf_counter()-t)"
+
+
+def calibration() -> float:
+    """Wall time of one pure-Python loop / of two such loops in parallel processes x 2."""
+
+    def wall(k: int) -> float:
+        t = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _LOOP]) for _ in range(k)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - t
+
+    one = min(wall(1) for _ in range(2))
+    two = min(wall(2) for _ in range(2))
+    return 2 * one / two
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs-per-point", type=int, default=50)
+    ap.add_argument("--repeat", type=int, default=1, help="repeat each timing, keep the best")
+    args = ap.parse_args()
+
+    from bitrate_etc.simulate import simulate
+    from bitrate_etc.sweep import expand_runs, loads_sweep, open_executor, run_sweep
+    from bitrate_etc.sweep.runner import limit_blas_threads
+
+    limit_blas_threads()
+    sweep = loads_sweep(SWEEP.format(runs=args.runs_per_point), source="<bench>")
+    runs = expand_runs(sweep)
+    n = len(runs)
+    grid = sweep.spec.run.output_grid
+    exps = [sweep.base.with_updates(r.params) for r in runs]
+    simulate(exps[0], grid=grid)  # warm up imports
+
+    def plain() -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        for exp, r in zip(exps, runs, strict=True):
+            simulate(exp, grid=grid, seed=r.seed)
+        return time.perf_counter() - t, time.process_time() - c
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+
+    def sweep_time(workers: int) -> tuple[float, float, int]:
+        out = tmp / f"w{workers}"
+        shutil.rmtree(out, ignore_errors=True)
+        t, c = time.perf_counter(), time.process_time()
+        with open_executor(workers) as h:
+            o = run_sweep(sweep, out, executor=h.executor, slots=h.slots, _restart=h.restart)
+        dt, dc = time.perf_counter() - t, time.process_time() - c
+        assert o.rows == n, o
+        return dt, dc, o.tasks
+
+    try:
+        cal = calibration()
+        p_runs, r1s, r2s = [], [], []
+        for _ in range(args.repeat):  # interleaved, so that a burst of other load hits all
+            p_runs.append(plain())
+            r1s.append(sweep_time(1))
+            r2s.append(sweep_time(2))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    t_plain = min(p[0] for p in p_runs)
+    c_plain = min(p[1] for p in p_runs)
+    t1, _, tasks1 = min(r1s)
+    c1 = min(r[1] for r in r1s)
+    t2, _, tasks2 = min(r2s)
+    per_run = t_plain / n
+    overhead = (t1 - t_plain) / n
+    c_overhead = (c1 - c_plain) / n
+    print(f"cores: {os.cpu_count()}, runs: {n}, output grid: {grid}, best of {args.repeat}")
+    print(f"machine calibration : 2 pure-Python processes run {cal:.2f}x faster than 1 (ideal 2)")
+    print(f"plain simulate loop : {t_plain:7.3f} s  ({1e3 * per_run:.2f} ms per run)")
+    print(f"sweep --workers 1   : {t1:7.3f} s  ({tasks1} tasks)")
+    print(f"sweep --workers 2   : {t2:7.3f} s  ({tasks2} tasks, pool start included)")
+    print(f"speed-up w1 / w2    : {t1 / t2:7.3f}   (target >= 1.7)")
+    print(
+        f"overhead per run    : {1e3 * overhead:7.3f} ms = {100 * overhead / per_run:.2f} % "
+        "of a run, wall time   (target < 10 %)"
+    )
+    print(
+        f"                      {1e3 * c_overhead:7.3f} ms = "
+        f"{100 * c_overhead / (c_plain / n):.2f} % of a run, CPU time of this process"
+    )
+
+
+if __name__ == "__main__":
+    main()
