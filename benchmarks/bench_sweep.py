@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
-import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -49,7 +49,7 @@ output_grid = 200
 """
 
 
-_LOOP = "import time\nt=time.perf_counter()\ns=0\nfor i in range(6_000_000): s+=i\nprint(time.perf_counter()-t)"
+_LOOP = "s = 0\nfor i in range(6_000_000):\n    s += i\n"
 
 
 def calibration() -> float:
