@@ -60,3 +60,30 @@ def assert_same_rows(a: Path, b: Path) -> None:
     assert ra["run_id"].is_unique and rb["run_id"].is_unique
     pd.testing.assert_frame_equal(ra, rb, check_exact=True)
     pd.testing.assert_frame_equal(ta, tb, check_exact=True)
+
+
+@pytest.fixture(scope="session")
+def dask_cluster():
+    """A Dask LocalCluster: 2 worker processes, 1 thread each, no dashboard."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+@pytest.fixture
+def dask_client(dask_cluster):
+    distributed = pytest.importorskip("distributed")
+    client = distributed.Client(dask_cluster)
+    try:
+        yield client
+    finally:
+        client.close()

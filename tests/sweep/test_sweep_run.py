@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 from pathlib import Path
 
@@ -10,7 +11,6 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import SMALL, assert_same_rows, rows
 
-import importlib
 from bitrate_etc.errors import InvalidExperiment
 from bitrate_etc.sweep import load_results, load_sweep, open_executor, run_sweep
 from bitrate_etc.sweep.store import SweepStore
@@ -85,24 +85,6 @@ def test_process_pool_gives_the_same_rows(reference: Path, write_sweep):
     assert_same_rows(reference, out)
 
 
-@pytest.fixture(scope="module")
-def dask_client():
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
-    client = distributed.Client(cluster)
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
-
-
 def test_dask_local_cluster_gives_the_same_rows(reference: Path, write_sweep, dask_client):
     out = write_sweep().parent / "dask"
     o = run_sweep(load_sweep(write_sweep()), out, executor=dask_client, batch_size=2)
@@ -166,7 +148,7 @@ def test_partial_results_orphans_and_duplicates(write_sweep, tmp_path):
     sw = load_sweep(write_sweep())
     out = tmp_path / "partial"
     from bitrate_etc.sweep import expand_runs
-    from bitrate_etc.sweep.runner import _settings, _payload, execute_batch
+    from bitrate_etc.sweep.runner import _payload, _settings, execute_batch
 
     runs = expand_runs(sw)
     with SweepStore.open(out, sw) as store:

@@ -19,7 +19,9 @@ def test_product_expansion_counts_and_order(write_sweep):
     runs = expand_runs(sw)
     assert sw.n_runs == len(runs) == 3 * 2 * 3
     assert [r.point for r in runs[:7]] == [0, 0, 0, 1, 1, 1, 2]
-    assert runs[0].params["channel.pbar"] == 2 and runs[0].params["performance.beta_fraction"] == 0.5
+    assert (
+        runs[0].params["channel.pbar"] == 2 and runs[0].params["performance.beta_fraction"] == 0.5
+    )
     assert runs[3].params["performance.beta_fraction"] == 0.8  # the last key varies fastest
     assert len({r.run_id for r in runs}) == len(runs)
 
@@ -30,7 +32,9 @@ def test_zip_mode(write_sweep):
     )
     runs = expand_runs(load_sweep(write_sweep(text)))
     assert len(runs) == 3 * 3
-    assert [(r.params["channel.pbar"], r.params["performance.beta_fraction"]) for r in runs[::3]] == [
+    assert [
+        (r.params["channel.pbar"], r.params["performance.beta_fraction"]) for r in runs[::3]
+    ] == [
         (2, 0.5),
         (12, 0.6),
         (20, 0.8),

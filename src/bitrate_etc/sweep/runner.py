@@ -42,6 +42,7 @@ __all__ = [
 ]
 
 _BLAS_LIMITED = False
+_CONNECT_TIMEOUT = "20s"  # to reach an existing Dask scheduler
 
 
 def limit_blas_threads() -> None:
@@ -274,7 +275,7 @@ def open_executor(
         handle._closers += [lambda: cluster.close(), lambda: client.close()]
     else:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=_CONNECT_TIMEOUT)
         except OSError as exc:
             raise InvalidExperiment(
                 f"`--scheduler` = {scheduler!r}: cannot reach the Dask scheduler ({exc})",
