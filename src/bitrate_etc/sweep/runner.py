@@ -195,7 +195,13 @@ def _process_pool(workers: int) -> ProcessPoolExecutor:
         ctx.set_forkserver_preload(["bitrate_etc.sweep.runner", "bitrate_etc.simulate"])
     else:  # pragma: no cover - macOS, Windows
         ctx = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    pool.submit(_noop)  # start the workers now, while the caller prepares the sweep
+    return pool
+
+
+def _noop() -> None:
+    return None
 
 
 def _dask_client_executor(client: Any) -> tuple[Executor, int]:
@@ -335,7 +341,7 @@ def run_sweep(
     executor: Executor | Any | None = None,
     slots: int | None = None,
     batch_size: int | None = None,
-    target_task_seconds: float = 0.25,
+    target_task_seconds: float = 0.5,
     progress: ProgressCallback | None = None,
     on_start: Callable[[int, int], None] | None = None,
     fsync: bool = True,
