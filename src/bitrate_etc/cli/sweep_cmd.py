@@ -88,6 +88,11 @@ def sweep_command(
     from ..sweep import load_sweep, open_executor, run_sweep
 
     sweep = load_sweep(sweep_file)
+    if workers is not None and scheduler not in (None, "local"):
+        print(
+            "bitrate-etc: --workers is ignored with a scheduler address: the cluster's workers run",
+            file=sys.stderr,
+        )
     bar = _Progress(progress)
     with open_executor(workers, scheduler) as handle:
         if handle.dashboard:

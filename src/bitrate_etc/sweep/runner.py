@@ -43,6 +43,7 @@ __all__ = [
 
 _BLAS_LIMITED = False
 _CONNECT_TIMEOUT = "20s"  # to reach an existing Dask scheduler
+MIN_TASK_SECONDS = 0.1  # tasks shorter than this are dominated by scheduling
 
 
 def limit_blas_threads() -> None:
@@ -404,10 +405,13 @@ def run_sweep(
         def next_size() -> int:
             if batch_size is not None:
                 return max(1, batch_size)
-            est = per_run[0] / per_run[1] if per_run[1] else 0.05
-            size = math.ceil(target_task_seconds / max(est, 1e-3))
+            est = max(per_run[0] / per_run[1] if per_run[1] else 0.05, 1e-4)
+            size = math.ceil(target_task_seconds / est)
+            # at least four tasks per slot when the sweep allows, but never tasks shorter
+            # than MIN_TASK_SECONDS, where scheduling would dominate
             balance = math.ceil(len(pending) / (4 * slots)) if slots > 1 else size
-            return max(1, min(size, balance, 10_000))
+            floor = math.ceil(MIN_TASK_SECONDS / est)
+            return max(1, min(max(min(size, balance), floor), 10_000))
 
         if executor is None:
             while pending:
@@ -503,7 +507,12 @@ def _drive(
                 store_batch(res)
             if broken:
                 breaks += 1
-                if breaks >= 3 or restart is None:
+                if restart is None:
+                    raise RuntimeError(
+                        "the process pool broke (a worker process died); the finished runs "
+                        "are stored: start the sweep again to resume"
+                    )
+                if breaks >= 3:
                     raise RuntimeError(
                         "the worker processes keep dying before finishing a task (is the "
                         "sweep started from a script without `if __name__ == '__main__':`?)"
