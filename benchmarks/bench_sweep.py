@@ -52,6 +52,32 @@ output_grid = 200
 _LOOP = "s = 0\nfor i in range(6_000_000):\n    s += i\n"
 
 
+def _idle_fraction(seconds: float = 1.0) -> float:
+    """Share of CPU time idle over ``seconds`` (Linux /proc/stat; 1.0 elsewhere)."""
+
+    def read() -> tuple[int, int]:
+        with open("/proc/stat") as fh:
+            v = [int(x) for x in fh.readline().split()[1:]]
+        return v[3] + v[4], sum(v)
+
+    try:
+        i0, t0 = read()
+        time.sleep(seconds)
+        i1, t1 = read()
+    except OSError:
+        return 1.0
+    return (i1 - i0) / max(1, t1 - t0)
+
+
+def wait_idle(limit: float = 180.0) -> float:
+    """Wait (up to ``limit`` s) until the machine is at least 90 % idle; return the share."""
+    end = time.monotonic() + limit
+    idle = _idle_fraction()
+    while idle < 0.9 and time.monotonic() < end:
+        idle = _idle_fraction()
+    return idle
+
+
 def calibration() -> float:
     """Wall time of one pure-Python loop / of two such loops in parallel processes x 2."""
 
@@ -71,6 +97,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs-per-point", type=int, default=50)
     ap.add_argument("--repeat", type=int, default=1, help="repeat each timing, keep the best")
+    ap.add_argument(
+        "--wait-idle",
+        action="store_true",
+        help="before each timing, wait until the machine is idle (a shared machine)",
+    )
     args = ap.parse_args()
 
     from bitrate_etc.simulate import simulate
@@ -93,7 +124,7 @@ def main() -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
 
-    def sweep_time(workers: int) -> tuple[float, float, int]:
+    def sweep_time(workers: int) -> tuple[float, float, int, float]:
         out = tmp / f"w{workers}"
         shutil.rmtree(out, ignore_errors=True)
         t, c = time.perf_counter(), time.process_time()
@@ -101,26 +132,39 @@ def main() -> None:
             o = run_sweep(sweep, out, executor=h.executor, slots=h.slots, _restart=h.restart)
         dt, dc = time.perf_counter() - t, time.process_time() - c
         assert o.rows == n, o
-        return dt, dc, o.tasks
+        return dt, dc, o.tasks, o.simulate_seconds
+
+    idles: list[float] = []
+
+    def settle() -> None:
+        if args.wait_idle:
+            idles.append(wait_idle())
 
     try:
+        settle()
         cal = calibration()
         p_runs, r1s, r2s = [], [], []
         for _ in range(args.repeat):  # interleaved, so that a burst of other load hits all
+            settle()
             p_runs.append(plain())
+            settle()
             r1s.append(sweep_time(1))
+            settle()
             r2s.append(sweep_time(2))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     t_plain = min(p[0] for p in p_runs)
     c_plain = min(p[1] for p in p_runs)
-    t1, _, tasks1 = min(r1s)
+    t1, _, tasks1, sim1 = min(r1s)
     c1 = min(r[1] for r in r1s)
-    t2, _, tasks2 = min(r2s)
+    t2, _, tasks2, _ = min(r2s)
+    inner = (t1 - sim1) / n  # measured within one sweep: insensitive to drifting load
     per_run = t_plain / n
     overhead = (t1 - t_plain) / n
     c_overhead = (c1 - c_plain) / n
     print(f"cores: {os.cpu_count()}, runs: {n}, output grid: {grid}, best of {args.repeat}")
+    if idles:
+        print(f"idle share before the timings: {', '.join(f'{x:.2f}' for x in idles)}")
     print(f"machine calibration : 2 pure-Python processes run {cal:.2f}x faster than 1 (ideal 2)")
     print(f"plain simulate loop : {t_plain:7.3f} s  ({1e3 * per_run:.2f} ms per run)")
     print(f"sweep --workers 1   : {t1:7.3f} s  ({tasks1} tasks)")
@@ -133,6 +177,10 @@ def main() -> None:
     print(
         f"                      {1e3 * c_overhead:7.3f} ms = "
         f"{100 * c_overhead / (c_plain / n):.2f} % of a run, CPU time of this process"
+    )
+    print(
+        f"                      {1e3 * inner:7.3f} ms = {100 * inner / (sim1 / n):.2f} % of a run, "
+        "wall time of sweep -w 1 outside simulate() over the time inside it"
     )
 
 

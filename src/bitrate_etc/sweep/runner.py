@@ -81,8 +81,9 @@ class BatchResult:
 
     rows: list[dict[str, Any]]
     tx: dict[str, list[Any]]
-    seconds: float
+    seconds: float  # wall time of the task
     pid: int = 0
+    simulate_seconds: float = 0.0  # of which inside simulate()
 
 
 _NAN = float("nan")
@@ -108,15 +109,20 @@ def _one_run(
     settings: dict[str, Any],
     tx: dict[str, list[Any]],
     run_id: str,
+    clock: list[float],
 ) -> dict[str, Any]:
     from ..simulate import simulate
 
     try:
         exp = base.with_updates(params) if params else base
         sim_seed = None if exp.simulation.seed is not None else seed
-        result = simulate(
-            exp, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
-        )
+        t0 = time.perf_counter()
+        try:
+            result = simulate(
+                exp, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
+            )
+        finally:
+            clock[0] += time.perf_counter() - t0
     except InfeasibleDesign as exc:
         return _failed_row("infeasible", str(exc))
     except InvalidExperiment as exc:
@@ -161,14 +167,15 @@ def execute_batch(
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     tx: dict[str, list[Any]] = {k: [] for k in ("run_id", "k", "t", "r", "p", "bits")}
+    clock = [0.0]
     for run_id, point, replicate, seed, params in runs:
         row: dict[str, Any] = {"run_id": run_id, "point": point, "replicate": replicate}
         for key, kind in kinds.items():
             row[key] = column_value(kind, params[key])
         row["seed"] = seed
-        row.update(_one_run(base, params, seed, settings, tx, run_id))
+        row.update(_one_run(base, params, seed, settings, tx, run_id, clock))
         rows.append(row)
-    return BatchResult(rows, tx, time.perf_counter() - t0, os.getpid())
+    return BatchResult(rows, tx, time.perf_counter() - t0, os.getpid(), clock[0])
 
 
 # ============================================================================ executors
@@ -314,6 +321,7 @@ class SweepOutcome:
     statuses: dict[str, int]  # of the runs computed now
     seconds: float  # wall time of this call
     compute_seconds: float  # time spent inside the runs' tasks (sum over tasks)
+    simulate_seconds: float  # of which inside simulate() (sum over runs)
     tasks: int
     rows: int  # rows of runs.parquet
     transmissions: int  # rows of transmissions.parquet
@@ -378,6 +386,7 @@ def run_sweep(
     settings = _settings(sweep)
     statuses: dict[str, int] = {}
     compute = 0.0
+    in_simulate = 0.0
     tasks = 0
     with SweepStore.open(out, sweep, fsync=fsync) as store:
         kinds = store.kinds
@@ -390,9 +399,10 @@ def run_sweep(
         per_run = [0.0, 0]  # seconds, runs measured
 
         def store_batch(res: BatchResult) -> None:
-            nonlocal compute, tasks, ran
+            nonlocal compute, in_simulate, tasks, ran
             store.write_part(res.rows, res.tx)
             compute += res.seconds
+            in_simulate += res.simulate_seconds
             tasks += 1
             ran += len(res.rows)
             per_run[0] += res.seconds
@@ -435,6 +445,7 @@ def run_sweep(
         statuses=dict(sorted(statuses.items())),
         seconds=time.perf_counter() - t_start,
         compute_seconds=compute,
+        simulate_seconds=in_simulate,
         tasks=tasks,
         rows=rows,
         transmissions=n_tx,
