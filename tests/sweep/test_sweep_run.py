@@ -78,9 +78,15 @@ def test_a_run_equals_simulate(reference: Path):
 
 
 def test_process_pool_gives_the_same_rows(reference: Path, write_sweep):
+    from bitrate_etc.sweep.runner import blas_thread_counts
+
     out = write_sweep().parent / "pool"
     with open_executor(2) as h:
+        assert h.slots == 2 and h.executor is not None
         o = run_sweep(load_sweep(write_sweep()), out, executor=h.executor, slots=h.slots)
+        # each worker process runs one BLAS thread (threadpoolctl)
+        counts = h.executor.submit(blas_thread_counts).result()
+    assert counts and set(counts) == {1}
     assert o.ran == 18
     assert_same_rows(reference, out)
 

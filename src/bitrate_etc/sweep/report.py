@@ -260,8 +260,21 @@ def write_report(
             xs, [_label(points[p]) for p in table["point"]], rotation=30, ha="right", fontsize=7
         )
         finite = worst[np.isfinite(worst)]
+        lo_y = min(0.9 * finite.min(), 0.9) if finite.size else 0.9
         if finite.size:
-            ax.set_ylim(min(0.9 * finite.min(), 0.9), max(1.05, 1.02 * finite.max()))
+            ax.set_ylim(lo_y, max(1.05, 1.02 * finite.max()))
+        for x, w in zip(xs, worst, strict=True):
+            ok_w = bool(np.isfinite(w))
+            ax.text(
+                x,
+                lo_y,
+                f" {w:.12g}" if ok_w else " no run ran",
+                rotation=90,
+                ha="center",
+                va="bottom",
+                fontsize=7,
+                color="white" if ok_w else "black",
+            )
         ax.legend(fontsize=7)
     ax.set_ylabel("max V/V_d over the runs")
     ax.set_title("Worst performance margin per grid point", fontsize=10)

@@ -66,6 +66,13 @@ def limit_blas_threads() -> None:
     _BLAS_LIMITED = True
 
 
+def blas_thread_counts() -> list[int]:
+    """The thread counts of the BLAS / OpenMP libraries loaded in this process."""
+    from threadpoolctl import threadpool_info
+
+    return [int(d["num_threads"]) for d in threadpool_info()]
+
+
 def _worker_init() -> None:
     # Ctrl-C is the parent's to handle (it stops submitting and keeps what is stored).
     import signal
