@@ -129,7 +129,7 @@ def main() -> None:
         shutil.rmtree(out, ignore_errors=True)
         t, c = time.perf_counter(), time.process_time()
         with open_executor(workers) as h:
-            o = run_sweep(sweep, out, executor=h.executor, slots=h.slots, _restart=h.restart)
+            o = run_sweep(sweep, out, executor=h)
         dt, dc = time.perf_counter() - t, time.process_time() - c
         assert o.rows == n, o
         return dt, dc, o.tasks, o.simulate_seconds

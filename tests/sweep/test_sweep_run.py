@@ -83,7 +83,7 @@ def test_process_pool_gives_the_same_rows(reference: Path, write_sweep):
     out = write_sweep().parent / "pool"
     with open_executor(2) as h:
         assert h.slots == 2 and h.executor is not None
-        o = run_sweep(load_sweep(write_sweep()), out, executor=h.executor, slots=h.slots)
+        o = run_sweep(load_sweep(write_sweep()), out, executor=h)
         # each worker process runs one BLAS thread (threadpoolctl)
         counts = h.executor.submit(blas_thread_counts).result()
     assert counts and set(counts) == {1}

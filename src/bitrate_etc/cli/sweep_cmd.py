@@ -114,12 +114,10 @@ def sweep_command(
             outcome = run_sweep(
                 sweep,
                 out,
-                executor=handle.executor,
-                slots=handle.slots,
+                executor=handle,
                 batch_size=batch_size,
                 progress=bar.advance,
                 on_start=on_start,
-                _restart=handle.restart,
             )
         except KeyboardInterrupt:
             bar.stop()

@@ -361,15 +361,15 @@ def run_sweep(
     progress: ProgressCallback | None = None,
     on_start: Callable[[int, int], None] | None = None,
     fsync: bool = True,
-    _restart: Callable[[], Executor] | None = None,
 ) -> SweepOutcome:
     """Run every run of ``sweep`` not yet in ``out``, and consolidate the results.
 
     Parameters
     ----------
     executor : any :class:`concurrent.futures.Executor` (a ``ProcessPoolExecutor``, a
-        ``distributed.Client``'s ``get_executor()``, or a ``distributed.Client`` itself);
-        ``None`` runs in this process.
+        ``distributed.Client``'s ``get_executor()``, or a ``distributed.Client`` itself),
+        or the :class:`ExecutorHandle` of :func:`open_executor` (then a broken process
+        pool is restarted); ``None`` runs in this process.
     slots : tasks the executor runs at once (default: guessed from it); twice as many are
         kept in flight.
     batch_size : runs per task; default: enough runs for ``target_task_seconds``, from
@@ -378,6 +378,10 @@ def run_sweep(
     on_start : called once with ``(total, already_done)`` before running.
     """
     t_start = time.perf_counter()
+    restart: Callable[[], Executor] | None = None
+    if isinstance(executor, ExecutorHandle):
+        handle = executor
+        executor, slots, restart = handle.executor, slots or handle.slots, handle.restart
     if (
         executor is not None
         and hasattr(executor, "get_executor")
@@ -441,7 +445,7 @@ def run_sweep(
                 first = pending.popleft()
                 store_batch(execute_batch(sweep.base, [_payload(first)], settings, kinds))
             _drive(
-                executor, slots, pending, next_size, sweep, settings, kinds, store_batch, _restart
+                executor, slots, pending, next_size, sweep, settings, kinds, store_batch, restart
             )
         rows, n_tx = store.consolidate()
     return SweepOutcome(

@@ -307,6 +307,8 @@ def _dedupe_sorted(table: pa.Table, keys: list[str]) -> pa.Table:
     if table.num_rows == 0:
         return table
     table = table.sort_by([(k, "ascending") for k in keys])
+    if table.group_by(keys).aggregate([]).num_rows == table.num_rows:
+        return table  # the usual case, without a pass in Python
     cols = [table.column(k).to_pylist() for k in keys]
     keep = [0]
     for i in range(1, table.num_rows):
