@@ -188,3 +188,69 @@ def test_nan_and_types(reference: Path):
     assert runs["seed"].dtype == "int64"
     assert runs["channel.pbar"].dtype == "int64"
     assert all(math.isfinite(v) for v in runs["initial.x0"].explode())
+
+
+class _PoisonPool:
+    """An executor whose task dies (BrokenProcessPool) when it holds the poisoned run."""
+
+    def __init__(self, poison: str) -> None:
+        self.poison = poison
+        self.broken = False  # once broken, every task fails, as in a real pool
+
+    def submit(self, fn, base, payloads, settings, kinds):
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        fut: Future = Future()
+        self.broken = self.broken or any(p[0] == self.poison for p in payloads)
+        if self.broken:
+            fut.set_exception(BrokenProcessPool("a worker died"))
+        else:
+            fut.set_result(fn(base, payloads, settings, kinds))
+        return fut
+
+
+@pytest.mark.parametrize("index", [1, 9])
+def test_a_run_that_kills_its_worker_is_an_error_row(reference: Path, write_sweep, index):
+    """Its task is split, the pool restarted, the run retried alone, then stored as an error."""
+    from bitrate_etc.sweep import expand_runs
+    from bitrate_etc.sweep.runner import ExecutorHandle
+
+    sw = load_sweep(write_sweep())
+    poison = expand_runs(sw)[index].run_id
+    pools = [_PoisonPool(poison)]
+
+    def restart():
+        pools.append(_PoisonPool(poison))
+        return pools[-1]
+
+    handle = ExecutorHandle(pools[0], 2, "poisoned", restart)  # type: ignore[arg-type]
+    out = write_sweep().parent / f"poison{index}"
+    o = run_sweep(sw, out, executor=handle, batch_size=4)
+    assert o.rows == 18 and len(pools) >= 2
+    runs, _ = rows(out)
+    bad = runs[runs["run_id"] == poison].iloc[0]
+    assert bad["status"] == "error"
+    assert bad["message"].startswith("the run could not be executed: BrokenProcessPool")
+    ref, _ = rows(reference)
+    keep = runs["run_id"] != poison
+    pd.testing.assert_frame_equal(
+        runs[keep].reset_index(drop=True), ref[keep.to_numpy()].reset_index(drop=True)
+    )
+
+
+def test_workers_that_cannot_start_stop_the_sweep_without_blaming_runs(write_sweep):
+    from bitrate_etc.sweep.runner import ExecutorHandle
+
+    class Dead(_PoisonPool):
+        def __init__(self) -> None:
+            super().__init__("")
+            self.broken = True
+
+    sw = load_sweep(write_sweep())
+    handle = ExecutorHandle(Dead(), 2, "dead", Dead)  # type: ignore[arg-type]
+    out = write_sweep().parent / "dead"
+    with pytest.raises(RuntimeError, match="keep dying"):
+        run_sweep(sw, out, executor=handle, batch_size=4)
+    r, _, _ = load_results(out)
+    assert len(r) == 0  # no run was stored as an error

@@ -476,56 +476,58 @@ def _drive(
 ) -> None:
     """Keep ``2 * slots`` tasks in flight; store each as it finishes.
 
-    A task that fails as a whole (a worker died, the pool broke) is split and its runs
-    are retried one by one; a single run that still fails is stored as an ``error`` row.
+    A task that fails as a whole (its worker died, the pool broke, Dask gave up on it)
+    makes its runs *suspects*, and so does every task in flight when a process pool
+    breaks (the pool is restarted). Suspects run alone, one at a time: a suspect that
+    still fails alone is stored as an ``error`` row, the others as usual. Before any task
+    has succeeded in a worker, failures are not blamed on runs: after three breakages
+    the sweep stops (the workers cannot start) and stores nothing for them.
     """
     inflight: dict[Future[BatchResult], tuple[list[Run], bool]] = {}
-    retry: deque[Run] = deque()
+    suspects: deque[Run] = deque()
     breaks = 0  # pool breakages since the last task that succeeded
+    worker_ok = False  # a task has succeeded in a worker
 
-    def submit(batch: list[Run], single: bool) -> None:
+    def submit(batch: list[Run], alone: bool) -> None:
         fut = executor.submit(
             execute_batch, sweep.base, [_payload(r) for r in batch], settings, kinds
         )
-        inflight[fut] = (batch, single)
+        inflight[fut] = (batch, alone)
+
+    def store_error(run: Run, exc: BaseException) -> None:
+        row: dict[str, Any] = {"run_id": run.run_id, "point": run.point, "replicate": run.replicate}
+        for key, kind in kinds.items():
+            row[key] = column_value(kind, run.params[key])
+        row["seed"] = run.seed
+        row.update(
+            _failed_row("error", f"the run could not be executed: {type(exc).__name__}: {exc}")
+        )
+        store_batch(BatchResult([row], {k: [] for k in _TX_KEYS}, 0.0))
 
     try:
-        while pending or retry or inflight:
-            while (pending or retry) and len(inflight) < 2 * slots:
-                if retry:
-                    submit([retry.popleft()], True)
-                else:
+        while pending or suspects or inflight:
+            if suspects:
+                if not inflight:
+                    submit([suspects.popleft()], True)
+            else:
+                while pending and len(inflight) < 2 * slots:
                     batch = [pending.popleft() for _ in range(min(next_size(), len(pending)))]
                     submit(batch, False)
             finished, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             broken = False
             for fut in finished:
-                batch, single = inflight.pop(fut)
+                batch, alone = inflight.pop(fut)
                 try:
                     res = fut.result()
                 except Exception as exc:
-                    broken = broken or isinstance(exc, BrokenProcessPool)
-                    if single or len(batch) == 1:
-                        run = batch[0]
-                        row: dict[str, Any] = {
-                            "run_id": run.run_id,
-                            "point": run.point,
-                            "replicate": run.replicate,
-                        }
-                        for key, kind in kinds.items():
-                            row[key] = column_value(kind, run.params[key])
-                        row["seed"] = run.seed
-                        row.update(
-                            _failed_row(
-                                "error",
-                                f"the run could not be executed: {type(exc).__name__}: {exc}",
-                            )
-                        )
-                        store_batch(BatchResult([row], {k: [] for k in _TX_KEYS}, 0.0))
+                    is_break = isinstance(exc, BrokenProcessPool)
+                    broken = broken or is_break
+                    if alone and (worker_ok or not is_break):
+                        store_error(batch[0], exc)
                     else:
-                        retry.extend(batch)
+                        suspects.extend(batch)  # innocents first: they show the pool works
                     continue
-                breaks = 0
+                breaks, worker_ok = 0, True
                 store_batch(res)
             if broken:
                 breaks += 1
@@ -534,15 +536,14 @@ def _drive(
                         "the process pool broke (a worker process died); the finished runs "
                         "are stored: start the sweep again to resume"
                     )
-                if breaks >= 3:
+                if breaks >= 3 and not worker_ok:
                     raise RuntimeError(
                         "the worker processes keep dying before finishing a task (is the "
                         "sweep started from a script without `if __name__ == '__main__':`?)"
                     )
-            if broken and restart is not None:
-                for fut, (batch, _single) in list(inflight.items()):
+                for fut, (batch, _alone) in list(inflight.items()):
                     fut.cancel()
-                    retry.extend(batch)
+                    suspects.extend(batch)
                 inflight.clear()
                 executor = restart()
     except BaseException:
