@@ -28,6 +28,7 @@ from . import (  # noqa: F401
     plot_cmd,
     reproduce_cmd,
     simulate_cmd,
+    sweep_cmd,
 )
 
 
