@@ -86,6 +86,9 @@ class LemmaConstants:
     T: float
     pbar: int
     _cache: dict[float, float] = field(default_factory=dict, repr=False, compare=False)
+    #: the growth factor of the ε numerator in place of ‖e^{Aτ}‖∞ (the modal scheme's
+    #: max_g ‖e^{J_g τ}‖₂); ``None``: the paper's ‖e^{Aτ}‖∞
+    growth: Callable[[float], float] | None = field(default=None, repr=False, compare=False)
 
     @property
     def c3(self) -> float:
@@ -109,7 +112,10 @@ def expA_inf(k: LemmaConstants, tau: float) -> float:
     """‖e^{Aτ}‖∞, the growth factor of the hypercube bound in (12a); cached by τ."""
     hit = k._cache.get(tau)
     if hit is None:
-        hit = float(np.max(np.sum(np.abs(expm(k.A * tau)), axis=1)))
+        if k.growth is not None:
+            hit = float(k.growth(tau))
+        else:
+            hit = float(np.max(np.sum(np.abs(expm(k.A * tau)), axis=1)))
         if len(k._cache) < 4096:
             k._cache[tau] = hit
     return hit

@@ -99,6 +99,9 @@ class Design:
     t0: float
     checks: tuple[Check, ...]
     constants: bd.LemmaConstants = field(repr=False)
+    #: the coding scheme: ``None`` for the paper's hypercube quantizer (13), else a
+    #: :class:`~bitrate_etc.coding.modal.ModalScheme` (see :func:`bitrate_etc.modal.modal_design`)
+    coding: Any = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ basic quantities
     @property
@@ -147,8 +150,15 @@ class Design:
 
     @property
     def eps0(self) -> float:
-        """ε(t0)."""
+        """ε(t0) (for the modal scheme: its numerator N(t0) in place of d_e(t0))."""
+        if self.coding is not None:
+            return self.eps(self.coding.numerator(self.coding.initial(self.de0)), self.t0)
         return self.eps(self.de0, self.t0)
+
+    @property
+    def quantizer(self) -> str:
+        """``"hypercube"`` (the paper's) or ``"modal"``."""
+        return "hypercube" if self.coding is None else str(self.coding.name)
 
     def delay(self, p: int) -> float:
         """Δ(t, p) of the channel."""
@@ -223,7 +233,11 @@ class Design:
 
     @classmethod
     def from_experiment(cls, exp: Experiment, *, strict: bool = True) -> Design:
-        """Build the design an experiment file describes."""
+        """Build the design an experiment file describes (``[quantizer] kind`` included)."""
+        if getattr(exp.quantizer, "kind", "hypercube") == "modal":
+            from .modal import modal_design
+
+            return modal_design(design_from_experiment(exp, strict=strict), strict=strict)
         return design_from_experiment(exp, strict=strict)
 
 

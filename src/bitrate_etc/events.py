@@ -78,7 +78,11 @@ class Found:
 
 def _values(conds: tuple[Condition, ...], p: Point, c: float) -> list[float]:
     root = math.sqrt(p.Vd)
-    return [k.alpha * p.V + k.kappa * p.Vd + (k.gamma / c) * p.de * root for k in conds]
+    out = [k.alpha * p.V + k.kappa * p.Vd + (k.gamma / c) * p.de * root for k in conds]
+    for i, k in enumerate(conds):
+        if k.gamma_best:  # the modal scheme's channel conditions only
+            out[i] += (k.gamma_best / c) * p.de_best * root
+    return out
 
 
 def scan(
@@ -94,6 +98,8 @@ def scan(
     """Walk from ``start`` to ``t_end``; return (event or None, last point, steps)."""
     c = flow.design.c
     LA = flow.normA_inf
+    scheme = getattr(flow, "scheme", None)
+    best_needed = any(k.gamma_best for k in conds)
     a = start
     j = _J0
     grow_ok = True
@@ -119,12 +125,21 @@ def scan(
         worst = -1
         if not fired:
             certified = True
-            Phi_sup = math.sqrt(a.Phi_inf * b.Phi_inf) * math.exp(0.5 * LA * h)
-            de_sup = Phi_sup * delta + (b.de - b.Phi_inf * delta)  # + the ν-term at t_b
+            best_sup = 0.0
+            if scheme is None:
+                Phi_sup = math.sqrt(a.Phi_inf * b.Phi_inf) * math.exp(0.5 * LA * h)
+                de_sup = Phi_sup * delta + (b.de - b.Phi_inf * delta)  # + the ν-term at t_b
+            else:  # modal: per-block sup bounds; N and the best-allocation N are monotone
+                dsup = scheme.sup_bounds(a.gn, b.gn, delta, tb - t_ref, h)
+                de_sup = scheme.numerator(dsup)
+                if best_needed:
+                    best_sup = scheme.best(dsup, flow.budget, flow.best_weights)  # type: ignore[attr-defined]
             root_a = math.sqrt(a.Vd)
             for i, k in enumerate(conds):
                 s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
                 de_term = (k.gamma / c) * de_sup * root_a
+                if k.gamma_best:
+                    de_term += (k.gamma_best / c) * best_sup * root_a
                 scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
                 if s_up + de_term + _SAFETY * scale >= 0.0:
                     certified = False

@@ -172,9 +172,11 @@ class SimulationSpec(_Spec):
 
 
 class QuantizerSpec(_Spec):
-    """``[quantizer]``: the coding scheme. ``"hypercube"`` is the paper's (13)."""
+    """``[quantizer]``: the coding scheme. ``"hypercube"`` is the paper's (13) (default);
+    ``"modal"`` bounds the error per block of the real modal form of A
+    (docs/theory/modal-quantizer.md)."""
 
-    kind: Literal["hypercube"] = "hypercube"
+    kind: Literal["hypercube", "modal"] = "hypercube"
 
 
 class Experiment(_Spec):

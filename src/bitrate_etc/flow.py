@@ -44,7 +44,11 @@ class Point:
     z2: float  # ||z||_2^2
     Phi_inf: float
     Vd: float
-    de: float
+    de: float  # the ε-numerator: d_e (hypercube) or N = ‖T‖₂‖d‖₂/√n (modal)
+    #: modal scheme only: N of the best allocation of n·p̄ bits (times 2^p̄ is not used:
+    #: the triggers take it as is), and the block norms ‖e^{J_g τ}‖₂ at this point
+    de_best: float = 0.0
+    gn: FloatArray | None = None
 
 
 class LinearFlow:
@@ -84,6 +88,12 @@ class LinearFlow:
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
         self.normA = design.normA
         self.nu = design.nu
+        self.scheme = design.coding  # None: the paper's hypercube
+        self.budget = design.n * design.pbar
+        self.best_weights: FloatArray | None = None
+        self.needs_best = design.trigger in ("bounded", "delayed")
+        if self.scheme is not None and design.trigger == "delayed":
+            self.best_weights = self.scheme.delayed_weights(design.T_M)
         normM = float(np.linalg.norm(M, 2))
         scale = max(normM, 1e-3)
         self.h_top = 2.0 ** math.floor(math.log2(2.0 / scale))
@@ -170,6 +180,25 @@ class LinearFlow:
         d2V = float(z @ self.H @ z)
         Phi_inf = float(np.max(np.sum(np.abs(Phi), axis=1)))
         tau = t - t_ref
+        if self.scheme is not None:
+            sch = self.scheme
+            gn = sch.form.block_norms(Phi)
+            dv = sch.bounds(gn, delta, tau)
+            best = sch.best(dv, self.budget, self.best_weights) if self.needs_best else 0.0
+            return Point(
+                t=t,
+                z=z,
+                Phi=Phi,
+                V=V,
+                dV=dV,
+                d2V=d2V,
+                z2=float(z @ z),
+                Phi_inf=Phi_inf,
+                Vd=d.Vd(t),
+                de=sch.numerator(dv),
+                de_best=best,
+                gn=gn,
+            )
         grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
         return Point(
             t=t,

@@ -178,6 +178,13 @@ def _run(
     policy = as_policy(bits)
     conds = conditions_for(design)
     flow: Flow
+    modal = design.coding is not None
+    if modal and isinstance(dist, CallableDisturbance):
+        raise InvalidExperiment(
+            "the modal quantizer needs an exosystem disturbance (zero, rotating, linear, "
+            'random); callable disturbances run with `quantizer.kind = "hypercube"` only',
+            parameter="quantizer.kind",
+        )
     if isinstance(dist, CallableDisturbance):
         from .numerical import NumericalFlow
 
@@ -198,8 +205,16 @@ def _run(
         channel=design.channel,
         quantizer=HypercubeQuantizer(),
     )
-    encoder = Encoder(shared)
-    decoder = Decoder(shared)
+    encoder: Any
+    decoder: Any
+    if modal:
+        from .coding.modal import ModalDecoder, ModalEncoder
+
+        encoder = ModalEncoder(shared, design.coding)
+        decoder = ModalDecoder(shared, design.coding)
+    else:
+        encoder = Encoder(shared)
+        decoder = Decoder(shared)
     bounded = design.trigger in ("bounded", "delayed")
     pbar = design.pbar if bounded else None
     track = _Track(
@@ -234,48 +249,51 @@ def _run(
         eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
         b_k = ev.V / Vd_k
         k = len(txs) + 1
-        p_low = p_lower_bound(design, b_k, eps_minus)
-        if p_low is None:
-            raise GuaranteeViolated(
-                f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
-                "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the design's guarantee is broken",
-                parameter="channel.T_M",
+        if modal:
+            mtx = _modal_transmission(design, encoder, bits, k, t_k, x_k, b_k, eps_minus, Vd_k)
+            packet, r_k, p, header_bits = mtx.packet, mtx.r, mtx.p, mtx.header_bits
+            history.append(p)
+            received = r_k <= horizon
+            txs.append(
+                Transmission(
+                    k,
+                    t_k,
+                    r_k if received else None,
+                    p,
+                    mtx.min_bits,
+                    mtx.bits,
+                    header_bits,
+                    found.reason,
+                    packet[design.coding.G :].hex(),
+                    packet.hex(),
+                    b_k,
+                    eps_minus,
+                    de_minus,
+                    Vd_k,
+                )
             )
-        ctx = BitContext(
-            k=k,
-            t=t_k,
-            reason=found.reason,
-            p_lower=p_low,
-            pbar=pbar,
-            b=b_k,
-            eps=eps_minus,
-            history=tuple(history),
-        )
-        p = checked_bits(policy, ctx)
-        packet = encoder.encode(x_k, t_k, p)
-        r_k = t_k + design.channel.delay(p)
-        history.append(p)
-        received = r_k <= horizon
-        txs.append(
-            Transmission(
+            if not received:
+                break
+        else:
+            packet, r_k, received = _hypercube_transmission(
+                design,
+                encoder,
+                policy,
+                pbar,
+                found,
+                txs,
+                history,
                 k,
                 t_k,
-                r_k if received else None,
-                p,
-                p_low,
-                n * p,
-                HEADER_BITS,
-                found.reason,
-                packet[1:].hex(),
-                packet.hex(),
+                x_k,
                 b_k,
                 eps_minus,
                 de_minus,
                 Vd_k,
+                horizon,
             )
-        )
-        if not received:  # in flight at the horizon: sent, not received within it
-            break
+            if not received:
+                break
         # Theorem V.4 triggers again only from r_k on: coast to r_k
         z_r, _Phi_r = track.coast(t_k, ev.z, ev.Phi, r_k)
         de_pre = encoder.de(r_k)
@@ -284,9 +302,10 @@ def _run(
         err = float(np.max(np.abs(encoder.xhat_r - xhat_dec))) / max(
             1.0, float(np.max(np.abs(xhat_dec)))
         )
+        ddiff = float(np.max(np.abs(np.asarray(encoder.delta) - np.asarray(decoder.delta))))
         err = max(
             err,
-            abs(encoder.delta - decoder.delta) / encoder.delta,
+            ddiff / float(np.max(np.abs(np.asarray(encoder.delta)))),
             abs(encoder.t_ref - decoder.t_ref) / max(1.0, abs(encoder.t_ref)),
         )
         if err > sync_err:
@@ -297,7 +316,6 @@ def _run(
         track.restart(r_k, z_post, Phi_post, encoder.delta, encoder.t_ref)
         jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
         point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
-
     segments = track.finish(horizon)
     traj = _dense(design, flow, segments, jumps, horizon, grid)
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
@@ -330,6 +348,142 @@ def _run(
     return result
 
 
+@dataclass
+class _ModalTx:
+    packet: bytes
+    r: float
+    p: int  # the largest bits per coordinate of a block
+    bits: int  # Σ m_g p_g
+    min_bits: int  # the fewest bits meeting the post-transmission condition
+    header_bits: int
+
+
+def _modal_transmission(
+    design: Design,
+    encoder: Any,
+    bits: Any,
+    k: int,
+    t_k: float,
+    x_k: FloatArray,
+    b_k: float,
+    eps_minus: float,
+    Vd_k: float,
+) -> _ModalTx:
+    """The modal scheme's transmission: the fewest bits (greedy, per block) that meet the
+    trigger's post-transmission condition (docs/theory/modal-quantizer.md, §5):
+
+    * finite (20): ε(t_k) ≤ 1;  bounded (24): ε(t_k) ≤ ρ_T(b(t_k));
+    * delayed (29): e^{βT_M/2} ε_w(t_k) + α(T_M) ≤ ρ_T(b̃(T_M, b(t_k), ε(t_k^-))), with
+      ε_w weighted by e^{μ_g⁺ T_M}.
+
+    ``bits = "max"`` spends the whole n·p̄ budget on the best allocation instead.
+    """
+    from . import bounds as bd
+
+    sch = design.coding
+    kc = design.constants
+    d = encoder.bounds(t_k)
+    root = design.c * math.sqrt(Vd_k)
+    weights = None
+    budget: int | None = design.n * design.pbar
+    if design.trigger == "finite":
+        target, budget = root, None
+    elif design.trigger == "bounded":
+        target = root * bd.rho_T(kc, b_k)
+    else:
+        room = bd.rho_T(kc, bd.btilde(kc, design.T_M, b_k, eps_minus)) - bd.alpha(kc, design.T_M)
+        if not room > 0.0:
+            raise GuaranteeViolated(
+                f"transmission {k} at t = {t_k:.9g}: no allocation satisfies (29) with the modal "
+                "scheme (rho_T(btilde(T_M, b, eps)) <= alpha(T_M))",
+                parameter="channel.T_M",
+            )
+        target = root * room / math.exp(kc.beta * design.T_M / 2.0)
+        weights = sch.delayed_weights(design.T_M)
+    alloc, _reached = sch.allocate(d, target, budget, weights)
+    if alloc is None:
+        raise GuaranteeViolated(
+            f"transmission {k} at t = {t_k:.9g}: no allocation of n*pbar = {budget} bits meets "
+            "the post-transmission condition (the channel trigger should have fired earlier)",
+            parameter="channel.pbar",
+        )
+    min_bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
+    if bits == "max" and budget is not None:
+        alloc, _ = sch.allocate(d, target, budget, weights, fill=True)
+    elif bits not in (None, "minimum", "max"):
+        raise InvalidExperiment(
+            f"the modal quantizer allocates its own bits; `simulation.bits` = {bits!r} is not "
+            'supported (use "minimum" or "max")',
+            parameter="simulation.bits",
+        )
+    total = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
+    packet = encoder.encode(x_k, t_k, alloc)
+    r_k = t_k + design.channel.delay(total / design.n)
+    return _ModalTx(packet, r_k, max(alloc), total, min_bits, 8 * sch.G)
+
+
+def _hypercube_transmission(
+    design: Design,
+    encoder: Encoder,
+    policy: Any,
+    pbar: int | None,
+    found: Any,
+    txs: list[Transmission],
+    history: list[int],
+    k: int,
+    t_k: float,
+    x_k: FloatArray,
+    b_k: float,
+    eps_minus: float,
+    de_minus: float,
+    Vd_k: float,
+    horizon: float,
+) -> tuple[bytes, float, bool]:
+    """The paper's transmission: p_k from the bit policy within [max(1, p̲_k), p̄]."""
+    n = design.n
+    p_low = p_lower_bound(design, b_k, eps_minus)
+    if p_low is None:
+        raise GuaranteeViolated(
+            f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
+            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the design's guarantee is broken",
+            parameter="channel.T_M",
+        )
+    ctx = BitContext(
+        k=k,
+        t=t_k,
+        reason=found.reason,
+        p_lower=p_low,
+        pbar=pbar,
+        b=b_k,
+        eps=eps_minus,
+        history=tuple(history),
+    )
+    p = checked_bits(policy, ctx)
+    packet = encoder.encode(x_k, t_k, p)
+    r_k = t_k + design.channel.delay(p)
+    history.append(p)
+    received = r_k <= horizon
+    txs.append(
+        Transmission(
+            k,
+            t_k,
+            r_k if received else None,
+            p,
+            p_low,
+            n * p,
+            HEADER_BITS,
+            found.reason,
+            packet[1:].hex(),
+            packet.hex(),
+            b_k,
+            eps_minus,
+            de_minus,
+            Vd_k,
+        )
+    )
+    return packet, r_k, received  # not received: in flight at the horizon
+
+
 def _flow_between(
     flow: Flow, z: FloatArray, Phi: FloatArray, t_from: float, t_to: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -358,7 +512,11 @@ def _dense(
     rows_de: list[float] = []
     nu, normA = design.nu, design.normA
 
-    def de_of(Phi: FloatArray, delta: float, tau: float) -> float:
+    sch = design.coding
+
+    def de_of(Phi: FloatArray, delta: Any, tau: float) -> float:
+        if sch is not None:  # the modal numerator N(t)
+            return float(sch.numerator(sch.bounds(sch.form.block_norms(Phi), delta, tau)))
         grow = nu * (math.expm1(normA * tau) / normA) if nu else 0.0
         return float(np.max(np.sum(np.abs(Phi), axis=1))) * delta + grow
 
@@ -440,10 +598,15 @@ def _monitors(
             f"(limit 1, tolerance {TOL_V:g} on grid rows, 0 at events)",
         )
     )
-    ratio = np.where(traj.de > 0, traj.xe_inf / np.where(traj.de > 0, traj.de, 1.0), 0.0)
+    if design.coding is None:
+        xe, bound, claim = traj.xe_inf, traj.de, "||x_e||_inf / d_e"
+    else:  # modal: ||x_e||_2 <= ||T||_2 ||d||_2 = sqrt(n) N(t)
+        xe = np.linalg.norm(traj.x - traj.xhat, axis=1)
+        bound, claim = math.sqrt(design.n) * traj.de, "||x_e||_2 / (||T||_2 ||d||_2)"
+    ratio = np.where(bound > 0, xe / np.where(bound > 0, bound, 1.0), 0.0)
     j = int(np.argmax(ratio))
     ok = float(ratio[j]) <= 1.0 + TOL_XE and not encoder.out_of_box
-    msg = f"||x_e||_inf / d_e reached {float(ratio[j]):.17g} at t = {float(traj.t[j]):.9g}" + (
+    msg = f"{claim} reached {float(ratio[j]):.17g} at t = {float(traj.t[j]):.9g}" + (
         f"; x outside the quantization box at transmissions {encoder.out_of_box}"
         if encoder.out_of_box
         else ""

@@ -50,9 +50,12 @@ class Condition:
     alpha: float
     gamma: float
     kappa: float
+    #: modal scheme only: the coefficient of ε_best, the ε of the best allocation of n·p̄
+    #: bits (for the hypercube ε_best = ε / 2^p̄ and the paper's form needs no extra term)
+    gamma_best: float = 0.0
 
-    def value(self, b: float, eps: float) -> float:
-        return self.alpha * b + self.gamma * eps + self.kappa
+    def value(self, b: float, eps: float, eps_best: float = 0.0) -> float:
+        return self.alpha * b + self.gamma * eps + self.kappa + self.gamma_best * eps_best
 
 
 def _normalized(reason: Reason, alpha: float, gamma: float, kappa: float) -> Condition:
@@ -66,6 +69,8 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     perf = _normalized("performance", 1.0, 0.0, -1.0)
     if design.trigger == "finite":
         return (perf,)  # (19)
+    if design.coding is not None:
+        return _modal_conditions(design)
     two_p = math.ldexp(1.0, design.pbar)
     c3 = k.c3
     if design.trigger == "bounded":  # (23)
@@ -78,6 +83,40 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
         _normalized("performance", a_b, a_e, a_0 - 1.0),
         _normalized(
             "channel", c3 * a_b, growth / two_p + c3 * a_e, bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0
+        ),
+    )
+
+
+def _modal_conditions(design: Design) -> tuple[Condition, ...]:
+    """(23) and (28) for the modal scheme (docs/theory/modal-quantizer.md, §6).
+
+    The channel condition reads "the best allocation of n·p̄ bits can no longer bring
+    h_ch (resp. h̄_ch(T_M, …)) to 1": ε_best − ρ_T(b) ≥ 0 (bounded), and
+    e^{βT_M/2} ε_best + α(T_M) − ρ_T(b̃(T_M, b, ε)) ≥ 0 (delayed), with ε_best the ε of
+    the best allocation (block weights e^{μ_g⁺ T_M} for the delayed trigger).
+    """
+    k = design.constants
+    c3 = k.c3
+
+    def norm(reason: Reason, al: float, ga: float, ka: float, gb: float) -> Condition:
+        s = max(abs(al), abs(ga), abs(ka), abs(gb))
+        return Condition(reason, al / s, ga / s, ka / s, gb / s)
+
+    if design.trigger == "bounded":
+        return (
+            _normalized("performance", 1.0, 0.0, -1.0),
+            norm("channel", c3, 0.0, -(c3 + 1.0), 1.0),
+        )
+    T_M = design.T_M
+    a_b, a_e, a_0 = bd.btilde_coefficients(k, T_M)
+    return (
+        _normalized("performance", a_b, a_e, a_0 - 1.0),
+        norm(
+            "channel",
+            c3 * a_b,
+            c3 * a_e,
+            bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0,
+            math.exp(k.beta * T_M / 2.0),
         ),
     )
 
