@@ -305,6 +305,7 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
         )
         eps0 = scheme.numerator(scheme.initial(design.de0)) / (design.c * math.sqrt(design.Vd0))
         bt0 = bd.btilde(k, design.T_M, design.b0, eps0)
+        g1_0 = bd.gamma1(k, min(design.b0, 1.0), eps0)
         record(
             Check(
                 "modal_theorem_V4_t0",
@@ -314,7 +315,9 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
                 "<=",
                 bt0 <= 1.0,
                 f"btilde(T_M, b(t0), eps(t0)) = {bt0:.6g} exceeds 1 with the modal eps(t0) = "
-                f"{eps0:.6g}",
+                f"{eps0:.6g} (the modal bound of the initial box is larger than the box by up "
+                f"to kappa(T) = {form.kappa:.3g}); the largest T_M that would do is "
+                f"Gamma1(b(t0), eps(t0)) = {g1_0:.6g}",
             ),
             "channel.T_M",
         )

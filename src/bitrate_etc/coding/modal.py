@@ -99,6 +99,9 @@ class ModalScheme:
         )
         self.scale = form.normT / math.sqrt(n)
         self.has_nu = nu > 0
+        self._m_int = [int(v) for v in self.sizes]
+        self._sqrt_m_list = [math.sqrt(v) for v in self.sizes]
+        self._first = [self._first_step(g) for g in range(self.G)]
 
     # ------------------------------------------------------------------ bounds
     def initial(self, de0: float) -> FloatArray:
@@ -166,11 +169,15 @@ class ModalScheme:
 
         Returns (alloc or None, the weighted numerator reached).
         """
-        w = np.ones(self.G) if weights is None else np.asarray(weights, dtype=float)
-        alloc = [0] * self.G
-        cur = w * np.asarray(d, dtype=float)
-        sq = cur * cur
-        total = float(np.sum(sq))
+        G = self.G
+        wl = [1.0] * G if weights is None else [float(v) for v in weights]
+        dl = [float(v) for v in d]
+        ml = self._m_int
+        sm = self._sqrt_m_list
+        first = self._first
+        alloc = [0] * G
+        sq = [(wl[g] * dl[g]) ** 2 for g in range(G)]
+        total = sum(sq)
         spent = 0
         lim = math.inf if budget is None else budget
         t2 = (target / self.scale) ** 2 if target < math.inf else math.inf
@@ -178,17 +185,17 @@ class ModalScheme:
             if not fill and total <= t2:
                 return tuple(alloc), self.scale * math.sqrt(max(total, 0.0))
             best_g, best_gain, best_cost, best_new = -1, 0.0, 0, 0.0
-            for g in range(self.G):
+            for g in range(G):
                 if sq[g] == 0.0:
                     continue
                 p0 = alloc[g]
-                p1 = p0 + 1 if p0 > 0 else self._first_step(g)
+                p1 = p0 + 1 if p0 > 0 else first[g]
                 if p1 > P_MAX:
                     continue
-                cost = int(self.m[g]) * (p1 - p0)
+                cost = ml[g] * (p1 - p0)
                 if spent + cost > lim:
                     continue
-                new = math.ldexp(self.sqrt_m[g] * w[g] * d[g], -p1)
+                new = math.ldexp(sm[g] * wl[g] * dl[g], -p1)
                 gain = (sq[g] - new * new) / cost
                 if gain > best_gain:
                     best_g, best_gain, best_cost, best_new = g, gain, cost, new
@@ -198,10 +205,10 @@ class ModalScheme:
                     return tuple(alloc), reached
                 return None, reached
             g = best_g
-            alloc[g] = alloc[g] + 1 if alloc[g] > 0 else self._first_step(g)
+            alloc[g] = alloc[g] + 1 if alloc[g] > 0 else first[g]
             spent += best_cost
             sq[g] = best_new * best_new
-            total = float(np.sum(sq))
+            total = sum(sq)
 
     def best(self, d: FloatArray, budget: int, weights: FloatArray | None = None) -> float:
         """The smallest weighted numerator any allocation of ``budget`` bits reaches."""
