@@ -203,13 +203,13 @@ def simulate_periodic(
     while t <= horizon + 1e-12:
         x = z[:n]
         alloc = pd.first_alloc if k == 0 else pd.alloc
-        if design.coding is None:
-            pkt = enc.encode(x, t, alloc[0])
-        else:
-            pkt = enc.encode(x, t, alloc)  # type: ignore[arg-type]
+        spec: object = alloc[0] if design.coding is None else alloc
+        pkt = enc.encode(x, t, spec)  # type: ignore[arg-type]
         xd = dec.receive(pkt, t)
         enc.deliver(t)
-        sync = max(sync, float(np.max(np.abs(enc.xhat_r - xd))) / max(1.0, float(np.max(np.abs(xd)))))
+        sync = max(
+            sync, float(np.max(np.abs(enc.xhat_r - xd))) / max(1.0, float(np.max(np.abs(xd))))
+        )
         z = z.copy()
         z[n:] = xd
         times.append(t)

@@ -22,7 +22,11 @@ from ._app import app, state
 __all__ = ["app", "main"]
 
 # Register the commands (each module adds itself to ``app``).
-from . import design_cmd, simulate_cmd  # noqa: F401
+from . import (  # noqa: F401
+    compare_cmd,
+    design_cmd,
+    simulate_cmd,
+)
 
 
 def main(argv: list[str] | None = None) -> int:

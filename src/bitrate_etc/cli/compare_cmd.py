@@ -1,0 +1,51 @@
+"""``bitrate-etc compare EXPERIMENT.toml``: event / time-triggered × hypercube / modal."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import typer
+
+from ._app import app
+
+
+@app.command("compare")
+def compare_command(
+    experiment: str = typer.Argument(..., help="Experiment file (TOML), or - for stdin."),
+    horizon: float = typer.Option(None, "--horizon", help="Override simulation.horizon (s)."),
+    out: str = typer.Option(None, "--out", "-o", help="Folder for compare.json and compare.png."),
+    eps_floor: float = typer.Option(
+        1.0,
+        "--eps-floor",
+        help="Time-triggered baseline: the least eps*(h) allowed after a sample (default 1).",
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the table as JSON."),
+) -> None:
+    """Run the four loops on the same plant and initial state and print the table.
+
+    Per loop: bits per second over the horizon and its second half, transmissions, the
+    minimum inter-transmission time, the worst V/V_d, and the necessary bound B(t, t0) of
+    (10) at the horizon. With --out, also the figure of the cumulative bits against B.
+
+    Example: bitrate-etc compare examples/paper/inst-p20.toml --horizon 200 --out runs/cmp
+    """
+    from ..compare import compare, plot_compare
+    from ..experiment import load_experiment
+
+    exp = load_experiment(experiment)
+    res = compare(exp, horizon=horizon, eps_floor=eps_floor)
+    if out is not None:
+        os.makedirs(out, exist_ok=True)
+        with open(os.path.join(out, "compare.json"), "w") as fh:
+            json.dump(res.to_dict(), fh, indent=1, default=str)
+        ax = plot_compare(res)
+        ax.figure.savefig(os.path.join(out, "compare.png"), dpi=130, bbox_inches="tight")
+    if as_json:
+        typer.echo(json.dumps(res.to_dict(), indent=1, default=str))
+    else:
+        typer.echo(
+            f"{res.title or experiment}: horizon {res.horizon:g} s, necessary rate "
+            f"{res.design.necessary_rate_bps:.3f} bit/s (Proposition III.2)"
+        )
+        typer.echo(res.table())
