@@ -12,6 +12,7 @@ from helpers import PAPER_A, PAPER_B
 
 ROOT = Path(__file__).resolve().parents[1]
 
+
 @pytest.fixture(scope="session")
 def paper_plant() -> be.Plant:
     return be.Plant(PAPER_A, PAPER_B)

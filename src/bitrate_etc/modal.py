@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, null_space
+from scipy.linalg import expm
 
 from . import bounds as bd
 from ._linalg import FloatArray
@@ -103,7 +103,7 @@ def _clusters(lam: np.ndarray, tol: float) -> list[list[int]]:
     return list(groups.values())
 
 
-def modal_form(A: FloatArray, *, rtol: float = 1e-6) -> ModalForm:
+def modal_form(A: FloatArray, *, rtol: float = 1e-4) -> ModalForm:
     """The real block-diagonal form of ``A`` (see the module docstring).
 
     Raises :class:`InfeasibleDesign` when T is ill-conditioned (κ(T) > 1e8).
@@ -150,11 +150,15 @@ def modal_form(A: FloatArray, *, rtol: float = 1e-6) -> ModalForm:
             Pm = np.eye(n, dtype=complex)
             for e in ev:
                 Pm = Pm @ (A - e * np.eye(n))
-            Ns = null_space(np.real(Pm), rcond=max(1e-10, tol))
-            if Ns.shape[1] != m:
+            # the m right singular vectors of the smallest singular values span it; they
+            # must be clearly separated from the rest (else the cluster is not isolated)
+            _u, sv, vt = np.linalg.svd(np.real(Pm))
+            Ns = vt[n - m :].T
+            if m < n and not sv[n - m - 1] > 1e3 * sv[n - m]:
                 raise InfeasibleDesign(
                     f"modal quantizer: the cluster of eigenvalues {np.round(ev, 6).tolist()} "
-                    f"gave an invariant subspace of dimension {Ns.shape[1]}, not {m}; use "
+                    "is not separated from the rest of the spectrum (singular values "
+                    f"{sv[n - m - 1]:.3g} vs {sv[n - m]:.3g}); use "
                     '`quantizer.kind = "hypercube"` for this plant',
                     parameter="quantizer.kind",
                     rule="real block-diagonal form",

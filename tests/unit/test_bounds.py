@@ -9,7 +9,6 @@ import pytest
 
 from bitrate_etc import bounds as bd
 from bitrate_etc.channel import ConstantDelay
-
 from helpers import paper_design
 
 
@@ -20,8 +19,9 @@ def k0() -> bd.LemmaConstants:
 
 @pytest.fixture(scope="module")
 def kd() -> bd.LemmaConstants:
-    return paper_design(nu=0.01, pbar=20, trigger="delayed",
-                        channel=ConstantDelay(1.09e-3)).constants
+    return paper_design(
+        nu=0.01, pbar=20, trigger="delayed", channel=ConstantDelay(1.09e-3)
+    ).constants
 
 
 def test_btilde_at_zero_is_b0(k0: bd.LemmaConstants) -> None:
@@ -77,8 +77,9 @@ def test_gamma1_edge_cases(k0: bd.LemmaConstants) -> None:
 
 def test_rho_T_18(k0: bd.LemmaConstants) -> None:
     assert bd.rho_T(k0, 1.0) == 1.0
-    assert bd.rho_T(k0, 0.0) == pytest.approx(1 + (k0.w + k0.theta) / (
-        k0.W * math.expm1((k0.w + k0.theta) * k0.T)))
+    assert bd.rho_T(k0, 0.0) == pytest.approx(
+        1 + (k0.w + k0.theta) / (k0.W * math.expm1((k0.w + k0.theta) * k0.T))
+    )
     assert bd.rho_T(k0, 1.0 + 2.0 / k0.c3) < 0  # notes, item 2
     assert bd.h_ch(k0, 1.0, 1.0 + 2.0 / k0.c3) == math.inf
 
@@ -115,8 +116,18 @@ def test_phi_bounds_hbar_25(kd: bd.LemmaConstants) -> None:
             assert lhs <= bd.phi(kd, float(tau), e0 / bd.rho_T(kd, b0)) * (1 + 1e-12)
 
 
-@pytest.mark.parametrize("x,y", [(1.0, 1.0), (4096.0, 1.0), (4096.0000001, 1.0), (3.0, 7.0),
-                                 (1e-300, 1.0), (2.0**40, 2.0**-3), (357.0, 0.087)])
+@pytest.mark.parametrize(
+    "x,y",
+    [
+        (1.0, 1.0),
+        (4096.0, 1.0),
+        (4096.0000001, 1.0),
+        (3.0, 7.0),
+        (1e-300, 1.0),
+        (2.0**40, 2.0**-3),
+        (357.0, 0.087),
+    ],
+)
 def test_smallest_power_of_two_is_exact(x: float, y: float) -> None:
     p = bd.smallest_power_of_two(x, y)
     assert x <= math.ldexp(y, p)

@@ -26,7 +26,7 @@ def test_constants_of_lemma_IV1() -> None:
     d = paper_design()
     lmQ, lMP, lmP = 1.0, float(np.linalg.eigvalsh(d.P)[-1]), float(np.linalg.eigvalsh(d.P)[0])
     assert d.beta == pytest.approx(0.8 * lmQ / lMP, rel=1e-14)
-    assert d.W == pytest.approx(lmQ / lMP - 1.2 * d.beta, rel=1e-14)
+    assert pytest.approx(lmQ / lMP - 1.2 * d.beta, rel=1e-14) == d.W
     assert d.w == pytest.approx(lmQ / lMP - d.beta, rel=1e-14)
     assert d.theta == pytest.approx(np.linalg.norm(PAPER_A, 2) + d.beta / 2, rel=1e-14)
     nPBK = np.linalg.norm(d.P @ PAPER_B @ PAPER_K, 2)
@@ -51,15 +51,28 @@ def test_design_from_objects_and_statespace() -> None:
 def test_controller_from_poles_and_lqr() -> None:
     d_poles = build(base().with_updates({"controller": {"poles": [-1.0, -2.0]}}))
     np.testing.assert_allclose(d_poles.K, PAPER_K, atol=1e-9)
-    d_lqr = build(base().with_updates(
-        {"controller": {"lqr": {"Q": [[1.0, 0.0], [0.0, 1.0]], "R": [[1.0]]}}}))
+    d_lqr = build(
+        base().with_updates({"controller": {"lqr": {"Q": [[1.0, 0.0], [0.0, 1.0]], "R": [[1.0]]}}})
+    )
     assert np.all(np.linalg.eigvals(d_lqr.Abar).real < 0)
 
 
 def test_design_dict_has_the_issue_keys() -> None:
     keys = paper_design().to_dict()
-    for k in ("P", "beta", "W", "c", "V0", "gamma1", "T", "T_star", "T_M",
-              "necessary_rate_bps", "sufficient_rate_bps", "assumptions"):
+    for k in (
+        "P",
+        "beta",
+        "W",
+        "c",
+        "V0",
+        "gamma1",
+        "T",
+        "T_star",
+        "T_M",
+        "necessary_rate_bps",
+        "sufficient_rate_bps",
+        "assumptions",
+    ):
         assert k in keys
     assert all({"name", "value", "ok"} <= set(a) for a in keys["assumptions"])
 
@@ -67,10 +80,11 @@ def test_design_dict_has_the_issue_keys() -> None:
 def test_delay_T_M_builds_a_constant_delay_channel() -> None:
     d = build(base("delayed-disturbed"))
     assert d.channel.delay(20) == d.T_M
-    assert d.T_M == pytest.approx(0.8 * min(d.gamma1, d.T, d.T_star), rel=1e-14)
+    assert pytest.approx(0.8 * min(d.gamma1, d.T, d.T_star), rel=1e-14) == d.T_M
 
 
 # ----------------------------------------------------------------- broken assumptions
+
 
 def expect(exc: type[BitrateEtcError], fn, *patterns: str) -> BitrateEtcError:  # type: ignore[no-untyped-def]
     with pytest.raises(exc) as info:
@@ -82,62 +96,112 @@ def expect(exc: type[BitrateEtcError], fn, *patterns: str) -> BitrateEtcError:  
 
 
 def test_not_stabilizable() -> None:
-    e = expect(InfeasibleDesign, lambda: be.build_design(
-        be.Plant([[1.0, 0.0], [0.0, 2.0]], [[1.0], [0.0]]), [[-3.0, 0.0]], np.eye(2),
-        x0=[1, 1], beta_fraction=0.5), r"not stabilizable", r"2", r"PBH")
+    e = expect(
+        InfeasibleDesign,
+        lambda: be.build_design(
+            be.Plant([[1.0, 0.0], [0.0, 2.0]], [[1.0], [0.0]]),
+            [[-3.0, 0.0]],
+            np.eye(2),
+            x0=[1, 1],
+            beta_fraction=0.5,
+        ),
+        r"not stabilizable",
+        r"2",
+        r"PBH",
+    )
     assert e.parameter == "plant"
 
 
 def test_K_does_not_stabilize() -> None:
-    e = expect(InfeasibleDesign, lambda: build(base().with_updates({"controller.K": [[0.0, 0.0]]})),
-               r"K does not stabilize", r"A \+ BK", r"Hurwitz", r"2\b|3\b")
+    e = expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"controller.K": [[0.0, 0.0]]})),
+        r"K does not stabilize",
+        r"A \+ BK",
+        r"Hurwitz",
+        r"2\b|3\b",
+    )
     assert e.parameter == "controller.K"
 
 
 def test_Q_not_positive_definite() -> None:
-    expect(InfeasibleDesign,
-           lambda: build(base().with_updates({"performance.Q": [[1.0, 0.0], [0.0, -1.0]]})),
-           r"performance.Q", r"positive definite", r"-1")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"performance.Q": [[1.0, 0.0], [0.0, -1.0]]})),
+        r"performance.Q",
+        r"positive definite",
+        r"-1",
+    )
 
 
 def test_W_not_positive_15a() -> None:
-    e = expect(InfeasibleDesign,
-               lambda: build(base().with_updates({"performance.beta_fraction": 0.9})),
-               r"W = ", r"\(15a\)", r"not positive")
+    e = expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"performance.beta_fraction": 0.9})),
+        r"W = ",
+        r"\(15a\)",
+        r"not positive",
+    )
     assert e.rule == "(15a)"  # type: ignore[attr-defined]
 
 
 def test_V0_too_small_15b() -> None:
-    expect(InfeasibleDesign, lambda: build(base("delayed-disturbed").with_updates(
-        {"performance.V0": 1.0})), r"V0 = 1", r"\(15b\)", r"5\.39")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base("delayed-disturbed").with_updates({"performance.V0": 1.0})),
+        r"V0 = 1",
+        r"\(15b\)",
+        r"5\.39",
+    )
 
 
 def test_pbar_too_small_for_h_ch_t0() -> None:
-    e = expect(InfeasibleDesign, lambda: build(base().with_updates({"channel.pbar": 3})),
-               r"`pbar` = 3 is too small", r"h_ch\(t0\) = 356\.9", r"2\*\*pbar = 8",
-               r"Theorem IV.7", r"pbar >= 9")
+    e = expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"channel.pbar": 3})),
+        r"`pbar` = 3 is too small",
+        r"h_ch\(t0\) = 356\.9",
+        r"2\*\*pbar = 8",
+        r"Theorem IV.7",
+        r"pbar >= 9",
+    )
     assert e.parameter == "channel.pbar"
 
 
 def test_V_x0_above_Vd0() -> None:
-    expect(InfeasibleDesign, lambda: build(base().with_updates({"performance.Vd0_factor": 0.9})),
-           r"V\(x\(t0\)\) = 134\.333", r"exceeds V_d\(t0\) = 120\.9")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"performance.Vd0_factor": 0.9})),
+        r"V\(x\(t0\)\) = 134\.333",
+        r"exceeds V_d\(t0\) = 120\.9",
+    )
 
 
 def test_delay_breaks_assumption_A() -> None:
-    expect(InfeasibleDesign, lambda: build(base("delayed-disturbed").with_updates(
-        {"channel.delay": 0.01, "channel.T_M": "auto"})),
-        r"Delta\(t, pbar\) = 0\.01", r"T_M = 0\.00109", r"Assumption \(A\)")
+    expect(
+        InfeasibleDesign,
+        lambda: build(
+            base("delayed-disturbed").with_updates({"channel.delay": 0.01, "channel.T_M": "auto"})
+        ),
+        r"Delta\(t, pbar\) = 0\.01",
+        r"T_M = 0\.00109",
+        r"Assumption \(A\)",
+    )
 
 
 def test_T_M_breaks_assumption_A() -> None:
-    expect(InfeasibleDesign, lambda: build(base("delayed-disturbed").with_updates(
-        {"channel.T_M": 0.01})), r"T_M = 0\.01 breaks Assumption \(A\)", r"0\.00136")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base("delayed-disturbed").with_updates({"channel.T_M": 0.01})),
+        r"T_M = 0\.01 breaks Assumption \(A\)",
+        r"0\.00136",
+    )
 
 
 def test_rate_limited_channel_assumption_A() -> None:
     exp = base("delayed-sim1").with_updates(
-        {"channel.delay": 0.0, "channel.rate_bps": 1000.0, "channel.T_M": 1.1e-3})
+        {"channel.delay": 0.0, "channel.rate_bps": 1000.0, "channel.T_M": 1.1e-3}
+    )
     expect(InfeasibleDesign, lambda: build(exp), r"Delta\(t, pbar\) = 0\.04", r"T_M")
     ok = build(exp.with_updates({"channel.rate_bps": 50_000.0}))
     assert ok.channel.delay(20) == pytest.approx(40 / 50_000)
@@ -146,29 +210,48 @@ def test_rate_limited_channel_assumption_A() -> None:
 def test_theorem_V4_at_t0_note_1() -> None:
     """Notes, item 1: b̃(T_M, b(t0), ε(t0)) ≤ 1 is checked, with the largest T_M that works."""
     exp = base("delayed-sim1").with_updates({"channel.T_M": "auto"})  # T_M = 0.8 min{...}
-    e = expect(InfeasibleDesign, lambda: build(exp), r"btilde\(T_M, b\(t0\), eps\(t0\)\)",
-               r"largest T_M that would do is Gamma1\(b\(t0\), eps\(t0\)\) = 0\.00")
+    e = expect(
+        InfeasibleDesign,
+        lambda: build(exp),
+        r"btilde\(T_M, b\(t0\), eps\(t0\)\)",
+        r"largest T_M that would do is Gamma1\(b\(t0\), eps\(t0\)\) = 0\.00",
+    )
     assert e.parameter == "channel.T_M"
 
 
 def test_instantaneous_theorem_with_delay() -> None:
-    expect(InfeasibleDesign, lambda: build(base().with_updates({"channel.delay": 0.001})),
-           r"assumes instantaneous", r"delayed")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"channel.delay": 0.001})),
+        r"assumes instantaneous",
+        r"delayed",
+    )
 
 
 def test_delay_T_M_needs_delayed_trigger() -> None:
-    expect(InvalidExperiment, lambda: build(base().with_updates({"channel.delay": "T_M"})),
-           r'channel.delay = "T_M"', r"delayed")
+    expect(
+        InvalidExperiment,
+        lambda: build(base().with_updates({"channel.delay": "T_M"})),
+        r'channel.delay = "T_M"',
+        r"delayed",
+    )
 
 
 def test_zero_initial_uncertainty_is_refused() -> None:
-    expect(InfeasibleDesign, lambda: build(base().with_updates({"initial.xhat0": [6.0, -4.0]})),
-           r"d_e\(t0\) = 0", r"initial.de0")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"initial.xhat0": [6.0, -4.0]})),
+        r"d_e\(t0\) = 0",
+        r"initial.de0",
+    )
 
 
 def test_x_outside_initial_box() -> None:
-    expect(InfeasibleDesign, lambda: build(base().with_updates(
-        {"initial.de0": 1.0, "initial.de0_factor": None})), r"exceeds d_e\(t0\) = 1")
+    expect(
+        InfeasibleDesign,
+        lambda: build(base().with_updates({"initial.de0": 1.0, "initial.de0_factor": None})),
+        r"exceeds d_e\(t0\) = 1",
+    )
 
 
 def test_non_strict_design_records_failures() -> None:

@@ -1,0 +1,186 @@
+"""The modal coding scheme: block form, bounds, allocation, wire format, paper numbers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+import bitrate_etc as be
+from bitrate_etc import bounds as bd
+from bitrate_etc.coding.modal import ModalPacket, ModalScheme
+from bitrate_etc.errors import InfeasibleDesign
+from bitrate_etc.modal import modal_design, modal_form
+from bitrate_etc.paper import scenario_path
+from helpers import paper_design
+
+PLANTS = {
+    "paper": [[1.0, -2.0], [1.0, 4.0]],
+    "complex+real": [[0.0, 1.0, 0.0], [-2.0, 0.3, 0.0], [0.0, 0.0, 1.0]],
+    "jordan": [[2.0, 1.0], [0.0, 2.0]],
+    "repeated": [[2.0, 0.0], [0.0, 2.0]],
+    "jordan+real": [[1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.0, 3.0]],
+}
+
+
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_block_form_reconstructs_A_and_bounds_block_growth(name: str) -> None:
+    A = np.array(PLANTS[name])
+    f = modal_form(A)
+    assert np.allclose(f.T @ f.J @ f.Tinv, A, atol=1e-10)
+    for tau in (0.0, 0.1, 0.7, 2.0):
+        gn = f.block_norms(expm(A * tau))
+        assert np.allclose(gn, f.block_expm_norms(tau), rtol=1e-9)
+        # ‖e^{J_g τ}‖₂ ≤ e^{μ_g τ} (log-norm), the growth used in the constants
+        assert np.all(gn <= np.exp(np.array(f.mu) * tau) * (1 + 1e-12))
+        for (lo, hi), kind, mu in zip(f.blocks, f.kinds, f.mu, strict=True):
+            if kind == "complex":  # a rotation times e^{στ}: exact
+                assert math.isclose(
+                    np.linalg.norm(expm(f.J[lo:hi, lo:hi] * tau), 2), math.exp(mu * tau)
+                )
+
+
+def test_block_kinds() -> None:
+    assert modal_form(np.array(PLANTS["paper"])).kinds == ("real", "real")
+    assert modal_form(np.array(PLANTS["complex+real"])).kinds == ("complex", "real")
+    assert modal_form(np.array(PLANTS["jordan"])).kinds == ("cluster",)
+
+
+def test_ill_conditioned_T_is_refused_with_a_clear_message() -> None:
+    A = np.array([[1.0, 1.0], [0.0, 1.0 + 1e-10]])
+    with pytest.raises(InfeasibleDesign, match="condition number"):
+        modal_form(A, rtol=1e-14)
+    # clustered by the default tolerance instead: one well-conditioned block
+    assert modal_form(A).kinds == ("cluster",)
+
+
+def test_modal_constants_follow_the_derivation() -> None:
+    d = paper_design(pbar=20)
+    m = modal_design(d)
+    k = m.constants
+    assert m.quantizer == "modal" and d.quantizer == "hypercube"
+    assert k.theta == pytest.approx(3.0 + d.beta / 2)  # θ_m = μ̄ + β/2, μ̄ = 3
+    assert k.normA == pytest.approx(3.0)
+    assert k.c == d.c and k.W == d.W and k.w == d.w and k.c1 == d.c1
+    assert bd.expA_inf(k, 0.5) == pytest.approx(math.exp(1.5))
+    assert m.gamma1 > d.gamma1  # the modal b̃ grows slower
+    assert m.T == d.T
+
+
+def _brute_min_bits(sch: ModalScheme, d: np.ndarray, target: float, pmax: int) -> int | None:
+    best = None
+    for alloc in itertools.product(range(pmax + 1), repeat=sch.G):
+        if sch.numerator(sch.post(d, alloc)) <= target:
+            bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
+            best = bits if best is None else min(best, bits)
+    return best
+
+
+def test_greedy_allocation_is_optimal_for_scalar_blocks() -> None:
+    A = np.diag([1.0, 2.0, 3.5])
+    sch = ModalScheme(modal_form(A), 0.0, 3)
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        d = rng.uniform(0.01, 10.0, 3)
+        target = sch.numerator(d) * rng.uniform(1e-3, 0.9)
+        alloc, reached = sch.allocate(d, target, None)
+        assert alloc is not None and reached <= target
+        greedy = sum(alloc)
+        assert greedy == _brute_min_bits(sch, d, target, 12)
+
+
+def test_allocation_respects_the_budget_and_best_is_monotone() -> None:
+    sch = ModalScheme(modal_form(np.array(PLANTS["complex+real"])), 0.0, 3)
+    d = np.array([3.0, 0.5])
+    alloc, _ = sch.allocate(d, 1e-9, 12)
+    assert alloc is None
+    full, reached = sch.allocate(d, 0.0, 12, fill=True)
+    assert full is not None and sum(p * m for p, m in zip(full, sch.sizes, strict=True)) <= 12
+    assert sch.best(d * 1.5, 12) >= reached
+
+
+def test_packet_round_trip_and_layout() -> None:
+    sizes = (2, 1, 1)
+    pkt = ModalPacket(alloc=(3, 0, 5), indices=(5, 7, 17))
+    data = pkt.to_bytes(sizes)
+    assert data[:3] == bytes([3, 0, 5])  # header: bits per block, block order
+    assert len(data) == 3 + math.ceil((2 * 3 + 5) / 8)
+    assert ModalPacket.from_bytes(data, sizes) == pkt
+    assert pkt.payload_bits(sizes) == 11
+
+
+def test_quantizer_error_is_within_the_post_bound() -> None:
+    A = np.array(PLANTS["complex+real"])
+    f = modal_form(A)
+    sch = ModalScheme(f, 0.0, 3)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        d = rng.uniform(0.1, 5.0, f.G)
+        center = rng.normal(size=3)
+        # a point inside every block ball
+        yb = []
+        for g, (lo, hi) in enumerate(f.blocks):
+            v = rng.normal(size=hi - lo)
+            yb.append(v / np.linalg.norm(v) * d[g] * rng.uniform(0, 1))
+        x = center + f.T @ np.concatenate(yb)
+        alloc = tuple(int(p) for p in rng.integers(0, 6, f.G))
+        idx, excess = sch.encode(x, center, d, alloc)
+        assert excess <= 1e-12
+        xh = sch.decode(idx, center, d, alloc)
+        err = f.Tinv @ (x - xh)
+        post = sch.post(d, alloc)
+        for g, (lo, hi) in enumerate(f.blocks):
+            assert np.linalg.norm(err[lo:hi]) <= post[g] * (1 + 1e-12) + 1e-12
+
+
+@pytest.fixture(scope="module")
+def paper_modal_200() -> be.SimulationResult:
+    exp = be.load_experiment(scenario_path("inst-p20")).with_updates(
+        {"quantizer.kind": "modal", "simulation.horizon": 200.0}
+    )
+    return be.simulate(exp)
+
+
+def test_paper_plant_modal_tracks_the_necessary_bound(paper_modal_200: be.SimulationResult) -> None:
+    """Issue 6: within 2% of B(200, t0) of (10), never below it at any t_k (measured:
+    1545 bits against 1529.4)."""
+    r = paper_modal_200
+    assert r.success, r.message
+    d = r.design
+    total = r.summary.total_bits
+    B = float(d.necessary_bits(200.0))
+    assert B <= total <= 1.02 * B
+    cum = np.cumsum([tx.bits for tx in r.transmissions])
+    for c, tx in zip(cum, r.transmissions, strict=True):
+        assert c >= d.necessary_bits(tx.t)
+    assert all(tx.bits <= d.n * d.pbar for tx in r.transmissions)
+
+
+def test_btilde_bounds_b_along_the_modal_run(paper_modal_200: be.SimulationResult) -> None:
+    """Lemma IV.1 with the modal constants: b(r_k + τ) ≤ b̃(τ, b(r_k), ε(r_k))."""
+    r = paper_modal_200
+    d = r.design
+    tr = r.trajectory
+    posts = [i for i, ph in enumerate(tr.phase) if ph == "post"]
+    starts = [(float(tr.t[i]), float(tr.b[i]), float(tr.de[i])) for i in posts]
+    starts.insert(0, (d.t0, d.b0, d.coding.numerator(d.coding.initial(d.de0))))
+    flows = np.array([ph == "flow" for ph in tr.phase])
+    checked = 0
+    for j, (t_k, b_k, de_k) in enumerate(starts):
+        t_next = starts[j + 1][0] if j + 1 < len(starts) else math.inf
+        eps_k = de_k / (d.c * math.sqrt(d.Vd(t_k)))
+        sel = flows & (tr.t > t_k) & (tr.t < t_next)
+        for t, b in zip(tr.t[sel][::7], tr.b[sel][::7], strict=True):
+            assert b <= bd.btilde(d.constants, float(t) - t_k, b_k, eps_k) + 1e-9
+            checked += 1
+    assert checked > 100
+
+
+def test_paper_path_is_unchanged_by_the_modal_work() -> None:
+    """The default quantizer is the paper's, with its published-scenario counts."""
+    r = be.simulate(be.load_experiment(scenario_path("inst-p20")))
+    assert r.design.quantizer == "hypercube"
+    assert (r.summary.count, r.summary.total_bits) == (16, 416)
