@@ -231,6 +231,7 @@ def _run(
     sync_err, sync_where = 0.0, None
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
     steps_total = 0
+    fatal: str | None = None
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
@@ -251,6 +252,9 @@ def _run(
         k = len(txs) + 1
         if modal:
             mtx = _modal_transmission(design, encoder, bits, k, t_k, x_k, b_k, eps_minus, Vd_k)
+            if isinstance(mtx, str):  # only when a guarantee already broke
+                fatal = mtx
+                break
             packet, r_k, p, header_bits = mtx.packet, mtx.r, mtx.p, mtx.header_bits
             history.append(p)
             received = r_k <= horizon
@@ -275,7 +279,7 @@ def _run(
             if not received:
                 break
         else:
-            packet, r_k, received = _hypercube_transmission(
+            hx = _hypercube_transmission(
                 design,
                 encoder,
                 policy,
@@ -292,6 +296,10 @@ def _run(
                 Vd_k,
                 horizon,
             )
+            if isinstance(hx, str):  # only when a guarantee already broke (e.g. nu exceeded)
+                fatal = hx
+                break
+            packet, r_k, received = hx
             if not received:
                 break
         # Theorem V.4 triggers again only from r_k on: coast to r_k
@@ -319,6 +327,19 @@ def _run(
     segments = track.finish(horizon)
     traj = _dense(design, flow, segments, jumps, horizon, grid)
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
+    if fatal is not None:
+        monitors.append(
+            Monitor(
+                "bits_exist",
+                "p_k of (29) exists (Theorem V.4(i))",
+                False,
+                math.nan,
+                math.nan,
+                0.0,
+                traj.t[-1] if traj.t.size else None,
+                fatal,
+            )
+        )
     bad = [m for m in monitors if not m.ok]
     status: Any = "violation" if bad else "success"
     message = (
@@ -368,7 +389,7 @@ def _modal_transmission(
     b_k: float,
     eps_minus: float,
     Vd_k: float,
-) -> _ModalTx:
+) -> _ModalTx | str:
     """The modal scheme's transmission: the fewest bits (greedy, per block) that meet the
     trigger's post-transmission condition (docs/theory/modal-quantizer.md, §5):
 
@@ -393,19 +414,18 @@ def _modal_transmission(
     else:
         room = bd.rho_T(kc, bd.btilde(kc, design.T_M, b_k, eps_minus)) - bd.alpha(kc, design.T_M)
         if not room > 0.0:
-            raise GuaranteeViolated(
+            return (
                 f"transmission {k} at t = {t_k:.9g}: no allocation satisfies (29) with the modal "
-                "scheme (rho_T(btilde(T_M, b, eps)) <= alpha(T_M))",
-                parameter="channel.T_M",
+                "scheme (rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here"
             )
         target = root * room / math.exp(kc.beta * design.T_M / 2.0)
         weights = sch.delayed_weights(design.T_M)
     alloc, _reached = sch.allocate(d, target, budget, weights)
     if alloc is None:
-        raise GuaranteeViolated(
+        return (
             f"transmission {k} at t = {t_k:.9g}: no allocation of n*pbar = {budget} bits meets "
-            "the post-transmission condition (the channel trigger should have fired earlier)",
-            parameter="channel.pbar",
+            "the post-transmission condition (the channel trigger should have fired earlier); "
+            "the run stops here"
         )
     min_bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
     if bits == "max" and budget is not None:
@@ -438,15 +458,14 @@ def _hypercube_transmission(
     de_minus: float,
     Vd_k: float,
     horizon: float,
-) -> tuple[bytes, float, bool]:
+) -> tuple[bytes, float, bool] | str:
     """The paper's transmission: p_k from the bit policy within [max(1, p̲_k), p̄]."""
     n = design.n
     p_low = p_lower_bound(design, b_k, eps_minus)
     if p_low is None:
-        raise GuaranteeViolated(
+        return (
             f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
-            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the design's guarantee is broken",
-            parameter="channel.T_M",
+            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here"
         )
     ctx = BitContext(
         k=k,
