@@ -224,6 +224,7 @@ class Design:
             "b0": self.b0,
             "eps0": self.eps0,
             "h_ch0": _json_float(bd.h_ch(self.constants, self.eps0, self.b0)),
+            "quantizer": self.quantizer,
             "norm_A_2": self.normA,
             "norm_A_inf": self.normA_inf,
             "necessary_rate_bps": self.necessary_rate_bps,

@@ -292,6 +292,24 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
         "quantizer.kind",
     )
     t_star = bd.T_star(k)
+    if design.trigger == "bounded":
+        eps_best0 = scheme.best(scheme.initial(design.de0), design.n * design.pbar) / (
+            design.c * math.sqrt(design.Vd0)
+        )
+        rho0 = bd.rho_T(k, design.b0)
+        record(
+            Check(
+                "modal_h_ch_t0",
+                "Theorem IV.7, modal channel trigger at t0",
+                eps_best0,
+                rho0,
+                "<=",
+                eps_best0 <= rho0,
+                f"the best allocation of n*pbar = {design.n * design.pbar} bits leaves "
+                f"eps = {eps_best0:.6g} > rho_T(b(t0)) = {rho0:.6g} at t0: raise `channel.pbar`",
+            ),
+            "channel.pbar",
+        )
     if design.trigger == "delayed":
         cap = min(g1, design.T, t_star)
         record(
