@@ -93,3 +93,44 @@ def test_modal_runs_keep_every_guarantee(
         assert pkt.payload_bits(d.coding.sizes) == tx.bits
         xh = dec.receive(data, tx.r)
         assert np.allclose(xh, r.trajectory.xhat[i], rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    seed=st.integers(0, 10_000),
+    kind=st.sampled_from(["real", "complex", "jordan", "repeated"]),
+    n=st.sampled_from([2, 3]),
+    modal=st.booleans(),
+)
+def test_time_triggered_baseline_keeps_V_below_Vd(
+    seed: int, kind: str, n: int, modal: bool
+) -> None:
+    """The periodic baseline, designed for the worst case b = 1 at every sample, keeps
+    V ≤ V_d on its dense grid, and its decoder agrees with its encoder."""
+    from bitrate_etc.timetriggered import design_periodic, simulate_periodic
+
+    rng = np.random.default_rng(seed)
+    A = _plant(kind, n, rng)
+    K = -A - np.diag(np.linspace(1.0, 2.0, n))
+    x0 = rng.uniform(-5.0, 5.0, n)
+    try:
+        d = be.build_design(
+            be.Plant(A, np.eye(n)),
+            K,
+            np.eye(n),
+            x0=x0,
+            beta_fraction=0.8,
+            pbar=20,
+            Vd0_factor=1.1,
+            de0_factor=2.0,
+        )
+        if modal:
+            d = modal_design(d)
+        pd = design_periodic(d)
+    except InfeasibleDesign:
+        assume(False)
+        return
+    r = simulate_periodic(d, pd, 6.0, sub=16)
+    assert r.max_b <= 1.0
+    assert r.sync_err <= 1e-12
+    assert max(r.bits[1:], default=0) == pd.bits_per_sample <= n * d.pbar

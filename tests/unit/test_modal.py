@@ -184,3 +184,31 @@ def test_paper_path_is_unchanged_by_the_modal_work() -> None:
     r = be.simulate(be.load_experiment(scenario_path("inst-p20")))
     assert r.design.quantizer == "hypercube"
     assert (r.summary.count, r.summary.total_bits) == (16, 416)
+
+
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_step_sup_bounds_hold_inside_every_step(name: str) -> None:
+    """The certified detector's modal sup bounds (per block, N and N_best) are true upper
+    bounds over the whole step, checked on 50 interior points of random steps."""
+    A = np.array(PLANTS[name])
+    f = modal_form(A)
+    sch = ModalScheme(f, 0.05, A.shape[0])
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        delta = rng.uniform(0.0, 3.0, f.G)
+        ta, h = rng.uniform(0.0, 2.0), rng.uniform(1e-4, 0.5)
+        gna, gnb = f.block_norms(expm(A * ta)), f.block_norms(expm(A * (ta + h)))
+        sup = sch.sup_bounds(gna, gnb, delta, ta + h, h)
+        best_sup = sch.best(sup, 2 * A.shape[0])
+        for s in np.linspace(ta, ta + h, 50):
+            d = sch.bounds(f.block_norms(expm(A * s)), delta, s - 0.0)
+            assert np.all(d <= sup * (1 + 1e-12) + 1e-300)
+            assert sch.numerator(d) <= sch.numerator(sup) * (1 + 1e-12)
+            assert sch.best(d, 2 * A.shape[0]) <= best_sup * (1 + 1e-12)
+
+
+def test_modal_scheme_implements_the_protocol() -> None:
+    from bitrate_etc.coding.scheme import CodingScheme
+
+    sch: CodingScheme = ModalScheme(modal_form(np.array(PLANTS["paper"])), 0.0, 2)
+    assert sch.name == "modal" and sch.G == 2
