@@ -40,7 +40,7 @@ def _plant(kind: str, n: int, rng: np.random.Generator) -> np.ndarray:
     return S @ J @ np.linalg.inv(S)
 
 
-@settings(max_examples=14, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     seed=st.integers(0, 10_000),
     kind=st.sampled_from(["real", "complex", "jordan", "repeated"]),
@@ -95,7 +95,7 @@ def test_modal_runs_keep_every_guarantee(
         assert np.allclose(xh, r.trajectory.xhat[i], rtol=1e-9, atol=1e-12)
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     seed=st.integers(0, 10_000),
     kind=st.sampled_from(["real", "complex", "jordan", "repeated"]),
