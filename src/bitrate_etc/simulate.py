@@ -185,6 +185,12 @@ def _run(
             'random); callable disturbances run with `quantizer.kind = "hypercube"` only',
             parameter="quantizer.kind",
         )
+    if modal and bits not in (None, "minimum", "max"):
+        raise InvalidExperiment(
+            f"the modal quantizer allocates its own bits; `simulation.bits` = {bits!r} is not "
+            'supported (use "minimum" or "max")',
+            parameter="simulation.bits",
+        )
     if isinstance(dist, CallableDisturbance):
         from .numerical import NumericalFlow
 

@@ -212,3 +212,11 @@ def test_modal_scheme_implements_the_protocol() -> None:
 
     sch: CodingScheme = ModalScheme(modal_form(np.array(PLANTS["paper"])), 0.0, 2)
     assert sch.name == "modal" and sch.G == 2
+
+
+def test_modal_refuses_bit_policies_it_cannot_honour() -> None:
+    d = modal_design(paper_design(pbar=20))
+    with pytest.raises(be.InvalidExperiment, match="allocates its own bits"):
+        be.simulate(d, bits=[20, 20], horizon=1.0)
+    r = be.simulate(d, bits="max", horizon=6.0)
+    assert r.success and all(tx.bits <= 40 for tx in r.transmissions)
