@@ -14,7 +14,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2"]
-PROBE = """
+PROBE = (
+    """
 import hashlib, json, sys
 from bitrate_etc.experiment import load_experiment
 from bitrate_etc.paper import scenario_path
@@ -25,13 +26,18 @@ for name in %r:
     h = hashlib.sha1(repr([(t.t, t.p, t.packet) for t in r.transmissions]).encode()).hexdigest()
     out[name] = [r.summary.count, r.summary.total_bits, str(r.status), h]
 print(json.dumps(out))
-""" % NAMES
+"""
+    % NAMES
+)
 
 
 def run(src: Path) -> dict:
     res = subprocess.run(
-        [sys.executable, "-c", PROBE], env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"},
-        capture_output=True, text=True, check=True,
+        [sys.executable, "-c", PROBE],
+        env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -42,8 +48,9 @@ def main() -> int:
         ref = run(ref_src)
     else:
         with tempfile.TemporaryDirectory() as tmp:
-            arch = subprocess.run(["git", "-C", str(ROOT), "archive", "main", "src"],
-                                  capture_output=True, check=True).stdout
+            arch = subprocess.run(
+                ["git", "-C", str(ROOT), "archive", "main", "src"], capture_output=True, check=True
+            ).stdout
             subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
             ref = run(Path(tmp) / "src")
     mine = run(ROOT / "src")
@@ -52,7 +59,9 @@ def main() -> int:
         same = mine[name] == ref[name]
         ok &= same
         c, b, st, h = mine[name]
-        print(f"{name}: {c} tx / {b} bits, {st}, sha1 {h[:12]} {'== main' if same else '!= main ' + str(ref[name])}")
+        print(
+            f"{name}: {c} tx / {b} bits, {st}, sha1 {h[:12]} {'== main' if same else '!= main ' + str(ref[name])}"
+        )
     return 0 if ok else 1
 
 

@@ -146,7 +146,7 @@ def paper_modal_200() -> be.SimulationResult:
 
 def test_paper_plant_modal_tracks_the_necessary_bound(paper_modal_200: be.SimulationResult) -> None:
     """Issue 6: within 2% of B(200, t0) of (10), never below it at any t_k (measured:
-    1545 bits against 1529.4)."""
+    1541 bits against 1529.4 with main's detector of c1650ce)."""
     r = paper_modal_200
     assert r.success, r.message
     d = r.design
