@@ -221,3 +221,21 @@ def test_modal_refuses_bit_policies_it_cannot_honour() -> None:
         be.simulate(d, bits=[20, 20], horizon=1.0)
     r = be.simulate(d, bits="max", horizon=6.0)
     assert r.success and all(tx.bits <= 40 for tx in r.transmissions)
+
+
+def test_modal_over_a_rate_limited_channel() -> None:
+    """Δ depends on the bits sent: the decoder infers it from the per-block header."""
+    exp = be.load_experiment(scenario_path("delayed-sim1")).with_updates(
+        {
+            "quantizer.kind": "modal",
+            "channel.delay": 0.0,
+            "channel.rate_bps": 4e5,
+            "channel.T_M": 1e-4,
+            "simulation.horizon": 10.0,
+        }
+    )
+    r = be.simulate(exp)
+    assert r.success, r.message
+    for tx in r.transmissions:
+        assert tx.r is not None
+        assert tx.r - tx.t == pytest.approx(tx.bits / 4e5, rel=1e-12)
