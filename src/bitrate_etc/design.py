@@ -102,6 +102,9 @@ class Design:
     t0: float
     checks: tuple[Check, ...]
     constants: bd.LemmaConstants = field(repr=False)
+    #: the coding scheme: ``None`` for the paper's hypercube quantizer (13), else a
+    #: :class:`~bitrate_etc.coding.modal.ModalScheme` (see :func:`bitrate_etc.modal.modal_design`)
+    coding: Any = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ basic quantities
     @property
@@ -150,8 +153,15 @@ class Design:
 
     @property
     def eps0(self) -> float:
-        """ε(t0)."""
+        """ε(t0) (for the modal scheme: its numerator N(t0) in place of d_e(t0))."""
+        if self.coding is not None:
+            return self.eps(self.coding.numerator(self.coding.initial(self.de0)), self.t0)
         return self.eps(self.de0, self.t0)
+
+    @property
+    def quantizer(self) -> str:
+        """``"hypercube"`` (the paper's) or ``"modal"``."""
+        return "hypercube" if self.coding is None else str(self.coding.name)
 
     def delay(self, p: int) -> float:
         """Δ(t, p) of the channel."""
@@ -217,6 +227,7 @@ class Design:
             "b0": self.b0,
             "eps0": self.eps0,
             "h_ch0": _json_float(bd.h_ch(self.constants, self.eps0, self.b0)),
+            "quantizer": self.quantizer,
             "norm_A_2": self.normA,
             "norm_A_inf": self.normA_inf,
             "necessary_rate_bps": self.necessary_rate_bps,
@@ -226,7 +237,11 @@ class Design:
 
     @classmethod
     def from_experiment(cls, exp: Experiment, *, strict: bool = True) -> Design:
-        """Build the design an experiment file describes."""
+        """Build the design an experiment file describes (``[quantizer] kind`` included)."""
+        if getattr(exp.quantizer, "kind", "hypercube") == "modal":
+            from .modal import modal_design
+
+            return modal_design(design_from_experiment(exp, strict=strict), strict=strict)
         return design_from_experiment(exp, strict=strict)
 
 

@@ -45,8 +45,12 @@ class Point:
     z2: float  # ||z||_2^2
     Phi_inf: float
     Vd: float
-    de: float
+    de: float  # the ε-numerator: d_e (hypercube) or N = ‖T‖₂‖d‖₂/√n (modal)
     d3V: float = float("nan")  # V''' (exact flows only)
+    #: modal scheme only: N of the best allocation of n·p̄ bits, and the block norms
+    #: ‖e^{J_g τ}‖₂ at this point
+    de_best: float = 0.0
+    gn: FloatArray | None = None
 
 
 class LinearFlow:
@@ -91,6 +95,12 @@ class LinearFlow:
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
         self.normA = design.normA
         self.nu = design.nu
+        self.scheme = design.coding  # None: the paper's hypercube
+        self.budget = design.n * design.pbar
+        self.best_weights: FloatArray | None = None
+        self.needs_best = design.trigger in ("bounded", "delayed")
+        if self.scheme is not None and design.trigger == "delayed":
+            self.best_weights = self.scheme.delayed_weights(design.T_M)
         normM = float(np.linalg.norm(M, 2))
         scale = max(normM, 1e-3)
         self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
@@ -222,6 +232,26 @@ class LinearFlow:
         d3V = float(z @ w[2 * n + N :])
         Phi_inf = float(np.abs(Phi).sum(axis=1).max())
         tau = t - t_ref
+        if self.scheme is not None:
+            sch = self.scheme
+            gn = sch.form.block_norms(Phi)
+            dv = sch.bounds(gn, delta, tau)
+            best = sch.best(dv, self.budget, self.best_weights) if self.needs_best else 0.0
+            return Point(
+                t=t,
+                z=z,
+                Phi=Phi,
+                V=V,
+                dV=dV,
+                d2V=d2V,
+                d3V=d3V,
+                z2=float(z @ z),
+                Phi_inf=Phi_inf,
+                Vd=d.Vd(t),
+                de=sch.numerator(dv),
+                de_best=best,
+                gn=gn,
+            )
         grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
         return Point(
             t=t,
