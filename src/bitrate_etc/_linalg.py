@@ -14,13 +14,22 @@ FloatArray = NDArray[np.float64]
 __all__ = ["FloatArray", "as_matrix", "inf_norm", "is_hurwitz", "single_threaded_blas", "two_norm"]
 
 
+_CONTROLLER: Any = None
+
+
 @contextlib.contextmanager
 def single_threaded_blas() -> Iterator[None]:
     """Limit BLAS to one thread: the loop's matrices are tiny, and a multi-threaded BLAS
-    on a busy machine makes each 4x4 ``expm`` orders of magnitude slower."""
-    from threadpoolctl import threadpool_limits
+    on a busy machine makes each 4x4 ``expm`` orders of magnitude slower.
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    The thread pools are looked up once per process (``threadpool_limits`` scans the
+    loaded libraries on every call, about a millisecond)."""
+    global _CONTROLLER
+    from threadpoolctl import ThreadpoolController
+
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    with _CONTROLLER.limit(limits=1, user_api="blas"):
         yield
 
 

@@ -81,7 +81,8 @@ def simulate(
         transmissions; default ``simulation.max_transmissions`` (100000).
     """
     if isinstance(experiment, Experiment):
-        design = Design.from_experiment(experiment)
+        with single_threaded_blas():  # the design's expm calls are tiny too
+            design = Design.from_experiment(experiment)
         sim = experiment.simulation
         horizon = sim.horizon if horizon is None else horizon
         grid = sim.grid if grid is None else grid
@@ -544,6 +545,7 @@ def _flow_between(
 
 
 _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
+_PHASE_NAMES = np.array(["pre", "post", "flow"], dtype=object)
 
 
 def _dense(
@@ -571,10 +573,12 @@ def _dense(
         hi = int(np.searchsorted(ts, seg.t1, side="right" if lastseg else "left"))
         if hi <= lo:
             continue
-        z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[lo] - seg.t0))
         if isinstance(flow, LinearFlow):
+            off = float(ts[lo] - seg.t0)  # below one grid step: the Taylor polynomial
+            z, Phi = flow.advance(seg.z, seg.Phi, flow.step(off)) if off > 0.0 else (seg.z, seg.Phi)
             Z, Ph = flow.grid(z, Phi, hg, hi - lo)
         else:
+            z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[lo] - seg.t0))
             zs, ps = [z], [Phi]
             for i in range(lo + 1, hi):
                 z, Phi = flow.propagate(float(ts[i - 1]), z, Phi, hg)
@@ -596,14 +600,15 @@ def _dense(
             )
         else:
             D_parts.append(np.abs(Ph).sum(axis=2).max(axis=1) * seg.delta + grow)
-    phases = ["flow"] * sum(len(p) for p in T_parts)
+    nflow = sum(len(p) for p in T_parts)
+    rank = np.full(nflow + 2 * len(jumps), _PHASE_ORDER["flow"])
     if jumps:
         T_parts.append(np.array([r for r, *_ in jumps for _ in (0, 1)]))
         Z_parts.append(np.array([z for _, zm, zp, _, _ in jumps for z in (zm, zp)]))
         D_parts.append(np.array([d for *_, dm, dp in jumps for d in (dm, dp)]))
-        phases += ["pre", "post"] * len(jumps)
+        rank[nflow::2] = _PHASE_ORDER["pre"]
+        rank[nflow + 1 :: 2] = _PHASE_ORDER["post"]
     t_all = np.concatenate(T_parts)
-    rank = np.array([_PHASE_ORDER[p] for p in phases])
     order = np.lexsort((rank, t_all))  # by time, then pre < post < flow
     t_arr = t_all[order]
     Z = np.concatenate(Z_parts)[order]
@@ -620,7 +625,7 @@ def _dense(
     xe.setflags(write=False)
     return Trajectory(
         t=t_arr,
-        phase=tuple(phases[i] for i in order),
+        phase=tuple(_PHASE_NAMES[rank[order]].tolist()),
         x=x,
         xhat=xhat,
         V=V,
