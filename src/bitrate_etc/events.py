@@ -28,9 +28,11 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
+
 from ._linalg import FloatArray
 from .design import Design
-from .flow import LEVELS, Point
+from .flow import BATCH, LEVELS, Batch, LinearFlow, Point
 from .triggers import Condition, Reason
 
 __all__ = ["Flow", "Found", "scan"]
@@ -64,6 +66,8 @@ class Flow(Protocol):
 
 
 _J0 = 5
+RTOL = 1e-12  # event time tolerance of the step-by-step walk (modal scheme, numerical flow)
+RTOL_EXACT = 1e-13  # of the batched walk with Newton refinement (exact flow, hypercube)
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
 
 
@@ -93,9 +97,300 @@ def scan(
     t_ref: float,
     t_end: float,
     *,
+    rtol: float | None = None,
+) -> tuple[Found | None, Point, int]:
+    """Walk from ``start`` to ``t_end``; return (event or None, last point, steps).
+
+    ``rtol``: the events' time tolerance relative to max(1, |t|); default
+    :data:`RTOL_EXACT` for the exact flow with the hypercube, :data:`RTOL` otherwise."""
+    if isinstance(flow, LinearFlow) and flow.scheme is None:
+        rt = RTOL_EXACT if rtol is None else rtol
+        return _scan_batched(flow, conds, start, delta, t_ref, t_end, rtol=rt)
+    return _scan_single(
+        flow, conds, start, delta, t_ref, t_end, rtol=RTOL if rtol is None else rtol
+    )
+
+
+def _reason(conds: tuple[Condition, ...], hits: list[int]) -> Reason:
+    reasons = [conds[i].reason for i in hits]
+    return "performance" if "performance" in reasons else "channel"
+
+
+def _scan_batched(
+    flow: LinearFlow,
+    conds: tuple[Condition, ...],
+    start: Point,
+    delta: float,
+    t_ref: float,
+    t_end: float,
+    *,
     rtol: float = 1e-12,
 ) -> tuple[Found | None, Point, int]:
-    """Walk from ``start`` to ``t_end``; return (event or None, last point, steps)."""
+    """:func:`scan` for the exact flow with the hypercube.
+
+    The forward walk applies the certificate to up to BATCH dyadic steps at once (numpy);
+    a fired step is refined by :func:`_refine` (certified Newton steps)."""
+    c = flow.design.c
+    coef = _Coef(conds, c)
+    a = start
+    j = _J0
+    grow_ok = True
+    steps = 0
+    while True:
+        remaining = t_end - a.t
+        if remaining <= 0.0:
+            return None, a, steps
+        h = flow.h(j)
+        count = min(BATCH, int(remaining // h))
+        while count > 0 and a.t + count * h > t_end:
+            count -= 1
+        if count == 0:  # the last, partial step to t_end
+            zb, Phib = flow.propagate(a.t, a.z, a.Phi, remaining)
+            b = flow.point(t_end, zb, Phib, delta, t_ref)
+            steps += 1
+            vb = _values(conds, b, c)
+            if max(vb) < 0.0 and _certify(flow, conds, a, b, remaining, delta, c) < 0:
+                return None, b, steps
+            if max(vb) >= 0.0:
+                found, a, k = _refine(flow, conds, a, b, vb, delta, t_ref, rtol)
+                steps += k
+                if found is not None:
+                    return found, a, steps
+            elif remaining <= rtol * max(1.0, abs(a.t)) or j + 1 >= LEVELS:
+                worst = _certify(flow, conds, a, b, remaining, delta, c)
+                reason = conds[worst].reason
+                return Found(point=a, reason=reason, steps=steps), a, steps
+            j = max(j + 1, _level_below(flow, t_end - a.t))
+            grow_ok = False
+            continue
+        B = flow.batch(a, j, count, delta, t_ref)
+        steps += count
+        ok, gmax, bad = _certify_batch(flow, coef, B, h, delta)
+        if ok.all():
+            a = B.point(count)
+            if grow_ok and j > 0 and count == BATCH:
+                j -= 1
+            grow_ok = True
+            continue
+        f = int(np.argmin(ok))  # the first step [t_f, t_f+1] not certified
+        if f > 0:
+            a = B.point(f)
+        if gmax[f + 1] >= 0.0:  # the crossing is in (t_f, t_f + h]
+            b = B.point(f + 1)
+            found, a, k = _refine(flow, conds, a, b, _values(conds, b, c), delta, t_ref, rtol)
+            steps += k
+            if found is not None:
+                return found, a, steps
+            j = max(j + 1, _level_below(flow, b.t - a.t))
+        else:
+            if h <= rtol * max(1.0, abs(a.t)) or j + 1 >= LEVELS:
+                reason = conds[int(np.argmax(bad[:, f]))].reason
+                return Found(point=a, reason=reason, steps=steps), a, steps
+            j += 1
+        j = min(j, LEVELS - 1)
+        grow_ok = False
+
+
+class _Coef:
+    """The conditions' coefficients as columns, for the vectorized certificate."""
+
+    def __init__(self, conds: tuple[Condition, ...], c: float) -> None:
+        self.alpha = np.array([[k.alpha] for k in conds])
+        self.kappa = np.array([[k.kappa] for k in conds])
+        self.cg = np.array([[k.gamma / c] for k in conds])
+        self.abs_kappa = np.abs(self.kappa)
+
+
+def _certify_batch(
+    flow: LinearFlow, co: _Coef, B: Batch, h: float, delta: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`_certify` on every step of a batch, all conditions at once.
+
+    Returns (certified per step, max g per point, refused per condition and step)."""
+    d = flow.design
+    beta, V0 = d.beta, d.V0
+    root = np.sqrt(B.Vd)
+    s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
+    gmax = (s + co.cg * (B.de * root)).max(axis=0)
+    # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
+    Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
+    Dphi = np.sqrt(Pa * Pb) * math.exp(0.5 * flow.normA_inf * h)
+    qf = flow.normA2_inf * h * h / 8.0
+    if qf < 0.5:
+        Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + (qf / (1.0 - qf)) * (Pa + Pb))
+    D = Dphi * delta
+    if B.grow is not None:
+        D += B.grow[1:]
+    # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
+    # (gamma/c) D sqrt(V_d) as its affine part
+    K4h = (flow.norm_H4 * math.exp(2.0 * max(flow.mu, 0.0) * h) * h * h / 8.0) * B.z2[:-1]
+    a2 = np.abs(B.d2V) + (0.5 * h) * np.abs(B.d3V)
+    supV2 = np.maximum(a2[:-1], a2[1:]) + K4h
+    Vd0 = B.Vd - V0
+    q = (co.alpha * supV2 + (co.abs_kappa * beta * beta) * Vd0[:-1]) * (h * h / 8.0)
+    ds = co.alpha * B.dV - (co.kappa * beta) * Vd0
+    cD = co.cg * D
+    la = cD * root[:-1]
+    lb = cD * root[1:]
+    dl = (lb - la) / h
+    sa = s[:, :-1] + la
+    sb = s[:, 1:] + lb
+    up = np.maximum(
+        np.maximum(sa, sa + (0.5 * h) * (ds[:, :-1] + dl) + q),
+        np.maximum(sb, sb - (0.5 * h) * (ds[:, 1:] + dl) + q),
+    )
+    scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
+    bad = up + _SAFETY * scale >= 0.0
+    ok = (gmax[1:] < 0.0) & ~bad.any(axis=0)
+    return ok, gmax, bad
+
+
+def _level_below(flow: LinearFlow, h: float) -> int:
+    """The smallest level j with h_j ≤ h (capped to the ladder)."""
+    if h <= 0.0:
+        return LEVELS - 1
+    j = max(0, math.ceil(math.log2(flow.h_top / h)))
+    while j < LEVELS - 1 and flow.h(j) > h:
+        j += 1
+    return min(j, LEVELS - 1)
+
+
+def _certify(
+    flow: LinearFlow,
+    conds: tuple[Condition, ...],
+    a: Point,
+    b: Point,
+    h: float,
+    delta: float,
+    c: float,
+) -> int:
+    """−1 if every condition's upper bound over [t_a, t_b] is negative, else the index of
+    the first that is not. With D ≥ sup d_e on the step (:meth:`LinearFlow.phi_sup` and the
+    increasing ν-term at t_b) and √V_d convex (V_d = V0 + C e^{−βτ}: (√V_d)'' ∝
+    (V_d − V0)(V_d + V0) ≥ 0), (γ/c) d_e √V_d is below the chord of (γ/c) D √V_d, an affine
+    function that the smooth part's convex Taylor bound takes in (:meth:`smooth_sup`)."""
+    D = flow.phi_sup(a.Phi_inf, b.Phi_inf, h) * delta + (b.de - b.Phi_inf * delta)
+    ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
+    for i, k in enumerate(conds):
+        cg = k.gamma / c
+        la, lb = cg * D * ra, cg * D * rb
+        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb)
+        scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
+        if s_up + _SAFETY * scale >= 0.0:
+            return i
+    return -1
+
+
+_NEWTON_MAX = 40
+
+
+def _slopes(
+    flow: LinearFlow, conds: tuple[Condition, ...], p: Point, delta: float, t_ref: float, c: float
+) -> list[tuple[float, float]]:
+    """(g'(t_p), K) per condition: a model g(t_p + u) ≈ g + g' u + K u² to predict steps
+    (a predictor only: every step it proposes is certified or refused)."""
+    d = flow.design
+    beta, V0 = d.beta, d.V0
+    Phi = p.Phi
+    rows = np.abs(Phi).sum(axis=1)
+    r = int(rows.argmax())
+    dPhi = float(np.sign(Phi[r]) @ (flow.A[r] @ Phi))  # d/dt ‖Φ‖∞ along the largest row
+    dgrow = flow.nu * math.exp(flow.normA * (p.t - t_ref)) if flow.nu else 0.0
+    dde = dPhi * delta + dgrow
+    root = math.sqrt(p.Vd)
+    dVd = -beta * (p.Vd - V0)
+    d2Vd = beta * beta * (p.Vd - V0)
+    out = []
+    for k in conds:
+        cg = k.gamma / c
+        g1 = k.alpha * p.dV + k.kappa * dVd + cg * (dde * root + p.de * dVd / (2.0 * root))
+        L = k.alpha * abs(p.d2V) + abs(k.kappa) * d2Vd
+        s2 = abs(k.alpha * p.d2V + k.kappa * d2Vd)
+        e2 = cg * root * delta * p.Phi_inf * flow.normA2_inf
+        out.append((g1, 0.5 * s2 + 0.25 * L + 0.75 * e2 + 1e-300))
+    return out
+
+
+def _refine(
+    flow: LinearFlow,
+    conds: tuple[Condition, ...],
+    a: Point,
+    b: Point,
+    vb: list[float],
+    delta: float,
+    t_ref: float,
+    rtol: float,
+) -> tuple[Found | None, Point, int]:
+    """From a certified ``a`` (g < 0, every earlier step certified) and ``b`` where some
+    condition fired: walk to the crossing by certified steps of any length whose sizes
+    come from a quadratic model of each g at the current point (Newton-like: the gap to
+    the crossing shrinks about quadratically). The event is placed at the last certified
+    point p once a step of at most the tolerance from p fires (or cannot be certified).
+
+    Returns (event, p, steps), or (None, p, steps) to hand back to the dyadic walk from
+    the certified p when the model does not converge."""
+    c = flow.design.c
+    p = a
+    t_hi = b.t  # a time where some condition is known to have fired
+    hits = [i for i, v in enumerate(vb) if v >= 0.0]
+    steps = 0
+    boost = 1.0  # inflates the model's curvature after a step that fired
+    cap = math.inf  # after a refused step: at most half of it from the same point
+    for _ in range(_NEWTON_MAX):
+        tol = rtol * max(1.0, abs(p.t))
+        hi = t_hi - p.t
+        if hi <= tol:
+            return Found(point=p, reason=_reason(conds, hits), steps=steps), p, steps
+        root = math.sqrt(p.Vd)
+        sigma = math.inf
+        for k, (g1, K) in zip(conds, _slopes(flow, conds, p, delta, t_ref, c), strict=True):
+            de_term = (k.gamma / c) * p.de * root
+            g = k.alpha * p.V + k.kappa * p.Vd + de_term
+            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 _SAFETY scale
+            g += 4.0 * _SAFETY * (abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term)
+            if g >= 0.0:  # p is within the margin of the crossing: try the tolerance
+                sigma = 0.0
+                break
+            K *= boost
+            den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
+            sigma = min(sigma, -2.0 * g / den if den > 0.0 else math.inf)
+        if not sigma < hi:
+            sigma = 0.5 * hi
+        sigma = max(min(sigma, cap), tol)
+        zb, Phib = flow.advance(p.z, p.Phi, flow.step(sigma))
+        q = flow.point(p.t + sigma, zb, Phib, delta, t_ref)
+        steps += 1
+        vq = _values(conds, q, c)
+        if max(vq) >= 0.0:
+            t_hi = q.t
+            hits = [i for i, v in enumerate(vq) if v >= 0.0]
+            if sigma <= tol:
+                return Found(point=p, reason=_reason(conds, hits), steps=steps), p, steps
+            boost *= 4.0
+            cap = 0.5 * sigma
+            continue
+        worst = _certify(flow, conds, p, q, sigma, delta, c)
+        if worst < 0:
+            p = q
+            cap = math.inf
+            continue
+        if sigma <= tol:
+            return Found(point=p, reason=conds[worst].reason, steps=steps), p, steps
+        cap = 0.5 * sigma
+    return None, p, steps
+
+
+def _scan_single(
+    flow: Flow,
+    conds: tuple[Condition, ...],
+    start: Point,
+    delta: float,
+    t_ref: float,
+    t_end: float,
+    *,
+    rtol: float = 1e-12,
+) -> tuple[Found | None, Point, int]:
+    """The walk one step at a time (the numerical flow, the modal scheme)."""
     c = flow.design.c
     LA = flow.normA_inf
     scheme = getattr(flow, "scheme", None)

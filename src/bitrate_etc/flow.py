@@ -26,10 +26,31 @@ from ._linalg import FloatArray
 from .design import Design
 from .disturbance import Disturbance
 
-__all__ = ["LinearFlow", "Point"]
+__all__ = ["Batch", "LinearFlow", "Point"]
 
 LEVELS = 60  # dyadic levels: h_top / 2^59 is below 2e-18 h_top
+BATCH = 32  # points of one vectorized batch of dyadic steps (a power of 2)
 _LADDERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
+_TAYLOR_MAX = 24  # highest degree of the Taylor polynomial of e^{Mσ}
+
+
+def _taylor_reach() -> list[float]:
+    """x_m = the largest x = ‖Mσ‖∞ with x^{m+1}/(m+1)! e^{2x} ≤ 1e-17 (the remainder of the
+    degree-m polynomial, relative to ‖e^{Mσ}‖ ≥ e^{−x}), for m = 0.._TAYLOR_MAX."""
+    out = []
+    for m in range(_TAYLOR_MAX + 1):
+        lo, hi = 0.0, 4.0
+        for _ in range(60):
+            x = 0.5 * (lo + hi)
+            r = math.exp((m + 1) * math.log(x) - math.lgamma(m + 2) + 2.0 * x)
+            lo, hi = (x, hi) if r <= 1e-17 else (lo, x)
+        out.append(lo)
+    return out
+
+
+_REACH = _taylor_reach()
+#: per ladder level j: the powers e^{M k h_j}, k = 0..BATCH, stacked (shared like the ladder)
+_POWERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
 
 
 @dataclass
@@ -51,6 +72,39 @@ class Point:
     #: ‖e^{J_g τ}‖₂ at this point
     de_best: float = 0.0
     gn: FloatArray | None = None
+
+
+@dataclass
+class Batch:
+    """The loop at t_a + k h, k = 0..count (index 0 is the start point), as arrays."""
+
+    t: FloatArray
+    Z: FloatArray
+    Phi: FloatArray
+    V: FloatArray
+    dV: FloatArray
+    d2V: FloatArray
+    d3V: FloatArray
+    z2: FloatArray
+    Phi_inf: FloatArray
+    Vd: FloatArray
+    grow: FloatArray | None  # the ν-term of d_e (None: ν = 0)
+    de: FloatArray
+
+    def point(self, i: int) -> Point:
+        return Point(
+            t=float(self.t[i]),
+            z=self.Z[i].copy(),
+            Phi=self.Phi[i].copy(),
+            V=float(self.V[i]),
+            dV=float(self.dV[i]),
+            d2V=float(self.d2V[i]),
+            z2=float(self.z2[i]),
+            Phi_inf=float(self.Phi_inf[i]),
+            Vd=float(self.Vd[i]),
+            de=float(self.de[i]),
+            d3V=float(self.d3V[i]),
+        )
 
 
 class LinearFlow:
@@ -112,9 +166,29 @@ class LinearFlow:
                 _LADDERS.pop(next(iter(_LADDERS)))
             ladder = _LADDERS[key] = [None] * LEVELS
         self._ladder: list[FloatArray | None] = ladder
+        pw = _POWERS.get(key)
+        if pw is None:
+            if len(_POWERS) >= 64:
+                _POWERS.pop(next(iter(_POWERS)))
+            pw = _POWERS[key] = [None] * LEVELS
+        self._pow: list[FloatArray | None] = pw
+        self.A = A
+        self.normA2_inf = float(np.max(np.sum(np.abs(A @ A), axis=1)))
+        # e^{Mσ} for small σ: the Taylor polynomial from the stacked powers M^k, with a
+        # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
+        self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
+        pw_list = [np.eye(N)]
+        for _ in range(_TAYLOR_MAX):
+            pw_list.append(M @ pw_list[-1])
+        self._Mpow = np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N)
         self._cache: dict[float, FloatArray] = {}
         self._powers: dict[float, FloatArray] = {}
         self._E64 = np.eye(N)
+        self._hks: dict[int, FloatArray] = {}
+        # the quadratic forms of V and its first three derivatives and the squared norm
+        G0 = C.T @ P @ C
+        forms = [G0, self.G1, self.H, H3, np.eye(N)]
+        self._Q5 = np.array([f.ravel() for f in forms]).T
 
     # ------------------------------------------------------------------ exponentials
     def step_matrix(self, j: int) -> FloatArray:
@@ -128,6 +202,18 @@ class LinearFlow:
     def h(self, j: int) -> float:
         return math.ldexp(self.h_top, -j)
 
+    def powers(self, j: int) -> FloatArray:
+        """e^{M k h_j}, k = 0..BATCH, stacked: products of e^{M h_j} (BATCH roundings at most)."""
+        P = self._pow[j]
+        if P is None:
+            E = self.step_matrix(j)
+            out = [np.eye(self.N)]
+            for _ in range(BATCH):
+                out.append(E @ out[-1])
+            P = np.array(out)
+            self._pow[j] = P
+        return P
+
     def expm(self, tau: float) -> FloatArray:
         """e^{Mτ}, cached by τ."""
         E = self._cache.get(tau)
@@ -137,6 +223,38 @@ class LinearFlow:
                 self._cache.clear()
             self._cache[tau] = E
         return E
+
+    def step(self, sigma: float) -> FloatArray:
+        """e^{Mσ} (σ < 0 too): for ‖Mσ‖∞ ≤ 2 the Taylor polynomial of the least degree whose
+        remainder bound ‖Mσ‖^{m+1}/(m+1)! e^{‖Mσ‖} is below 1e-17 ‖e^{Mσ}‖ (exact to
+        rounding, and one small product); beyond, :meth:`expm`."""
+        x = self.normM_inf * abs(sigma)
+        if x > _REACH[_TAYLOR_MAX]:
+            return expm(self.M * sigma) if sigma < 0.0 else self.expm(sigma)
+        m = 1
+        while _REACH[m] < x:
+            m += 1
+        coef = [1.0]
+        c = 1.0
+        for k in range(1, m + 1):
+            c = c * sigma / k
+            coef.append(c)
+        N = self.N
+        return (np.array(coef) @ self._Mpow[: m + 1]).reshape(N, N)
+
+    def phi_sup(self, Pa: float, Pb: float, h: float) -> float:
+        """An upper bound of ‖Φ(t)‖∞ on a step [t_a, t_b] of length h from its ends.
+
+        The smaller of √(‖Φ_a‖‖Φ_b‖) e^{‖A‖∞ h/2} and an interpolation bound: each entry
+        is within h²/8 sup|Φ''| of its chord, the row sums of |chord| are convex, and
+        Φ'' = A²Φ, so with q = ‖A²‖∞ h²/8 < 1,
+        sup ‖Φ‖∞ ≤ max(‖Φ_a‖, ‖Φ_b‖) + q (‖Φ_a‖ + ‖Φ_b‖) / (1 − q).
+        """
+        old = math.sqrt(Pa * Pb) * math.exp(0.5 * self.normA_inf * h)
+        q = self.normA2_inf * h * h / 8.0
+        if q < 0.5:
+            return min(old, max(Pa, Pb) + q * (Pa + Pb) / (1.0 - q))
+        return old
 
     def advance(
         self, z: FloatArray, Phi: FloatArray, E: FloatArray
@@ -197,8 +315,18 @@ class LinearFlow:
         """e^{Aτ} (the top-left block of e^{Mτ})."""
         return self.expm(tau)[: self.n, : self.n]
 
-    def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float:
-        """An upper bound of s = α V + κ V_d on [t_a, t_b] (h = t_b − t_a).
+    def smooth_sup(
+        self,
+        alpha: float,
+        kappa: float,
+        a: Point,
+        b: Point,
+        h: float,
+        la: float = 0.0,
+        lb: float = 0.0,
+    ) -> float:
+        """An upper bound of s + ℓ on [t_a, t_b] (h = t_b − t_a), s = α V + κ V_d and ℓ
+        the affine function with ℓ(t_a) = la, ℓ(t_b) = lb (ℓ'' = 0: same L).
 
         Convex Taylor bounds from both ends with L ≥ sup |s''|, where
         sup |V''| ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2,
@@ -215,8 +343,46 @@ class LinearFlow:
         sb = alpha * b.V + kappa * b.Vd
         dsa = alpha * a.dV - kappa * beta * (a.Vd - V0)
         dsb = alpha * b.dV - kappa * beta * (b.Vd - V0)
+        if la or lb:
+            dl = (lb - la) / h
+            sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
+
+    def batch(self, a: Point, j: int, count: int, delta: float, t_ref: float) -> Batch:
+        """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``)."""
+        n = self.n
+        d = self.design
+        P = self.powers(j)
+        if count < BATCH:
+            P = P[: count + 1]
+        Z = P @ a.z  # row 0: I z = z exactly
+        Ph = P[:, :n, :n] @ a.Phi
+        # V, V', V'', V''' and the squared norm at once: z ⊗ z against the stacked forms
+        F = ((Z[:, :, None] * Z[:, None, :]).reshape(count + 1, -1) @ self._Q5).T
+        Phi_inf = np.abs(Ph).sum(axis=2).max(axis=1)
+        t = a.t + self._hk(j)[: count + 1]
+        Vd = np.exp((t - d.t0) * -d.beta)
+        Vd *= d.Vd0 - d.V0
+        Vd += d.V0
+        # index 0 keeps the start point's own values (the ones it was certified with)
+        F[:, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
+        Phi_inf[0], Vd[0] = a.Phi_inf, a.Vd
+        grow: FloatArray | None = None
+        if self.nu:
+            grow = self.nu * (np.expm1(self.normA * (t - t_ref)) / self.normA)
+            de = Phi_inf * delta + grow
+        else:
+            de = Phi_inf * delta
+        de[0] = a.de
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de)
+
+    def _hk(self, j: int) -> FloatArray:
+        """h_j k, k = 0..BATCH (exact: h_j is a power of 2)."""
+        hk = self._hks.get(j)
+        if hk is None:
+            hk = self._hks[j] = math.ldexp(self.h_top, -j) * np.arange(BATCH + 1, dtype=float)
+        return hk
 
     # ------------------------------------------------------------------ evaluation
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
