@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator
 from typing import Any
 
@@ -11,7 +12,63 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FloatArray", "as_matrix", "inf_norm", "is_hurwitz", "single_threaded_blas", "two_norm"]
+__all__ = [
+    "FloatArray",
+    "as_matrix",
+    "expm_small",
+    "inf_norm",
+    "is_hurwitz",
+    "single_threaded_blas",
+    "two_norm",
+]
+
+_EXPM_DEG = 18
+#: the largest y with y^19/19! e^{2y} <= 1e-17: the degree-18 Taylor remainder of e^Y,
+#: ||Y||_inf = y, relative to ||e^Y|| >= e^{-y}
+_EXPM_REACH = 0.917
+_EXPM_POWERS: dict[bytes, tuple[float, FloatArray]] = {}
+
+
+def expm_small(A: FloatArray, tau: float) -> FloatArray:
+    """e^{Aτ} for a small square A: scaling and squaring of the degree-18 Taylor
+    polynomial, whose remainder after scaling is below 1e-17 relative (exact to rounding
+    like scipy's Padé, at a fraction of its overhead). The normalized powers (A/‖A‖∞)^k are
+    formed once per matrix; n > 8 or ‖Aτ‖∞ > 58 go to ``scipy.linalg.expm``."""
+    n = A.shape[0]
+    if n > 8:
+        from scipy.linalg import expm
+
+        return np.asarray(expm(A * tau), dtype=float)
+    key = A.tobytes()
+    hit = _EXPM_POWERS.get(key)
+    if hit is None:
+        nrm = inf_norm(A)
+        An = A / nrm if nrm > 0.0 else A
+        pw = [np.eye(n)]
+        for _ in range(_EXPM_DEG):
+            pw.append(An @ pw[-1])
+        if len(_EXPM_POWERS) >= 256:
+            _EXPM_POWERS.pop(next(iter(_EXPM_POWERS)))
+        hit = _EXPM_POWERS[key] = (nrm, np.array(pw).reshape(_EXPM_DEG + 1, n * n))
+    nrm, pw_arr = hit
+    x = nrm * abs(tau)
+    if x == 0.0:
+        return np.eye(n)
+    s = 0 if x <= _EXPM_REACH else math.ceil(math.log2(x / _EXPM_REACH))
+    if s > 6:  # ‖Aτ‖∞ > 58: scipy's Padé needs fewer squarings
+        from scipy.linalg import expm
+
+        return np.asarray(expm(A * tau), dtype=float)
+    y = math.ldexp(nrm * tau, -s)  # exact scaling by a power of 2
+    coef = [1.0]
+    c = 1.0
+    for k in range(1, _EXPM_DEG + 1):
+        c = c * y / k
+        coef.append(c)
+    E: FloatArray = (np.array(coef) @ pw_arr).reshape(n, n)
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 _CONTROLLER: Any = None
@@ -76,6 +133,8 @@ def inf_norm(M: FloatArray) -> float:
     """Induced infinity norm (largest absolute row sum); ``||v||_inf`` for vectors."""
     if M.ndim == 1:
         return float(np.max(np.abs(M))) if M.size else 0.0
+    if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
+        return float(max(sum(map(abs, row)) for row in M.tolist()))
     return float(np.max(np.sum(np.abs(M), axis=1)))
 
 

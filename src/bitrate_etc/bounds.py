@@ -21,10 +21,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, expm_small, inf_norm
 
 __all__ = [
     "LemmaConstants",
@@ -112,10 +111,8 @@ def expA_inf(k: LemmaConstants, tau: float) -> float:
     """‖e^{Aτ}‖∞, the growth factor of the hypercube bound in (12a); cached by τ."""
     hit = k._cache.get(tau)
     if hit is None:
-        if k.growth is not None:
-            hit = float(k.growth(tau))
-        else:
-            hit = float(np.max(np.sum(np.abs(expm(k.A * tau)), axis=1)))
+        g = k.growth
+        hit = float(g(tau)) if g is not None else inf_norm(expm_small(k.A, tau))
         if len(k._cache) < 4096:
             k._cache[tau] = hit
     return hit

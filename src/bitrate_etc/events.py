@@ -67,7 +67,7 @@ class Flow(Protocol):
 
 _J0 = 5
 RTOL = 1e-12  # event time tolerance of the step-by-step walk (modal scheme, numerical flow)
-RTOL_EXACT = 1e-13  # of the batched walk with Newton refinement (exact flow, hypercube)
+RTOL_EXACT = 2e-14  # of the batched walk with Newton refinement (exact flow, hypercube)
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
 
 
@@ -135,6 +135,7 @@ def _scan_batched(
     a = start
     j = _J0
     grow_ok = True
+    first = True
     steps = 0
     while True:
         remaining = t_end - a.t
@@ -163,16 +164,31 @@ def _scan_batched(
             j = max(j + 1, _level_below(flow, t_end - a.t))
             grow_ok = False
             continue
-        B = flow.batch(a, j, count, delta, t_ref)
-        steps += count
-        ok, gmax, bad = _certify_batch(flow, coef, B, h, delta)
+        tail = 0
+        if first and j > 0 and count == BATCH:
+            # the first batch of a walk goes on with BATCH steps twice as long: the loop
+            # right after an event needs short steps, later ones do not
+            t_mid = a.t + count * h
+            tail = min(BATCH, int((t_end - t_mid) // (2.0 * h)))
+            while tail > 0 and t_mid + tail * 2.0 * h > t_end:
+                tail -= 1
+        first = False
+        B = flow.batch(a, j, count, delta, t_ref, tail)
+        steps += count + tail
+        ok, gmax, bad = _certify_batch(flow, coef, B, B.h, delta)
         if ok.all():
-            a = B.point(count)
+            a = B.point(count + tail)
+            if tail:
+                j -= 1
+                count = tail
             if grow_ok and j > 0 and count == BATCH:
                 j -= 1
             grow_ok = True
             continue
         f = int(np.argmin(ok))  # the first step [t_f, t_f+1] not certified
+        if f >= count:  # in the tail
+            j -= 1
+            h = 2.0 * h
         if f > 0:
             a = B.point(f)
         if gmax[f + 1] >= 0.0:  # the crossing is in (t_f, t_f + h]
@@ -202,7 +218,7 @@ class _Coef:
 
 
 def _certify_batch(
-    flow: LinearFlow, co: _Coef, B: Batch, h: float, delta: float
+    flow: LinearFlow, co: _Coef, B: Batch, h: float | FloatArray, delta: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`_certify` on every step of a batch, all conditions at once.
 
@@ -214,18 +230,23 @@ def _certify_batch(
     gmax = (s + co.cg * (B.de * root)).max(axis=0)
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
-    Dphi = np.sqrt(Pa * Pb) * math.exp(0.5 * flow.normA_inf * h)
+    Dphi = np.sqrt(Pa * Pb) * np.exp(0.5 * flow.normA_inf * h)
     qf = flow.normA2_inf * h * h / 8.0
-    if qf < 0.5:
+    if np.max(qf) < 0.5:
         Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + (qf / (1.0 - qf)) * (Pa + Pb))
     D = Dphi * delta
     if B.grow is not None:
         D += B.grow[1:]
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
-    K4h = (flow.norm_H4 * math.exp(2.0 * max(flow.mu, 0.0) * h) * h * h / 8.0) * B.z2[:-1]
-    a2 = np.abs(B.d2V) + (0.5 * h) * np.abs(B.d3V)
-    supV2 = np.maximum(a2[:-1], a2[1:]) + K4h
+    K4h = (flow.norm_H4 * np.exp(2.0 * max(flow.mu, 0.0) * h) * h * h / 8.0) * B.z2[:-1]
+    d2, d3 = np.abs(B.d2V), (0.5 * h) * np.abs(B.d3V) if np.ndim(h) == 0 else None
+    if d3 is not None:
+        a2 = d2 + d3
+        supV2 = np.maximum(a2[:-1], a2[1:]) + K4h
+    else:  # steps of different lengths: the third derivative enters with each one's h
+        ad3 = np.abs(B.d3V)
+        supV2 = np.maximum(d2[:-1] + 0.5 * h * ad3[:-1], d2[1:] + 0.5 * h * ad3[1:]) + K4h
     Vd0 = B.Vd - V0
     q = (co.alpha * supV2 + (co.abs_kappa * beta * beta) * Vd0[:-1]) * (h * h / 8.0)
     ds = co.alpha * B.dV - (co.kappa * beta) * Vd0
@@ -291,10 +312,14 @@ def _slopes(
     (a predictor only: every step it proposes is certified or refused)."""
     d = flow.design
     beta, V0 = d.beta, d.V0
-    Phi = p.Phi
-    rows = np.abs(Phi).sum(axis=1)
-    r = int(rows.argmax())
-    dPhi = float(np.sign(Phi[r]) @ (flow.A[r] @ Phi))  # d/dt ‖Φ‖∞ along the largest row
+    rows = p.Phi.tolist()
+    sums = [sum(map(abs, row)) for row in rows]
+    r = sums.index(max(sums))
+    # d/dt ‖Φ‖∞ along the largest row: Φ' = AΦ
+    dPhi = sum(
+        math.copysign(1.0, v) * w
+        for v, w in zip(rows[r], (flow.A[r] @ p.Phi).tolist(), strict=True)
+    )
     dgrow = flow.nu * math.exp(flow.normA * (p.t - t_ref)) if flow.nu else 0.0
     dde = dPhi * delta + dgrow
     root = math.sqrt(p.Vd)

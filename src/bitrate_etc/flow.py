@@ -51,6 +51,10 @@ def _taylor_reach() -> list[float]:
 _REACH = _taylor_reach()
 #: per ladder level j: the powers e^{M k h_j}, k = 0..BATCH, stacked (shared like the ladder)
 _POWERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
+#: per (M, P): ‖H3‖₂, ‖H4‖₂, the log-norm μ of M, ‖M‖₂ and the stacked powers M^k
+_FACTS: dict[
+    tuple[bytes, tuple[int, ...], bytes], tuple[float, float, float, float, FloatArray]
+] = {}
 
 
 @dataclass
@@ -90,6 +94,7 @@ class Batch:
     Vd: FloatArray
     grow: FloatArray | None  # the ν-term of d_e (None: ν = 0)
     de: FloatArray
+    h: float | FloatArray  # the steps' lengths (one float when they are equal)
 
     def point(self, i: int) -> Point:
         return Point(
@@ -140,12 +145,27 @@ class LinearFlow:
         self.H = 0.5 * (H + H.T)
         H3 = M.T @ self.H + self.H @ M  # V''' = z'H3 z
         H3 = 0.5 * (H3 + H3.T)
-        H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
-        self.norm_H3 = float(np.linalg.norm(H3, 2))
-        self.norm_H4 = float(np.linalg.norm(H4, 2))
+        # the spectral quantities and the Taylor powers depend on (M, P) only: shared by
+        # every flow of the same loop, like the ladder
+        fkey = (M.tobytes(), M.shape, P.tobytes())
+        facts = _FACTS.get(fkey)
+        if facts is None:
+            H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
+            pw_list = [np.eye(N)]
+            for _ in range(_TAYLOR_MAX):
+                pw_list.append(M @ pw_list[-1])
+            if len(_FACTS) >= 64:
+                _FACTS.pop(next(iter(_FACTS)))
+            facts = _FACTS[fkey] = (
+                float(np.linalg.norm(H3, 2)),
+                float(np.linalg.norm(H4, 2)),
+                float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))),
+                float(np.linalg.norm(M, 2)),
+                np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
+            )
+        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow = facts
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
-        self.mu = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))  # log-norm of M
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
         self.normA = design.normA
         self.nu = design.nu
@@ -155,7 +175,6 @@ class LinearFlow:
         self.needs_best = design.trigger in ("bounded", "delayed")
         if self.scheme is not None and design.trigger == "delayed":
             self.best_weights = self.scheme.delayed_weights(design.T_M)
-        normM = float(np.linalg.norm(M, 2))
         scale = max(normM, 1e-3)
         self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
         # the dyadic ladder depends on M only: shared by every flow of the same loop
@@ -177,10 +196,6 @@ class LinearFlow:
         # e^{Mσ} for small σ: the Taylor polynomial from the stacked powers M^k, with a
         # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
-        pw_list = [np.eye(N)]
-        for _ in range(_TAYLOR_MAX):
-            pw_list.append(M @ pw_list[-1])
-        self._Mpow = np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N)
         self._cache: dict[float, FloatArray] = {}
         self._powers: dict[float, FloatArray] = {}
         self._E64 = np.eye(N)
@@ -349,8 +364,11 @@ class LinearFlow:
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
 
-    def batch(self, a: Point, j: int, count: int, delta: float, t_ref: float) -> Batch:
-        """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``)."""
+    def batch(
+        self, a: Point, j: int, count: int, delta: float, t_ref: float, tail: int = 0
+    ) -> Batch:
+        """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``),
+        then ``tail`` ≤ BATCH further steps of h_{j−1} = 2 h_j (``B.h``: each step's length)."""
         n = self.n
         d = self.design
         P = self.powers(j)
@@ -358,10 +376,18 @@ class LinearFlow:
             P = P[: count + 1]
         Z = P @ a.z  # row 0: I z = z exactly
         Ph = P[:, :n, :n] @ a.Phi
-        # V, V', V'', V''' and the squared norm at once: z ⊗ z against the stacked forms
-        F = ((Z[:, :, None] * Z[:, None, :]).reshape(count + 1, -1) @ self._Q5).T
-        Phi_inf = np.abs(Ph).sum(axis=2).max(axis=1)
         t = a.t + self._hk(j)[: count + 1]
+        h: float | FloatArray = math.ldexp(self.h_top, -j)
+        if tail:
+            P2 = self.powers(j - 1)[1 : tail + 1]
+            Z = np.concatenate((Z, P2 @ Z[count]))
+            Ph = np.concatenate((Ph, P2[:, :n, :n] @ Ph[count]))
+            t = np.concatenate((t, t[count] + self._hk(j - 1)[1 : tail + 1]))
+            h = np.concatenate((np.full(count, h), np.full(tail, 2.0 * h)))
+        m = count + tail
+        # V, its first three derivatives and the squared norm: z ⊗ z against the forms
+        F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
+        Phi_inf = np.abs(Ph).sum(axis=2).max(axis=1)
         Vd = np.exp((t - d.t0) * -d.beta)
         Vd *= d.Vd0 - d.V0
         Vd += d.V0
@@ -375,7 +401,7 @@ class LinearFlow:
         else:
             de = Phi_inf * delta
         de[0] = a.de
-        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de)
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h)
 
     def _hk(self, j: int) -> FloatArray:
         """h_j k, k = 0..BATCH (exact: h_j is a power of 2)."""
@@ -386,17 +412,13 @@ class LinearFlow:
 
     # ------------------------------------------------------------------ evaluation
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
-        n = self.n
         d = self.design
-        x = z[:n]
-        w = self._stack @ z
-        N = self.N
-        Px = w[:n]
-        V = float(x @ Px)
-        dV = 2.0 * float(Px @ w[n : 2 * n])
-        d2V = float(z @ w[2 * n : 2 * n + N])
-        d3V = float(z @ w[2 * n + N :])
-        Phi_inf = float(np.abs(Phi).sum(axis=1).max())
+        # V and its first three derivatives and the squared norm of z: one product
+        V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
+        if self.n <= 4:  # ‖Φ‖∞ without temporaries
+            Phi_inf = max(sum(map(abs, row)) for row in Phi.tolist())
+        else:
+            Phi_inf = float(np.abs(Phi).sum(axis=1).max())
         tau = t - t_ref
         if self.scheme is not None:
             sch = self.scheme
@@ -411,7 +433,7 @@ class LinearFlow:
                 dV=dV,
                 d2V=d2V,
                 d3V=d3V,
-                z2=float(z @ z),
+                z2=z2,
                 Phi_inf=Phi_inf,
                 Vd=d.Vd(t),
                 de=sch.numerator(dv),
@@ -427,7 +449,7 @@ class LinearFlow:
             dV=dV,
             d2V=d2V,
             d3V=d3V,
-            z2=float(z @ z),
+            z2=z2,
             Phi_inf=Phi_inf,
             Vd=d.Vd(t),
             de=Phi_inf * delta + grow,

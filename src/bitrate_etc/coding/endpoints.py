@@ -17,9 +17,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import expm
 
-from .._linalg import FloatArray, inf_norm
+from .._linalg import FloatArray, expm_small, inf_norm
 from ..channel import Channel
 from .quantizer import HypercubeQuantizer, Quantizer
 from .wire import Packet
@@ -64,11 +63,11 @@ class _Endpoint:
 
         @lru_cache(maxsize=256)
         def eA(tau: float) -> FloatArray:
-            return expm(A * tau)
+            return expm_small(A, tau)
 
         @lru_cache(maxsize=256)
         def eAbar(tau: float) -> FloatArray:
-            return expm(Abar * tau)
+            return expm_small(Abar, tau)
 
         self._eA = eA
         self._eAbar = eAbar
