@@ -39,7 +39,7 @@ def expm_small(A: FloatArray, tau: float) -> FloatArray:
         from scipy.linalg import expm
 
         return np.asarray(expm(A * tau), dtype=float)
-    key = A.tobytes()
+    key = A.tobytes() + str((A.shape, A.dtype.str)).encode()
     hit = _EXPM_POWERS.get(key)
     if hit is None:
         nrm = inf_norm(A)
@@ -134,7 +134,8 @@ def inf_norm(M: FloatArray) -> float:
     if M.ndim == 1:
         return float(np.max(np.abs(M))) if M.size else 0.0
     if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
-        return float(max(sum(map(abs, row)) for row in M.tolist()))
+        sums = [sum(map(abs, row)) for row in M.tolist()]
+        return math.nan if any(v != v for v in sums) else float(max(sums))
     return float(np.max(np.sum(np.abs(M), axis=1)))
 
 

@@ -261,7 +261,7 @@ def _certify_batch(
         np.maximum(sb, sb - (0.5 * h) * (ds[:, 1:] + dl) + q),
     )
     scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
-    bad = up + _SAFETY * scale >= 0.0
+    bad = ~(up + _SAFETY * scale < 0.0)  # NaN is refused too
     ok = (gmax[1:] < 0.0) & ~bad.any(axis=0)
     return ok, gmax, bad
 
@@ -297,7 +297,7 @@ def _certify(
         la, lb = cg * D * ra, cg * D * rb
         s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
-        if s_up + _SAFETY * scale >= 0.0:
+        if not s_up + _SAFETY * scale < 0.0:  # NaN is refused too
             return i
     return -1
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, inf_norm
 from .design import Design
 from .disturbance import Disturbance
 
@@ -415,10 +415,7 @@ class LinearFlow:
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
         V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
-        if self.n <= 4:  # ‖Φ‖∞ without temporaries
-            Phi_inf = max(sum(map(abs, row)) for row in Phi.tolist())
-        else:
-            Phi_inf = float(np.abs(Phi).sum(axis=1).max())
+        Phi_inf = inf_norm(Phi)
         tau = t - t_ref
         if self.scheme is not None:
             sch = self.scheme
