@@ -198,6 +198,8 @@ class LinearFlow:
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache: dict[float, FloatArray] = {}
         self._powers: dict[float, FloatArray] = {}
+        self._pows_z = np.zeros((0, N))
+        self._pows_phi = np.zeros((0, n))
         self._E64 = np.eye(N)
         self._hks: dict[int, FloatArray] = {}
         # the quadratic forms of V and its first three derivatives and the squared norm
@@ -313,16 +315,20 @@ class LinearFlow:
                 pows_list.append(E @ pows_list[-1])
             cached = np.array(pows_list)
             self._powers = {h: cached}
+            # the same powers stacked as plain matrices: one GEMM per chunk, not a
+            # batch of tiny products
+            self._pows_z = cached.reshape(-1, N)
+            self._pows_phi = np.ascontiguousarray(cached[:, :n, :n]).reshape(-1, n)
             if len(cached) == 64:
                 self._E64 = E @ cached[63]
-        pows = cached
+        Pz, Pphi = self._pows_z, self._pows_phi
         E64 = self._E64
         Z = np.empty((count, N))
         Ph = np.empty((count, n, n))
         for start in range(0, count, 64):
             m = min(64, count - start)
-            Z[start : start + m] = pows[:m] @ z
-            Ph[start : start + m] = pows[:m, :n, :n] @ Phi
+            Z[start : start + m] = (Pz[: m * N] @ z).reshape(m, N)
+            Ph[start : start + m] = (Pphi[: m * n] @ Phi).reshape(m, n, n)
             z, Phi = E64 @ z, E64[:n, :n] @ Phi
         return Z, Ph
 
