@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/sensitivity.py``. Each row re-runs the Section VI scenarios with the
 event detector's time tolerance set to ``rtol`` (every event then sits at another point of the
-same [t* - rtol t, t*] window before its true crossing) and prints the statistics the paper
+same [t* - rtol max(1, t), t*] window before its true crossing) and prints the statistics the paper
 publishes. All rows are correct simulations of the same loop; their spread is the
 trajectory sensitivity that quantization creates (docs/numerics.md).
 """
@@ -32,7 +32,7 @@ def main() -> None:
         "| delayed: count, bits |"
     )
     print("|---|---|---|---|")
-    for rtol in (1e-10, 3e-11, 1e-11, 3e-12, 1e-12, 3e-13, 1e-13):
+    for rtol in (1e-10, 3e-11, 1e-11, 3e-12, 1e-12, 3e-13, 1e-13, 3e-14, 2e-14, 1e-14):
         simulate_module.scan = functools.partial(events.scan, rtol=rtol)  # type: ignore[attr-defined]
         r = {n: be.simulate(e) for n, e in exps.items()}
         p12 = [t.p for t in r["inst-p12"].transmissions]

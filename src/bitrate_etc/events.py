@@ -7,19 +7,48 @@ A trigger is a tuple of affine conditions α b + γ ε + κ ≥ 0 (see
 
 whose first two terms are smooth and whose last carries the (non-smooth) ‖e^{Aτ}‖∞.
 
-The detector walks forward on a ladder of dyadic steps h_j = h_top / 2^j. A step
-[t_a, t_b] is accepted only when an upper bound of g over the whole step is negative:
+**The certificate.** A step [t_a, t_b] is accepted only when an upper bound of g over
+the whole step is negative (with a margin of 1e-13 of the terms' size, far above
+rounding):
 
 * smooth part s = αV + κV_d: convex Taylor bounds from both ends, with the exact
-  s(t_a), s'(t_a), s(t_b), s'(t_b) and a bound L ≥ sup |s''| built from V'' at both
-  ends and sup |V'''| ≤ ‖M'H + HM‖ e^{2 max(μ,0) h} ‖z(t_a)‖² (μ the log-norm of M);
-* d_e part: ‖e^{A(t−t_k)}‖∞ ≤ √(‖Φ(t_a)‖∞ ‖Φ(t_b)‖∞) e^{‖A‖∞ h/2} on the step, and
-  √V_d ≤ √V_d(t_a) (V_d decreases).
+  s(t_a), s'(t_a), s(t_b), s'(t_b) and a bound L ≥ sup |s''| built from V'', V''' at both
+  ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖² (μ the log-norm of M);
+* d_e part: D ≥ sup d_e on the step, with sup ‖e^{A(t−t_k)}‖∞ bounded by the smaller of
+  √(‖Φ_a‖∞ ‖Φ_b‖∞) e^{‖A‖∞ h/2} and, exact flow with the hypercube, an interpolation
+  bound: each entry of Φ is within h²/8 sup |Φ''| of its chord, the row sums of |chord|
+  are convex, and Φ'' = A²Φ, so with q = ‖A²‖∞ h²/8 < 1/2,
+  sup ‖Φ‖∞ ≤ max(‖Φ_a‖, ‖Φ_b‖) + q (‖Φ_a‖ + ‖Φ_b‖)/(1 − q); the ν-term is taken at t_b
+  (it increases);
+* √V_d: ≤ √V_d(t_a) (the step-by-step walk), or, exact flow with the hypercube, below its
+  chord (V_d = V0 + C e^{−βτ} makes √V_d convex: (√V_d)'' ∝ (V_d − V0)(V_d + V0) ≥ 0),
+  so that (γ/c) D √V_d is below an affine function, which the smooth part's convex
+  Taylor bound takes in unchanged (an affine term does not change L).
 
-If g(t_b) ≥ 0 or the bound is not negative, the step is halved. When the step falls
-below the time tolerance (1e-12 relative to t, well inside the 1e-10 asked for), the
-event is placed at t_a, where g is still negative (notes for implementers, item 3).
-Every earlier step was certified, so no crossing is skipped and none is late.
+The two tightened bounds are second order in h (the others are first order), which the
+Newton steps below need to approach a crossing quadratically.
+
+**The exact flow with the hypercube** (:class:`~bitrate_etc.flow.LinearFlow`, no modal
+scheme): the forward walk certifies up to 32 dyadic steps h_j = h_top / 2^j per numpy
+batch (the powers e^{M k h_j} are cached with the ladder; the first batch of a walk goes on
+with 32 steps twice as long). When a step fires (g(t_b) ≥ 0 for some condition), the
+crossing is approached from the last certified point p by certified steps of any length σ
+(e^{Mσ} from its Taylor polynomial, exact to rounding): σ is the root of a quadratic model
+g + g' σ + K σ² = −4·margin of each condition at p (g' exact; K an estimate of the
+curvature and of the certificate's overhead), so the gap shrinks about quadratically;
+after a step that fires or is refused the next is at most half as long (and a fired one
+inflates K fourfold). The event is placed at p once a step of length ``rtol`` max(1, |t|)
+from p fires, or cannot be certified (``rtol`` = :data:`RTOL_EXACT` = 2e-14): about five
+evaluations per event. If the model does not converge in 40 steps, the dyadic walk takes
+over from p.
+
+**The modal scheme and the numerical flow** keep the step-by-step dyadic walk: a step that
+fires or is not certified is halved (a secant of max g skips levels on fired steps) until
+it is below ``rtol`` max(1, |t|) (``rtol`` = :data:`RTOL` = 1e-12), and the event is placed
+at t_a.
+
+Both place the event at a point where g is still negative (notes for implementers,
+item 3); every earlier step was certified, so no crossing is skipped and none is late.
 """
 
 from __future__ import annotations
