@@ -567,6 +567,9 @@ def _dense(
     T_parts: list[FloatArray] = []
     Z_parts: list[FloatArray] = []
     D_parts: list[FloatArray] = []
+    Ph_parts: list[FloatArray] = []
+    deltas: list[FloatArray] = []
+    grows: list[FloatArray] = []
     for si, seg in enumerate(segments):
         lastseg = si == len(segments) - 1
         lo = int(np.searchsorted(ts, seg.t0, side="left"))
@@ -586,7 +589,6 @@ def _dense(
                 ps.append(Phi)
             Z, Ph = np.array(zs), np.array(ps)
         tau = ts[lo:hi] - seg.t_ref
-        grow = nu * (np.expm1(normA * tau) / normA) if nu else np.zeros(hi - lo)
         T_parts.append(ts[lo:hi])
         Z_parts.append(Z)
         if sch is not None:  # the modal numerator N(t) on every row
@@ -598,8 +600,16 @@ def _dense(
                     ]
                 )
             )
-        else:
-            D_parts.append(np.abs(Ph).sum(axis=2).max(axis=1) * seg.delta + grow)
+        else:  # d_e on every row, for all segments at once below
+            Ph_parts.append(Ph)
+            deltas.append(np.full(hi - lo, seg.delta))
+            if nu:
+                grows.append(nu * (np.expm1(normA * tau) / normA))
+    if Ph_parts:
+        de_rows = np.abs(np.concatenate(Ph_parts)).sum(axis=2).max(axis=1) * np.concatenate(deltas)
+        if nu:
+            de_rows = de_rows + np.concatenate(grows)
+        D_parts.append(de_rows)
     nflow = sum(len(p) for p in T_parts)
     rank = np.full(nflow + 2 * len(jumps), _PHASE_ORDER["flow"])
     if jumps:

@@ -13,6 +13,8 @@ Both keep (x̂(r_k), r_k) and (δ_k, t_k), from which, for t ∈ [r_k, r_{k+1}),
 from __future__ import annotations
 
 import math
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -48,6 +50,33 @@ class SharedKnowledge:
         return float(np.linalg.norm(self.A, 2))
 
 
+_EXPS: weakref.WeakKeyDictionary[
+    SharedKnowledge, tuple[Callable[[float], FloatArray], Callable[[float], FloatArray]]
+] = weakref.WeakKeyDictionary()
+
+
+def _exponentials(
+    shared: SharedKnowledge,
+) -> tuple[Callable[[float], FloatArray], Callable[[float], FloatArray]]:
+    """τ ↦ e^{Aτ} and τ ↦ e^{Āτ}, memoized per shared knowledge: both ends compute the same
+    pure function of what they share, so the encoder and the decoder of one loop can share
+    the memo (the same numbers, computed once)."""
+    hit = _EXPS.get(shared)
+    if hit is None:
+        A, Abar = shared.A, shared.Abar
+
+        @lru_cache(maxsize=256)
+        def eA(tau: float) -> FloatArray:
+            return expm_small(A, tau)
+
+        @lru_cache(maxsize=256)
+        def eAbar(tau: float) -> FloatArray:
+            return expm_small(Abar, tau)
+
+        hit = _EXPS[shared] = (eA, eAbar)
+    return hit
+
+
 class _Endpoint:
     """State and flow common to both ends: (x̂(r), r) and (δ, t_ref)."""
 
@@ -59,18 +88,7 @@ class _Endpoint:
         self.t_ref = shared.t0
         self.delta = float(shared.de0)
         self._normA = shared.normA
-        A, Abar = shared.A, shared.Abar
-
-        @lru_cache(maxsize=256)
-        def eA(tau: float) -> FloatArray:
-            return expm_small(A, tau)
-
-        @lru_cache(maxsize=256)
-        def eAbar(tau: float) -> FloatArray:
-            return expm_small(Abar, tau)
-
-        self._eA = eA
-        self._eAbar = eAbar
+        self._eA, self._eAbar = _exponentials(shared)
 
     def xhat(self, t: float) -> FloatArray:
         """x̂(t) for t ≥ r_k, eq. (4a)."""
