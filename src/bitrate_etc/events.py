@@ -33,14 +33,14 @@ scheme): the forward walk certifies up to 32 dyadic steps h_j = h_top / 2^j per 
 batch (the powers e^{M k h_j} are cached with the ladder; the first batch of a walk goes on
 with 32 steps twice as long). When a step fires (g(t_b) ≥ 0 for some condition), the
 crossing is approached from the last certified point p by certified steps of any length σ
-(e^{Mσ} from its Taylor polynomial, exact to rounding): σ is the root of a quadratic model
-g + g' σ + K σ² = −4·margin of each condition at p (g' exact; K an estimate of the
-curvature and of the certificate's overhead), so the gap shrinks about quadratically;
-after a step that fires or is refused the next is at most half as long (and a fired one
-inflates K fourfold). The event is placed at p once a step of length ``rtol`` max(1, |t|)
-from p fires, or cannot be certified (``rtol`` = :data:`RTOL_EXACT` = 2e-14): about five
-evaluations per event. If the model does not converge in 40 steps, the dyadic walk takes
-over from p.
+(e^{Mσ} from its Taylor polynomial, truncated below rounding): σ is the root of a
+quadratic model g + g' σ + K σ² = −4·margin of each condition at p (g' exact; K an
+estimate of the curvature and of the certificate's overhead), so the gap shrinks about
+quadratically; after a step that fires or is refused the next is at most half as long (and
+a fired one inflates K fourfold). The event is placed at p once a step of length
+``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL_EXACT`
+= 2e-14): about five evaluations per event. If the model does not converge in 40 steps,
+the dyadic walk takes over from p.
 
 **The modal scheme and the numerical flow** keep the step-by-step dyadic walk: a step that
 fires or is not certified is halved (a secant of max g skips levels on fired steps) until

@@ -8,9 +8,11 @@ so z(t + τ) = e^{Mτ} z(t) with M = [[A, BK, E], [0, Ā, 0], [0, 0, S]]. The to
 block of e^{Mτ} is e^{Aτ}, which also propagates Φ(t) = e^{A(t − t_k)} for the
 hypercube bound d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
 
-:class:`LinearFlow` factors the matrix exponentials once per design: a ladder of
-dyadic steps e^{M h_top 2^{-j}} (used by the event detector) and a cache of
-arbitrary steps. It also holds the quadratic forms whose values bound V's
+:class:`LinearFlow` factors the matrix exponentials once per loop: a ladder of
+dyadic steps e^{M h_top 2^{-j}} and, per level, the powers e^{M k h_j}, k ≤ BATCH (the
+event detector's batches), shared by every flow of the same M; the Taylor polynomial of
+e^{Mσ} for short steps of any length (:meth:`LinearFlow.step`, truncated below rounding); and a
+cache of other steps. It also holds the quadratic forms whose values bound V's
 derivatives on an interval (used to certify that no crossing is skipped).
 """
 
@@ -164,6 +166,7 @@ class LinearFlow:
                 np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
             )
         self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow = facts
+        self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
@@ -242,11 +245,12 @@ class LinearFlow:
         return E
 
     def step(self, sigma: float) -> FloatArray:
-        """e^{Mσ} (σ < 0 too): for ‖Mσ‖∞ ≤ 2 the Taylor polynomial of the least degree whose
-        remainder bound ‖Mσ‖^{m+1}/(m+1)! e^{‖Mσ‖} is below 1e-17 ‖e^{Mσ}‖ (exact to
-        rounding, and one small product); beyond, :meth:`expm`."""
+        """e^{Mσ} (σ < 0 too): for ‖Mσ‖∞ ≤ 1.8 the Taylor polynomial of the least degree
+        whose remainder bound ‖Mσ‖^{m+1}/(m+1)! e^{‖Mσ‖} is below 1e-17 ‖e^{Mσ}‖ (the
+        truncation is below rounding; one small product with the stacked powers M^k);
+        beyond, or if M^k overflows, :meth:`expm`."""
         x = self.normM_inf * abs(sigma)
-        if x > _REACH[_TAYLOR_MAX]:
+        if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
             return expm(self.M * sigma) if sigma < 0.0 else self.expm(sigma)
         m = 1
         while _REACH[m] < x:
