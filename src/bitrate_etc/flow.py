@@ -8,9 +8,11 @@ so z(t + τ) = e^{Mτ} z(t) with M = [[A, BK, E], [0, Ā, 0], [0, 0, S]]. The to
 block of e^{Mτ} is e^{Aτ}, which also propagates Φ(t) = e^{A(t − t_k)} for the
 hypercube bound d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
 
-:class:`LinearFlow` factors the matrix exponentials once per design: a ladder of
-dyadic steps e^{M h_top 2^{-j}} (used by the event detector) and a cache of
-arbitrary steps. It also holds the quadratic forms whose values bound V's
+:class:`LinearFlow` factors the matrix exponentials once per loop: a ladder of
+dyadic steps e^{M h_top 2^{-j}} and, per level, the powers e^{M k h_j}, k ≤ BATCH (the
+event detector's batches), shared by every flow of the same M; the Taylor polynomial of
+e^{Mσ} for short steps of any length (:meth:`LinearFlow.step`, truncated below rounding); and a
+cache of other steps. It also holds the quadratic forms whose values bound V's
 derivatives on an interval (used to certify that no crossing is skipped).
 """
 
@@ -22,14 +24,39 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, inf_norm
 from .design import Design
 from .disturbance import Disturbance
 
-__all__ = ["LinearFlow", "Point"]
+__all__ = ["Batch", "LinearFlow", "Point"]
 
 LEVELS = 60  # dyadic levels: h_top / 2^59 is below 2e-18 h_top
+BATCH = 32  # points of one vectorized batch of dyadic steps (a power of 2)
 _LADDERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
+_TAYLOR_MAX = 24  # highest degree of the Taylor polynomial of e^{Mσ}
+
+
+def _taylor_reach() -> list[float]:
+    """x_m = the largest x = ‖Mσ‖∞ with x^{m+1}/(m+1)! e^{2x} ≤ 1e-17 (the remainder of the
+    degree-m polynomial, relative to ‖e^{Mσ}‖ ≥ e^{−x}), for m = 0.._TAYLOR_MAX."""
+    out = []
+    for m in range(_TAYLOR_MAX + 1):
+        lo, hi = 0.0, 4.0
+        for _ in range(60):
+            x = 0.5 * (lo + hi)
+            r = math.exp((m + 1) * math.log(x) - math.lgamma(m + 2) + 2.0 * x)
+            lo, hi = (x, hi) if r <= 1e-17 else (lo, x)
+        out.append(lo)
+    return out
+
+
+_REACH = _taylor_reach()
+#: per ladder level j: the powers e^{M k h_j}, k = 0..BATCH, stacked (shared like the ladder)
+_POWERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
+#: per (M, P): ‖H3‖₂, ‖H4‖₂, the log-norm μ of M, ‖M‖₂ and the stacked powers M^k
+_FACTS: dict[
+    tuple[bytes, tuple[int, ...], bytes], tuple[float, float, float, float, FloatArray]
+] = {}
 
 
 @dataclass
@@ -51,6 +78,40 @@ class Point:
     #: ‖e^{J_g τ}‖₂ at this point
     de_best: float = 0.0
     gn: FloatArray | None = None
+
+
+@dataclass
+class Batch:
+    """The loop at t_a + k h, k = 0..count (index 0 is the start point), as arrays."""
+
+    t: FloatArray
+    Z: FloatArray
+    Phi: FloatArray
+    V: FloatArray
+    dV: FloatArray
+    d2V: FloatArray
+    d3V: FloatArray
+    z2: FloatArray
+    Phi_inf: FloatArray
+    Vd: FloatArray
+    grow: FloatArray | None  # the ν-term of d_e (None: ν = 0)
+    de: FloatArray
+    h: float | FloatArray  # the steps' lengths (one float when they are equal)
+
+    def point(self, i: int) -> Point:
+        return Point(
+            t=float(self.t[i]),
+            z=self.Z[i].copy(),
+            Phi=self.Phi[i].copy(),
+            V=float(self.V[i]),
+            dV=float(self.dV[i]),
+            d2V=float(self.d2V[i]),
+            z2=float(self.z2[i]),
+            Phi_inf=float(self.Phi_inf[i]),
+            Vd=float(self.Vd[i]),
+            de=float(self.de[i]),
+            d3V=float(self.d3V[i]),
+        )
 
 
 class LinearFlow:
@@ -86,12 +147,28 @@ class LinearFlow:
         self.H = 0.5 * (H + H.T)
         H3 = M.T @ self.H + self.H @ M  # V''' = z'H3 z
         H3 = 0.5 * (H3 + H3.T)
-        H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
-        self.norm_H3 = float(np.linalg.norm(H3, 2))
-        self.norm_H4 = float(np.linalg.norm(H4, 2))
+        # the spectral quantities and the Taylor powers depend on (M, P) only: shared by
+        # every flow of the same loop, like the ladder
+        fkey = (M.tobytes(), M.shape, P.tobytes())
+        facts = _FACTS.get(fkey)
+        if facts is None:
+            H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
+            pw_list = [np.eye(N)]
+            for _ in range(_TAYLOR_MAX):
+                pw_list.append(M @ pw_list[-1])
+            if len(_FACTS) >= 64:
+                _FACTS.pop(next(iter(_FACTS)))
+            facts = _FACTS[fkey] = (
+                float(np.linalg.norm(H3, 2)),
+                float(np.linalg.norm(H4, 2)),
+                float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))),
+                float(np.linalg.norm(M, 2)),
+                np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
+            )
+        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow = facts
+        self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
-        self.mu = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))  # log-norm of M
         self.normA_inf = float(np.max(np.sum(np.abs(A), axis=1)))
         self.normA = design.normA
         self.nu = design.nu
@@ -101,7 +178,6 @@ class LinearFlow:
         self.needs_best = design.trigger in ("bounded", "delayed")
         if self.scheme is not None and design.trigger == "delayed":
             self.best_weights = self.scheme.delayed_weights(design.T_M)
-        normM = float(np.linalg.norm(M, 2))
         scale = max(normM, 1e-3)
         self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
         # the dyadic ladder depends on M only: shared by every flow of the same loop
@@ -112,9 +188,27 @@ class LinearFlow:
                 _LADDERS.pop(next(iter(_LADDERS)))
             ladder = _LADDERS[key] = [None] * LEVELS
         self._ladder: list[FloatArray | None] = ladder
+        pw = _POWERS.get(key)
+        if pw is None:
+            if len(_POWERS) >= 64:
+                _POWERS.pop(next(iter(_POWERS)))
+            pw = _POWERS[key] = [None] * LEVELS
+        self._pow: list[FloatArray | None] = pw
+        self.A = A
+        self.normA2_inf = float(np.max(np.sum(np.abs(A @ A), axis=1)))
+        # e^{Mσ} for small σ: the Taylor polynomial from the stacked powers M^k, with a
+        # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
+        self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache: dict[float, FloatArray] = {}
         self._powers: dict[float, FloatArray] = {}
+        self._pows_z = np.zeros((0, N))
+        self._pows_phi = np.zeros((0, n))
         self._E64 = np.eye(N)
+        self._hks: dict[int, FloatArray] = {}
+        # the quadratic forms of V and its first three derivatives and the squared norm
+        G0 = C.T @ P @ C
+        forms = [G0, self.G1, self.H, H3, np.eye(N)]
+        self._Q5 = np.array([f.ravel() for f in forms]).T
 
     # ------------------------------------------------------------------ exponentials
     def step_matrix(self, j: int) -> FloatArray:
@@ -128,6 +222,18 @@ class LinearFlow:
     def h(self, j: int) -> float:
         return math.ldexp(self.h_top, -j)
 
+    def powers(self, j: int) -> FloatArray:
+        """e^{M k h_j}, k = 0..BATCH, stacked: products of e^{M h_j} (BATCH roundings at most)."""
+        P = self._pow[j]
+        if P is None:
+            E = self.step_matrix(j)
+            out = [np.eye(self.N)]
+            for _ in range(BATCH):
+                out.append(E @ out[-1])
+            P = np.array(out)
+            self._pow[j] = P
+        return P
+
     def expm(self, tau: float) -> FloatArray:
         """e^{Mτ}, cached by τ."""
         E = self._cache.get(tau)
@@ -137,6 +243,39 @@ class LinearFlow:
                 self._cache.clear()
             self._cache[tau] = E
         return E
+
+    def step(self, sigma: float) -> FloatArray:
+        """e^{Mσ} (σ < 0 too): for ‖Mσ‖∞ ≤ 1.8 the Taylor polynomial of the least degree
+        whose remainder bound ‖Mσ‖^{m+1}/(m+1)! e^{‖Mσ‖} is below 1e-17 ‖e^{Mσ}‖ (the
+        truncation is below rounding; one small product with the stacked powers M^k);
+        beyond, or if M^k overflows, :meth:`expm`."""
+        x = self.normM_inf * abs(sigma)
+        if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
+            return expm(self.M * sigma) if sigma < 0.0 else self.expm(sigma)
+        m = 1
+        while _REACH[m] < x:
+            m += 1
+        coef = [1.0]
+        c = 1.0
+        for k in range(1, m + 1):
+            c = c * sigma / k
+            coef.append(c)
+        N = self.N
+        return (np.array(coef) @ self._Mpow[: m + 1]).reshape(N, N)
+
+    def phi_sup(self, Pa: float, Pb: float, h: float) -> float:
+        """An upper bound of ‖Φ(t)‖∞ on a step [t_a, t_b] of length h from its ends.
+
+        The smaller of √(‖Φ_a‖‖Φ_b‖) e^{‖A‖∞ h/2} and an interpolation bound: each entry
+        is within h²/8 sup|Φ''| of its chord, the row sums of |chord| are convex, and
+        Φ'' = A²Φ, so with q = ‖A²‖∞ h²/8 < 1,
+        sup ‖Φ‖∞ ≤ max(‖Φ_a‖, ‖Φ_b‖) + q (‖Φ_a‖ + ‖Φ_b‖) / (1 − q).
+        """
+        old = math.sqrt(Pa * Pb) * math.exp(0.5 * self.normA_inf * h)
+        q = self.normA2_inf * h * h / 8.0
+        if q < 0.5:
+            return min(old, max(Pa, Pb) + q * (Pa + Pb) / (1.0 - q))
+        return old
 
     def advance(
         self, z: FloatArray, Phi: FloatArray, E: FloatArray
@@ -180,16 +319,20 @@ class LinearFlow:
                 pows_list.append(E @ pows_list[-1])
             cached = np.array(pows_list)
             self._powers = {h: cached}
+            # the same powers stacked as plain matrices: one GEMM per chunk, not a
+            # batch of tiny products
+            self._pows_z = cached.reshape(-1, N)
+            self._pows_phi = np.ascontiguousarray(cached[:, :n, :n]).reshape(-1, n)
             if len(cached) == 64:
                 self._E64 = E @ cached[63]
-        pows = cached
+        Pz, Pphi = self._pows_z, self._pows_phi
         E64 = self._E64
         Z = np.empty((count, N))
         Ph = np.empty((count, n, n))
         for start in range(0, count, 64):
             m = min(64, count - start)
-            Z[start : start + m] = pows[:m] @ z
-            Ph[start : start + m] = pows[:m, :n, :n] @ Phi
+            Z[start : start + m] = (Pz[: m * N] @ z).reshape(m, N)
+            Ph[start : start + m] = (Pphi[: m * n] @ Phi).reshape(m, n, n)
             z, Phi = E64 @ z, E64[:n, :n] @ Phi
         return Z, Ph
 
@@ -197,8 +340,18 @@ class LinearFlow:
         """e^{Aτ} (the top-left block of e^{Mτ})."""
         return self.expm(tau)[: self.n, : self.n]
 
-    def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float:
-        """An upper bound of s = α V + κ V_d on [t_a, t_b] (h = t_b − t_a).
+    def smooth_sup(
+        self,
+        alpha: float,
+        kappa: float,
+        a: Point,
+        b: Point,
+        h: float,
+        la: float = 0.0,
+        lb: float = 0.0,
+    ) -> float:
+        """An upper bound of s + ℓ on [t_a, t_b] (h = t_b − t_a), s = α V + κ V_d and ℓ
+        the affine function with ℓ(t_a) = la, ℓ(t_b) = lb (ℓ'' = 0: same L).
 
         Convex Taylor bounds from both ends with L ≥ sup |s''|, where
         sup |V''| ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2,
@@ -215,22 +368,64 @@ class LinearFlow:
         sb = alpha * b.V + kappa * b.Vd
         dsa = alpha * a.dV - kappa * beta * (a.Vd - V0)
         dsb = alpha * b.dV - kappa * beta * (b.Vd - V0)
+        if la or lb:
+            dl = (lb - la) / h
+            sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
 
-    # ------------------------------------------------------------------ evaluation
-    def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
+    def batch(
+        self, a: Point, j: int, count: int, delta: float, t_ref: float, tail: int = 0
+    ) -> Batch:
+        """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``),
+        then ``tail`` ≤ BATCH further steps of h_{j−1} = 2 h_j (``B.h``: each step's length)."""
         n = self.n
         d = self.design
-        x = z[:n]
-        w = self._stack @ z
-        N = self.N
-        Px = w[:n]
-        V = float(x @ Px)
-        dV = 2.0 * float(Px @ w[n : 2 * n])
-        d2V = float(z @ w[2 * n : 2 * n + N])
-        d3V = float(z @ w[2 * n + N :])
-        Phi_inf = float(np.abs(Phi).sum(axis=1).max())
+        P = self.powers(j)
+        if count < BATCH:
+            P = P[: count + 1]
+        Z = P @ a.z  # row 0: I z = z exactly
+        Ph = P[:, :n, :n] @ a.Phi
+        t = a.t + self._hk(j)[: count + 1]
+        h: float | FloatArray = math.ldexp(self.h_top, -j)
+        if tail:
+            P2 = self.powers(j - 1)[1 : tail + 1]
+            Z = np.concatenate((Z, P2 @ Z[count]))
+            Ph = np.concatenate((Ph, P2[:, :n, :n] @ Ph[count]))
+            t = np.concatenate((t, t[count] + self._hk(j - 1)[1 : tail + 1]))
+            h = np.concatenate((np.full(count, h), np.full(tail, 2.0 * h)))
+        m = count + tail
+        # V, its first three derivatives and the squared norm: z ⊗ z against the forms
+        F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
+        Phi_inf = np.abs(Ph).sum(axis=2).max(axis=1)
+        Vd = np.exp((t - d.t0) * -d.beta)
+        Vd *= d.Vd0 - d.V0
+        Vd += d.V0
+        # index 0 keeps the start point's own values (the ones it was certified with)
+        F[:, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
+        Phi_inf[0], Vd[0] = a.Phi_inf, a.Vd
+        grow: FloatArray | None = None
+        if self.nu:
+            grow = self.nu * (np.expm1(self.normA * (t - t_ref)) / self.normA)
+            de = Phi_inf * delta + grow
+        else:
+            de = Phi_inf * delta
+        de[0] = a.de
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h)
+
+    def _hk(self, j: int) -> FloatArray:
+        """h_j k, k = 0..BATCH (exact: h_j is a power of 2)."""
+        hk = self._hks.get(j)
+        if hk is None:
+            hk = self._hks[j] = math.ldexp(self.h_top, -j) * np.arange(BATCH + 1, dtype=float)
+        return hk
+
+    # ------------------------------------------------------------------ evaluation
+    def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float) -> Point:
+        d = self.design
+        # V and its first three derivatives and the squared norm of z: one product
+        V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
+        Phi_inf = inf_norm(Phi)
         tau = t - t_ref
         if self.scheme is not None:
             sch = self.scheme
@@ -245,7 +440,7 @@ class LinearFlow:
                 dV=dV,
                 d2V=d2V,
                 d3V=d3V,
-                z2=float(z @ z),
+                z2=z2,
                 Phi_inf=Phi_inf,
                 Vd=d.Vd(t),
                 de=sch.numerator(dv),
@@ -261,7 +456,7 @@ class LinearFlow:
             dV=dV,
             d2V=d2V,
             d3V=d3V,
-            z2=float(z @ z),
+            z2=z2,
             Phi_inf=Phi_inf,
             Vd=d.Vd(t),
             de=Phi_inf * delta + grow,
