@@ -34,6 +34,7 @@ import numpy as np
 from . import bounds as bd
 from ._linalg import FloatArray, inf_norm
 from .coding import Decoder, Encoder, HypercubeQuantizer, SharedKnowledge
+from .coding.quantizer import GUARD
 from .design import Design
 from .disturbance import ZeroDisturbance
 from .errors import InfeasibleDesign
@@ -68,7 +69,7 @@ def _alloc_for(design: Design, h: float) -> tuple[int, ...] | None:
     beta = design.beta
     if design.coding is None:
         g = inf_norm(np.asarray(_expm(design.A * h))) * math.exp(beta * h / 2.0)
-        p = max(1, math.ceil(math.log2(g) - 1e-12))
+        p = max(1, math.ceil(math.log2(g * (1.0 + GUARD)) - 1e-12))
         return (p,) * design.n if p <= design.pbar else None
     sch = design.coding
     out = []
@@ -77,7 +78,7 @@ def _alloc_for(design: Design, h: float) -> tuple[int, ...] | None:
         if f <= 1.0:
             out.append(0)
         else:
-            out.append(max(1, math.ceil(math.log2(math.sqrt(m) * f) - 1e-12)))
+            out.append(max(1, math.ceil(math.log2(math.sqrt(m) * f * (1.0 + GUARD)) - 1e-12)))
     if max(out) > design.pbar:
         return None
     return tuple(out)
@@ -100,7 +101,7 @@ def _first(design: Design, es: float) -> tuple[int, ...] | None:
     """The packet at t0 that brings ε(t0) to ≤ ε*(h) (``None`` beyond n·p̄ bits)."""
     root = design.c * math.sqrt(design.Vd0)
     if design.coding is None:
-        p0 = max(1, bd.smallest_power_of_two(design.de0, root * es))
+        p0 = max(1, bd.smallest_power_of_two(design.de0 * (1.0 + GUARD), root * es))
         return (p0,) * design.n if p0 <= design.pbar else None
     sch = design.coding
     alloc, _ = sch.allocate(sch.initial(design.de0), root * es, design.n * design.pbar)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from . import bounds as bd
+from .coding.quantizer import GUARD
 from .design import Design
 from .errors import InvalidPolicy
 
@@ -73,8 +74,9 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
         return _modal_conditions(design)
     two_p = math.ldexp(1.0, design.pbar)
     c3 = k.c3
-    if design.trigger == "bounded":  # (23)
-        return (perf, _normalized("channel", two_p * c3, 1.0, -two_p * (c3 + 1.0)))
+    g = 1.0 + GUARD  # the post-transmission ε is (1 + GUARD) ε(t_k^-) / 2^p (coding.quantizer)
+    if design.trigger == "bounded":  # (23): fires when (1 + GUARD) ε / 2^pbar >= ρ_T(b)
+        return (perf, _normalized("channel", two_p * c3, g, -two_p * (c3 + 1.0)))
     # delayed, (28)
     T_M = design.T_M
     a_b, a_e, a_0 = bd.btilde_coefficients(k, T_M)
@@ -82,7 +84,10 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     return (
         _normalized("performance", a_b, a_e, a_0 - 1.0),
         _normalized(
-            "channel", c3 * a_b, growth / two_p + c3 * a_e, bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0
+            "channel",
+            c3 * a_b,
+            g * growth / two_p + c3 * a_e,
+            bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0,
         ),
     )
 
@@ -124,6 +129,7 @@ def _modal_conditions(design: Design) -> tuple[Condition, ...]:
 def p_lower_bound(design: Design, b: float, eps_minus: float) -> int | None:
     """p̲_k of (20), (24) or (29) for the design's trigger; ``None`` if none exists."""
     k = design.constants
+    eps_minus = eps_minus * (1.0 + GUARD)  # δ_k is guarded (coding.quantizer.GUARD)
     if design.trigger == "finite":
         return bd.pk_lower_finite(k, eps_minus)
     if design.trigger == "bounded":

@@ -17,16 +17,13 @@ SETTINGS = settings(
 
 
 @SETTINGS
-@given(designs(n_min=2, n_max=4))
+@given(designs(n_min=1, n_max=4))
 def test_monitors_never_fire_and_decoder_replays(design: be.Design) -> None:
     """V ≤ V_d, ‖x_e‖∞ ≤ d_e, bits ≤ n p̄, sync; a fresh decoder fed only the packets
     reproduces the controller's x̂ at every r_k to 1e-9; inter-transmission times > 0.
 
-    n >= 2: for n = 1 (and more generally when ‖e^{Aτ}‖∞ is attained exactly) x_e/d_e is
-    constant between transmissions, so each transmission shifts p bits out of the state's
-    relative position in its box; after about 53/p transmissions a double has none left and
-    the state sits on a cell edge, where rounding can put it an ulp outside (see
-    docs/numerics.md). The monitors report that; it is a limit of binary64, not of the design.
+    n = 1 included: there (12) is attained exactly, the hardest case for binary64, which
+    the guard on δ_k covers (coding.quantizer.GUARD, docs/numerics.md).
     """
     r = be.simulate(design, horizon=4.0, grid=200)
     assert r.success, r.message

@@ -105,7 +105,7 @@ class Encoder(_Endpoint):
 
     def __init__(self, shared: SharedKnowledge) -> None:
         super().__init__(shared)
-        self._pending: tuple[Packet, FloatArray, float, float] | None = None
+        self._pending: tuple[Packet, FloatArray, float, float, float] | None = None
         #: coordinates that fell outside the box at encoding (should never happen)
         self.out_of_box: list[tuple[int, float]] = []
 
@@ -129,15 +129,14 @@ class Encoder(_Endpoint):
         if excess > slack:
             self.out_of_box.append((self.k + 1, excess))
         packet = Packet(p=p, indices=tuple(idx))
-        self._pending = (packet, z_k, math.ldexp(half, -p), t_k)
+        self._pending = (packet, z_k, half, q.cell_half_width(half, p), t_k)
         return packet.to_bytes()
 
     def deliver(self, r_k: float) -> None:
         """Steps 5-7 at the reception time r_k."""
         if self._pending is None:
             raise RuntimeError("nothing to deliver")
-        packet, z_k, delta_k, t_k = self._pending
-        half = math.ldexp(delta_k, packet.p)
+        packet, z_k, half, delta_k, t_k = self._pending
         z_D = self.shared.quantizer.decode(list(packet.indices), z_k, half, packet.p)
         self._update(z_k, z_D, delta_k, t_k, r_k)
         self._pending = None
@@ -159,7 +158,7 @@ class Decoder(_Endpoint):
         xhat_minus = self.xhat(r_k)  # x̂(r_k^-)
         z_k = xhat_minus if dk == 0.0 else self._eAbar(-dk) @ xhat_minus  # step 2
         de_minus = self.de(t_k)  # the parenthesis of step 4: d_e(t_k^-)
-        delta_k = math.ldexp(de_minus, -p)  # step 4
+        delta_k = self.shared.quantizer.cell_half_width(de_minus, p)  # step 4 (guarded)
         z_D = self.shared.quantizer.decode(list(packet.indices), z_k, de_minus, p)  # step 5
         self._update(z_k, z_D, delta_k, t_k, r_k)  # steps 6, 7
         self.received.append(bytes(data))

@@ -19,7 +19,16 @@ import numpy as np
 
 from .._linalg import FloatArray
 
-__all__ = ["HypercubeQuantizer", "Quantizer"]
+__all__ = ["GUARD", "HypercubeQuantizer", "Quantizer"]
+
+#: Relative inflation of the post-transmission bound, δ_k = (1 + GUARD) d_e(t_k^-) / 2^{p_k}.
+#: When (12) is attained exactly (n = 1, or a diagonal A), the error sits on its bound and the
+#: quantizer shifts p bits out of its relative position at each transmission, so after about
+#: 53/p transmissions binary64 rounding puts it an ulp outside, an excess the next
+#: transmissions multiply by 2^p. The guard keeps the error 2^-30 inside its bound, far above
+#: rounding; encoder and decoder apply it alike, and the triggers and the p_k bounds account
+#: for it (docs/numerics.md).
+GUARD = 2.0**-30
 
 
 class Quantizer(Protocol):
@@ -35,6 +44,10 @@ class Quantizer(Protocol):
         self, indices: list[int], center: FloatArray, half_width: float, p: int
     ) -> FloatArray:
         """The centroid of the cell with these indices."""
+        ...
+
+    def cell_half_width(self, half_width: float, p: int) -> float:
+        """The post-transmission bound δ_k for a box of half-width ``half_width``."""
         ...
 
 
@@ -63,5 +76,5 @@ class HypercubeQuantizer:
         return np.asarray(center, dtype=float) + half_width * np.ldexp(num, -p)
 
     def cell_half_width(self, half_width: float, p: int) -> float:
-        """The post-transmission bound d_e(t_k) = d_e(t_k^-) / 2^p of (12b)."""
-        return math.ldexp(half_width, -p)
+        """The post-transmission bound d_e(t_k) = (1 + GUARD) d_e(t_k^-) / 2^p: (12b), guarded."""
+        return math.ldexp(half_width, -p) * (1.0 + GUARD)
