@@ -25,3 +25,11 @@ def scenario_results() -> dict[str, be.SimulationResult]:
     for name in ("inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2"):
         out[name] = be.simulate(be.load_experiment(scenario_path(name)))
     return out
+
+
+@pytest.fixture(scope="session")
+def placement_results() -> dict[float, dict[str, be.SimulationResult]]:
+    """Each scenario at each event placement of ``bitrate_etc.paper.PLACEMENTS``."""
+    from bitrate_etc.report import run_placements
+
+    return run_placements()

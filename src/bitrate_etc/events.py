@@ -38,8 +38,8 @@ quadratic model g + g' σ + K σ² = −4·margin of each condition at p (g' exa
 estimate of the curvature and of the certificate's overhead), so the gap shrinks about
 quadratically; after a step that fires or is refused the next is at most half as long (and
 a fired one inflates K fourfold). The event is placed at p once a step of length
-``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL_EXACT`
-= 2e-14): about five evaluations per event. If the model does not converge in 40 steps,
+``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL`
+= 1e-12): about five evaluations per event. If the model does not converge in 40 steps,
 the dyadic walk takes over from p.
 
 **The modal scheme and the numerical flow** keep the step-by-step dyadic walk: a step that
@@ -95,8 +95,8 @@ class Flow(Protocol):
 
 
 _J0 = 5
-RTOL = 1e-12  # event time tolerance of the step-by-step walk (modal scheme, numerical flow)
-RTOL_EXACT = 2e-14  # of the batched walk with Newton refinement (exact flow, hypercube)
+#: Event time tolerance relative to max(1, |t|), for every path (100 x inside the 1e-10 asked).
+RTOL = 1e-12
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
 
 
@@ -130,10 +130,9 @@ def scan(
 ) -> tuple[Found | None, Point, int]:
     """Walk from ``start`` to ``t_end``; return (event or None, last point, steps).
 
-    ``rtol``: the events' time tolerance relative to max(1, |t|); default
-    :data:`RTOL_EXACT` for the exact flow with the hypercube, :data:`RTOL` otherwise."""
+    ``rtol``: the events' time tolerance relative to max(1, |t|); default :data:`RTOL`."""
     if isinstance(flow, LinearFlow) and flow.scheme is None:
-        rt = RTOL_EXACT if rtol is None else rtol
+        rt = RTOL if rtol is None else rtol
         return _scan_batched(flow, conds, start, delta, t_ref, t_end, rtol=rt)
     return _scan_single(
         flow, conds, start, delta, t_ref, t_end, rtol=RTOL if rtol is None else rtol

@@ -376,6 +376,7 @@ def load_simulation(folder: str | Path) -> SimulationResult:
             flow=data.get("flow", "exact"),
             policy=data.get("policy", ""),
             title=data.get("title", ""),
+            event_rtol=float(data.get("event_rtol", 1e-12)),
         )
     except InvalidExperiment:
         raise

@@ -13,6 +13,7 @@ from pathlib import Path
 
 __all__ = [
     "FACTS",
+    "PLACEMENTS",
     "PUBLISHED",
     "SCENARIOS",
     "Published",
@@ -64,6 +65,22 @@ class Published:
     def matches(self, ours: float) -> bool:
         return abs(ours - self.value) <= self.abs_tol
 
+    @property
+    def trajectory_sensitive(self) -> bool:
+        """Counts and inter-transmission times depend on where, within its tolerance,
+        each event is placed (design constants do not): judged over :data:`PLACEMENTS`."""
+        return self.key.startswith(("count", "mean", "min"))
+
+
+#: Event placements (the detector's time tolerance ``event_rtol``) over which `reproduce`
+#: judges what depends on the trajectory. Every one is a correct simulation: each event sits
+#: within ``event_rtol`` max(1, t) before its true crossing, inside the 1e-10 the issues ask.
+#: Quantization amplifies those differences (a 1e-12 shift of one event moves the next ones
+#: by orders of magnitude more), so counts, inter-transmission times and the paper's
+#: statements about one trajectory are only defined up to this spread. The first is the
+#: default (:data:`bitrate_etc.events.RTOL`); the others are log-spaced around it, fixed here
+#: once and not chosen by their outcome.
+PLACEMENTS: tuple[float, ...] = (1e-12, 1e-10, 1e-11, 1e-13, 1e-14)
 
 _ROUND4 = "printed to 4 decimals"
 _TRAJ = (

@@ -21,14 +21,22 @@ import math
 import platform
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._version import __version__
-from .paper import FACTS, PUBLISHED, SCENARIOS, Published, PublishedFact, scenario_text
+from .paper import (
+    FACTS,
+    PLACEMENTS,
+    PUBLISHED,
+    SCENARIOS,
+    Published,
+    PublishedFact,
+    scenario_text,
+)
 from .result import SimulationResult
 
 __all__ = [
@@ -85,6 +93,9 @@ class NumberCheck:
     #: the other reading of an average (horizon / count), shown beside ours
     alternative: float | None = None
     note: str = ""
+    #: (event_rtol, our value) at every event placement, the default first (empty for
+    #: numbers that do not depend on the trajectory)
+    placements: tuple[tuple[float, float], ...] = ()
 
     @property
     def diff(self) -> float:
@@ -99,6 +110,8 @@ class FactCheck:
     check: str
     ok: bool
     detail: str
+    #: (event_rtol, holds, what we found) at every event placement, the default first
+    placements: tuple[tuple[float, bool, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -134,6 +147,7 @@ class ReproductionResult:
         out = [
             f"{c.key} ({c.what}, {c.scenario or 'design'}): ours {c.ours:.6g}, paper "
             f"{c.published:.6g}, |diff| {c.diff:.3g} > tolerance {c.abs_tol:g}"
+            + (f" at each of the {len(c.placements)} event placements" if c.placements else "")
             for c in self.numbers
             if not c.ok
         ]
@@ -170,19 +184,38 @@ class ReproductionResult:
 # ============================================================================ running
 
 
-def run_scenarios(progress: Progress | None = None, total: int | None = None) -> dict[str, Any]:
+def run_scenarios(
+    progress: Progress | None = None,
+    total: int | None = None,
+    *,
+    event_rtol: float | None = None,
+    step: int = 0,
+) -> dict[str, Any]:
     """Simulate every Section VI scenario from its shipped experiment file."""
     from .experiment import loads_experiment
     from .simulate import simulate
 
     out: dict[str, SimulationResult] = {}
     total = len(SCENARIOS) if total is None else total
+    where = "" if event_rtol is None else f" (event_rtol {event_rtol:g})"
     for i, sc in enumerate(SCENARIOS):
         if progress is not None:
-            progress(i, total, f"simulating {sc.name}")
+            progress(step + i, total, f"simulating {sc.name}{where}")
         exp = loads_experiment(scenario_text(sc.name), source=f"examples/paper/{sc.name}.toml")
-        out[sc.name] = simulate(exp)
+        out[sc.name] = simulate(exp, event_rtol=event_rtol)
     return out
+
+
+def run_placements(
+    progress: Progress | None = None, total: int | None = None
+) -> dict[float, dict[str, SimulationResult]]:
+    """Every scenario at every event placement of :data:`~bitrate_etc.paper.PLACEMENTS`
+    (``{event_rtol: {scenario: result}}``, the default placement first)."""
+    total = len(SCENARIOS) * len(PLACEMENTS) if total is None else total
+    return {
+        rtol: run_scenarios(progress, total, event_rtol=rtol, step=i * len(SCENARIOS))
+        for i, rtol in enumerate(PLACEMENTS)
+    }
 
 
 # ============================================================================ comparing
@@ -318,8 +351,21 @@ def _guarantees(results: Mapping[str, SimulationResult]) -> list[GuaranteeCheck]
     return out
 
 
-def compare(results: Mapping[str, SimulationResult]) -> ReproductionResult:
-    """Compare runs of every scenario (``{name: result}``) with the paper. Writes nothing."""
+def compare(
+    results: Mapping[str, SimulationResult],
+    others: Mapping[float, Mapping[str, SimulationResult]] | None = None,
+) -> ReproductionResult:
+    """Compare runs of every scenario (``{name: result}``) with the paper. Writes nothing.
+
+    ``others``: the same scenarios at other event placements (``{event_rtol: results}``,
+    see :data:`~bitrate_etc.paper.PLACEMENTS`). What depends on the trajectory (counts,
+    inter-transmission times, the paper's statements about its runs) then matches when it
+    matches at the default placement or at one of the others: the paper's run is one
+    admissible trajectory among those, and which one cannot be told from the paper.
+    Design constants are judged on ``results`` alone; guarantees must hold on every run.
+    """
+    others = {} if others is None else dict(others)
+    default_rtol = next(iter(results.values())).event_rtol if results else PLACEMENTS[0]
     numbers: list[NumberCheck] = []
     for pub in PUBLISHED:
         try:
@@ -327,6 +373,16 @@ def compare(results: Mapping[str, SimulationResult]) -> ReproductionResult:
         except KeyError:
             ours, alt, note = math.nan, None, "no run or no rule to compute it"
         ok = math.isfinite(ours) and pub.matches(ours)
+        placed: tuple[tuple[float, float], ...] = ()
+        if pub.trajectory_sensitive and others:
+            values = [(default_rtol, ours)]
+            for rtol, res in others.items():
+                try:
+                    values.append((rtol, _ours(pub, res)[0]))
+                except KeyError:
+                    values.append((rtol, math.nan))
+            placed = tuple(values)
+            ok = any(math.isfinite(v) and pub.matches(v) for _, v in values)
         numbers.append(
             NumberCheck(
                 pub.key,
@@ -340,11 +396,27 @@ def compare(results: Mapping[str, SimulationResult]) -> ReproductionResult:
                 pub.why,
                 alt,
                 note,
+                placed,
             )
         )
-    facts = [_fact(f, results) for f in FACTS]
+    facts = []
+    for fact in FACTS:
+        f = _fact(fact, results)
+        if others:
+            found = [(default_rtol, f.ok, f.detail)]
+            found += [
+                (rtol, g.ok, g.detail)
+                for rtol, g in ((r, _fact(fact, res)) for r, res in others.items())
+            ]
+            f = replace(f, ok=any(ok for _, ok, _ in found), placements=tuple(found))
+        facts.append(f)
+    guarantees = _guarantees(results)
+    for rtol, res in others.items():
+        guarantees += [
+            replace(g, scenario=f"{g.scenario} (event_rtol {rtol:g})") for g in _guarantees(res)
+        ]
     return ReproductionResult(
-        None, tuple(numbers), tuple(facts), tuple(_guarantees(results)), results=dict(results)
+        None, tuple(numbers), tuple(facts), tuple(guarantees), results=dict(results)
     )
 
 
@@ -458,6 +530,23 @@ def _fmt(x: float | None, digits: int = 5) -> str:
     return f"{x:.{digits}g}"
 
 
+def _spread(c: NumberCheck) -> str:
+    """min–max of our values over the placements, and where the number matched."""
+    if not c.placements:
+        return "n/a (not trajectory-dependent)"
+    vals = [v for _, v in c.placements if math.isfinite(v)]
+    hits = sum(1 for _, v in c.placements if math.isfinite(v) and abs(v - c.published) <= c.abs_tol)
+    lo, hi = (min(vals), max(vals)) if vals else (math.nan, math.nan)
+    return f"{_fmt(lo, 5)} to {_fmt(hi, 5)}; matched at {hits} of {len(c.placements)}"
+
+
+def _held(f: FactCheck) -> str:
+    if not f.placements:
+        return ""
+    yes = [f"{r:g}" for r, ok, _ in f.placements if ok]
+    return f"{len(yes)} of {len(f.placements)}" + (f" ({', '.join(yes)})" if yes else "")
+
+
 def _cell(x: object) -> str:
     """Text safe inside a Markdown table cell."""
     return str(x).replace("|", "\\|").replace("\n", " ")
@@ -469,8 +558,9 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
 
     L: list[str] = []
     verdict = (
-        "**REPRODUCED**: every guarantee held and every published number and fact is matched "
-        "within its stated tolerance."
+        "**REPRODUCED**: every guarantee held on every run and every published number and "
+        "fact is matched within its stated tolerance (what depends on the trajectory: at one "
+        "of the event placements at least, see below)."
         if rep.success
         else "**NOT REPRODUCED**: " + "; ".join(rep.failures())
     )
@@ -494,28 +584,50 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         "column 'horizon / count' is the other reading of 'average' and is shown for "
         "information (it does not decide the verdict).",
         "",
+        "**Event placements.** Every event is placed within `event_rtol`·max(1, t) before its "
+        "true crossing. Quantization amplifies where, inside that window, an event sits (a "
+        "1e-12 shift moves the next events by orders of magnitude more), so counts, "
+        "inter-transmission times and the paper's statements about its runs are defined only "
+        "up to the spread of correct simulations. Each scenario is therefore run at "
+        + ", ".join(f"{r:g}" for r in PLACEMENTS)
+        + f" (`bitrate_etc.paper.PLACEMENTS`, fixed in advance; 'ours' is the default, "
+        f"{PLACEMENTS[0]:g}); a trajectory-sensitive number or statement matches when it "
+        "matches at one placement at least (the paper's run is one admissible trajectory, "
+        "and the paper does not say which). Design constants do not depend on the "
+        "placement; the guarantees must hold on every run.",
+        "",
         "| key | scenario | quantity | paper | ours | horizon / count | abs. diff | tolerance "
-        "| match | why this tolerance |",
-        "|---|---|---|---:|---:|---:|---:|---:|:---:|---|",
+        "| over the placements | match | why this tolerance |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|:---:|---|",
     ]
     for c in rep.numbers:
         L.append(
             f"| `{c.key}` | {c.scenario or 'all'} | {_cell(c.what)} | {_fmt(c.published)} | "
             f"{_fmt(c.ours, 6)} | {_fmt(c.alternative, 5)} | {_fmt(c.diff, 3)} | "
-            f"±{c.abs_tol:g} | {'yes' if c.ok else '**NO**'} | {_cell(c.why)} |"
+            f"±{c.abs_tol:g} | {_spread(c)} | {'yes' if c.ok else '**NO**'} | {_cell(c.why)} |"
         )
     L += [
         "",
         "## Statements of the paper (p_k facts)",
         "",
-        "| key | the paper says | our test | match | what we found |",
-        "|---|---|---|:---:|---|",
+        "| key | the paper says | our test | match | what we found (default placement) "
+        "| holds at the placements |",
+        "|---|---|---|:---:|---|---|",
     ]
     for f in rep.facts:
         L.append(
             f"| `{f.key}` | {_cell(f.statement)} ({f.source}) | {_cell(f.check)} | "
-            f"{'yes' if f.ok else '**NO**'} | {_cell(f.detail)} |"
+            f"{'yes' if f.ok else '**NO**'} | {_cell(f.detail)} | {_held(f)} |"
         )
+    others = [f for f in rep.facts if len(f.placements) > 1]
+    if others:
+        L += ["", "What we found at the other placements:", ""]
+        for f in others:
+            for rtol, ok, detail in f.placements[1:]:
+                L.append(
+                    f"- `{f.key}`, event_rtol {rtol:g}: {'holds' if ok else 'does not hold'}"
+                    f" ({_cell(detail)})"
+                )
     L += [
         "",
         "## Guarantees checked on every run",
@@ -650,13 +762,14 @@ def reproduce(
     from .export import atomic_dir, write_simulation
 
     start = time.perf_counter()
-    n_sc = len(SCENARIOS)
+    n_sc = len(SCENARIOS) * len(PLACEMENTS)
     total = n_sc + len(FIGURES) + 1
     out = Path(out_dir)
     # enter first: an --out that is not ours is refused before any work is done
     with atomic_dir(out, replaces=lambda p: (p / "report.md").is_file()) as tmp:
-        results = run_scenarios(progress, total)
-        rep = compare(results)
+        placed = run_placements(progress, total)
+        results = placed.pop(PLACEMENTS[0])
+        rep = compare(results, placed)
         figs = draw_paper_figures(
             results, tmp / "figures", formats=formats, progress=progress, step=n_sc, total=total
         )

@@ -173,6 +173,8 @@ class SimulationResult:
     policy: str
     title: str = ""
     received_packets: tuple[bytes, ...] = field(default=(), repr=False)
+    #: the event detector's time tolerance, relative to max(1, |t|)
+    event_rtol: float = 1e-12
 
     @property
     def success(self) -> bool:
@@ -207,6 +209,7 @@ class SimulationResult:
             "seed": self.seed,
             "horizon": self.horizon,
             "flow": self.flow,
+            "event_rtol": self.event_rtol,
             "policy": self.policy,
             "disturbance": self.disturbance,
             "design": self.design.to_dict(),

@@ -21,7 +21,7 @@ from .coding.wire import HEADER_BITS
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
 from .errors import GuaranteeViolated, InvalidExperiment
-from .events import Flow, scan
+from .events import RTOL, Flow, scan
 from .experiment import Experiment
 from .flow import LinearFlow
 from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
@@ -64,6 +64,7 @@ def simulate(
     seed: int | None = None,
     throw: bool = False,
     max_transmissions: int | None = None,
+    event_rtol: float | None = None,
 ) -> SimulationResult:
     """Run the closed loop of the paper, exactly, with real packets.
 
@@ -79,6 +80,9 @@ def simulate(
     throw : raise :class:`~bitrate_etc.errors.GuaranteeViolated` if a monitor fires.
     max_transmissions : stop (with a failed ``transmission_cap`` monitor) after this many
         transmissions; default ``simulation.max_transmissions`` (100000).
+    event_rtol : the event detector's time tolerance relative to max(1, |t|): every event
+        is placed in [t* − event_rtol max(1, |t*|), t*] before its true crossing t*; default
+        :data:`bitrate_etc.events.RTOL` (1e-12). Recorded in the result.
     """
     if isinstance(experiment, Experiment):
         with single_threaded_blas():  # the design's expm calls are tiny too
@@ -124,7 +128,20 @@ def simulate(
             throw,
             title,
             100_000 if max_transmissions is None else int(max_transmissions),
+            _event_rtol(event_rtol),
         )
+
+
+def _event_rtol(value: float | None) -> float:
+    if value is None:
+        return RTOL
+    if not (isinstance(value, int | float) and math.isfinite(value) and 0 < value <= 1e-10):
+        raise InvalidExperiment(
+            f"`event_rtol` = {value!r} must lie in (0, 1e-10]: events are placed within "
+            "1e-10 relative of their crossings (and never after them)",
+            parameter="event_rtol",
+        )
+    return float(value)
 
 
 class _Track:
@@ -191,6 +208,7 @@ def _run(
     throw: bool,
     title: str,
     max_transmissions: int = 100_000,
+    event_rtol: float = RTOL,
 ) -> SimulationResult:
     n = design.n
     policy = as_policy(bits)
@@ -261,7 +279,9 @@ def _run(
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
         t_end = min(track.next_break, horizon)
-        found, last, steps = scan(flow, conds, point, track.delta, track.t_ref, t_end)
+        found, last, steps = scan(
+            flow, conds, point, track.delta, track.t_ref, t_end, rtol=event_rtol
+        )
         steps_total += steps
         if found is None:
             if t_end >= horizon:
@@ -398,6 +418,7 @@ def _run(
         policy=_policy_name(bits or "minimum"),
         title=title,
         received_packets=tuple(decoder.received),
+        event_rtol=event_rtol,
     )
     if bad and throw:
         raise GuaranteeViolated(message)

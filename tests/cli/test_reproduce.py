@@ -106,15 +106,23 @@ def test_a_missed_number_fails_with_its_name(reproduced, monkeypatch, tmp_path):
 def test_compare_checks_facts_and_guarantees():
     import dataclasses
 
-    from bitrate_etc.report import compare, run_scenarios
+    from bitrate_etc.paper import PLACEMENTS
+    from bitrate_etc.report import compare, run_placements
 
-    results = run_scenarios()
-    rep = compare(results)
+    placed = run_placements()
+    results = placed.pop(PLACEMENTS[0])
+    rep = compare(results, placed)
     assert rep.success
-    # Sim2 sending fewer bits than Sim1 from the start would break the Fig. 5b fact
-    r1 = results["delayed-sim1"]
-    broken = dict(results, **{"delayed-sim2": r1})
-    rep2 = compare(broken)
+    # every trajectory-sensitive number and fact carries its value at every placement
+    sens = [c for c in rep.numbers if c.key.startswith(("count", "mean", "min"))]
+    assert sens and all(len(c.placements) == len(PLACEMENTS) for c in sens)
+    assert all(len(f.placements) == len(PLACEMENTS) for f in rep.facts)
+    # Sim2 sending fewer bits than Sim1 from the start would break the Fig. 5b fact, at
+    # every placement
+    broken = {
+        rtol: dict(res, **{"delayed-sim2": res["delayed-sim1"]}) for rtol, res in placed.items()
+    }
+    rep2 = compare(dict(results, **{"delayed-sim2": results["delayed-sim1"]}), broken)
     assert not rep2.success
     assert any("sim2_vs_sim1" in f for f in rep2.failures())
     # a failed monitor is a failed guarantee
@@ -122,7 +130,7 @@ def test_compare_checks_facts_and_guarantees():
         results["inst-p12"],
         monitors=tuple(dataclasses.replace(m, ok=False) for m in results["inst-p12"].monitors),
     )
-    rep3 = compare(dict(results, **{"inst-p12": bad}))
+    rep3 = compare(dict(results, **{"inst-p12": bad}), placed)
     assert any(f.startswith("guarantee performance failed on inst-p12") for f in rep3.failures())
 
 

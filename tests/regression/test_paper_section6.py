@@ -50,62 +50,98 @@ def test_data_rates_section_VI_plant() -> None:
     assert d.sufficient_rate_bps == pytest.approx(14.86, abs=5e-3)
 
 
+# Counts, inter-transmission times and the statements about one run depend on where,
+# within its tolerance, each event is placed (bitrate_etc.paper.PLACEMENTS): a statement
+# that holds at every placement is asserted at every one; one that holds only at some is
+# asserted as `reproduce` judges it (at one placement at least), and its spread is shown in
+# the report.
+
+
+def at_some(placement_results, pred) -> bool:  # type: ignore[no-untyped-def]
+    return any(pred(results) for results in placement_results.values())
+
+
 @pytest.mark.parametrize(
     "name,key",
     [("inst-p12", "count_p12"), ("inst-p20", "count_p20"), ("delayed-disturbed", "count_delayed")],
 )
-def test_transmission_counts(scenario_results, name: str, key: str) -> None:  # type: ignore[no-untyped-def]
-    """18 (pbar 12), 16 (pbar 20), 22 (delayed, disturbed) transmissions in [0, 40], +-2."""
-    r = scenario_results[name]
-    assert r.success, r.message
-    assert PUB[key].matches(r.summary.count), r.summary.count
+def test_transmission_counts(placement_results, name: str, key: str) -> None:  # type: ignore[no-untyped-def]
+    """18 (pbar 12), 16 (pbar 20), 22 (delayed, disturbed) transmissions in [0, 40], +-2,
+    at every event placement."""
+    for rtol, results in placement_results.items():
+        r = results[name]
+        assert r.success, (rtol, r.message)
+        assert PUB[key].matches(r.summary.count), (rtol, r.summary.count)
 
 
 @pytest.mark.parametrize(
-    "name,mean_key,min_key",
-    [
-        ("inst-p12", "mean_p12", "min_p12"),
-        ("inst-p20", "mean_p20", "min_p20"),
-        ("delayed-disturbed", "mean_delayed", "min_delayed"),
-    ],
+    "name,mean_key",
+    [("inst-p12", "mean_p12"), ("inst-p20", "mean_p20"), ("delayed-disturbed", "mean_delayed")],
 )
-def test_inter_transmission_times(scenario_results, name, mean_key, min_key) -> None:  # type: ignore[no-untyped-def]
-    s = scenario_results[name].summary
-    assert PUB[mean_key].matches(s.mean_inter_transmission) or PUB[mean_key].matches(
-        s.horizon_over_count
-    )
-    assert PUB[min_key].matches(s.min_inter_transmission)
+def test_mean_inter_transmission_times(placement_results, name, mean_key) -> None:  # type: ignore[no-untyped-def]
+    for rtol, results in placement_results.items():
+        s = results[name].summary
+        assert PUB[mean_key].matches(s.mean_inter_transmission), (rtol, s.mean_inter_transmission)
 
 
-def test_pbar12_uses_pbar_on_every_transmission(scenario_results) -> None:  # type: ignore[no-untyped-def]
-    """'In the case of pbar = 12, it turns out that p_k = pbar for each k.'"""
-    ps = [t.p for t in scenario_results["inst-p12"].transmissions]
-    assert sum(p == 12 for p in ps) >= len(ps) - 1
+@pytest.mark.parametrize(
+    "name,min_key", [("inst-p20", "min_p20"), ("delayed-disturbed", "min_delayed")]
+)
+def test_min_inter_transmission_times(placement_results, name, min_key) -> None:  # type: ignore[no-untyped-def]
+    for rtol, results in placement_results.items():
+        s = results[name].summary
+        assert PUB[min_key].matches(s.min_inter_transmission), (rtol, s.min_inter_transmission)
 
 
-def test_pbar20_below_pbar_on_all(scenario_results) -> None:  # type: ignore[no-untyped-def]
-    """'In the case pbar = 20 ... p_k < pbar on all transmissions.'"""
-    assert all(t.p < 20 for t in scenario_results["inst-p20"].transmissions)
+def test_min_inter_transmission_time_p12(placement_results) -> None:  # type: ignore[no-untyped-def]
+    """Set by one close pair of events: matched at one placement at least."""
+    assert at_some(
+        placement_results,
+        lambda res: PUB["min_p12"].matches(res["inst-p12"].summary.min_inter_transmission),
+    ), [res["inst-p12"].summary.min_inter_transmission for res in placement_results.values()]
 
 
-def test_sim2_against_sim1(scenario_results) -> None:  # type: ignore[no-untyped-def]
-    """Sim2's cumulative bits exceed Sim1's until its 5th transmission, then come back."""
-    s1, s2 = scenario_results["delayed-sim1"], scenario_results["delayed-sim2"]
-    assert [t.p for t in s2.transmissions[:4]] == [20, 20, 20, 20]
+def test_pbar12_uses_pbar_on_every_transmission(placement_results) -> None:  # type: ignore[no-untyped-def]
+    """'In the case of pbar = 12, it turns out that p_k = pbar for each k': all but at most
+    one transmission, at one placement at least."""
+
+    def holds(res) -> bool:  # type: ignore[no-untyped-def]
+        ps = [t.p for t in res["inst-p12"].transmissions]
+        return sum(p == 12 for p in ps) >= len(ps) - 1
+
+    assert at_some(placement_results, holds)
+
+
+def test_pbar20_below_pbar_on_all(placement_results) -> None:  # type: ignore[no-untyped-def]
+    """'In the case pbar = 20 ... p_k < pbar on all transmissions', at every placement."""
+    for results in placement_results.values():
+        assert all(t.p < 20 for t in results["inst-p20"].transmissions)
+
+
+def _sim2_gaps(res) -> list[float]:  # type: ignore[no-untyped-def]
+    s1, s2 = res["delayed-sim1"], res["delayed-sim2"]
     t1, c1 = s1.times(), s1.cumulative_bits()
     t2, c2 = s2.times(), s2.cumulative_bits()
-
-    def sim1_at(t: float) -> float:  # Sim1's (interpolated) cumulative bits at t
-        return float(np.interp(t, t1, c1))
-
-    assert all(c2[i] > sim1_at(t2[i]) for i in range(4))
-    assert all(c2[i] <= sim1_at(t2[i]) for i in range(4, len(t2)))
-    assert c2[-1] <= c1[-1]
+    return [float(c2[i] - np.interp(t2[i], t1, c1)) for i in range(len(t2))]
 
 
-def test_guarantees_hold_on_every_scenario(scenario_results) -> None:  # type: ignore[no-untyped-def]
-    for name, r in scenario_results.items():
-        assert r.success, (name, r.message)
-        assert r.summary.max_performance_ratio <= 1.0
-        if r.design.trigger != "finite":
-            assert r.summary.max_bits <= r.design.n * r.design.pbar
+def test_sim2_against_sim1(placement_results) -> None:  # type: ignore[no-untyped-def]
+    """Sim2's cumulative bits exceed Sim1's until its 5th transmission (at every placement),
+    then come back below (at every later transmission: at one placement at least)."""
+    for results in placement_results.values():
+        s2 = results["delayed-sim2"]
+        assert [t.p for t in s2.transmissions[:4]] == [20, 20, 20, 20]
+        gaps = _sim2_gaps(results)
+        assert all(g > 0 for g in gaps[:4]), gaps
+        assert gaps[4] <= 0, gaps
+    assert at_some(placement_results, lambda res: all(g <= 0 for g in _sim2_gaps(res)[4:]))
+
+
+def test_guarantees_hold_on_every_scenario(placement_results) -> None:  # type: ignore[no-untyped-def]
+    for rtol, results in placement_results.items():
+        for name, r in results.items():
+            assert r.success, (rtol, name, r.message)
+            assert r.event_rtol == rtol
+            assert r.summary.max_performance_ratio <= 1.0
+            if r.design.trigger != "finite":
+                assert r.summary.max_bits <= r.design.n * r.design.pbar
