@@ -127,8 +127,13 @@ def main() -> None:
     ours = be.simulate(exp)
     base = solve_ivp_loop(d, horizon)
     with threadpool_limits(limits=1, user_api="blas"):  # both single-threaded: tiny matrices
-        t_ours = median_time(lambda: be.simulate(exp), 9)
-        t_base = median_time(lambda: solve_ivp_loop(d, horizon), 5)
+        # interleaved rounds, so that a burst of load on a shared machine hits both
+        ours_ts, base_ts = [], []
+        for _ in range(7):
+            ours_ts.append(median_time(lambda: be.simulate(exp), 3))
+            base_ts.append(median_time(lambda: solve_ivp_loop(d, horizon), 1))
+        t_ours, t_base = statistics.median(ours_ts), statistics.median(base_ts)
+        ratios = sorted(b / o for o, b in zip(ours_ts, base_ts, strict=True))
     ref = solve_ivp_loop(d, horizon, method="DOP853", rtol=1e-13, atol=1e-15)
     m = 4
     err_ours = max(abs(a - b) for a, b in zip(ours.times()[:m], ref[:m], strict=True))
@@ -143,9 +148,18 @@ def main() -> None:
         f"{len(base)} transmissions"
     )
     print(f"  speed ratio (solve_ivp / simulate):      {t_base / t_ours:8.1f}x")
+    print(f"  per-round ratios (7 interleaved rounds):  {', '.join(f'{r:.1f}' for r in ratios)}")
     print(
         f"  max |t_k - t_k(ref)| over the first {m} events: simulate {err_ours:.2e} s, "
         f"solve_ivp {err_base:.2e} s (reference: DOP853 rtol 1e-13)"
+    )
+    # each quantization amplifies the previous event's error about a thousandfold, so the
+    # first event says most about the detector and the later ones about the reference too
+    print(
+        "  |t_k - t_k(ref)|, k = 1..4: simulate "
+        + ", ".join(f"{abs(a - b):.1e}" for a, b in zip(ours.times()[:m], ref[:m], strict=True))
+        + "; solve_ivp "
+        + ", ".join(f"{abs(a - b):.1e}" for a, b in zip(base[:m], ref[:m], strict=True))
     )
     k = next(
         (i for i, (a, b) in enumerate(zip(ours.times(), base, strict=False)) if abs(a - b) > 1e-3),

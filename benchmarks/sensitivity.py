@@ -9,17 +9,13 @@ trajectory sensitivity that quantization creates (docs/numerics.md).
 
 from __future__ import annotations
 
-import functools
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 import bitrate_etc as be
-from bitrate_etc import events
 from bitrate_etc.paper import scenario_path
-
-simulate_module = sys.modules["bitrate_etc.simulate"]
 
 
 def main() -> None:
@@ -33,8 +29,7 @@ def main() -> None:
     )
     print("|---|---|---|---|")
     for rtol in (1e-10, 3e-11, 1e-11, 3e-12, 1e-12, 3e-13, 1e-13, 3e-14, 2e-14, 1e-14):
-        simulate_module.scan = functools.partial(events.scan, rtol=rtol)  # type: ignore[attr-defined]
-        r = {n: be.simulate(e) for n, e in exps.items()}
+        r = {n: be.simulate(e, event_rtol=rtol) for n, e in exps.items()}
         p12 = [t.p for t in r["inst-p12"].transmissions]
         p20 = [t.p for t in r["inst-p20"].transmissions]
         print(
@@ -43,7 +38,6 @@ def main() -> None:
             f"{r['inst-p20'].summary.total_bits} | {r['delayed-disturbed'].summary.count}, "
             f"{r['delayed-disturbed'].summary.total_bits} |"
         )
-    simulate_module.scan = events.scan  # type: ignore[attr-defined]
 
 
 if __name__ == "__main__":

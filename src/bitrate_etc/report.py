@@ -710,8 +710,14 @@ def _explanations(rep: ReproductionResult) -> list[str]:
                 for c in mins
             )
             + f". The largest difference is for {worst.scenario} ({worst.diff:.3f} s against "
-            f"a tolerance of {worst.abs_tol:g} s); the paper gives no trajectory to locate the "
-            "pair of events that sets its value, so we cannot say more than that."
+            f"a tolerance of {worst.abs_tol:g} s"
+            + (
+                f"; over the event placements ours runs from {_spread(worst)}"
+                if worst.placements
+                else ""
+            )
+            + "); the paper gives no trajectory to locate the pair of events that sets its "
+            "value, so we cannot say more than that."
         )
     counts = [by[k] for k in ("count_p12", "count_p20", "count_delayed") if k in by]
     if counts:
