@@ -18,7 +18,7 @@ Also prints a calibration of the machine at that moment: the speed-up of two pro
 running a pure-Python loop over one. On a shared or hyper-threaded host it is below 2,
 and bounds what any process pool can reach there.
 
-Run: ``PYTHONPATH=src python benchmarks/bench_sweep.py [--runs-per-point 50] [--repeat 1]``
+Run: ``PYTHONPATH=src python benchmarks/bench_sweep.py [--runs-per-point 50] [--repeat 4]``
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -96,7 +97,12 @@ def calibration() -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs-per-point", type=int, default=50)
-    ap.add_argument("--repeat", type=int, default=1, help="repeat each timing, keep the best")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=4,
+        help="rounds of the three timings, in alternating order; medians are kept",
+    )
     ap.add_argument(
         "--wait-idle",
         action="store_true",
@@ -144,25 +150,36 @@ def main() -> None:
         settle()
         cal = calibration()
         p_runs, r1s, r2s = [], [], []
-        for _ in range(args.repeat):  # interleaved, so that a burst of other load hits all
-            settle()
-            p_runs.append(plain())
-            settle()
-            r1s.append(sweep_time(1))
-            settle()
-            r2s.append(sweep_time(2))
+        # interleaved rounds in alternating order (plain, w1, w2; then w2, w1, plain): on a
+        # shared or thermally limited host whatever runs first in a round runs faster, and a
+        # fixed order turns that into a bias (measured: 31 % "overhead" in one order, 3 % in
+        # the other)
+        for i in range(args.repeat):
+            steps = [
+                lambda: p_runs.append(plain()),
+                lambda: r1s.append(sweep_time(1)),
+                lambda: r2s.append(sweep_time(2)),
+            ]
+            for step in steps if i % 2 == 0 else steps[::-1]:
+                settle()
+                step()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    t_plain = min(p[0] for p in p_runs)
-    c_plain = min(p[1] for p in p_runs)
-    t1, _, tasks1, sim1 = min(r1s)
-    c1 = min(r[1] for r in r1s)
-    t2, _, tasks2, _ = min(r2s)
+    t_plain = statistics.median(p[0] for p in p_runs)
+    c_plain = statistics.median(p[1] for p in p_runs)
+    t1 = statistics.median(r[0] for r in r1s)
+    c1 = statistics.median(r[1] for r in r1s)
+    tasks1 = r1s[0][2]
+    sim1 = statistics.median(r[3] for r in r1s)
+    t2 = statistics.median(r[0] for r in r2s)
+    tasks2 = r2s[0][2]
     inner = (t1 - sim1) / n  # measured within one sweep: insensitive to drifting load
     per_run = t_plain / n
     overhead = (t1 - t_plain) / n
     c_overhead = (c1 - c_plain) / n
-    print(f"cores: {os.cpu_count()}, runs: {n}, output grid: {grid}, best of {args.repeat}")
+    print(
+        f"cores: {os.cpu_count()}, runs: {n}, output grid: {grid}, median of {args.repeat} rounds"
+    )
     if idles:
         print(f"idle share before the timings: {', '.join(f'{x:.2f}' for x in idles)}")
     print(f"machine calibration : 2 pure-Python processes run {cal:.2f}x faster than 1 (ideal 2)")
