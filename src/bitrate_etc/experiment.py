@@ -168,6 +168,8 @@ class SimulationSpec(_Spec):
     grid: int = Field(default=4000, ge=1, le=10_000_000)
     seed: int | None = Field(default=None, ge=0)
     max_transmissions: int = Field(default=100_000, ge=1)
+    #: the event detector's time tolerance relative to max(1, |t|) (None: events.RTOL, 1e-12)
+    event_rtol: float | None = Field(default=None, gt=0.0, le=1e-10)
 
 
 class QuantizerSpec(_Spec):

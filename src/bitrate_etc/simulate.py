@@ -82,7 +82,8 @@ def simulate(
         transmissions; default ``simulation.max_transmissions`` (100000).
     event_rtol : the event detector's time tolerance relative to max(1, |t|): every event
         is placed in [t* − event_rtol max(1, |t*|), t*] before its true crossing t*; default
-        :data:`bitrate_etc.events.RTOL` (1e-12). Recorded in the result.
+        ``simulation.event_rtol``, else :data:`bitrate_etc.events.RTOL` (1e-12). Recorded in
+        the result.
     """
     if isinstance(experiment, Experiment):
         with single_threaded_blas():  # the design's expm calls are tiny too
@@ -99,6 +100,8 @@ def simulate(
         bits = sim.bits if bits is None else bits
         if max_transmissions is None:
             max_transmissions = sim.max_transmissions
+        if event_rtol is None:
+            event_rtol = sim.event_rtol
         title = experiment.title
     elif isinstance(experiment, Design):
         design = experiment

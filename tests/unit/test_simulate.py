@@ -258,3 +258,23 @@ def test_prop_III2_hypothesis_is_reported_not_binding() -> None:
     chk = next(c for c in d.checks if c.name == "prop_III2_hypothesis")
     assert not chk.ok and not chk.binding
     assert "Proposition III.2" in chk.detail
+
+
+def test_event_rtol_places_events_within_it_and_is_recorded() -> None:
+    default = be.simulate(short())
+    assert default.event_rtol == 1e-12 and default.to_dict()["event_rtol"] == 1e-12
+    loose = be.simulate(short(**{"simulation.event_rtol": 1e-10}))
+    assert loose.event_rtol == 1e-10 and loose.success
+    # the first event is the same crossing, placed within the looser window before it
+    t_d, t_l = default.transmissions[0].t, loose.transmissions[0].t
+    assert t_l <= t_d + 1e-12 * max(1.0, t_d)
+    assert t_d - t_l <= 1e-10 * max(1.0, t_d)
+    assert be.simulate(short(), event_rtol=1e-10).transmissions[0].t == t_l
+
+
+@pytest.mark.parametrize("bad", [0.0, -1e-12, 1e-9])
+def test_event_rtol_outside_its_range_is_refused(bad: float) -> None:
+    with pytest.raises(be.InvalidExperiment, match="event_rtol"):
+        be.simulate(short(**{"simulation.event_rtol": bad}))
+    with pytest.raises(be.InvalidExperiment, match="event_rtol"):
+        be.simulate(short(), event_rtol=bad)
