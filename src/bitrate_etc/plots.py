@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -108,6 +108,24 @@ def _xlim(ax: Axes, result: SimulationResult, margin: float = 0.0) -> None:
     ax.set_xlim(t0 - pad, h + pad)
 
 
+def _finish(
+    ax: Axes,
+    result: SimulationResult,
+    title: str | None,
+    legend: Literal["upper right", "upper left", "lower right"],
+    *,
+    margin: float = 0.0,
+    ncol: int = 1,
+) -> Axes:
+    """What every figure ends with: the time axis, a light grid, the legend, the title."""
+    _xlim(ax, result, margin)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=legend, fontsize="small", ncol=ncol)
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
 # ============================================================================ figures
 
 
@@ -138,12 +156,7 @@ def v_vd(
         )
     ax.set_xlabel("t (s)")
     ax.set_ylabel(r"$V$, $V_d$")
-    _xlim(ax, result)
-    ax.grid(True, which="major", alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small")
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "upper right")
 
 
 def performance_ratio(
@@ -159,12 +172,7 @@ def performance_ratio(
     ax.set_ylabel(r"$b = V / V_d$")
     top = max(1.0, float(np.nanmax(tr.b))) if tr.b.size else 1.0
     ax.set_ylim(0.0, top * 1.25)
-    _xlim(ax, result)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small", ncol=3)
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "upper right", ncol=3)
 
 
 def encoding_error(
@@ -179,12 +187,7 @@ def encoding_error(
     _mark_transmissions(ax, result)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("encoding error")
-    _xlim(ax, result)
-    ax.grid(True, which="major", alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small")
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "upper right")
 
 
 def bits_per_transmission(
@@ -225,12 +228,7 @@ def bits_per_transmission(
     ax.set_xlabel("t (s)")
     ax.set_ylabel("bits per transmission")
     ax.set_ylim(0.0, d.n * d.pbar * 1.15)
-    _xlim(ax, result, 0.015)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize="small")
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "lower right", margin=0.015)
 
 
 def cor57_bound(result: SimulationResult) -> np.ndarray:
@@ -339,12 +337,7 @@ def cumulative_bits(
     ax.set_xlabel("t (s)")
     ax.set_ylabel("cumulative bits")
     ax.set_ylim(bottom=0.0)
-    _xlim(ax, result, 0.015)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize="small")
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "upper left", margin=0.015)
 
 
 def inter_transmission_times(
@@ -374,12 +367,7 @@ def inter_transmission_times(
         ax.set_ylim(0.0, float(np.max(dt)) * 1.3)
     ax.set_xlabel(r"$t_k$ (s)")
     ax.set_ylabel("inter-transmission time (s)")
-    _xlim(ax, result, 0.015)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize="small")
-    if title is not None:
-        ax.set_title(title)
-    return ax
+    return _finish(ax, result, title, "lower right", margin=0.015)
 
 
 #: The single-axes figures, by kind.
