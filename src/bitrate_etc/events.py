@@ -504,9 +504,7 @@ def _scan_single(
         # fired or uncertain: halve, unless the step is already below the tolerance
         if h <= rtol * max(1.0, abs(a.t)) or j + 1 >= LEVELS:
             hits = [i for i, v in enumerate(vb) if v >= 0.0] if fired else [worst]
-            reasons = [conds[i].reason for i in hits]
-            reason: Reason = "performance" if "performance" in reasons else "channel"
-            return Found(point=a, reason=reason, steps=steps), a, steps
+            return Found(point=a, reason=_reason(conds, hits), steps=steps), a, steps
         if fired:
             # jump straight to the scale of the crossing: the secant of max g between t_a
             # and t_b estimates how far it is; the certificate still vets every step

@@ -427,27 +427,17 @@ class LinearFlow:
         V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
         Phi_inf = inf_norm(Phi)
         tau = t - t_ref
-        if self.scheme is not None:
+        gn: FloatArray | None = None
+        best = 0.0
+        if self.scheme is not None:  # the modal numerator N(t) and its best allocation
             sch = self.scheme
             gn = sch.form.block_norms(Phi)
             dv = sch.bounds(gn, delta, tau)
+            de = sch.numerator(dv)
             best = sch.best(dv, self.budget, self.best_weights) if self.needs_best else 0.0
-            return Point(
-                t=t,
-                z=z,
-                Phi=Phi,
-                V=V,
-                dV=dV,
-                d2V=d2V,
-                d3V=d3V,
-                z2=z2,
-                Phi_inf=Phi_inf,
-                Vd=d.Vd(t),
-                de=sch.numerator(dv),
-                de_best=best,
-                gn=gn,
-            )
-        grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
+        else:  # d_e of (26a)
+            grow = self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
+            de = Phi_inf * delta + grow
         return Point(
             t=t,
             z=z,
@@ -459,5 +449,7 @@ class LinearFlow:
             z2=z2,
             Phi_inf=Phi_inf,
             Vd=d.Vd(t),
-            de=Phi_inf * delta + grow,
+            de=de,
+            de_best=best,
+            gn=gn,
         )
