@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ._linalg import FloatArray, single_threaded_blas
-from .coding import Decoder, Encoder, HypercubeQuantizer, SharedKnowledge
+from .coding import Encoder, endpoints
 from .coding.wire import HEADER_BITS
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
@@ -240,26 +240,9 @@ def _run(
         flow = LinearFlow(design, dist)
         breaks = [(tb, wb) for tb, wb in dist.breakpoints if design.t0 < tb < horizon]
         w0 = dist.w0
-    shared = SharedKnowledge(
-        A=design.A,
-        Abar=design.Abar,
-        nu=design.nu,
-        t0=design.t0,
-        xhat0=design.xhat0.copy(),
-        de0=design.de0,
-        channel=design.channel,
-        quantizer=HypercubeQuantizer(),
-    )
     encoder: Any
     decoder: Any
-    if modal:
-        from .coding.modal import ModalDecoder, ModalEncoder
-
-        encoder = ModalEncoder(shared, design.coding)
-        decoder = ModalDecoder(shared, design.coding)
-    else:
-        encoder = Encoder(shared)
-        decoder = Decoder(shared)
+    encoder, decoder = endpoints(design)
     bounded = design.trigger in ("bounded", "delayed")
     pbar = design.pbar if bounded else None
     track = _Track(
@@ -306,58 +289,39 @@ def _run(
         eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
         b_k = ev.V / Vd_k
         k = len(txs) + 1
-        if modal:
-            mtx = _modal_transmission(design, encoder, bits, k, t_k, x_k, b_k, eps_minus, Vd_k)
-            if isinstance(mtx, str):  # only when a guarantee already broke
-                fatal = mtx
-                break
-            packet, r_k, p, header_bits = mtx.packet, mtx.r, mtx.p, mtx.header_bits
-            history.append(p)
-            received = r_k <= horizon
-            txs.append(
-                Transmission(
-                    k,
-                    t_k,
-                    r_k if received else None,
-                    p,
-                    mtx.min_bits,
-                    mtx.bits,
-                    header_bits,
-                    found.reason,
-                    packet[design.coding.G :].hex(),
-                    packet.hex(),
-                    b_k,
-                    eps_minus,
-                    de_minus,
-                    Vd_k,
-                )
+        tx = (
+            _modal_transmission(design, encoder, bits, k, t_k, x_k, b_k, eps_minus, Vd_k)
+            if modal
+            else _hypercube_transmission(
+                design, encoder, policy, pbar, found, history, k, t_k, x_k, b_k, eps_minus
             )
-            if not received:
-                break
-        else:
-            hx = _hypercube_transmission(
-                design,
-                encoder,
-                policy,
-                pbar,
-                found,
-                txs,
-                history,
+        )
+        if isinstance(tx, str):  # only when a guarantee already broke (e.g. nu exceeded)
+            fatal = tx
+            break
+        packet, r_k = tx.packet, tx.r
+        history.append(tx.p)
+        received = r_k <= horizon
+        txs.append(
+            Transmission(
                 k,
                 t_k,
-                x_k,
+                r_k if received else None,
+                tx.p,
+                tx.p_lower,
+                tx.bits,
+                8 * tx.header_bytes,
+                found.reason,
+                packet[tx.header_bytes :].hex(),
+                packet.hex(),
                 b_k,
                 eps_minus,
                 de_minus,
                 Vd_k,
-                horizon,
             )
-            if isinstance(hx, str):  # only when a guarantee already broke (e.g. nu exceeded)
-                fatal = hx
-                break
-            packet, r_k, received = hx
-            if not received:
-                break
+        )
+        if not received:  # in flight at the horizon
+            break
         # Theorem V.4 triggers again only from r_k on: coast to r_k
         z_r, _Phi_r = track.coast(t_k, ev.z, ev.Phi, r_k)
         de_pre = encoder.de(r_k)
@@ -429,13 +393,15 @@ def _run(
 
 
 @dataclass
-class _ModalTx:
+class _Tx:
+    """What a transmission sent: the packet (header, then payload) and its bit counts."""
+
     packet: bytes
     r: float
-    p: int  # the largest bits per coordinate of a block
-    bits: int  # Σ m_g p_g
-    min_bits: int  # the fewest bits meeting the post-transmission condition
-    header_bits: int
+    p: int  # bits per coordinate (modal: the largest of a block)
+    p_lower: int  # the least allowed (modal: the fewest bits meeting the post condition)
+    bits: int  # payload bits, n·p (modal: Σ m_g p_g)
+    header_bytes: int
 
 
 def _modal_transmission(
@@ -448,7 +414,7 @@ def _modal_transmission(
     b_k: float,
     eps_minus: float,
     Vd_k: float,
-) -> _ModalTx | str:
+) -> _Tx | str:
     """The modal scheme's transmission: the fewest bits (greedy, per block) that meet the
     trigger's post-transmission condition (docs/theory/modal-quantizer.md, §5):
 
@@ -487,18 +453,12 @@ def _modal_transmission(
             "the run stops here"
         )
     min_bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
-    if bits == "max" and budget is not None:
+    if bits == "max" and budget is not None:  # other policies are refused by _run
         alloc, _ = sch.allocate(d, target, budget, weights, fill=True)
-    elif bits not in (None, "minimum", "max"):
-        raise InvalidExperiment(
-            f"the modal quantizer allocates its own bits; `simulation.bits` = {bits!r} is not "
-            'supported (use "minimum" or "max")',
-            parameter="simulation.bits",
-        )
     total = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
     packet = encoder.encode(x_k, t_k, alloc)
     r_k = t_k + design.channel.delay(total / design.n)
-    return _ModalTx(packet, r_k, max(alloc), total, min_bits, 8 * sch.G)
+    return _Tx(packet, r_k, max(alloc), min_bits, total, sch.G)
 
 
 def _hypercube_transmission(
@@ -507,19 +467,14 @@ def _hypercube_transmission(
     policy: Any,
     pbar: int | None,
     found: Any,
-    txs: list[Transmission],
     history: list[int],
     k: int,
     t_k: float,
     x_k: FloatArray,
     b_k: float,
     eps_minus: float,
-    de_minus: float,
-    Vd_k: float,
-    horizon: float,
-) -> tuple[bytes, float, bool] | str:
+) -> _Tx | str:
     """The paper's transmission: p_k from the bit policy within [max(1, p̲_k), p̄]."""
-    n = design.n
     p_low = p_lower_bound(design, b_k, eps_minus)
     if p_low is None:
         return (
@@ -539,27 +494,7 @@ def _hypercube_transmission(
     p = checked_bits(policy, ctx)
     packet = encoder.encode(x_k, t_k, p)
     r_k = t_k + design.channel.delay(p)
-    history.append(p)
-    received = r_k <= horizon
-    txs.append(
-        Transmission(
-            k,
-            t_k,
-            r_k if received else None,
-            p,
-            p_low,
-            n * p,
-            HEADER_BITS,
-            found.reason,
-            packet[1:].hex(),
-            packet.hex(),
-            b_k,
-            eps_minus,
-            de_minus,
-            Vd_k,
-        )
-    )
-    return packet, r_k, received  # not received: in flight at the horizon
+    return _Tx(packet, r_k, p, p_low, design.n * p, HEADER_BITS // 8)
 
 
 def _flow_between(

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import bounds as bd
 from ._linalg import FloatArray, inf_norm
-from .coding import Decoder, Encoder, HypercubeQuantizer, SharedKnowledge
+from .coding import endpoints
 from .coding.quantizer import GUARD
 from .design import Design
 from .disturbance import ZeroDisturbance
@@ -172,25 +172,7 @@ def simulate_periodic(
     """Run the periodic loop exactly from the design's initial state (ν = 0)."""
     n = design.n
     flow = LinearFlow(design, ZeroDisturbance(n))
-    shared = SharedKnowledge(
-        A=design.A,
-        Abar=design.Abar,
-        nu=0.0,
-        t0=design.t0,
-        xhat0=design.xhat0.copy(),
-        de0=design.de0,
-        channel=design.channel,
-        quantizer=HypercubeQuantizer(),
-    )
-    enc: Encoder
-    dec: Decoder
-    if design.coding is None:
-        enc, dec = Encoder(shared), Decoder(shared)
-    else:
-        from .coding.modal import ModalDecoder, ModalEncoder
-
-        enc = ModalEncoder(shared, design.coding)  # type: ignore[assignment]
-        dec = ModalDecoder(shared, design.coding)  # type: ignore[assignment]
+    enc, dec = endpoints(design, nu=0.0)
     z = np.concatenate([design.x0, design.xhat0])
     Eh = flow.expm(pd.h / sub)
     t = design.t0
@@ -205,7 +187,7 @@ def simulate_periodic(
         x = z[:n]
         alloc = pd.first_alloc if k == 0 else pd.alloc
         spec: object = alloc[0] if design.coding is None else alloc
-        pkt = enc.encode(x, t, spec)  # type: ignore[arg-type]
+        pkt = enc.encode(x, t, spec)
         xd = dec.receive(pkt, t)
         enc.deliver(t)
         sync = max(

@@ -73,16 +73,7 @@ def test_modal_runs_keep_every_guarantee(
     assert r.success, r.message
     assert all(tx.bits <= n * d.pbar for tx in r.transmissions)
     # replay: a fresh decoder, the packets and their reception times only
-    shared = SharedKnowledge(
-        A=d.A,
-        Abar=d.Abar,
-        nu=d.nu,
-        t0=d.t0,
-        xhat0=d.xhat0.copy(),
-        de0=d.de0,
-        channel=d.channel,
-        quantizer=None,  # type: ignore[arg-type]
-    )
+    shared = SharedKnowledge.from_design(d)
     dec = ModalDecoder(shared, d.coding)
     posts = [i for i, ph in enumerate(r.trajectory.phase) if ph == "post"]
     got = [tx for tx in r.transmissions if tx.r is not None]

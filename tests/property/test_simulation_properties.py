@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from strategies import designs
 
 import bitrate_etc as be
-from bitrate_etc.coding import Decoder, HypercubeQuantizer, SharedKnowledge
+from bitrate_etc.coding import Decoder, SharedKnowledge
 
 SETTINGS = settings(
     max_examples=30,
@@ -31,16 +31,7 @@ def test_monitors_never_fire_and_decoder_replays(design: be.Design) -> None:
     if design.trigger != "finite":
         assert all(t.bits <= design.n * design.pbar for t in r.transmissions)
     # replay
-    shared = SharedKnowledge(
-        A=design.A,
-        Abar=design.Abar,
-        nu=design.nu,
-        t0=design.t0,
-        xhat0=design.xhat0,
-        de0=design.de0,
-        channel=design.channel,
-        quantizer=HypercubeQuantizer(),
-    )
+    shared = SharedKnowledge.from_design(design)
     dec = Decoder(shared)
     posts = [i for i, ph in enumerate(r.trajectory.phase) if ph == "post"]
     received = [t for t in r.transmissions if t.r is not None]

@@ -1,6 +1,6 @@
 """Coding: the quantizer (13), the wire format, and the encoder / decoder endpoints."""
 
-from .endpoints import Decoder, Encoder, SharedKnowledge
+from .endpoints import Decoder, Encoder, SharedKnowledge, endpoints
 from .quantizer import HypercubeQuantizer, Quantizer
 from .wire import HEADER_BITS, Packet, pack_fields, unpack_fields
 
@@ -12,6 +12,7 @@ __all__ = [
     "Packet",
     "Quantizer",
     "SharedKnowledge",
+    "endpoints",
     "pack_fields",
     "unpack_fields",
 ]

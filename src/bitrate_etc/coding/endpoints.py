@@ -17,6 +17,7 @@ import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,7 +26,10 @@ from ..channel import Channel
 from .quantizer import HypercubeQuantizer, Quantizer
 from .wire import Packet
 
-__all__ = ["Decoder", "Encoder", "SharedKnowledge"]
+if TYPE_CHECKING:
+    from ..design import Design
+
+__all__ = ["Decoder", "Encoder", "SharedKnowledge", "endpoints"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +44,20 @@ class SharedKnowledge:
     de0: float
     channel: Channel
     quantizer: Quantizer
+
+    @classmethod
+    def from_design(cls, design: Design, *, nu: float | None = None) -> SharedKnowledge:
+        """What both ends of ``design``'s loop know (ν: the design's unless given)."""
+        return cls(
+            A=design.A,
+            Abar=design.Abar,
+            nu=design.nu if nu is None else nu,
+            t0=design.t0,
+            xhat0=design.xhat0.copy(),
+            de0=design.de0,
+            channel=design.channel,
+            quantizer=HypercubeQuantizer(),
+        )
 
     @property
     def n(self) -> int:
@@ -182,5 +200,12 @@ class Decoder(_Endpoint):
         return self.xhat_r.copy()
 
 
-def default_quantizer() -> Quantizer:
-    return HypercubeQuantizer()
+def endpoints(design: Design, *, nu: float | None = None) -> tuple[Any, Any]:
+    """A fresh (encoder, decoder) pair for ``design``: the paper's, or its coding scheme's
+    (``design.coding``, e.g. the modal quantizer)."""
+    shared = SharedKnowledge.from_design(design, nu=nu)
+    if design.coding is None:
+        return Encoder(shared), Decoder(shared)
+    from .modal import ModalDecoder, ModalEncoder
+
+    return ModalEncoder(shared, design.coding), ModalDecoder(shared, design.coding)

@@ -38,7 +38,7 @@ import numpy as np
 from .._linalg import FloatArray
 from ..modal import ModalForm
 from .endpoints import SharedKnowledge, _Endpoint
-from .quantizer import GUARD
+from .quantizer import post_bound
 from .wire import pack_fields, unpack_fields
 
 __all__ = ["ModalDecoder", "ModalEncoder", "ModalPacket", "ModalScheme"]
@@ -146,13 +146,13 @@ class ModalScheme:
         out = np.array(d, dtype=float)
         for g, p in enumerate(alloc):
             if p > 0:
-                out[g] = math.ldexp(self.sqrt_m[g] * d[g], -p) * (1.0 + GUARD)
+                out[g] = post_bound(self.sqrt_m[g] * d[g], p)
         return out
 
     def _first_step(self, g: int) -> int:
         """The smallest p ≥ 1 with √m_g / 2^p < 1 (the first useful step of block g)."""
         p = 1
-        while math.ldexp(self.sqrt_m[g], -p) * (1.0 + GUARD) >= 1.0:
+        while post_bound(self.sqrt_m[g], p) >= 1.0:
             p += 1
         return p
 
@@ -196,7 +196,7 @@ class ModalScheme:
                 cost = ml[g] * (p1 - p0)
                 if spent + cost > lim:
                     continue
-                new = math.ldexp(sm[g] * wl[g] * dl[g], -p1) * (1.0 + GUARD)
+                new = post_bound(sm[g] * wl[g] * dl[g], p1)
                 gain = (sq[g] - new * new) / cost
                 if gain > best_gain:
                     best_g, best_gain, best_cost, best_new = g, gain, cost, new

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._linalg import FloatArray
 
-__all__ = ["GUARD", "HypercubeQuantizer", "Quantizer"]
+__all__ = ["GUARD", "HypercubeQuantizer", "Quantizer", "post_bound"]
 
 #: Relative inflation of the post-transmission bound, δ_k = (1 + GUARD) d_e(t_k^-) / 2^{p_k}.
 #: When (12) is attained exactly (n = 1, or a diagonal A), the error sits on its bound and the
@@ -29,6 +29,11 @@ __all__ = ["GUARD", "HypercubeQuantizer", "Quantizer"]
 #: rounding; encoder and decoder apply it alike, and the triggers and the p_k bounds account
 #: for it (docs/numerics.md).
 GUARD = 2.0**-30
+
+
+def post_bound(bound: float, p: int) -> float:
+    """A bound after quantizing with p bits: (1 + GUARD) bound / 2^p, (12b) guarded."""
+    return math.ldexp(bound, -p) * (1.0 + GUARD)
 
 
 class Quantizer(Protocol):
@@ -77,4 +82,4 @@ class HypercubeQuantizer:
 
     def cell_half_width(self, half_width: float, p: int) -> float:
         """The post-transmission bound d_e(t_k) = (1 + GUARD) d_e(t_k^-) / 2^p: (12b), guarded."""
-        return math.ldexp(half_width, -p) * (1.0 + GUARD)
+        return post_bound(half_width, p)
