@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 
 import bitrate_etc as be
-from bitrate_etc.paper import scenario_path
 from helpers import PAPER_A, PAPER_B
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,12 +18,11 @@ def paper_plant() -> be.Plant:
 
 
 @pytest.fixture(scope="session")
-def scenario_results() -> dict[str, be.SimulationResult]:
-    """Each Section VI scenario simulated once per test session."""
-    out = {}
-    for name in ("inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2"):
-        out[name] = be.simulate(be.load_experiment(scenario_path(name)))
-    return out
+def scenario_results(placement_results) -> dict[str, be.SimulationResult]:  # type: ignore[no-untyped-def]
+    """Each Section VI scenario at the default event placement (simulated once a session)."""
+    from bitrate_etc.paper import PLACEMENTS
+
+    return placement_results[PLACEMENTS[0]]
 
 
 @pytest.fixture(scope="session")

@@ -103,13 +103,13 @@ def test_a_missed_number_fails_with_its_name(reproduced, monkeypatch, tmp_path):
     assert "**NOT REPRODUCED**" in md
 
 
-def test_compare_checks_facts_and_guarantees():
+def test_compare_checks_facts_and_guarantees(placement_results):
     import dataclasses
 
     from bitrate_etc.paper import PLACEMENTS
-    from bitrate_etc.report import compare, run_placements
+    from bitrate_etc.report import compare
 
-    placed = run_placements()
+    placed = dict(placement_results)  # the session's runs (a copy: the fixture is shared)
     results = placed.pop(PLACEMENTS[0])
     rep = compare(results, placed)
     assert rep.success
