@@ -53,6 +53,11 @@ def _taylor_reach() -> list[float]:
 _REACH = _taylor_reach()
 #: per ladder level j: the powers e^{M k h_j}, k = 0..BATCH, stacked (shared like the ladder)
 _POWERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
+#: the output grid's powers (:meth:`LinearFlow.rows`) per (M, h, L), shared like the ladder
+_ROWS: dict[
+    tuple[tuple[bytes, tuple[int, ...], float], float, int],
+    tuple[FloatArray, FloatArray, list[FloatArray]],
+] = {}
 #: per (M, P): ‖H3‖₂, ‖H4‖₂, the log-norm μ of M, ‖M‖₂ and the stacked powers M^k
 _FACTS: dict[
     tuple[bytes, tuple[int, ...], bytes], tuple[float, float, float, float, FloatArray]
@@ -182,6 +187,7 @@ class LinearFlow:
         self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
         # the dyadic ladder depends on M only: shared by every flow of the same loop
         key = (M.tobytes(), M.shape, self.h_top)
+        self._key = key
         ladder = _LADDERS.get(key)
         if ladder is None:
             if len(_LADDERS) >= 64:
@@ -200,10 +206,6 @@ class LinearFlow:
         # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache: dict[float, FloatArray] = {}
-        self._powers: dict[float, FloatArray] = {}
-        self._pows_z = np.zeros((0, N))
-        self._pows_phi = np.zeros((0, n))
-        self._E64 = np.eye(N)
         self._hks: dict[int, FloatArray] = {}
         # the quadratic forms of V and its first three derivatives and the squared norm
         G0 = C.T @ P @ C
@@ -301,40 +303,92 @@ class LinearFlow:
             return z, Phi
         return self.advance(z, Phi, self.expm(tau))
 
-    def grid(
-        self, z: FloatArray, Phi: FloatArray, h: float, count: int
-    ) -> tuple[FloatArray, FloatArray]:
-        """The loop at ``count`` points spaced ``h`` apart from (z, Φ), vectorized.
+    def steps(self, sigmas: list[float]) -> FloatArray:
+        """e^{Mσ} for each σ, stacked: :meth:`step` for all of them in one product when
+        every ‖Mσ‖∞ is within the Taylor polynomial's reach."""
+        N = self.N
+        x = self.normM_inf * max(map(abs, sigmas), default=0.0)
+        if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
+            return np.array([self.step(sg) for sg in sigmas]).reshape(-1, N, N)
+        m = 1
+        while _REACH[m] < x:
+            m += 1
+        sg = np.asarray(sigmas, dtype=float)
+        coef = np.empty((len(sigmas), m + 1))
+        coef[:, 0] = 1.0
+        for k in range(1, m + 1):
+            coef[:, k] = coef[:, k - 1] * sg / k
+        return (coef @ self._Mpow[: m + 1]).reshape(-1, N, N)
 
-        Powers e^{Mhj}, j < 64, are formed once; the state is re-anchored every 64
-        points, so rounding compounds over at most 64 products.
+    def rows(
+        self,
+        starts: list[tuple[FloatArray, FloatArray]],
+        offsets: list[float],
+        counts: list[int],
+        h: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The loop at ``offsets[s] + k h``, k < ``counts[s]``, after each start (z_s, Φ_s),
+        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; the
+        latter a transposed view). Offsets are below h or so (:meth:`steps`).
+
+        Two levels of powers: row k = L c + r of a segment is e^{M r h} (e^{M L h})^c
+        applied to its start, with L ≤ 64 (a power of 2 near the mean segment length, so
+        that short segments waste little). z and Φ ride in one N × (1 + n) block
+        [z, (Φ; 0)], whose first n rows of the last n columns are e^{Ah} Φ. Rounding
+        compounds over fewer than L + max(counts)/L products. The powers are shared by
+        every flow of the same M (like the ladder).
         """
         n, N = self.n, self.N
-        need = min(64, count)
-        cached = self._powers.get(h)
-        if cached is None or len(cached) < need:
-            E = self.expm(h)
-            pows_list = [np.eye(N)] if cached is None else list(cached)
-            while len(pows_list) < need:  # only the powers a segment needs: no overflow
-                pows_list.append(E @ pows_list[-1])
-            cached = np.array(pows_list)
-            self._powers = {h: cached}
-            # the same powers stacked as plain matrices: one GEMM per chunk, not a
-            # batch of tiny products
-            self._pows_z = cached.reshape(-1, N)
-            self._pows_phi = np.ascontiguousarray(cached[:, :n, :n]).reshape(-1, n)
-            if len(cached) == 64:
-                self._E64 = E @ cached[63]
-        Pz, Pphi = self._pows_z, self._pows_phi
-        E64 = self._E64
-        Z = np.empty((count, N))
-        Ph = np.empty((count, n, n))
-        for start in range(0, count, 64):
-            m = min(64, count - start)
-            Z[start : start + m] = (Pz[: m * N] @ z).reshape(m, N)
-            Ph[start : start + m] = (Pphi[: m * n] @ Phi).reshape(m, n, n)
-            z, Phi = E64 @ z, E64[:n, :n] @ Phi
-        return Z, Ph
+        total = sum(counts)
+        if total == 0:
+            return np.zeros((0, N)), np.zeros((0, n, n))
+        L = 1 << max(0, min(6, math.floor(math.log2(max(1.0, total / len(counts))))))
+        key = (self._key, h, L)
+        hit = _ROWS.get(key)
+        if hit is None:
+            E = expm(self.M * h)
+            pw = [np.eye(N)]
+            for _ in range(L - 1):
+                pw.append(E @ pw[-1])
+            # (e^{M r h})ᵀ side by side: rows (k, column of Y) times columns (r, state)
+            PrT = np.ascontiguousarray(np.array(pw).transpose(2, 0, 1).reshape(N, L * N))
+            EL = expm(self.M * (L * h)) if L > 1 else E
+            if len(_ROWS) >= 16:
+                _ROWS.pop(next(iter(_ROWS)))
+            hit = _ROWS[key] = (PrT, EL, [np.eye(N)])
+        PrT, EL, chunk_pows = hit
+        C = -(-max(counts) // L)  # chunks of the longest segment
+        while len(chunk_pows) < C:  # (e^{MLh})^c, only as many as a segment needs
+            chunk_pows.append(EL @ chunk_pows[-1])
+        Pc = np.array(chunk_pows[:C]).reshape(C * N, N)
+        # each segment's first row, then its chunk starts, (chunk, column of Y, state):
+        # one product per segment
+        Y0 = np.zeros((len(starts), N, 1 + n))
+        for i, (z, Phi) in enumerate(starts):
+            Y0[i, :, 0] = z
+            Y0[i, :n, 1:] = Phi
+        Y0 = self.steps(offsets) @ Y0
+        blocks = []
+        for Y, m in zip(Y0, counts, strict=True):
+            if m == 0:
+                continue
+            c = -(-m // L)
+            blocks.append((Pc[: c * N] @ Y).reshape(c, N, 1 + n).transpose(0, 2, 1))
+        Ych = np.concatenate(blocks)
+        K = Ych.shape[0]
+        # every row of every chunk in one product: out[k, col, r, :] = e^{M r h} Y_k[:, col]
+        out = (Ych.reshape(K * (1 + n), N) @ PrT).reshape(K, 1 + n, L, N)
+        # the rows to keep: the first m of each segment's chunks
+        keep = []
+        base = 0
+        for m in counts:
+            if m:
+                keep.append(np.arange(base, base + m))
+                base += -(-m // L) * L
+        idx = np.concatenate(keep)
+        Z = out[:, 0].reshape(K * L, N)[idx]
+        PhT = out[:, 1:, :, :n].transpose(0, 2, 1, 3).reshape(K * L, n, n)[idx]
+        return Z, PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
         """e^{Aτ} (the top-left block of e^{Mτ})."""

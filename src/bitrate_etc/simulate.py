@@ -503,6 +503,27 @@ def _flow_between(
     return flow.propagate(t_from, z, Phi, t_to - t_from)
 
 
+def _row_sums(X: FloatArray) -> FloatArray:
+    """Σ_j X[..., j], slice by slice for a short last axis (numpy's reductions over a short
+    axis are several times slower; strided views are fine)."""
+    if X.shape[-1] > 8:
+        return np.asarray(X.sum(axis=-1))
+    out = X[..., 0].copy()
+    for j in range(1, X.shape[-1]):
+        out += X[..., j]
+    return out
+
+
+def _row_max(X: FloatArray) -> FloatArray:
+    """max_j X[..., j], slice by slice for a short last axis (NaN propagates)."""
+    if X.shape[-1] > 8:
+        return np.asarray(X.max(axis=-1))
+    out = X[..., 0].copy()
+    for j in range(1, X.shape[-1]):
+        np.maximum(out, X[..., j], out=out)
+    return out
+
+
 _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
 _PHASE_NAMES = np.array(["pre", "post", "flow"], dtype=object)
 
@@ -523,52 +544,49 @@ def _dense(
     nu, normA = design.nu, design.normA
     sch = design.coding
     hg = (horizon - t0) / grid
-    T_parts: list[FloatArray] = []
-    Z_parts: list[FloatArray] = []
-    D_parts: list[FloatArray] = []
-    Ph_parts: list[FloatArray] = []
-    deltas: list[FloatArray] = []
-    grows: list[FloatArray] = []
+    spans: list[tuple[_Segment, int, int]] = []
     for si, seg in enumerate(segments):
         lastseg = si == len(segments) - 1
         lo = int(np.searchsorted(ts, seg.t0, side="left"))
         hi = int(np.searchsorted(ts, seg.t1, side="right" if lastseg else "left"))
-        if hi <= lo:
-            continue
-        if isinstance(flow, LinearFlow):
-            off = float(ts[lo] - seg.t0)  # below one grid step: the Taylor polynomial
-            z, Phi = flow.advance(seg.z, seg.Phi, flow.step(off)) if off > 0.0 else (seg.z, seg.Phi)
-            Z, Ph = flow.grid(z, Phi, hg, hi - lo)
-        else:
+        if hi > lo:
+            spans.append((seg, lo, hi))
+    T_parts: list[FloatArray] = [ts[lo:hi] for _, lo, hi in spans]
+    counts = [hi - lo for _, lo, hi in spans]
+    if isinstance(flow, LinearFlow):
+        # from each segment's start to its first grid row: below one grid step
+        offsets = [float(ts[lo] - seg.t0) for seg, lo, _ in spans]
+        Zf, Phf = flow.rows([(seg.z, seg.Phi) for seg, _, _ in spans], offsets, counts, hg)
+    else:
+        zs, ps = [], []
+        for seg, lo, hi in spans:
             z, Phi = flow.propagate(seg.t0, seg.z, seg.Phi, float(ts[lo] - seg.t0))
-            zs, ps = [z], [Phi]
+            zs.append(z)
+            ps.append(Phi)
             for i in range(lo + 1, hi):
                 z, Phi = flow.propagate(float(ts[i - 1]), z, Phi, hg)
                 zs.append(z)
                 ps.append(Phi)
-            Z, Ph = np.array(zs), np.array(ps)
-        tau = ts[lo:hi] - seg.t_ref
-        T_parts.append(ts[lo:hi])
-        Z_parts.append(Z)
-        if sch is not None:  # the modal numerator N(t) on every row
-            D_parts.append(
-                np.array(
-                    [
-                        sch.numerator(sch.bounds(sch.form.block_norms(P), seg.delta, float(ta)))
-                        for P, ta in zip(Ph, tau, strict=True)
-                    ]
+        dim = len(segments[0].z)
+        Zf = np.array(zs).reshape(-1, dim)
+        Phf = np.array(ps).reshape(-1, n, n)
+    Z_parts: list[FloatArray] = [Zf]
+    tau = np.concatenate([ts[lo:hi] - seg.t_ref for seg, lo, hi in spans]) if spans else ts[:0]
+    if sch is not None:  # the modal numerator N(t) on every row (per-block deltas)
+        rows, i = [], 0
+        for (seg, _, _), m in zip(spans, counts, strict=True):
+            for P, ta in zip(Phf[i : i + m], tau[i : i + m], strict=True):
+                rows.append(
+                    sch.numerator(sch.bounds(sch.form.block_norms(P), seg.delta, float(ta)))
                 )
-            )
-        else:  # d_e on every row, for all segments at once below
-            Ph_parts.append(Ph)
-            deltas.append(np.full(hi - lo, seg.delta))
-            if nu:
-                grows.append(nu * (np.expm1(normA * tau) / normA))
-    if Ph_parts:
-        de_rows = np.abs(np.concatenate(Ph_parts)).sum(axis=2).max(axis=1) * np.concatenate(deltas)
+            i += m
+        D_parts = [np.array(rows, dtype=float)]
+    else:  # d_e of (26a) on every row
+        deltas = np.repeat([float(seg.delta) for seg, _, _ in spans], counts)
+        de_rows = _row_max(_row_sums(np.abs(Phf))) * deltas
         if nu:
-            de_rows = de_rows + np.concatenate(grows)
-        D_parts.append(de_rows)
+            de_rows = de_rows + nu * (np.expm1(normA * tau) / normA)
+        D_parts = [de_rows]
     nflow = sum(len(p) for p in T_parts)
     rank = np.full(nflow + 2 * len(jumps), _PHASE_ORDER["flow"])
     if jumps:
@@ -583,13 +601,13 @@ def _dense(
     Z = np.concatenate(Z_parts)[order]
     x = Z[:, :n]
     xhat = Z[:, n : 2 * n]
-    V = np.einsum("ij,jk,ik->i", x, design.P, x)
+    V = _row_sums((x @ design.P) * x)
     Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
     de = np.concatenate(D_parts)[order]
     for arr in (t_arr, x, xhat, V, Vd, de):
         arr.setflags(write=False)
     b = V / Vd
-    xe = np.max(np.abs(x - xhat), axis=1)
+    xe = _row_max(np.abs(x - xhat))
     b.setflags(write=False)
     xe.setflags(write=False)
     return Trajectory(
