@@ -7,7 +7,9 @@ The baseline integrates the same closed loop of the paper's pbar = 12 scenario
 terminal event functions in closed form: b(t) − 1 with V_d of (7), and
 h_ch(t) / 2^p̄ − 1 with d_e(t) = ‖e^{A(t − t_k)}‖∞ d_e(t_k) (12a) evaluated by
 ``scipy.linalg.expm``. After each event it quantizes with the same hypercube quantizer
-and restarts. Both run in this process; the ratio of their medians is reported.
+and restarts. Both run in this process, from the same Design (``simulate(design, ...)``; the
+time of ``simulate(experiment)``, which also builds the design, is printed beside); the
+ratio of their medians is reported.
 
 The channel event is written as ε − 2^p̄ ρ_T(b) (as bitrate-etc does): written as
 h_ch / 2^p̄ − 1 it changes sign a second time where ρ_T(b) crosses zero, and solve_ivp,
@@ -123,16 +125,28 @@ def main() -> None:
     exp = be.load_experiment(scenario_path("inst-p12"))
     d = be.Design.from_experiment(exp)
     horizon = exp.simulation.horizon
+    bits = exp.simulation.bits
+
+    def ours_run() -> be.SimulationResult:
+        # the same inputs as the baseline: the design in hand (zero disturbance, the
+        # experiment's bit policy); the full run from the experiment file is timed apart
+        return be.simulate(d, horizon=horizon, bits=bits)
+
     be.simulate(exp)  # warm caches of imports
-    ours = be.simulate(exp)
+    ours = ours_run()
+    full = be.simulate(exp)
+    if [tx.payload for tx in full.transmissions] != [tx.payload for tx in ours.transmissions]:
+        raise RuntimeError("simulate(design) and simulate(experiment) disagree")
     base = solve_ivp_loop(d, horizon)
     with threadpool_limits(limits=1, user_api="blas"):  # both single-threaded: tiny matrices
-        # interleaved rounds, so that a burst of load on a shared machine hits both
-        ours_ts, base_ts = [], []
+        # interleaved rounds, so that a burst of load on a shared machine hits all three
+        ours_ts, base_ts, full_ts = [], [], []
         for _ in range(7):
-            ours_ts.append(median_time(lambda: be.simulate(exp), 3))
+            ours_ts.append(median_time(ours_run, 3))
             base_ts.append(median_time(lambda: solve_ivp_loop(d, horizon), 1))
+            full_ts.append(median_time(lambda: be.simulate(exp), 3))
         t_ours, t_base = statistics.median(ours_ts), statistics.median(base_ts)
+        t_full = statistics.median(full_ts)
         ratios = sorted(b / o for o, b in zip(ours_ts, base_ts, strict=True))
     ref = solve_ivp_loop(d, horizon, method="DOP853", rtol=1e-13, atol=1e-15)
     m = 4
@@ -140,14 +154,18 @@ def main() -> None:
     err_base = max(abs(a - b) for a, b in zip(base[:m], ref[:m], strict=True))
     print(f"pbar = 12 scenario, horizon {horizon} s")
     print(
-        f"  simulate (exact flow, certified events): {t_ours * 1e3:8.1f} ms, "
+        f"  simulate(design) (exact flow, certified events): {t_ours * 1e3:8.1f} ms, "
         f"{ours.summary.count} transmissions"
     )
     print(
-        f"  solve_ivp RK45 rtol 1e-9 with events:    {t_base * 1e3:8.1f} ms, "
+        f"  solve_ivp RK45 rtol 1e-9 with events:            {t_base * 1e3:8.1f} ms, "
         f"{len(base)} transmissions"
     )
-    print(f"  speed ratio (solve_ivp / simulate):      {t_base / t_ours:8.1f}x")
+    print(f"  speed ratio (solve_ivp / simulate):              {t_base / t_ours:8.1f}x")
+    print(
+        f"  simulate(experiment), building the design too:   {t_full * 1e3:8.1f} ms "
+        f"({t_base / t_full:.1f}x)"
+    )
     print(f"  per-round ratios (7 interleaved rounds):  {', '.join(f'{r:.1f}' for r in ratios)}")
     print(
         f"  max |t_k - t_k(ref)| over the first {m} events: simulate {err_ours:.2e} s, "

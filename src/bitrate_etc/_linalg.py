@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,10 @@ __all__ = [
     "expm_small",
     "inf_norm",
     "is_hurwitz",
+    "row_max",
+    "row_sums",
     "single_threaded_blas",
+    "small_expm",
     "two_norm",
 ]
 
@@ -29,19 +32,12 @@ _EXPM_REACH = 0.917
 _EXPM_POWERS: dict[bytes, tuple[float, FloatArray]] = {}
 
 
-def expm_small(A: FloatArray, tau: float) -> FloatArray:
-    """e^{Aτ} for a small square A: scaling and squaring of the degree-18 Taylor
-    polynomial, whose remainder after scaling is below 1e-17 relative (exact to rounding
-    like scipy's Padé, at a fraction of its overhead). The normalized powers (A/‖A‖∞)^k are
-    formed once per matrix; n > 8 or ‖Aτ‖∞ > 58 go to ``scipy.linalg.expm``."""
-    n = A.shape[0]
-    if n > 8:
-        from scipy.linalg import expm
-
-        return np.asarray(expm(A * tau), dtype=float)
+def _expm_powers(A: FloatArray) -> tuple[float, FloatArray]:
+    """‖A‖∞ and the normalized powers (A/‖A‖∞)^k, k ≤ 18, stacked (memoized per matrix)."""
     key = A.tobytes() + str((A.shape, A.dtype.str)).encode()
     hit = _EXPM_POWERS.get(key)
     if hit is None:
+        n = A.shape[0]
         nrm = inf_norm(A)
         An = A / nrm if nrm > 0.0 else A
         pw = [np.eye(n)]
@@ -50,6 +46,31 @@ def expm_small(A: FloatArray, tau: float) -> FloatArray:
         if len(_EXPM_POWERS) >= 256:
             _EXPM_POWERS.pop(next(iter(_EXPM_POWERS)))
         hit = _EXPM_POWERS[key] = (nrm, np.array(pw).reshape(_EXPM_DEG + 1, n * n))
+    return hit
+
+
+def expm_small(A: FloatArray, tau: float) -> FloatArray:
+    """e^{Aτ} for a small square A: scaling and squaring of the degree-18 Taylor
+    polynomial, whose remainder after scaling is below 1e-17 relative (exact to rounding
+    like scipy's Padé, at a fraction of its overhead). The normalized powers (A/‖A‖∞)^k are
+    formed once per matrix; n > 8 or ‖Aτ‖∞ > 58 go to ``scipy.linalg.expm``."""
+    if A.shape[0] > 8:
+        from scipy.linalg import expm
+
+        return np.asarray(expm(A * tau), dtype=float)
+    return _expm_scaled(A, _expm_powers(A), tau)
+
+
+def small_expm(A: FloatArray) -> Callable[[float], FloatArray]:
+    """τ ↦ :func:`expm_small` (A, τ) with A's powers looked up once."""
+    if A.shape[0] > 8:
+        return lambda tau: expm_small(A, tau)
+    hit = _expm_powers(A)
+    return lambda tau: _expm_scaled(A, hit, tau)
+
+
+def _expm_scaled(A: FloatArray, hit: tuple[float, FloatArray], tau: float) -> FloatArray:
+    n = A.shape[0]
     nrm, pw_arr = hit
     x = nrm * abs(tau)
     if x == 0.0:
@@ -132,11 +153,35 @@ def two_norm(M: FloatArray) -> float:
 def inf_norm(M: FloatArray) -> float:
     """Induced infinity norm (largest absolute row sum); ``||v||_inf`` for vectors."""
     if M.ndim == 1:
+        if M.size <= 16:  # without numpy's reduction machinery
+            vals = [abs(v) for v in M.tolist()]
+            return math.nan if any(v != v for v in vals) else (max(vals) if vals else 0.0)
         return float(np.max(np.abs(M))) if M.size else 0.0
     if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
         sums = [sum(map(abs, row)) for row in M.tolist()]
         return math.nan if any(v != v for v in sums) else float(max(sums))
     return float(np.max(np.sum(np.abs(M), axis=1)))
+
+
+def row_sums(X: FloatArray) -> FloatArray:
+    """Σ_j X[..., j]. For a last axis shorter than 8, slice by slice, left to right: the
+    order numpy's own reduction uses there, several times faster (strided views too)."""
+    if X.shape[-1] >= 8:
+        return np.asarray(X.sum(axis=-1))
+    out = X[..., 0].copy()
+    for j in range(1, X.shape[-1]):
+        out += X[..., j]
+    return out
+
+
+def row_max(X: FloatArray) -> FloatArray:
+    """max_j X[..., j], slice by slice for a last axis shorter than 8 (NaN propagates)."""
+    if X.shape[-1] >= 8:
+        return np.asarray(X.max(axis=-1))
+    out = X[..., 0].copy()
+    for j in range(1, X.shape[-1]):
+        np.maximum(out, X[..., j], out=out)
+    return out
 
 
 def is_hurwitz(M: FloatArray) -> bool:

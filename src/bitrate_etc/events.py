@@ -58,6 +58,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ._linalg import FloatArray
 from .design import Design
@@ -159,7 +160,7 @@ def _scan_batched(
     The forward walk applies the certificate to up to BATCH dyadic steps at once (numpy);
     a fired step is refined by :func:`_refine` (certified Newton steps)."""
     c = flow.design.c
-    coef = _Coef(conds, c)
+    coef = _Coef(conds, c, flow.design.beta)
     a = start
     j = _J0
     grow_ok = True
@@ -238,46 +239,51 @@ def _scan_batched(
 class _Coef:
     """The conditions' coefficients as columns, for the vectorized certificate."""
 
-    def __init__(self, conds: tuple[Condition, ...], c: float) -> None:
+    def __init__(self, conds: tuple[Condition, ...], c: float, design_beta: float) -> None:
         self.alpha = np.array([[k.alpha] for k in conds])
         self.kappa = np.array([[k.kappa] for k in conds])
         self.cg = np.array([[k.gamma / c] for k in conds])
         self.abs_kappa = np.abs(self.kappa)
+        beta = design_beta
+        self.kappa_b = self.kappa * beta  # κ β
+        self.kappa_b2 = self.abs_kappa * beta * beta  # |κ| β²
 
 
 def _certify_batch(
     flow: LinearFlow, co: _Coef, B: Batch, h: float | FloatArray, delta: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+) -> tuple[NDArray[np.bool_], FloatArray, NDArray[np.bool_]]:
     """:func:`_certify` on every step of a batch, all conditions at once.
 
-    Returns (certified per step, max g per point, refused per condition and step)."""
+    Returns (certified per step, max g per point, refused per condition and step).
+    The factors that depend on the steps' lengths only come from ``B.hc``."""
     d = flow.design
-    beta, V0 = d.beta, d.V0
+    V0 = d.V0
+    hc = B.hc
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
-    gmax = (s + co.cg * (B.de * root)).max(axis=0)
+    gall = s + co.cg * (B.de * root)
+    gmax = _rows_max(gall)
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
-    Dphi = np.sqrt(Pa * Pb) * np.exp(0.5 * flow.normA_inf * h)
-    qf = flow.normA2_inf * h * h / 8.0
-    if np.max(qf) < 0.5:
-        Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + (qf / (1.0 - qf)) * (Pa + Pb))
+    Dphi = np.sqrt(Pa * Pb) * hc.exp_half
+    if hc.interp:
+        Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + hc.q_ratio * (Pa + Pb))
     D = Dphi * delta
     if B.grow is not None:
         D += B.grow[1:]
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
-    K4h = (flow.norm_H4 * np.exp(2.0 * max(flow.mu, 0.0) * h) * h * h / 8.0) * B.z2[:-1]
-    d2, d3 = np.abs(B.d2V), (0.5 * h) * np.abs(B.d3V) if np.ndim(h) == 0 else None
-    if d3 is not None:
-        a2 = d2 + d3
+    K4h = hc.k4 * B.z2[:-1]
+    d2 = np.abs(B.d2V)
+    ad3 = np.abs(B.d3V)
+    if hc.scalar:
+        a2 = d2 + hc.half * ad3
         supV2 = np.maximum(a2[:-1], a2[1:]) + K4h
     else:  # steps of different lengths: the third derivative enters with each one's h
-        ad3 = np.abs(B.d3V)
-        supV2 = np.maximum(d2[:-1] + 0.5 * h * ad3[:-1], d2[1:] + 0.5 * h * ad3[1:]) + K4h
+        supV2 = np.maximum(d2[:-1] + hc.half * ad3[:-1], d2[1:] + hc.half * ad3[1:]) + K4h
     Vd0 = B.Vd - V0
-    q = (co.alpha * supV2 + (co.abs_kappa * beta * beta) * Vd0[:-1]) * (h * h / 8.0)
-    ds = co.alpha * B.dV - (co.kappa * beta) * Vd0
+    q = (co.alpha * supV2 + co.kappa_b2 * Vd0[:-1]) * hc.h2_8
+    ds = co.alpha * B.dV - co.kappa_b * Vd0
     cD = co.cg * D
     la = cD * root[:-1]
     lb = cD * root[1:]
@@ -285,13 +291,29 @@ def _certify_batch(
     sa = s[:, :-1] + la
     sb = s[:, 1:] + lb
     up = np.maximum(
-        np.maximum(sa, sa + (0.5 * h) * (ds[:, :-1] + dl) + q),
-        np.maximum(sb, sb - (0.5 * h) * (ds[:, 1:] + dl) + q),
+        np.maximum(sa, sa + hc.half * (ds[:, :-1] + dl) + q),
+        np.maximum(sb, sb - hc.half * (ds[:, 1:] + dl) + q),
     )
     scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
-    bad = ~(up + _SAFETY * scale < 0.0)  # NaN is refused too
-    ok = (gmax[1:] < 0.0) & ~bad.any(axis=0)
+    bad: NDArray[np.bool_] = ~(up + _SAFETY * scale < 0.0)  # NaN is refused too
+    ok: NDArray[np.bool_] = (gmax[1:] < 0.0) & ~_rows_any(bad)
     return ok, gmax, bad
+
+
+def _rows_max(X: FloatArray) -> FloatArray:
+    """max over the rows (the conditions, a handful) of a (rows, points) array."""
+    out = X[0].copy()
+    for row in X[1:]:
+        np.maximum(out, row, out=out)
+    return out
+
+
+def _rows_any(X: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """any over the rows (the conditions) of a (rows, points) boolean array."""
+    out = X[0].copy()
+    for row in X[1:]:
+        out |= row
+    return out
 
 
 def _level_below(flow: LinearFlow, h: float) -> int:
@@ -320,10 +342,11 @@ def _certify(
     function that the smooth part's convex Taylor bound takes in (:meth:`smooth_sup`)."""
     D = flow.phi_sup(a.Phi_inf, b.Phi_inf, h) * delta + (b.de - b.Phi_inf * delta)
     ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
+    supV2 = flow.sup_V2(a, b, h)  # the same for every condition
     for i, k in enumerate(conds):
         cg = k.gamma / c
         la, lb = cg * D * ra, cg * D * rb
-        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb)
+        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
         if not s_up + _SAFETY * scale < 0.0:  # NaN is refused too
             return i

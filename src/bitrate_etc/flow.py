@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray, inf_norm
+from ._linalg import FloatArray, inf_norm, row_max, row_sums
 from .design import Design
 from .disturbance import Disturbance
 
@@ -64,7 +64,7 @@ _FACTS: dict[
 ] = {}
 
 
-@dataclass
+@dataclass(slots=True)
 class Point:
     """The loop at one instant, with what the trigger and its certificate need."""
 
@@ -85,7 +85,21 @@ class Point:
     gn: FloatArray | None = None
 
 
-@dataclass
+@dataclass(frozen=True)
+class StepFactors:
+    """What the batched certificate needs of the steps' lengths h alone (one float when
+    the steps are equal, else one per step), computed once per batch shape."""
+
+    scalar: bool
+    half: float | FloatArray  # h / 2
+    h2_8: float | FloatArray  # h² / 8
+    exp_half: float | FloatArray  # e^{‖A‖∞ h / 2}
+    interp: bool  # q = ‖A²‖∞ h² / 8 < 1/2 on every step: the interpolation bound applies
+    q_ratio: float | FloatArray  # q / (1 − q)
+    k4: float | FloatArray  # ‖H4‖ e^{2 max(μ, 0) h} h² / 8
+
+
+@dataclass(slots=True)
 class Batch:
     """The loop at t_a + k h, k = 0..count (index 0 is the start point), as arrays."""
 
@@ -102,6 +116,7 @@ class Batch:
     grow: FloatArray | None  # the ν-term of d_e (None: ν = 0)
     de: FloatArray
     h: float | FloatArray  # the steps' lengths (one float when they are equal)
+    hc: StepFactors
 
     def point(self, i: int) -> Point:
         return Point(
@@ -206,6 +221,7 @@ class LinearFlow:
         # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache: dict[float, FloatArray] = {}
+        self._factors: dict[tuple[int, int, int], tuple[float | FloatArray, StepFactors]] = {}
         self._hks: dict[int, FloatArray] = {}
         # the quadratic forms of V and its first three derivatives and the squared norm
         G0 = C.T @ P @ C
@@ -403,20 +419,19 @@ class LinearFlow:
         h: float,
         la: float = 0.0,
         lb: float = 0.0,
+        supV2: float | None = None,
     ) -> float:
         """An upper bound of s + ℓ on [t_a, t_b] (h = t_b − t_a), s = α V + κ V_d and ℓ
         the affine function with ℓ(t_a) = la, ℓ(t_b) = lb (ℓ'' = 0: same L).
 
-        Convex Taylor bounds from both ends with L ≥ sup |s''|, where
-        sup |V''| ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2,
-        sup |V'''| ≤ ‖M'H + HM‖ e^{2 max(μ,0) h} ‖z(t_a)‖² and |V_d''| ≤ β² (V_d(t_a) − V0).
+        Convex Taylor bounds from both ends with L ≥ sup |s''|, where sup |V''| is
+        :meth:`sup_V2` (``supV2``, when the caller has it already) and
+        |V_d''| ≤ β² (V_d(t_a) − V0).
         """
         d = self.design
         beta, V0 = d.beta, d.V0
-        sup_z2 = math.exp(2.0 * max(self.mu, 0.0) * h) * a.z2
-        # sup |V''| from V'' and V''' at both ends and sup |V''''| <= ||H4|| sup ||z||^2
-        K4h = self.norm_H4 * sup_z2 * h * h / 8.0
-        supV2 = max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
+        if supV2 is None:
+            supV2 = self.sup_V2(a, b, h)
         L = alpha * supV2 + abs(kappa) * beta * beta * (a.Vd - V0)
         sa = alpha * a.V + kappa * a.Vd
         sb = alpha * b.V + kappa * b.Vd
@@ -428,6 +443,13 @@ class LinearFlow:
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
 
+    def sup_V2(self, a: Point, b: Point, h: float) -> float:
+        """sup |V''| on [t_a, t_b] ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2 bounded
+        from V'' and V''' at both ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖²."""
+        sup_z2 = math.exp(2.0 * max(self.mu, 0.0) * h) * a.z2
+        K4h = self.norm_H4 * sup_z2 * h * h / 8.0
+        return max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
+
     def batch(
         self, a: Point, j: int, count: int, delta: float, t_ref: float, tail: int = 0
     ) -> Batch:
@@ -438,20 +460,22 @@ class LinearFlow:
         P = self.powers(j)
         if count < BATCH:
             P = P[: count + 1]
-        Z = P @ a.z  # row 0: I z = z exactly
-        Ph = P[:, :n, :n] @ a.Phi
-        t = a.t + self._hk(j)[: count + 1]
-        h: float | FloatArray = math.ldexp(self.h_top, -j)
+        m = count + tail
+        Z = np.empty((m + 1, self.N))
+        Ph = np.empty((m + 1, n, n))
+        np.matmul(P, a.z, out=Z[: count + 1])  # row 0: I z = z exactly
+        np.matmul(P[:, :n, :n], a.Phi, out=Ph[: count + 1])
+        t = np.empty(m + 1)
+        np.add(a.t, self._hk(j)[: count + 1], out=t[: count + 1])
+        h, hc = self._step_factors(j, count, tail)
         if tail:
             P2 = self.powers(j - 1)[1 : tail + 1]
-            Z = np.concatenate((Z, P2 @ Z[count]))
-            Ph = np.concatenate((Ph, P2[:, :n, :n] @ Ph[count]))
-            t = np.concatenate((t, t[count] + self._hk(j - 1)[1 : tail + 1]))
-            h = np.concatenate((np.full(count, h), np.full(tail, 2.0 * h)))
-        m = count + tail
+            np.matmul(P2, Z[count], out=Z[count + 1 :])
+            np.matmul(P2[:, :n, :n], Ph[count], out=Ph[count + 1 :])
+            np.add(t[count], self._hk(j - 1)[1 : tail + 1], out=t[count + 1 :])
         # V, its first three derivatives and the squared norm: z ⊗ z against the forms
         F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
-        Phi_inf = np.abs(Ph).sum(axis=2).max(axis=1)
+        Phi_inf = row_max(row_sums(np.abs(Ph)))
         Vd = np.exp((t - d.t0) * -d.beta)
         Vd *= d.Vd0 - d.V0
         Vd += d.V0
@@ -465,7 +489,33 @@ class LinearFlow:
         else:
             de = Phi_inf * delta
         de[0] = a.de
-        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h)
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc)
+
+    def _step_factors(
+        self, j: int, count: int, tail: int
+    ) -> tuple[float | FloatArray, StepFactors]:
+        """The steps' lengths of a batch (``count`` of h_j, then ``tail`` of 2 h_j) and the
+        certificate's factors that depend on them alone, cached per shape."""
+        key = (j, count, tail)
+        hit = self._factors.get(key)
+        if hit is None:
+            hj = math.ldexp(self.h_top, -j)
+            h: float | FloatArray = hj
+            if tail:
+                h = np.concatenate((np.full(count, hj), np.full(tail, 2.0 * hj)))
+            qf = self.normA2_inf * h * h / 8.0
+            interp = bool(np.max(qf) < 0.5)
+            hc = StepFactors(
+                scalar=not tail,
+                half=0.5 * h,
+                h2_8=h * h / 8.0,
+                exp_half=np.exp(0.5 * self.normA_inf * h),
+                interp=interp,
+                q_ratio=qf / (1.0 - qf) if interp else qf,
+                k4=self.norm_H4 * np.exp(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,
+            )
+            hit = self._factors[key] = (h, hc)
+        return hit
 
     def _hk(self, j: int) -> FloatArray:
         """h_j k, k = 0..BATCH (exact: h_j is a power of 2)."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray, single_threaded_blas
+from ._linalg import FloatArray, inf_norm, row_max, row_sums, single_threaded_blas
 from .coding import Encoder, endpoints
 from .coding.wire import HEADER_BITS
 from .design import Design
@@ -327,13 +327,12 @@ def _run(
         de_pre = encoder.de(r_k)
         xhat_dec = decoder.receive(packet, r_k)  # bytes only
         encoder.deliver(r_k)
-        err = float(np.max(np.abs(encoder.xhat_r - xhat_dec))) / max(
-            1.0, float(np.max(np.abs(xhat_dec)))
-        )
-        ddiff = float(np.max(np.abs(np.asarray(encoder.delta) - np.asarray(decoder.delta))))
+        err = inf_norm(encoder.xhat_r - xhat_dec) / max(1.0, inf_norm(xhat_dec))
+        d_enc = np.atleast_1d(np.asarray(encoder.delta, dtype=float))
+        d_dec = np.atleast_1d(np.asarray(decoder.delta, dtype=float))
         err = max(
             err,
-            ddiff / float(np.max(np.abs(np.asarray(encoder.delta)))),
+            inf_norm(d_enc - d_dec) / inf_norm(d_enc),
             abs(encoder.t_ref - decoder.t_ref) / max(1.0, abs(encoder.t_ref)),
         )
         if err > sync_err:
@@ -503,27 +502,6 @@ def _flow_between(
     return flow.propagate(t_from, z, Phi, t_to - t_from)
 
 
-def _row_sums(X: FloatArray) -> FloatArray:
-    """Σ_j X[..., j], slice by slice for a short last axis (numpy's reductions over a short
-    axis are several times slower; strided views are fine)."""
-    if X.shape[-1] > 8:
-        return np.asarray(X.sum(axis=-1))
-    out = X[..., 0].copy()
-    for j in range(1, X.shape[-1]):
-        out += X[..., j]
-    return out
-
-
-def _row_max(X: FloatArray) -> FloatArray:
-    """max_j X[..., j], slice by slice for a short last axis (NaN propagates)."""
-    if X.shape[-1] > 8:
-        return np.asarray(X.max(axis=-1))
-    out = X[..., 0].copy()
-    for j in range(1, X.shape[-1]):
-        np.maximum(out, X[..., j], out=out)
-    return out
-
-
 _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
 _PHASE_NAMES = np.array(["pre", "post", "flow"], dtype=object)
 
@@ -583,7 +561,7 @@ def _dense(
         D_parts = [np.array(rows, dtype=float)]
     else:  # d_e of (26a) on every row
         deltas = np.repeat([float(seg.delta) for seg, _, _ in spans], counts)
-        de_rows = _row_max(_row_sums(np.abs(Phf))) * deltas
+        de_rows = row_max(row_sums(np.abs(Phf))) * deltas
         if nu:
             de_rows = de_rows + nu * (np.expm1(normA * tau) / normA)
         D_parts = [de_rows]
@@ -601,13 +579,13 @@ def _dense(
     Z = np.concatenate(Z_parts)[order]
     x = Z[:, :n]
     xhat = Z[:, n : 2 * n]
-    V = _row_sums((x @ design.P) * x)
+    V = row_sums((x @ design.P) * x)
     Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
     de = np.concatenate(D_parts)[order]
     for arr in (t_arr, x, xhat, V, Vd, de):
         arr.setflags(write=False)
     b = V / Vd
-    xe = _row_max(np.abs(x - xhat))
+    xe = row_max(np.abs(x - xhat))
     b.setflags(write=False)
     xe.setflags(write=False)
     return Trajectory(

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._linalg import FloatArray, expm_small, inf_norm
+from .._linalg import FloatArray, inf_norm, small_expm
 from ..channel import Channel
 from .quantizer import HypercubeQuantizer, Quantizer
 from .wire import Packet
@@ -81,15 +81,8 @@ def _exponentials(
     the memo (the same numbers, computed once)."""
     hit = _EXPS.get(shared)
     if hit is None:
-        A, Abar = shared.A, shared.Abar
-
-        @lru_cache(maxsize=256)
-        def eA(tau: float) -> FloatArray:
-            return expm_small(A, tau)
-
-        @lru_cache(maxsize=256)
-        def eAbar(tau: float) -> FloatArray:
-            return expm_small(Abar, tau)
+        eA = lru_cache(maxsize=256)(small_expm(shared.A))
+        eAbar = lru_cache(maxsize=256)(small_expm(shared.Abar))
 
         hit = _EXPS[shared] = (eA, eAbar)
     return hit
@@ -157,10 +150,10 @@ class Encoder(_Endpoint):
         half = self.de(t_k)  # d_e(t_k^-)
         q = self.shared.quantizer
         idx = q.encode(x, z_k, half, p)
-        excess = float(np.max(np.abs(np.asarray(x) - z_k))) - half
+        excess = inf_norm(np.asarray(x) - z_k) - half
         # a coordinate exactly on the box edge (a tie of the quantizer rule, e.g. n = 1 with
         # the paper's d_e(t0) = 2|x0|) may land an ulp outside by rounding: not a violation
-        slack = 1e-12 * (float(np.max(np.abs(x))) + half)
+        slack = 1e-12 * (inf_norm(np.asarray(x)) + half)
         if excess > slack:
             self.out_of_box.append((self.k + 1, excess))
         packet = Packet(p=p, indices=tuple(idx))
