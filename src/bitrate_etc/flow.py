@@ -394,16 +394,17 @@ class LinearFlow:
         K = Ych.shape[0]
         # every row of every chunk in one product: out[k, col, r, :] = e^{M r h} Y_k[:, col]
         out = (Ych.reshape(K * (1 + n), N) @ PrT).reshape(K, 1 + n, L, N)
-        # the rows to keep: the first m of each segment's chunks
-        keep = []
+        # the rows to keep, the first m of each segment's chunks, gathered in one copy
+        ks, rs = [], []
         base = 0
         for m in counts:
             if m:
-                keep.append(np.arange(base, base + m))
-                base += -(-m // L) * L
-        idx = np.concatenate(keep)
-        Z = out[:, 0].reshape(K * L, N)[idx]
-        PhT = out[:, 1:, :, :n].transpose(0, 2, 1, 3).reshape(K * L, n, n)[idx]
+                ks.append(base + np.arange(m) // L)
+                rs.append(np.arange(m) % L)
+                base += -(-m // L)
+        k_idx, r_idx = np.concatenate(ks), np.concatenate(rs)
+        Z = out[k_idx, 0, r_idx, :]
+        PhT = out[k_idx, 1:, r_idx, :n]  # (rows, column j, state i) = Φ[i, j]
         return Z, PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
