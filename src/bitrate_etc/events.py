@@ -363,13 +363,14 @@ def _slopes(
     (a predictor only: every step it proposes is certified or refused)."""
     d = flow.design
     beta, V0 = d.beta, d.V0
-    rows = p.Phi.tolist()
-    sums = [sum(map(abs, row)) for row in rows]
-    r = sums.index(max(sums))
+    r = p.imax
+    if r < 0:
+        sums = [sum(map(abs, row)) for row in p.Phi.tolist()]
+        r = sums.index(max(sums))
     # d/dt ‖Φ‖∞ along the largest row: Φ' = AΦ
     dPhi = sum(
         math.copysign(1.0, v) * w
-        for v, w in zip(rows[r], (flow.A[r] @ p.Phi).tolist(), strict=True)
+        for v, w in zip(p.Phi[r].tolist(), (flow.A[r] @ p.Phi).tolist(), strict=True)
     )
     dgrow = flow.nu * math.exp(flow.normA * (p.t - t_ref)) if flow.nu else 0.0
     dde = dPhi * delta + dgrow

@@ -83,6 +83,8 @@ class Point:
     #: ‖e^{J_g τ}‖₂ at this point
     de_best: float = 0.0
     gn: FloatArray | None = None
+    #: the row of Φ with the largest absolute sum (−1: not computed)
+    imax: int = -1
 
 
 @dataclass(frozen=True)
@@ -221,6 +223,7 @@ class LinearFlow:
         # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache: dict[float, FloatArray] = {}
+        self._powA: dict[int, FloatArray] = {}
         self._factors: dict[tuple[int, int, int], tuple[float | FloatArray, StepFactors]] = {}
         self._hks: dict[int, FloatArray] = {}
         # the quadratic forms of V and its first three derivatives and the squared norm
@@ -251,6 +254,14 @@ class LinearFlow:
             P = np.array(out)
             self._pow[j] = P
         return P
+
+    def _powers_A(self, j: int) -> FloatArray:
+        """The top-left n × n blocks e^{A k h_j} of :meth:`powers`, stacked as rows."""
+        PA = self._powA.get(j)
+        if PA is None:
+            n = self.n
+            PA = self._powA[j] = np.ascontiguousarray(self.powers(j)[:, :n, :n]).reshape(-1, n)
+        return PA
 
     def expm(self, tau: float) -> FloatArray:
         """e^{Mτ}, cached by τ."""
@@ -464,15 +475,19 @@ class LinearFlow:
         m = count + tail
         Z = np.empty((m + 1, self.N))
         Ph = np.empty((m + 1, n, n))
-        np.matmul(P, a.z, out=Z[: count + 1])  # row 0: I z = z exactly
-        np.matmul(P[:, :n, :n], a.Phi, out=Ph[: count + 1])
+        N = self.N
+        PA = self._powers_A(j)
+        # stacked products as one matrix-vector / matrix-matrix product each
+        np.matmul(P.reshape(-1, N), a.z, out=Z[: count + 1].reshape(-1))  # row 0: I z = z
+        np.matmul(PA[: (count + 1) * n], a.Phi, out=Ph[: count + 1].reshape(-1, n))
         t = np.empty(m + 1)
         np.add(a.t, self._hk(j)[: count + 1], out=t[: count + 1])
         h, hc = self._step_factors(j, count, tail)
         if tail:
-            P2 = self.powers(j - 1)[1 : tail + 1]
-            np.matmul(P2, Z[count], out=Z[count + 1 :])
-            np.matmul(P2[:, :n, :n], Ph[count], out=Ph[count + 1 :])
+            P2 = self.powers(j - 1)[1 : tail + 1].reshape(-1, N)
+            PA2 = self._powers_A(j - 1)[n : (tail + 1) * n]
+            np.matmul(P2, Z[count], out=Z[count + 1 :].reshape(-1))
+            np.matmul(PA2, Ph[count], out=Ph[count + 1 :].reshape(-1, n))
             np.add(t[count], self._hk(j - 1)[1 : tail + 1], out=t[count + 1 :])
         # V, its first three derivatives and the squared norm: z ⊗ z against the forms
         F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
@@ -530,7 +545,16 @@ class LinearFlow:
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
         V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
-        Phi_inf = inf_norm(Phi)
+        imax = -1
+        if self.n <= 8:  # ‖Φ‖∞ as inf_norm computes it, keeping the row for the slopes
+            sums = [sum(map(abs, row)) for row in Phi.tolist()]
+            Phi_inf = float(max(sums))
+            if Phi_inf != Phi_inf or any(v != v for v in sums):
+                Phi_inf = math.nan
+            else:
+                imax = sums.index(Phi_inf)
+        else:
+            Phi_inf = inf_norm(Phi)
         tau = t - t_ref
         gn: FloatArray | None = None
         best = 0.0
@@ -557,4 +581,5 @@ class LinearFlow:
             de=de,
             de_best=best,
             gn=gn,
+            imax=imax,
         )
