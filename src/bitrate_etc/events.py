@@ -39,7 +39,7 @@ estimate of the curvature and of the certificate's overhead), so the gap shrinks
 quadratically; after a step that fires or is refused the next is at most half as long (and
 a fired one inflates K fourfold). The event is placed at p once a step of length
 ``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL`
-= 1e-12): about five evaluations per event. If the model does not converge in 40 steps,
+= 1e-12): about four and a half evaluations per event. If the model does not converge in 40 steps,
 the dyadic walk takes over from p.
 
 **The modal scheme and the numerical flow** keep the step-by-step dyadic walk: a step that
