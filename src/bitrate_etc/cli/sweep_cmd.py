@@ -72,7 +72,7 @@ def sweep_command(
         help="Dask: 'local' (a LocalCluster here) or a scheduler address (tcp://host:8786).",
     ),
     batch_size: int = typer.Option(
-        None, "--batch-size", help="Runs per task (default: about 0.5 s of work per task)."
+        None, "--batch-size", help="Runs per task (default: about 1 s of work per task)."
     ),
     progress: bool = typer.Option(
         True, "--progress/--no-progress", help="Show a progress bar on stderr."

@@ -357,7 +357,7 @@ def run_sweep(
     executor: Executor | Any | None = None,
     slots: int | None = None,
     batch_size: int | None = None,
-    target_task_seconds: float = 0.5,
+    target_task_seconds: float = 1.0,
     progress: ProgressCallback | None = None,
     on_start: Callable[[int, int], None] | None = None,
     fsync: bool = True,
