@@ -1,11 +1,12 @@
-"""Regression guard: the hypercube (paper) path must give exactly main's results.
+"""Regression guard: a change meant to keep the paper's results must give main's exactly.
 
 Runs the five Section VI scenarios with this tree and with a reference source tree
 (default: `git archive main` unpacked in a temporary folder) and compares every event
-time, p_k and packet (sha1 of their repr). Usage: PYTHONPATH=src python scripts/check_paper_path.py [REF_SRC]
+time, p_k and packet (sha1 of their repr).
+
+Usage: ``python scripts/check_paper_path.py [REF_SRC]``
 """
 
-import hashlib
 import json
 import subprocess
 import sys
@@ -14,21 +15,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2"]
-PROBE = (
-    """
+PROBE = f"""
 import hashlib, json, sys
 from bitrate_etc.experiment import load_experiment
 from bitrate_etc.paper import scenario_path
 from bitrate_etc.simulate import simulate
-out = {}
-for name in %r:
+out = {{}}
+for name in {NAMES!r}:
     r = simulate(load_experiment(scenario_path(name)))
     h = hashlib.sha1(repr([(t.t, t.p, t.packet) for t in r.transmissions]).encode()).hexdigest()
     out[name] = [r.summary.count, r.summary.total_bits, str(r.status), h]
 print(json.dumps(out))
 """
-    % NAMES
-)
 
 
 def run(src: Path) -> dict:
@@ -59,9 +57,8 @@ def main() -> int:
         same = mine[name] == ref[name]
         ok &= same
         c, b, st, h = mine[name]
-        print(
-            f"{name}: {c} tx / {b} bits, {st}, sha1 {h[:12]} {'== main' if same else '!= main ' + str(ref[name])}"
-        )
+        verdict = "== main" if same else "!= main " + str(ref[name])
+        print(f"{name}: {c} tx / {b} bits, {st}, sha1 {h[:12]} {verdict}")
     return 0 if ok else 1
 
 
