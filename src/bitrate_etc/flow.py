@@ -11,7 +11,8 @@ hypercube bound d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} 
 :class:`LinearFlow` factors the matrix exponentials once per loop: a ladder of
 dyadic steps e^{M h_top 2^{-j}} and, per level, the powers e^{M k h_j}, k ≤ BATCH (the
 event detector's batches), shared by every flow of the same M; the Taylor polynomial of
-e^{Mσ} for short steps of any length (:meth:`LinearFlow.step`, truncated below rounding); and a
+e^{Mσ} for short steps of any length (:meth:`LinearFlow.step`, truncated below rounding); the
+two levels of powers of the output grid's step (:meth:`LinearFlow.rows`, also shared); and a
 cache of other steps. It also holds the quadratic forms whose values bound V's
 derivatives on an interval (used to certify that no crossing is skipped).
 """
