@@ -93,7 +93,6 @@ class Design:
     T_M: float
     pbar: int
     gamma1: float
-    T_star: float
     channel: Channel
     x0: FloatArray
     xhat0: FloatArray
@@ -105,6 +104,17 @@ class Design:
     #: the coding scheme: ``None`` for the paper's hypercube quantizer (13), else a
     #: :class:`~bitrate_etc.coding.modal.ModalScheme` (see :func:`bitrate_etc.modal.modal_design`)
     coding: Any = field(default=None, repr=False)
+    #: T* of Section V for ``constants``, or ``None`` until first asked for (only the
+    #: delayed trigger's Assumption (A) needs it to build the design); see :attr:`T_star`
+    t_star_value: float | None = field(default=None, repr=False)
+
+    @property
+    def T_star(self) -> float:
+        """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A)), from
+        :attr:`constants`; computed on first use and kept."""
+        if self.t_star_value is None:
+            object.__setattr__(self, "t_star_value", bd.T_star(self.constants))
+        return self.t_star_value  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ basic quantities
     @property
@@ -539,12 +549,13 @@ def build_design(
         T=float(T),
         pbar=int(pbar),
     )
-    t_star = bd.T_star(k)
-    tm_cap = min(g1, T, t_star)
+    t_star: float | None = None  # T* only enters Assumption (A); else computed on demand
 
     if channel is None:
         channel = Instantaneous()
     if trigger == "delayed":
+        t_star = bd.T_star(k)
+        tm_cap = min(g1, T, t_star)
         T_M_val = _SIM_TM_FACTOR * tm_cap if T_M == "auto" else float(T_M)
         okA = 0 <= T_M_val < tm_cap
         record(
@@ -753,7 +764,6 @@ def build_design(
         T_M=T_M_val,
         pbar=int(pbar),
         gamma1=g1,
-        T_star=t_star,
         channel=channel,
         x0=x0,
         xhat0=xhat0_v,
@@ -762,6 +772,7 @@ def build_design(
         t0=float(t0),
         checks=tuple(checks),
         constants=k,
+        t_star_value=t_star,
     )
 
 

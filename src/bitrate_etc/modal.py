@@ -291,7 +291,7 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
         ),
         "quantizer.kind",
     )
-    t_star = bd.T_star(k)
+    t_star: float | None = None  # on demand, from the modal constants, unless (A) needs it
     if design.trigger == "bounded":
         eps_best0 = scheme.best(scheme.initial(design.de0), design.n * design.pbar) / (
             design.c * math.sqrt(design.Vd0)
@@ -311,6 +311,7 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
             "channel.pbar",
         )
     if design.trigger == "delayed":
+        t_star = bd.T_star(k)
         cap = min(g1, design.T, t_star)
         record(
             Check(
@@ -348,8 +349,8 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
         theta=k.theta,
         c2=k.c2,
         gamma1=g1,
-        T_star=t_star,
         constants=k,
+        t_star_value=t_star,  # None: the hypercube design's T* is not this one's
         coding=scheme,
         checks=tuple(checks),
     )
