@@ -67,18 +67,33 @@ class HypercubeQuantizer:
         if not 1 <= p <= 52:
             raise ValueError(f"p must lie in [1, 52] bits per coordinate; got {p}")
         top = (1 << p) - 1
-        # u = (x − (x̂ − d_e)) 2^p / (2 d_e): the scaling by 2^p is exact in binary floats
-        u = (np.asarray(x, dtype=float) - (center - half_width)) / (2.0 * half_width)
-        u = np.ldexp(u, p)
-        idx = np.floor(u)  # interior boundaries go to the upper cell
-        return [int(min(max(i, 0), top)) for i in idx]  # upper edge -> top cell
+        # u = (x − (x̂ − d_e)) 2^p / (2 d_e): the scaling by 2^p is exact in binary floats;
+        # coordinate by coordinate, the same IEEE operations as numpy's, without its overhead
+        width = 2.0 * half_width
+        xs = np.asarray(x, dtype=float).tolist()
+        cs = np.asarray(center, dtype=float).tolist()
+        out = []
+        for xi, ci in zip(xs, cs, strict=True):
+            u = math.ldexp((xi - (ci - half_width)) / width, p)
+            if u != u:  # NaN: numpy's floor would give NaN, and int() refuses it
+                raise ValueError(f"the state to quantize is not finite: {xs}")
+            i = math.floor(u)  # interior boundaries go to the upper cell
+            out.append(min(max(i, 0), top))  # upper edge -> top cell
+        return out
 
     def decode(
         self, indices: list[int], center: FloatArray, half_width: float, p: int
     ) -> FloatArray:
         # centroid = x̂ − d_e + (i + 1/2) 2 d_e / 2^p = x̂ + d_e ((2 i + 1 − 2^p) / 2^p)
-        num = np.array([2 * i + 1 - (1 << p) for i in indices], dtype=float)  # exact integers
-        return np.asarray(center, dtype=float) + half_width * np.ldexp(num, -p)
+        two_p = 1 << p
+        cs = np.asarray(center, dtype=float).tolist()
+        # 2i + 1 − 2^p is an exact integer (p ≤ 52), scaled exactly by 2^-p
+        return np.array(
+            [
+                c + half_width * math.ldexp(float(2 * i + 1 - two_p), -p)
+                for c, i in zip(cs, indices, strict=True)
+            ]
+        )
 
     def cell_half_width(self, half_width: float, p: int) -> float:
         """The post-transmission bound d_e(t_k) = (1 + GUARD) d_e(t_k^-) / 2^p: (12b), guarded."""
