@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,13 +17,30 @@ __all__ = [
     "as_matrix",
     "expm_small",
     "inf_norm",
+    "inf_norm_row",
     "is_hurwitz",
+    "remember",
     "row_max",
     "row_sums",
     "single_threaded_blas",
     "small_expm",
     "two_norm",
 ]
+
+_K = TypeVar("_K")
+_V = TypeVar("_V")
+
+
+def remember(cache: dict[_K, _V], key: _K, make: Callable[[], _V], cap: int) -> _V:
+    """``cache[key]``, made by ``make()`` on a miss; once ``cap`` entries are kept, the
+    oldest goes (the rule of every module-level memo of factored exponentials)."""
+    hit = cache.get(key)
+    if hit is None:
+        if len(cache) >= cap:
+            cache.pop(next(iter(cache)))
+        hit = cache[key] = make()
+    return hit
+
 
 _EXPM_DEG = 18
 #: the largest y with y^19/19! e^{2y} <= 1e-17: the degree-18 Taylor remainder of e^Y,
@@ -35,18 +52,17 @@ _EXPM_POWERS: dict[bytes, tuple[float, FloatArray]] = {}
 def _expm_powers(A: FloatArray) -> tuple[float, FloatArray]:
     """‖A‖∞ and the normalized powers (A/‖A‖∞)^k, k ≤ 18, stacked (memoized per matrix)."""
     key = A.tobytes() + str((A.shape, A.dtype.str)).encode()
-    hit = _EXPM_POWERS.get(key)
-    if hit is None:
+
+    def make() -> tuple[float, FloatArray]:
         n = A.shape[0]
         nrm = inf_norm(A)
         An = A / nrm if nrm > 0.0 else A
         pw = [np.eye(n)]
         for _ in range(_EXPM_DEG):
             pw.append(An @ pw[-1])
-        if len(_EXPM_POWERS) >= 256:
-            _EXPM_POWERS.pop(next(iter(_EXPM_POWERS)))
-        hit = _EXPM_POWERS[key] = (nrm, np.array(pw).reshape(_EXPM_DEG + 1, n * n))
-    return hit
+        return nrm, np.array(pw).reshape(_EXPM_DEG + 1, n * n)
+
+    return remember(_EXPM_POWERS, key, make, 256)
 
 
 def expm_small(A: FloatArray, tau: float) -> FloatArray:
@@ -157,10 +173,22 @@ def inf_norm(M: FloatArray) -> float:
             vals = [abs(v) for v in M.tolist()]
             return math.nan if any(v != v for v in vals) else (max(vals) if vals else 0.0)
         return float(np.max(np.abs(M))) if M.size else 0.0
+    return inf_norm_row(M)[0]
+
+
+def inf_norm_row(M: FloatArray) -> tuple[float, int]:
+    """(‖M‖∞, the first row whose absolute sum attains it) of a matrix; (NaN, −1) when a
+    row sum is NaN."""
     if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
         sums = [sum(map(abs, row)) for row in M.tolist()]
-        return math.nan if any(v != v for v in sums) else float(max(sums))
-    return float(np.max(np.sum(np.abs(M), axis=1)))
+        if any(v != v for v in sums):
+            return math.nan, -1
+        top = float(max(sums))
+        return top, sums.index(top)
+    sums_a = np.sum(np.abs(M), axis=1)
+    r = int(np.argmax(sums_a))
+    top = float(sums_a[r])
+    return (math.nan, -1) if top != top else (top, r)
 
 
 def row_sums(X: FloatArray) -> FloatArray:

@@ -60,7 +60,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, inf_norm_row, row_max
 from .design import Design
 from .flow import BATCH, LEVELS, Batch, LinearFlow, Point
 from .triggers import Condition, Reason
@@ -262,7 +262,7 @@ def _certify_batch(
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
     gall = s + co.cg * (B.de * root)
-    gmax = _rows_max(gall)
+    gmax = row_max(gall.T)  # over the conditions
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
     Dphi = np.sqrt(Pa * Pb) * hc.exp_half
@@ -298,14 +298,6 @@ def _certify_batch(
     bad: NDArray[np.bool_] = ~(up + _SAFETY * scale < 0.0)  # NaN is refused too
     ok: NDArray[np.bool_] = (gmax[1:] < 0.0) & ~_rows_any(bad)
     return ok, gmax, bad
-
-
-def _rows_max(X: FloatArray) -> FloatArray:
-    """max over the rows (the conditions, a handful) of a (rows, points) array."""
-    out = X[0].copy()
-    for row in X[1:]:
-        np.maximum(out, row, out=out)
-    return out
 
 
 def _rows_any(X: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -363,10 +355,7 @@ def _slopes(
     (a predictor only: every step it proposes is certified or refused)."""
     d = flow.design
     beta, V0 = d.beta, d.V0
-    r = p.imax
-    if r < 0:
-        sums = [sum(map(abs, row)) for row in p.Phi.tolist()]
-        r = sums.index(max(sums))
+    r = p.imax if p.imax >= 0 else inf_norm_row(p.Phi)[1]
     # d/dt ‖Φ‖∞ along the largest row: Φ' = AΦ
     dPhi = sum(
         math.copysign(1.0, v) * w

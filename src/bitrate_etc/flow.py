@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray, inf_norm, row_max, row_sums
+from ._linalg import FloatArray, inf_norm_row, remember, row_max, row_sums
 from .design import Design
 from .disturbance import Disturbance
 
@@ -52,6 +52,16 @@ def _taylor_reach() -> list[float]:
 
 
 _REACH = _taylor_reach()
+
+
+def _taylor_degree(x: float) -> int:
+    """The least degree m ≥ 1 whose Taylor remainder is below rounding at ‖Mσ‖∞ = x."""
+    m = 1
+    while _REACH[m] < x:
+        m += 1
+    return m
+
+
 #: per ladder level j: the powers e^{M k h_j}, k = 0..BATCH, stacked (shared like the ladder)
 _POWERS: dict[tuple[bytes, tuple[int, ...], float], list[FloatArray | None]] = {}
 #: the output grid's powers (:meth:`LinearFlow.rows`) per (M, h, L), shared like the ladder
@@ -173,21 +183,21 @@ class LinearFlow:
         # the spectral quantities and the Taylor powers depend on (M, P) only: shared by
         # every flow of the same loop, like the ladder
         fkey = (M.tobytes(), M.shape, P.tobytes())
-        facts = _FACTS.get(fkey)
-        if facts is None:
+
+        def make_facts() -> tuple[float, float, float, float, FloatArray]:
             H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
             pw_list = [np.eye(N)]
             for _ in range(_TAYLOR_MAX):
                 pw_list.append(M @ pw_list[-1])
-            if len(_FACTS) >= 64:
-                _FACTS.pop(next(iter(_FACTS)))
-            facts = _FACTS[fkey] = (
+            return (
                 float(np.linalg.norm(H3, 2)),
                 float(np.linalg.norm(H4, 2)),
                 float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))),
                 float(np.linalg.norm(M, 2)),
                 np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
             )
+
+        facts = remember(_FACTS, fkey, make_facts, 64)
         self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow = facts
         self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
@@ -206,18 +216,8 @@ class LinearFlow:
         # the dyadic ladder depends on M only: shared by every flow of the same loop
         key = (M.tobytes(), M.shape, self.h_top)
         self._key = key
-        ladder = _LADDERS.get(key)
-        if ladder is None:
-            if len(_LADDERS) >= 64:
-                _LADDERS.pop(next(iter(_LADDERS)))
-            ladder = _LADDERS[key] = [None] * LEVELS
-        self._ladder: list[FloatArray | None] = ladder
-        pw = _POWERS.get(key)
-        if pw is None:
-            if len(_POWERS) >= 64:
-                _POWERS.pop(next(iter(_POWERS)))
-            pw = _POWERS[key] = [None] * LEVELS
-        self._pow: list[FloatArray | None] = pw
+        self._ladder: list[FloatArray | None] = remember(_LADDERS, key, lambda: [None] * LEVELS, 64)
+        self._pow: list[FloatArray | None] = remember(_POWERS, key, lambda: [None] * LEVELS, 64)
         self.A = A
         self.normA2_inf = float(np.max(np.sum(np.abs(A @ A), axis=1)))
         # e^{Mσ} for small σ: the Taylor polynomial from the stacked powers M^k, with a
@@ -282,9 +282,7 @@ class LinearFlow:
         x = self.normM_inf * abs(sigma)
         if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
             return expm(self.M * sigma) if sigma < 0.0 else self.expm(sigma)
-        m = 1
-        while _REACH[m] < x:
-            m += 1
+        m = _taylor_degree(x)
         coef = [1.0]
         c = 1.0
         for k in range(1, m + 1):
@@ -338,9 +336,7 @@ class LinearFlow:
         x = self.normM_inf * max(map(abs, sigmas), default=0.0)
         if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
             return np.array([self.step(sg) for sg in sigmas]).reshape(-1, N, N)
-        m = 1
-        while _REACH[m] < x:
-            m += 1
+        m = _taylor_degree(x)
         sg = np.asarray(sigmas, dtype=float)
         coef = np.empty((len(sigmas), m + 1))
         coef[:, 0] = 1.0
@@ -372,8 +368,8 @@ class LinearFlow:
             return np.zeros((0, N)), np.zeros((0, n, n))
         L = 1 << max(0, min(6, math.floor(math.log2(max(1.0, total / len(counts))))))
         key = (self._key, h, L)
-        hit = _ROWS.get(key)
-        if hit is None:
+
+        def make_rows() -> tuple[FloatArray, FloatArray, list[FloatArray]]:
             E = expm(self.M * h)
             pw = [np.eye(N)]
             for _ in range(L - 1):
@@ -381,9 +377,9 @@ class LinearFlow:
             # (e^{M r h})ᵀ side by side: rows (k, column of Y) times columns (r, state)
             PrT = np.ascontiguousarray(np.array(pw).transpose(2, 0, 1).reshape(N, L * N))
             EL = expm(self.M * (L * h)) if L > 1 else E
-            if len(_ROWS) >= 16:
-                _ROWS.pop(next(iter(_ROWS)))
-            hit = _ROWS[key] = (PrT, EL, [np.eye(N)])
+            return PrT, EL, [np.eye(N)]
+
+        hit = remember(_ROWS, key, make_rows, 16)
         PrT, EL, chunk_pows = hit
         C = -(-max(counts) // L)  # chunks of the longest segment
         while len(chunk_pows) < C:  # (e^{MLh})^c, only as many as a segment needs
@@ -546,16 +542,7 @@ class LinearFlow:
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
         V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
-        imax = -1
-        if self.n <= 8:  # ‖Φ‖∞ as inf_norm computes it, keeping the row for the slopes
-            sums = [sum(map(abs, row)) for row in Phi.tolist()]
-            Phi_inf = float(max(sums))
-            if Phi_inf != Phi_inf or any(v != v for v in sums):
-                Phi_inf = math.nan
-            else:
-                imax = sums.index(Phi_inf)
-        else:
-            Phi_inf = inf_norm(Phi)
+        Phi_inf, imax = inf_norm_row(Phi)  # the row: the slopes' d/dt ‖Φ‖∞
         tau = t - t_ref
         gn: FloatArray | None = None
         best = 0.0
