@@ -18,6 +18,7 @@ __all__ = [
     "expm_small",
     "inf_norm",
     "inf_norm_row",
+    "inf_norms",
     "is_hurwitz",
     "remember",
     "row_max",
@@ -210,6 +211,11 @@ def row_max(X: FloatArray) -> FloatArray:
     for j in range(1, X.shape[-1]):
         np.maximum(out, X[..., j], out=out)
     return out
+
+
+def inf_norms(stack: FloatArray) -> FloatArray:
+    """‖M_k‖∞ of each matrix of a (k, rows, columns) stack (NaN propagates)."""
+    return row_max(row_sums(np.abs(stack)))
 
 
 def is_hurwitz(M: FloatArray) -> bool:

@@ -239,12 +239,11 @@ def _scan_batched(
 class _Coef:
     """The conditions' coefficients as columns, for the vectorized certificate."""
 
-    def __init__(self, conds: tuple[Condition, ...], c: float, design_beta: float) -> None:
+    def __init__(self, conds: tuple[Condition, ...], c: float, beta: float) -> None:
         self.alpha = np.array([[k.alpha] for k in conds])
         self.kappa = np.array([[k.kappa] for k in conds])
         self.cg = np.array([[k.gamma / c] for k in conds])
         self.abs_kappa = np.abs(self.kappa)
-        beta = design_beta
         self.kappa_b = self.kappa * beta  # κ β
         self.kappa_b2 = self.abs_kappa * beta * beta  # |κ| β²
 

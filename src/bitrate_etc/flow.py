@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray, inf_norm_row, remember, row_max, row_sums
+from ._linalg import FloatArray, inf_norm_row, inf_norms, remember
 from .design import Design
 from .disturbance import Disturbance
 
@@ -488,7 +488,7 @@ class LinearFlow:
             np.add(t[count], self._hk(j - 1)[1 : tail + 1], out=t[count + 1 :])
         # V, its first three derivatives and the squared norm: z ⊗ z against the forms
         F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
-        Phi_inf = row_max(row_sums(np.abs(Ph)))
+        Phi_inf = inf_norms(Ph)
         Vd = np.exp((t - d.t0) * -d.beta)
         Vd *= d.Vd0 - d.V0
         Vd += d.V0

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray, inf_norm, row_max, row_sums, single_threaded_blas
+from ._linalg import FloatArray, inf_norm, inf_norms, row_max, row_sums, single_threaded_blas
 from .coding import Encoder, endpoints
 from .coding.wire import HEADER_BITS
 from .design import Design
@@ -561,7 +561,7 @@ def _dense(
         D_parts = [np.array(rows, dtype=float)]
     else:  # d_e of (26a) on every row
         deltas = np.repeat([float(seg.delta) for seg, _, _ in spans], counts)
-        de_rows = row_max(row_sums(np.abs(Phf))) * deltas
+        de_rows = inf_norms(Phf) * deltas
         if nu:
             de_rows = de_rows + nu * (np.expm1(normA * tau) / normA)
         D_parts = [de_rows]
