@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 import bitrate_etc as be
-from bitrate_etc.bounds import pk_lower_bounded, rho_T
+from bitrate_etc.bounds import pk_lower, post_condition, rho_T
 from bitrate_etc.coding import HypercubeQuantizer
 from bitrate_etc.paper import scenario_path
 
@@ -103,8 +103,9 @@ def solve_ivp_loop(
         b = float(x @ P @ x) / d.Vd(te)
         de_minus = de(te)
         eps = de_minus / (d.c * math.sqrt(d.Vd(te)))
-        p = min(d.pbar, max(1, pk_lower_bounded(k, eps, b)))
-        xq = Q.decode(Q.encode(x, xhat, de_minus, p), xhat, de_minus, p)
+        p_low = pk_lower(post_condition(k, "bounded"), b, eps)
+        p = d.pbar if p_low is None else min(d.pbar, max(1, p_low))
+        xq = Q.decode(Q.encode(x - xhat, de_minus, p)[0], xhat, de_minus, p)
         times.append(te)
         t_k, de_k = te, math.ldexp(de_minus, -p)
         # restart just after the event, as event-driven integrators must

@@ -27,6 +27,7 @@ from ._linalg import FloatArray, expm_small, inf_norm
 
 __all__ = [
     "LemmaConstants",
+    "PostCondition",
     "T_star",
     "alpha",
     "btilde",
@@ -39,9 +40,8 @@ __all__ = [
     "h_ch",
     "hbar_ch",
     "phi",
-    "pk_lower_bounded",
-    "pk_lower_delayed",
-    "pk_lower_finite",
+    "pk_lower",
+    "post_condition",
     "rho_T",
     "smallest_power_of_two",
 ]
@@ -380,24 +380,71 @@ def smallest_power_of_two(x: float, y: float) -> int:
     return p
 
 
-def pk_lower_finite(k: LemmaConstants, eps_minus: float) -> int:
-    """p_k lower bound of (20): ⌈log2(d_e(t_k^-) / (c √V_d(t_k)))⌉ = ⌈log2 ε(t_k^-)⌉."""
-    return smallest_power_of_two(eps_minus, 1.0)
+@dataclass(frozen=True)
+class PostCondition:
+    """The post-transmission condition of a trigger: ``weight * ψ ≤ room(b, ε)``.
 
+    ψ is ε(t_k) just after the transmission (for the hypercube (1 + GUARD) ε(t_k^-) / 2^p),
+    b and ε are b(t_k), ε(t_k^-); ``room`` is affine in (b, ε):
+    ``room = room_b b + room_eps ε + room_0``.
 
-def pk_lower_bounded(k: LemmaConstants, eps_minus: float, b: float) -> int:
-    """p_k lower bound of (24): ⌈log2(d_e(t_k^-) / (c ρ_T(b(t_k)) √V_d(t_k)))⌉."""
-    return smallest_power_of_two(eps_minus, rho_T(k, b))
+    * finite, (20): ψ ≤ 1;
+    * bounded, (24): ψ ≤ ρ_T(b);
+    * delayed, (29): ‖e^{A T_M}‖∞ e^{β T_M/2} ψ + α(T_M) ≤ ρ_T(b̃(T_M, b, ε)), i.e.
+      h̄_ch(T_M, b, ε, ψ) ≤ 1 of (22).
 
-
-def pk_lower_delayed(k: LemmaConstants, T_M: float, eps: float, b: float) -> int | None:
-    """p_k lower bound of (29): min{p ∈ ℤ₊ : h̄_ch(T_M, b, ε, ε/2^p) ≤ 1}.
-
-    h̄_ch ≤ 1 ⇔ ‖e^{A T_M}‖∞ e^{β T_M/2} ε / 2^p ≤ ρ_T(b̃(T_M, b, ε)) − α(T_M); ``None``
-    when the right side is not positive (no number of bits would do).
+    It is the one coding of these inequalities: the lower bounds p̲_k (the fewest bits
+    meeting it), the channel triggers (23) and (28) (it can no longer be met with n·p̄
+    bits) and the design's checks at t0 all derive from it.
     """
-    room = rho_T(k, btilde(k, T_M, b, eps)) - alpha(k, T_M)
+
+    weight: float
+    room_b: float
+    room_eps: float
+    room_0: float
+
+    def room(self, b: float, eps: float) -> float:
+        """The right side ρ(b, ε); no ψ ≥ 0 meets the condition where it is not positive."""
+        return self.room_b * b + self.room_eps * eps + self.room_0
+
+    def holds(self, psi: float, b: float, eps: float) -> bool:
+        return self.weight * psi <= self.room(b, eps)
+
+
+def post_condition(
+    k: LemmaConstants, trigger: str, T_M: float = 0.0, growth: float | None = None
+) -> PostCondition:
+    """The :class:`PostCondition` of ``trigger`` ("finite", "bounded" or "delayed").
+
+    ``growth`` replaces ‖e^{A T_M}‖∞ in the delayed weight (a coding scheme that folds its
+    own growth over T_M into ψ passes 1.0).
+    """
+    if trigger == "finite":
+        return PostCondition(1.0, 0.0, 0.0, 1.0)
+    c3 = k.c3
+    if trigger == "bounded":  # ρ_T(b) = c3 (1 − b) + 1
+        return PostCondition(1.0, -c3, 0.0, c3 + 1.0)
+    if trigger != "delayed":
+        raise ValueError(f"unknown trigger {trigger!r}")
+    a_b, a_e, a_0 = btilde_coefficients(k, T_M)
+    g = expA_inf(k, T_M) if growth is None else growth
+    return PostCondition(
+        g * math.exp(k.beta * T_M / 2.0),
+        -c3 * a_b,
+        -c3 * a_e,
+        c3 * (1.0 - a_0) + 1.0 - alpha(k, T_M),
+    )
+
+
+def pk_lower(cond: PostCondition, b: float, eps_minus: float, guard: float = 0.0) -> int | None:
+    """p̲_k of (20), (24) or (29): the least integer p with
+    ``weight (1 + guard) ε(t_k^-) / 2^p ≤ room(b, ε(t_k^-))``, decided exactly
+    (:func:`smallest_power_of_two`); ``None`` where room ≤ 0 (no number of bits would do).
+
+    May be ≤ 0 (then one bit per coordinate, the least a packet carries, is more than
+    enough).
+    """
+    room = cond.room(b, eps_minus)
     if not room > 0.0:
         return None
-    growth = expA_inf(k, T_M) * math.exp(k.beta * T_M / 2.0)
-    return max(1, smallest_power_of_two(growth * eps, room))
+    return smallest_power_of_two(cond.weight * (1.0 + guard) * eps_minus, room)

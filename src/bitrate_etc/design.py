@@ -18,13 +18,14 @@ from . import bounds as bd
 from . import rates
 from ._linalg import FloatArray, as_matrix, inf_norm, is_hurwitz, two_norm
 from .channel import Channel, ConstantDelay, Instantaneous, RateLimited
+from .coding.quantizer import GUARD
 from .errors import InfeasibleDesign, InvalidExperiment
 from .plant import Plant, design_gain
 
 if TYPE_CHECKING:
     from .experiment import Experiment
 
-__all__ = ["Check", "Design", "TriggerKind", "build_design"]
+__all__ = ["Check", "Design", "TriggerKind", "build_design", "largest_feasible_T_M"]
 
 TriggerKind = Literal["finite", "bounded", "delayed"]
 _SIM_TM_FACTOR = 0.8  # Section VI: T_M = 0.8 min{Γ1(1,1), T, T*}
@@ -687,7 +688,10 @@ def build_design(
     b0 = V_x0 / Vd0_val
     eps0 = de0_val / (c * math.sqrt(Vd0_val))
     if trigger == "bounded":
-        h0 = bd.h_ch(k, eps0, b0)
+        # (1 + GUARD) h_ch(t0) <= 2^pbar: the channel trigger (23) must not need more than
+        # pbar bits at t0 (the post-transmission bound is guarded, coding.quantizer.GUARD)
+        h0 = (1.0 + GUARD) * bd.h_ch(k, eps0, b0)
+        need0 = bd.pk_lower(bd.post_condition(k, "bounded"), b0, eps0, GUARD)
         record(
             Check(
                 "h_ch_t0",
@@ -695,11 +699,10 @@ def build_design(
                 h0,
                 2.0**pbar,
                 "<=",
-                h0 <= 2.0**pbar,
+                need0 is not None and need0 <= pbar,
                 f"`pbar` = {pbar} is too small: h_ch(t0) = {h0:.6g} exceeds 2**pbar = "
-                f"{2.0**pbar:.6g} (Theorem IV.7 requires h_ch(t0) <= 2**pbar; pbar >= "
-                f"{max(1, math.ceil(math.log2(h0))) if math.isfinite(h0) and h0 > 0 else '?'}"
-                " would do)",
+                f"{2.0**pbar:.6g} (Theorem IV.7 requires h_ch(t0) <= 2**pbar"
+                + (f"; pbar >= {max(1, need0)} would do)" if need0 is not None else ")"),
             ),
             "channel.pbar",
         )
@@ -721,8 +724,11 @@ def build_design(
             ),
             "channel.T_M",
         )
-        hb = bd.hbar_ch(k, T_M_val, b0, eps0, eps0 / 2.0**pbar)
-        need = bd.pk_lower_delayed(k, T_M_val, eps0, b0)  # smallest pbar that would do
+        psi0 = math.ldexp(eps0 * (1.0 + GUARD), -pbar)  # ε(t0) after pbar bits, guarded
+        hb = bd.hbar_ch(k, T_M_val, b0, eps0, psi0)
+        need = bd.pk_lower(bd.post_condition(k, "delayed", T_M_val), b0, eps0, GUARD)
+        if need is not None:
+            need = max(1, need)  # smallest pbar that would do
         record(
             Check(
                 "hbar_ch_t0",
@@ -730,7 +736,7 @@ def build_design(
                 hb,
                 1.0,
                 "<=",
-                hb <= 1.0,
+                need is not None and need <= pbar,
                 f"`pbar` = {pbar} is too small: hbar_ch(T_M, b(t0), eps(t0), eps(t0)/2**pbar) "
                 f"= {hb:.6g} exceeds 1 (Theorem V.4 requires it <= 1"
                 + (
@@ -847,3 +853,55 @@ def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
             plant, K, perf.Q, channel=ConstantDelay(probe.T_M), strict=strict, **kwargs
         )
     return build_design(plant, K, perf.Q, channel=channel, strict=strict, **kwargs)
+
+
+def largest_feasible_T_M(exp: Experiment, *, rtol: float = 1e-6) -> float | None:
+    """The largest T_M (to ``rtol``) for which the delayed design of ``exp`` is accepted.
+
+    Every binding check of the design (Assumption (A): T_M < min{Γ1(1,1), T, T*} and
+    Δ(t, p̄) ≤ T_M; b̃(T_M, b(t0), ε(t0)) ≤ 1; h̄_ch at t0, for the experiment's
+    quantizer) is evaluated by building the design with that T_M; the accepted set
+    starts at the least delay the channel allows and is bisected up to its first end.
+    ``None`` when no T_M is accepted. ``exp`` needs ``simulation.trigger = "delayed"``.
+    """
+    if exp.simulation.trigger != "delayed":
+        raise InvalidExperiment(
+            "the largest feasible T_M is asked of a delayed design "
+            '(`simulation.trigger = "delayed"`, Theorem V.4)',
+            parameter="simulation.trigger",
+        )
+
+    def accepted(t: float) -> bool:
+        try:
+            d = Design.from_experiment(exp.with_updates({"channel.T_M": t}), strict=False)
+        except InfeasibleDesign:
+            return False
+        return all(c.ok for c in d.checks if c.binding)
+
+    at_zero = exp.with_updates({"channel.T_M": 0.0})
+    try:  # what does not depend on T_M must hold already
+        Design.from_experiment(at_zero, strict=True)
+    except InfeasibleDesign as exc:
+        if exc.parameter not in ("channel.T_M", "channel.delay", "channel.pbar"):
+            return None
+    probe = Design.from_experiment(at_zero, strict=False)
+    k = probe.constants
+    caps = [probe.gamma1, probe.T, bd.T_star(k), bd.gamma1(k, min(probe.b0, 1.0), probe.eps0)]
+    hi = min(c for c in caps if c >= 0.0)
+    lo = max(probe.channel.delay(probe.pbar), 0.0)
+    if not (math.isfinite(hi) and hi > lo):
+        return None
+    if lo == 0.0:  # the least T_M: a small fraction of the cap, halved until accepted
+        lo = hi * 1e-3
+        while not accepted(lo):
+            lo *= 0.5
+            if lo < hi * 1e-12:
+                return None
+    elif not accepted(lo):
+        return None
+    if accepted(hi * (1.0 - 1e-12)):
+        return hi * (1.0 - 1e-12)
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if accepted(mid) else (lo, mid)
+    return lo

@@ -1,12 +1,17 @@
 """Exact propagation of the closed loop between events.
 
-Between receptions the loop is linear in the augmented state z = (x, x̂, w):
+Between receptions the loop is linear in the augmented state z = (x, x_e, w), the plant
+state, the encoding error x_e = x − x̂ of (5b) and the exosystem:
 
-    dx/dt = A x + B K x̂ + E w,   dx̂/dt = Ā x̂,   dw/dt = S w,
+    dx/dt = Ā x − B K x_e + E w,   dx_e/dt = A x_e + E w,   dw/dt = S w,
 
-so z(t + τ) = e^{Mτ} z(t) with M = [[A, BK, E], [0, Ā, 0], [0, 0, S]]. The top-left
-block of e^{Mτ} is e^{Aτ}, which also propagates Φ(t) = e^{A(t − t_k)} for the
-hypercube bound d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
+so z(t + τ) = e^{Mτ} z(t) with M = [[Ā, −BK, E], [0, A, E], [0, 0, S]]; the controller
+state is x̂ = x − x_e. V comes from x and the quantizer gets x_e, each kept to its own
+relative precision however the quantization box compares with the state (x − x̂ formed
+from two nearly equal numbers would lose the digits of a small box; x_e + x̂ those of a
+small state inside a large box). The middle block of e^{Mτ} is e^{Aτ}, which also
+propagates Φ(t) = e^{A(t − t_k)} for the hypercube bound
+d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
 
 :class:`LinearFlow` factors the matrix exponentials once per loop: a ladder of
 dyadic steps e^{M h_top 2^{-j}} and, per level, the powers e^{M k h_j}, k ≤ BATCH (the
@@ -153,14 +158,15 @@ class LinearFlow:
     def __init__(self, design: Design, dist: Disturbance) -> None:
         n = design.n
         q = dist.q
-        A, B, K = design.A, design.B, design.K
+        A = design.A
         N = 2 * n + q
         M = np.zeros((N, N))
-        M[:n, :n] = A
-        M[:n, n : 2 * n] = B @ K
-        M[n : 2 * n, n : 2 * n] = design.Abar
+        M[:n, :n] = design.Abar  # dx/dt = A x + B K (x − x_e) + v
+        M[:n, n : 2 * n] = -(design.B @ design.K)
+        M[n : 2 * n, n : 2 * n] = A  # dx_e/dt = A x_e + v, whatever the controller does (5b)
         if q:
             M[:n, 2 * n :] = dist.E
+            M[n : 2 * n, 2 * n :] = dist.E
             M[2 * n :, 2 * n :] = dist.S
         self.design = design
         self.n, self.q, self.N = n, q, N
@@ -233,11 +239,22 @@ class LinearFlow:
         self._Q5 = np.array([f.ravel() for f in forms]).T
 
     # ------------------------------------------------------------------ exponentials
+    def _expm(self, tau: float) -> FloatArray:
+        """e^{Mτ} with the block structure of M kept exactly: the rows of (x_e, w) do not
+        depend on x, so they are e^{M_e τ} of their own block M_e = [[A, E], [0, S]] and
+        zeros (scipy's expm of the whole M mixes rounding of the x rows into them, an
+        error of the size of x, not of x_e)."""
+        n = self.n
+        E = expm(self.M * tau)
+        E[n:, :n] = 0.0
+        E[n:, n:] = expm(self.M[n:, n:] * tau)
+        return E
+
     def step_matrix(self, j: int) -> FloatArray:
         """e^{M h_j}, h_j = h_top / 2^j."""
         E = self._ladder[j]
         if E is None:
-            E = expm(self.M * math.ldexp(self.h_top, -j))
+            E = self._expm(math.ldexp(self.h_top, -j))
             self._ladder[j] = E
         return E
 
@@ -257,18 +274,19 @@ class LinearFlow:
         return P
 
     def _powers_A(self, j: int) -> FloatArray:
-        """The top-left n × n blocks e^{A k h_j} of :meth:`powers`, stacked as rows."""
+        """The x_e blocks e^{A k h_j} of :meth:`powers` (rows and columns n..2n), stacked."""
         PA = self._powA.get(j)
         if PA is None:
             n = self.n
-            PA = self._powA[j] = np.ascontiguousarray(self.powers(j)[:, :n, :n]).reshape(-1, n)
+            Pw = self.powers(j)[:, n : 2 * n, n : 2 * n]
+            PA = self._powA[j] = np.ascontiguousarray(Pw).reshape(-1, n)
         return PA
 
     def expm(self, tau: float) -> FloatArray:
         """e^{Mτ}, cached by τ."""
         E = self._cache.get(tau)
         if E is None:
-            E = expm(self.M * tau)
+            E = self._expm(tau)
             if len(self._cache) > 8192:
                 self._cache.clear()
             self._cache[tau] = E
@@ -281,7 +299,7 @@ class LinearFlow:
         beyond, or if M^k overflows, :meth:`expm`."""
         x = self.normM_inf * abs(sigma)
         if x > _REACH[_TAYLOR_MAX] or not self._taylor_ok:
-            return expm(self.M * sigma) if sigma < 0.0 else self.expm(sigma)
+            return self._expm(sigma) if sigma < 0.0 else self.expm(sigma)
         m = _taylor_degree(x)
         coef = [1.0]
         c = 1.0
@@ -309,7 +327,7 @@ class LinearFlow:
         self, z: FloatArray, Phi: FloatArray, E: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         n = self.n
-        return E @ z, E[:n, :n] @ Phi
+        return E @ z, E[n : 2 * n, n : 2 * n] @ Phi
 
     # ------------------------------------------------------------------ the flow interface
     # (shared with :class:`bitrate_etc.numerical.NumericalFlow`)
@@ -358,7 +376,7 @@ class LinearFlow:
         Two levels of powers: row k = L c + r of a segment is e^{M r h} (e^{M L h})^c
         applied to its start, with L ≤ 64 (a power of 2 near the mean segment length, so
         that short segments waste little). z and Φ ride in one N × (1 + n) block
-        [z, (Φ; 0)], whose first n rows of the last n columns are e^{Ah} Φ. Rounding
+        [z, (0; Φ; 0)], whose rows n..2n of the last n columns are e^{Ah} Φ. Rounding
         compounds over fewer than L + max(counts)/L products. The powers are shared by
         every flow of the same M (like the ladder).
         """
@@ -370,13 +388,13 @@ class LinearFlow:
         key = (self._key, h, L)
 
         def make_rows() -> tuple[FloatArray, FloatArray, list[FloatArray]]:
-            E = expm(self.M * h)
+            E = self._expm(h)
             pw = [np.eye(N)]
             for _ in range(L - 1):
                 pw.append(E @ pw[-1])
             # (e^{M r h})ᵀ side by side: rows (k, column of Y) times columns (r, state)
             PrT = np.ascontiguousarray(np.array(pw).transpose(2, 0, 1).reshape(N, L * N))
-            EL = expm(self.M * (L * h)) if L > 1 else E
+            EL = self._expm(L * h) if L > 1 else E
             return PrT, EL, [np.eye(N)]
 
         hit = remember(_ROWS, key, make_rows, 16)
@@ -390,7 +408,7 @@ class LinearFlow:
         Y0 = np.zeros((len(starts), N, 1 + n))
         for i, (z, Phi) in enumerate(starts):
             Y0[i, :, 0] = z
-            Y0[i, :n, 1:] = Phi
+            Y0[i, n : 2 * n, 1:] = Phi
         Y0 = self.steps(offsets) @ Y0
         blocks = []
         for Y, m in zip(Y0, counts, strict=True):
@@ -412,12 +430,13 @@ class LinearFlow:
                 base += -(-m // L)
         k_idx, r_idx = np.concatenate(ks), np.concatenate(rs)
         Z = out[k_idx, 0, r_idx, :]
-        PhT = out[k_idx, 1:, r_idx, :n]  # (rows, column j, state i) = Φ[i, j]
+        PhT = out[k_idx, 1:, r_idx, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
         return Z, PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
-        """e^{Aτ} (the top-left block of e^{Mτ})."""
-        return self.expm(tau)[: self.n, : self.n]
+        """e^{Aτ} (the x_e block of e^{Mτ})."""
+        n = self.n
+        return self.expm(tau)[n : 2 * n, n : 2 * n]
 
     def smooth_sup(
         self,

@@ -292,11 +292,10 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
         "quantizer.kind",
     )
     t_star: float | None = None  # on demand, from the modal constants, unless (A) needs it
+    root0 = design.c * math.sqrt(design.Vd0)
     if design.trigger == "bounded":
-        eps_best0 = scheme.best(scheme.initial(design.de0), design.n * design.pbar) / (
-            design.c * math.sqrt(design.Vd0)
-        )
-        rho0 = bd.rho_T(k, design.b0)
+        eps_best0 = scheme.best(scheme.initial(design.de0), design.n * design.pbar) / root0
+        rho0 = bd.post_condition(k, "bounded").room(design.b0, design.eps0)  # ρ_T(b(t0))
         record(
             Check(
                 "modal_h_ch_t0",
@@ -343,6 +342,25 @@ def modal_design(design: Any, *, strict: bool = True) -> Any:
                 f"Gamma1(b(t0), eps(t0)) = {g1_0:.6g}",
             ),
             "channel.T_M",
+        )
+        # (28) at t0: the best allocation of n*pbar bits meets (29), weights e^{μ_g⁺ T_M}
+        cond = bd.post_condition(k, "delayed", design.T_M, 1.0)
+        d0 = scheme.initial(design.de0)
+        psi0 = scheme.best(d0, design.n * design.pbar, scheme.delayed_weights(design.T_M)) / root0
+        room0 = cond.room(design.b0, eps0)
+        record(
+            Check(
+                "modal_hbar_ch_t0",
+                "Theorem V.4, modal channel trigger at t0",
+                cond.weight * psi0,
+                room0,
+                "<=",
+                cond.holds(psi0, design.b0, eps0),
+                f"the best allocation of n*pbar = {design.n * design.pbar} bits leaves "
+                f"e^(beta T_M/2) eps_w = {cond.weight * psi0:.6g} above rho_T(btilde(T_M, b, "
+                f"eps)) - alpha(T_M) = {room0:.6g} at t0: raise `channel.pbar` or lower T_M",
+            ),
+            "channel.pbar",
         )
     return dataclasses.replace(
         design,

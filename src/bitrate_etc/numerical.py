@@ -48,10 +48,12 @@ class NumericalFlow:
         self.design = design
         self.dist = dist
         self.n = n
+        # y = (x, x_e) as in flow.LinearFlow: dx/dt = Ā x − B K x_e + v, dx_e/dt = A x_e + v
+        BK = design.B @ design.K
         M0 = np.zeros((2 * n, 2 * n))
-        M0[:n, :n] = design.A
-        M0[:n, n:] = design.B @ design.K
-        M0[n:, n:] = design.Abar
+        M0[:n, :n] = design.Abar
+        M0[:n, n:] = -BK
+        M0[n:, n:] = design.A
         self.M0 = M0
         self.F = M0[:n, :]  # f = F y = A x + B K x̂
         self.P = design.P
@@ -76,7 +78,9 @@ class NumericalFlow:
 
     def _rhs(self, t: float, y: FloatArray) -> FloatArray:
         dy = self.M0 @ y
-        dy[: self.n] += self._v(t)
+        v = self._v(t)
+        dy[: self.n] += v  # v drives x and x_e alike
+        dy[self.n :] += v
         return dy
 
     def _integrate(self, t: float, z: FloatArray, tau: float) -> FloatArray:
@@ -147,11 +151,12 @@ class NumericalFlow:
         beta, V0, nu = d.beta, d.V0, self.nu
         sup_y = math.exp(max(self.mu, 0.0) * h) * (math.sqrt(max(a.z2, b.z2)) + nu * h)
         sup_f = self.normF * sup_y
+        sup_xhat = math.sqrt(2.0) * sup_y  # ‖x − x_e‖ ≤ √2 ‖(x, x_e)‖
         sup_xdot = sup_f + nu
         sup_g1 = (
             2.0
             * self.normP
-            * (sup_xdot * sup_f + sup_y * (self.normA * sup_xdot + self.normBKAbar * sup_y))
+            * (sup_xdot * sup_f + sup_y * (self.normA * sup_xdot + self.normBKAbar * sup_xhat))
         )
         L_V = sup_g1 + 2.0 * nu * self.normP * sup_xdot
         L = alpha * L_V + abs(kappa) * beta * beta * (a.Vd - V0)

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.special import gammaln
 
-from .bounds import LemmaConstants, alpha, btilde, rho_T
+from .bounds import LemmaConstants, alpha, post_condition
 
 __all__ = [
     "LOG2E",
@@ -95,7 +95,7 @@ def sufficient_bits_cor57(
     """Corollary V.7: n(p̲_k + Σ_{i<k} p_i) ≤ n[log2(e^{θ̄T_M}/ρ_T(b̃(T_M, b(t_k^-), ε(t_k^-))))
     + 1 + θ̄ log2(e)(t_k − t0) + log2 ε(t0)] (no disturbance)."""
     tb = k.theta_bar
-    r = rho_T(k, btilde(k, T_M, b_minus, eps_minus))
+    r = post_condition(k, "delayed", T_M).room(b_minus, eps_minus)  # α(T_M) = 0 here
     return k.n * (
         math.log2(math.exp(tb * T_M) / r) + 1.0 + tb * LOG2E * (t_k - t0) + math.log2(eps0)
     )
@@ -123,7 +123,7 @@ def pk_bound_cor56(
     kk = len(times) - 1
     if len(bits) != kk - 1:
         raise ValueError(f"need {kk - 1} past bit counts for k = {kk}; got {len(bits)}")
-    r = rho_T(k, btilde(k, T_M, b_minus, eps_minus)) - alpha(k, T_M)
+    r = post_condition(k, "delayed", T_M).room(b_minus, eps_minus)  # ρ_T(b̃) − α(T_M)
     first = math.log2(math.exp(tb * T_M) / r) + 1.0
     # log2 of e^{θ̄(t_k − t0)} / Π 2^{p_j} ε(t0), in log2 to avoid overflow
     l2 = tb * LOG2E * (times[kk] - times[0]) - sum(bits) + math.log2(eps0)

@@ -81,6 +81,9 @@ class Trajectory:
     b: FloatArray
     de: FloatArray
     xe_inf: FloatArray
+    #: the encoding error x − x̂ as the flow carried it (to its own relative precision);
+    #: ``xe_inf`` is its row maximum. Not written to files (``None`` when read back).
+    xe: FloatArray | None = field(default=None, repr=False, compare=False)
 
     @property
     def columns(self) -> list[str]:

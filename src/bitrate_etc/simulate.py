@@ -25,7 +25,14 @@ from .events import RTOL, Flow, scan
 from .experiment import Experiment
 from .flow import LinearFlow
 from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
-from .triggers import BitContext, as_policy, checked_bits, conditions_for, p_lower_bound
+from .triggers import (
+    BitContext,
+    as_policy,
+    checked_bits,
+    conditions_for,
+    p_lower_bound,
+    post_condition_of,
+)
 
 __all__ = ["simulate"]
 
@@ -196,6 +203,20 @@ class _Track:
             t_from, z, Phi = tb, self.z, self.Phi
         return _flow_between(self.flow, z, Phi, t_from, t_to)
 
+    def flow_only(self, t_from: float, z: FloatArray, t_to: float) -> FloatArray:
+        """z propagated from t_from to t_to across the disturbance resets, recording nothing
+        (call before :meth:`coast` over the same interval)."""
+        n = self.flow.n
+        Phi = np.eye(n)
+        for tb, wb in self.breaks[self.bi :]:
+            if tb > t_to:
+                break
+            z, Phi = _flow_between(self.flow, z, Phi, t_from, tb)
+            z = z.copy()
+            z[2 * n :] = wb
+            t_from = tb
+        return _flow_between(self.flow, z, Phi, t_from, t_to)[0]
+
     def finish(self, horizon: float) -> list[_Segment]:
         self._close(horizon)
         return self.segments
@@ -249,7 +270,7 @@ def _run(
         flow,
         breaks,
         design.t0,
-        np.concatenate([design.x0, design.xhat0, w0]),
+        np.concatenate([design.x0, design.x0 - design.xhat0, w0]),  # (x, x_e, w): flow
         np.eye(n),
         encoder.delta,
         encoder.t_ref,
@@ -257,6 +278,7 @@ def _run(
     txs: list[Transmission] = []
     history: list[int] = []
     sync_err, sync_where = 0.0, None
+    plant_gap, plant_gap_at = 0.0, None  # |x̂ of the plant − x̂ of the decoder| at receptions
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
     steps_total = 0
     fatal: str | None = None
@@ -284,16 +306,16 @@ def _run(
             fatal_name = "transmission_cap"
             break
         ev = found.point
-        t_k, x_k, Vd_k = ev.t, ev.z[:n], ev.Vd
+        t_k, xe_k, Vd_k = ev.t, ev.z[n : 2 * n], ev.Vd  # the flow carries x_e = x − x̂ itself
         de_minus = encoder.de(t_k)
         eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
         b_k = ev.V / Vd_k
         k = len(txs) + 1
         tx = (
-            _modal_transmission(design, encoder, bits, k, t_k, x_k, b_k, eps_minus, Vd_k)
+            _modal_transmission(design, encoder, bits, k, t_k, xe_k, b_k, eps_minus, Vd_k)
             if modal
             else _hypercube_transmission(
-                design, encoder, policy, pbar, found, history, k, t_k, x_k, b_k, eps_minus
+                design, encoder, policy, pbar, found, history, k, t_k, xe_k, b_k, eps_minus
             )
         )
         if isinstance(tx, str):  # only when a guarantee already broke (e.g. nu exceeded)
@@ -322,6 +344,11 @@ def _run(
         )
         if not received:  # in flight at the horizon
             break
+        # x_e just after r_k: the error left at t_k flowed to r_k, x_e(r_k^+) = x_e(r_k^-) −
+        # e^{A Δ_k} (z_D,k − z_k) (Algorithms 1, 2), each term to its own precision
+        z_res = ev.z.copy()
+        z_res[n : 2 * n] = encoder.residual
+        xe_post = track.flow_only(t_k, z_res, r_k)[n : 2 * n]
         # Theorem V.4 triggers again only from r_k on: coast to r_k
         z_r, _Phi_r = track.coast(t_k, ev.z, ev.Phi, r_k)
         de_pre = encoder.de(r_k)
@@ -337,8 +364,13 @@ def _run(
         )
         if err > sync_err:
             sync_err, sync_where = err, r_k
+        # the plant's x stays; its controller state x̂ = x − x_e is the decoder's, to rounding
         z_post = z_r.copy()
-        z_post[n : 2 * n] = xhat_dec
+        z_post[n : 2 * n] = xe_post
+        x_r = z_r[:n]
+        gap = inf_norm(x_r - xe_post - xhat_dec) / max(1.0, inf_norm(x_r), inf_norm(xe_post))
+        if gap > plant_gap:
+            plant_gap, plant_gap_at = gap, r_k
         Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
         track.restart(r_k, z_post, Phi_post, encoder.delta, encoder.t_ref)
         jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
@@ -346,6 +378,20 @@ def _run(
     segments = track.finish(horizon)
     traj = _dense(design, flow, segments, jumps, horizon, grid)
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
+    monitors.insert(
+        -1,
+        Monitor(
+            "controller_state",
+            "u = K xhat with the decoder's xhat (Section II)",
+            plant_gap <= TOL_SYNC,
+            plant_gap,
+            0.0,
+            TOL_SYNC,
+            plant_gap_at,
+            f"the plant's xhat = x - x_e and the decoder's xhat differ by {plant_gap:.3g} "
+            "(relative to max(1, |x|, |x_e|))",
+        ),
+    )
     if fatal is not None:
         monitors.append(
             Monitor(
@@ -409,7 +455,7 @@ def _modal_transmission(
     bits: Any,
     k: int,
     t_k: float,
-    x_k: FloatArray,
+    xe_k: FloatArray,
     b_k: float,
     eps_minus: float,
     Vd_k: float,
@@ -423,27 +469,19 @@ def _modal_transmission(
 
     ``bits = "max"`` spends the whole n·p̄ budget on the best allocation instead.
     """
-    from . import bounds as bd
-
     sch = design.coding
-    kc = design.constants
     d = encoder.bounds(t_k)
-    root = design.c * math.sqrt(Vd_k)
-    weights = None
-    budget: int | None = design.n * design.pbar
-    if design.trigger == "finite":
-        target, budget = root, None
-    elif design.trigger == "bounded":
-        target = root * bd.rho_T(kc, b_k)
-    else:
-        room = bd.rho_T(kc, bd.btilde(kc, design.T_M, b_k, eps_minus)) - bd.alpha(kc, design.T_M)
-        if not room > 0.0:
-            return (
-                f"transmission {k} at t = {t_k:.9g}: no allocation satisfies (29) with the modal "
-                "scheme (rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here"
-            )
-        target = root * room / math.exp(kc.beta * design.T_M / 2.0)
-        weights = sch.delayed_weights(design.T_M)
+    cond = post_condition_of(design)
+    room = cond.room(b_k, eps_minus)
+    if not room > 0.0:
+        return (
+            f"transmission {k} at t = {t_k:.9g}: no allocation meets the post-transmission "
+            f"condition of the {design.trigger} trigger (its right side is {room:.6g} <= 0); "
+            "the run stops here"
+        )
+    target = design.c * math.sqrt(Vd_k) * room / cond.weight  # in units of the numerator N
+    budget: int | None = None if design.trigger == "finite" else design.n * design.pbar
+    weights = sch.delayed_weights(design.T_M) if design.trigger == "delayed" else None
     alloc, _reached = sch.allocate(d, target, budget, weights)
     if alloc is None:
         return (
@@ -455,7 +493,7 @@ def _modal_transmission(
     if bits == "max" and budget is not None:  # other policies are refused by _run
         alloc, _ = sch.allocate(d, target, budget, weights, fill=True)
     total = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
-    packet = encoder.encode(x_k, t_k, alloc)
+    packet = encoder.encode(xe_k, t_k, alloc)
     r_k = t_k + design.channel.delay(total / design.n)
     return _Tx(packet, r_k, max(alloc), min_bits, total, sch.G)
 
@@ -469,7 +507,7 @@ def _hypercube_transmission(
     history: list[int],
     k: int,
     t_k: float,
-    x_k: FloatArray,
+    xe_k: FloatArray,
     b_k: float,
     eps_minus: float,
 ) -> _Tx | str:
@@ -491,7 +529,7 @@ def _hypercube_transmission(
         history=tuple(history),
     )
     p = checked_bits(policy, ctx)
-    packet = encoder.encode(x_k, t_k, p)
+    packet = encoder.encode(xe_k, t_k, p)
     r_k = t_k + design.channel.delay(p)
     return _Tx(packet, r_k, p, p_low, design.n * p, HEADER_BITS // 8)
 
@@ -578,16 +616,17 @@ def _dense(
     t_arr = t_all[order]
     Z = np.concatenate(Z_parts)[order]
     x = Z[:, :n]
-    xhat = Z[:, n : 2 * n]
+    xe = Z[:, n : 2 * n]
+    xhat = x - xe
     V = row_sums((x @ design.P) * x)
     Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
     de = np.concatenate(D_parts)[order]
-    for arr in (t_arr, x, xhat, V, Vd, de):
+    for arr in (t_arr, xe, x, xhat, V, Vd, de):
         arr.setflags(write=False)
     b = V / Vd
-    xe = row_max(np.abs(x - xhat))
+    xe_inf = row_max(np.abs(xe))
     b.setflags(write=False)
-    xe.setflags(write=False)
+    xe_inf.setflags(write=False)
     return Trajectory(
         t=t_arr,
         phase=tuple(_PHASE_NAMES[rank[order]].tolist()),
@@ -597,7 +636,8 @@ def _dense(
         Vd=Vd,
         b=b,
         de=de,
-        xe_inf=xe,
+        xe_inf=xe_inf,
+        xe=xe,
     )
 
 
@@ -631,7 +671,7 @@ def _monitors(
     if design.coding is None:
         xe, bound, claim = traj.xe_inf, traj.de, "||x_e||_inf / d_e"
     else:  # modal: ||x_e||_2 <= ||T||_2 ||d||_2 = sqrt(n) N(t)
-        xe = np.linalg.norm(traj.x - traj.xhat, axis=1)
+        xe = np.linalg.norm(traj.x - traj.xhat if traj.xe is None else traj.xe, axis=1)
         bound, claim = math.sqrt(design.n) * traj.de, "||x_e||_2 / (||T||_2 ||d||_2)"
     ratio = np.where(bound > 0, xe / np.where(bound > 0, bound, 1.0), 0.0)
     j = int(np.argmax(ratio))

@@ -173,7 +173,7 @@ def simulate_periodic(
     n = design.n
     flow = LinearFlow(design, ZeroDisturbance(n))
     enc, dec = endpoints(design, nu=0.0)
-    z = np.concatenate([design.x0, design.xhat0])
+    z = np.concatenate([design.x0, design.x0 - design.xhat0])  # (x, x_e): flow.LinearFlow
     Eh = flow.expm(pd.h / sub)
     t = design.t0
     times: list[float] = []
@@ -184,17 +184,16 @@ def simulate_periodic(
     k = 0
     P = design.P
     while t <= horizon + 1e-12:
-        x = z[:n]
         alloc = pd.first_alloc if k == 0 else pd.alloc
         spec: object = alloc[0] if design.coding is None else alloc
-        pkt = enc.encode(x, t, spec)
+        pkt = enc.encode(z[n:], t, spec)
         xd = dec.receive(pkt, t)
         enc.deliver(t)
         sync = max(
             sync, float(np.max(np.abs(enc.xhat_r - xd))) / max(1.0, float(np.max(np.abs(xd))))
         )
         z = z.copy()
-        z[n:] = xd
+        z[n:] = enc.residual  # x stays; x̂ = x − x_e is the decoder's xd to rounding
         times.append(t)
         bits.append(_bits(design, alloc))
         k += 1

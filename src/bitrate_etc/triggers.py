@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from . import bounds as bd
-from .coding.quantizer import GUARD
+from .coding.quantizer import GUARD, P_MAX
 from .design import Design
 from .errors import InvalidPolicy
 
@@ -59,82 +59,52 @@ class Condition:
         return self.alpha * b + self.gamma * eps + self.kappa + self.gamma_best * eps_best
 
 
-def _normalized(reason: Reason, alpha: float, gamma: float, kappa: float) -> Condition:
-    s = max(abs(alpha), abs(gamma), abs(kappa))
-    return Condition(reason, alpha / s, gamma / s, kappa / s)
+def _normalized(
+    reason: Reason, alpha: float, gamma: float, kappa: float, gamma_best: float = 0.0
+) -> Condition:
+    s = max(abs(alpha), abs(gamma), abs(kappa), abs(gamma_best))
+    return Condition(reason, alpha / s, gamma / s, kappa / s, gamma_best / s)
+
+
+def post_condition_of(design: Design) -> bd.PostCondition:
+    """The design's post-transmission condition (:func:`bitrate_etc.bounds.post_condition`).
+
+    The modal scheme folds its growth over T_M into its weighted ψ (block weights
+    e^{μ_g⁺ T_M}), so its delayed weight is e^{β T_M/2} alone.
+    """
+    growth = 1.0 if design.coding is not None else None
+    return bd.post_condition(design.constants, design.trigger, design.T_M, growth)
 
 
 def conditions_for(design: Design) -> tuple[Condition, ...]:
-    """The trigger of ``design.trigger`` as affine conditions on (b, ε)."""
-    k = design.constants
+    """The trigger of ``design.trigger`` as affine conditions on (b, ε).
+
+    The channel condition is "n·p̄ bits no longer meet the post-transmission condition":
+    ``weight ψ_best − room(b, ε) ≥ 0`` with ψ_best the ψ of the best use of n·p̄ bits,
+    (1 + GUARD) ε / 2^p̄ for the hypercube (an affine term in ε), the scheme's ε_best
+    otherwise.
+    """
     perf = _normalized("performance", 1.0, 0.0, -1.0)
     if design.trigger == "finite":
         return (perf,)  # (19)
-    if design.coding is not None:
-        return _modal_conditions(design)
-    two_p = math.ldexp(1.0, design.pbar)
-    c3 = k.c3
-    g = 1.0 + GUARD  # the post-transmission ε is (1 + GUARD) ε(t_k^-) / 2^p (coding.quantizer)
-    if design.trigger == "bounded":  # (23): fires when (1 + GUARD) ε / 2^pbar >= ρ_T(b)
-        return (perf, _normalized("channel", two_p * c3, g, -two_p * (c3 + 1.0)))
-    # delayed, (28)
-    T_M = design.T_M
-    a_b, a_e, a_0 = bd.btilde_coefficients(k, T_M)
-    growth = bd.expA_inf(k, T_M) * math.exp(k.beta * T_M / 2.0)
-    return (
-        _normalized("performance", a_b, a_e, a_0 - 1.0),
-        _normalized(
-            "channel",
-            c3 * a_b,
-            g * growth / two_p + c3 * a_e,
-            bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0,
-        ),
-    )
-
-
-def _modal_conditions(design: Design) -> tuple[Condition, ...]:
-    """(23) and (28) for the modal scheme (docs/theory/modal-quantizer.md, §6).
-
-    The channel condition reads "the best allocation of n·p̄ bits can no longer bring
-    h_ch (resp. h̄_ch(T_M, …)) to 1": ε_best − ρ_T(b) ≥ 0 (bounded), and
-    e^{βT_M/2} ε_best + α(T_M) − ρ_T(b̃(T_M, b, ε)) ≥ 0 (delayed), with ε_best the ε of
-    the best allocation (block weights e^{μ_g⁺ T_M} for the delayed trigger).
-    """
-    k = design.constants
-    c3 = k.c3
-
-    def norm(reason: Reason, al: float, ga: float, ka: float, gb: float) -> Condition:
-        s = max(abs(al), abs(ga), abs(ka), abs(gb))
-        return Condition(reason, al / s, ga / s, ka / s, gb / s)
-
-    if design.trigger == "bounded":
-        return (
-            _normalized("performance", 1.0, 0.0, -1.0),
-            norm("channel", c3, 0.0, -(c3 + 1.0), 1.0),
+    cond = post_condition_of(design)
+    if design.trigger == "delayed":  # (28): b̃(T_M, b, ε) ≥ 1
+        a_b, a_e, a_0 = bd.btilde_coefficients(design.constants, design.T_M)
+        perf = _normalized("performance", a_b, a_e, a_0 - 1.0)
+    if design.coding is not None:  # the scheme's ε_best rides in its own term
+        channel = _normalized("channel", -cond.room_b, -cond.room_eps, -cond.room_0, cond.weight)
+    else:  # (23), (28): weight (1 + GUARD) ε / 2^p̄ − room(b, ε) ≥ 0
+        psi_per_eps = math.ldexp(1.0 + GUARD, -design.pbar)
+        channel = _normalized(
+            "channel", -cond.room_b, cond.weight * psi_per_eps - cond.room_eps, -cond.room_0
         )
-    T_M = design.T_M
-    a_b, a_e, a_0 = bd.btilde_coefficients(k, T_M)
-    return (
-        _normalized("performance", a_b, a_e, a_0 - 1.0),
-        norm(
-            "channel",
-            c3 * a_b,
-            c3 * a_e,
-            bd.alpha(k, T_M) - c3 - 1.0 + c3 * a_0,
-            math.exp(k.beta * T_M / 2.0),
-        ),
-    )
+    return (perf, channel)
 
 
 def p_lower_bound(design: Design, b: float, eps_minus: float) -> int | None:
-    """p̲_k of (20), (24) or (29) for the design's trigger; ``None`` if none exists."""
-    k = design.constants
-    eps_minus = eps_minus * (1.0 + GUARD)  # δ_k is guarded (coding.quantizer.GUARD)
-    if design.trigger == "finite":
-        return bd.pk_lower_finite(k, eps_minus)
-    if design.trigger == "bounded":
-        return bd.pk_lower_bounded(k, eps_minus, b)
-    return bd.pk_lower_delayed(k, design.T_M, eps_minus, b)
+    """p̲_k of (20), (24) or (29) for the design's trigger (δ_k guarded by
+    :data:`~bitrate_etc.coding.quantizer.GUARD`); ``None`` if no number of bits would do."""
+    return bd.pk_lower(post_condition_of(design), b, eps_minus, GUARD)
 
 
 # ------------------------------------------------------------------------- bit policies
@@ -233,9 +203,11 @@ def checked_bits(policy: BitPolicy, ctx: BitContext) -> int:
             f"above pbar = {ctx.pbar} (the channel carries at most n*pbar bits)",
             parameter="simulation.bits",
         )
-    if p > 52:
+    if p > P_MAX:
         raise InvalidPolicy(
-            f"p_{ctx.k} = {p} exceeds 52 bits per coordinate, the resolution of a double",
+            f"p_{ctx.k} = {p} bits per coordinate at t = {ctx.t:.6g} exceed the {P_MAX} that "
+            "a packet's header can carry (wire format); the initial uncertainty box is "
+            f"2^{p} times larger than (20) allows: start with a smaller `initial.de0`",
             parameter="simulation.bits",
         )
     return p

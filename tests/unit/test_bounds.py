@@ -140,9 +140,27 @@ def test_smallest_power_of_two_rejects_nonpositive() -> None:
 
 
 def test_pk_lower_bounds(k0: bd.LemmaConstants, kd: bd.LemmaConstants) -> None:
-    assert bd.pk_lower_finite(k0, 1000.0) == 10  # ⌈log2 1000⌉ (20)
-    assert bd.pk_lower_bounded(k0, 1000.0, 1.0) == 10  # ρ_T(1) = 1 (24)
-    p = bd.pk_lower_delayed(kd, 1.09e-3, 3000.0, 0.9)  # (29)
+    finite, bounded = bd.post_condition(k0, "finite"), bd.post_condition(k0, "bounded")
+    assert bd.pk_lower(finite, 0.5, 1000.0) == 10  # ⌈log2 1000⌉ (20)
+    assert bd.pk_lower(bounded, 1.0, 1000.0) == 10  # ρ_T(1) = 1 (24)
+    assert bd.pk_lower(bounded, 1.0, 1024.0) == 10  # 1024 ≤ 2^10 exactly
+    assert bd.pk_lower(bounded, 1.0, 1024.0, 2.0**-30) == 11  # the guard tips it over
+    delayed = bd.post_condition(kd, "delayed", 1.09e-3)
+    p = bd.pk_lower(delayed, 0.9, 3000.0)  # (29)
     assert p is not None
     assert bd.hbar_ch(kd, 1.09e-3, 0.9, 3000.0, 3000.0 / 2**p) <= 1.0
-    assert p == 1 or bd.hbar_ch(kd, 1.09e-3, 0.9, 3000.0, 3000.0 / 2 ** (p - 1)) > 1.0
+    assert bd.hbar_ch(kd, 1.09e-3, 0.9, 3000.0, 3000.0 / 2 ** (p - 1)) > 1.0
+
+
+def test_post_condition_is_hbar_ch_and_rho_T(kd: bd.LemmaConstants) -> None:
+    """weight ψ ≤ room(b, ε) is h̄_ch(T_M, b, ε, ψ) ≤ 1 of (22), and ψ ≤ ρ_T(b) for (24)."""
+    T_M = 1.09e-3
+    cond = bd.post_condition(kd, "delayed", T_M)
+    for b, eps, psi in [(0.9, 3000.0, 0.4), (0.2, 10.0, 0.9), (0.99, 1.0, 1.2)]:
+        rho = bd.rho_T(kd, bd.btilde(kd, T_M, b, eps))
+        num = cond.weight * psi + bd.alpha(kd, T_M)
+        assert cond.room(b, eps) == pytest.approx(rho - bd.alpha(kd, T_M), rel=1e-12)
+        assert bd.hbar_ch(kd, T_M, b, eps, psi) == pytest.approx(num / rho, rel=1e-12)
+    bounded = bd.post_condition(kd, "bounded")
+    assert bounded.room(0.3, 5.0) == pytest.approx(bd.rho_T(kd, 0.3), rel=1e-15)
+    assert bd.pk_lower(cond, 1e6, 1e6) is None  # no room: no number of bits would do

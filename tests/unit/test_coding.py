@@ -23,20 +23,24 @@ from bitrate_etc.coding import (
 Q = HypercubeQuantizer()
 
 
+def _cells(error: list[float], d: float, p: int) -> list[int]:
+    return Q.encode(np.array(error), d, p)[0]
+
+
 def test_cells_and_centroids() -> None:
     c, d, p = np.array([0.0]), 1.0, 2  # cells of width 0.5 on [-1, 1]
-    assert Q.encode(np.array([-1.0]), c, d, p) == [0]  # lower edge: bottom cell
-    assert Q.encode(np.array([-0.75]), c, d, p) == [0]
-    assert Q.encode(np.array([-0.5]), c, d, p) == [1]  # interior boundary: upper cell
-    assert Q.encode(np.array([0.0]), c, d, p) == [2]
-    assert Q.encode(np.array([0.999]), c, d, p) == [3]
-    assert Q.encode(np.array([1.0]), c, d, p) == [3]  # upper edge: top cell
+    assert _cells([-1.0], d, p) == [0]  # lower edge: bottom cell
+    assert _cells([-0.75], d, p) == [0]
+    assert _cells([-0.5], d, p) == [1]  # interior boundary: upper cell
+    assert _cells([0.0], d, p) == [2]
+    assert _cells([0.999], d, p) == [3]
+    assert _cells([1.0], d, p) == [3]  # upper edge: top cell
     np.testing.assert_array_equal(Q.decode([0], c, d, p), [-0.75])
     np.testing.assert_array_equal(Q.decode([3], c, d, p), [0.75])
 
 
 def test_outside_the_box_is_clipped() -> None:
-    assert Q.encode(np.array([5.0, -5.0]), np.zeros(2), 1.0, 3) == [7, 0]
+    assert _cells([5.0, -5.0], 1.0, 3) == [7, 0]
 
 
 @settings(max_examples=200, deadline=None)
@@ -44,12 +48,29 @@ def test_outside_the_box_is_clipped() -> None:
 def test_quantization_error_is_half_a_cell(n: int, p: int, d: float, seed: int) -> None:
     rng = np.random.default_rng(seed)
     c = rng.normal(size=n) * d
-    x = c + rng.uniform(-d, d, size=n)
-    idx = Q.encode(x, c, d, p)
+    e = rng.uniform(-d, d, size=n)
+    idx, res = Q.encode(e, d, p)
     assert all(0 <= i < 2**p for i in idx)
     xq = Q.decode(idx, c, d, p)
     slack = 8 * np.finfo(float).eps * (np.max(np.abs(c)) + d)
-    assert np.max(np.abs(x - xq)) <= math.ldexp(d, -p) + slack
+    assert np.max(np.abs(c + e - xq)) <= math.ldexp(d, -p) + slack
+    # the residual is exact to its own rounding: no slack at all against half a cell
+    assert np.max(np.abs(res)) <= math.ldexp(d, -p)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 200), st.floats(1e-300, 1e300), st.floats(-1.0, 1.0))
+def test_cells_are_exact_for_any_p(p: int, d: float, frac: float) -> None:
+    """Any p up to the header's 255 bits: the residual e − centroid is exact (one rounding),
+    within half a cell, and the index is the one exact arithmetic gives."""
+    e = frac * d
+    (i,), (r,) = Q.encode(np.array([e]), d, p)
+    assert 0 <= i < 2**p
+    assert abs(r) <= math.ldexp(d, -p)
+    from fractions import Fraction
+
+    exact = Fraction(e) - Fraction(d) * (2 * i + 1 - 2**p) / 2**p
+    assert r == float(exact)
 
 
 @pytest.mark.parametrize("widths", [[1], [3, 3], [7, 7, 7], [12, 12], [13] * 5, [52, 52]])
@@ -78,6 +99,8 @@ def test_packet_header_carries_p() -> None:
     assert pk.payload_bits == 24
     with pytest.raises(ValueError, match="bad header"):
         Packet.from_bytes(bytes([0, 1, 2]), 2)
+    big = Packet(p=200, indices=(2**199 + 5, 3))  # p > 52: the header's byte carries it
+    assert Packet.from_bytes(big.to_bytes(), 2) == big
 
 
 def test_paper_first_packet_decodes_to_the_recorded_centroid(scenario_results) -> None:  # type: ignore[no-untyped-def]
@@ -87,7 +110,9 @@ def test_paper_first_packet_decodes_to_the_recorded_centroid(scenario_results) -
     pk = Packet.from_bytes(bytes.fromhex(tx.packet), 2)
     xq = Q.decode(list(pk.indices), r.design.xhat0, tx.de_minus, tx.p)  # x̂(t1^-) = 0 (u = 0)
     post = next(i for i, ph in enumerate(r.trajectory.phase) if ph == "post")
-    np.testing.assert_allclose(xq, r.trajectory.xhat[post], rtol=0, atol=1e-15)
+    # the trajectory's x̂ is x − x_e (the flow carries x and x_e): the same to rounding of x
+    scale = max(1.0, float(np.max(np.abs(r.trajectory.x[post]))))
+    np.testing.assert_allclose(xq, r.trajectory.xhat[post], rtol=0, atol=1e-14 * scale)
 
 
 def _shared(delay: float) -> SharedKnowledge:
@@ -107,8 +132,7 @@ def test_decoder_follows_encoder_from_bytes_only(delay: float) -> None:
     t = 0.0
     for k in range(1, 12):
         t += float(rng.uniform(0.2, 1.0))
-        x = enc.xhat(t) + rng.uniform(-1, 1, 2) * enc.de(t)
-        data = enc.encode(x, t, int(rng.integers(3, 16)))
+        data = enc.encode(rng.uniform(-1, 1, 2) * enc.de(t), t, int(rng.integers(3, 16)))
         r = t + delay
         xd = dec.receive(data, r)
         enc.deliver(r)

@@ -127,13 +127,15 @@ def test_quantizer_error_is_within_the_post_bound() -> None:
             yb.append(v / np.linalg.norm(v) * d[g] * rng.uniform(0, 1))
         x = center + f.T @ np.concatenate(yb)
         alloc = tuple(int(p) for p in rng.integers(0, 6, f.G))
-        idx, excess = sch.encode(x, center, d, alloc)
+        idx, excess, residual = sch.encode(x - center, d, alloc)
         assert excess <= 1e-12
         xh = sch.decode(idx, center, d, alloc)
         err = f.Tinv @ (x - xh)
         post = sch.post(d, alloc)
         for g, (lo, hi) in enumerate(f.blocks):
             assert np.linalg.norm(err[lo:hi]) <= post[g] * (1 + 1e-12) + 1e-12
+        # the residual the encoder reports is the same error, to its own precision
+        np.testing.assert_allclose(residual, x - xh, rtol=1e-9, atol=1e-12 * np.max(d))
 
 
 @pytest.fixture(scope="module")

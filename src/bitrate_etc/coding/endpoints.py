@@ -136,25 +136,32 @@ class Encoder(_Endpoint):
         self._pending: tuple[Packet, FloatArray, float, float, float] | None = None
         #: coordinates that fell outside the box at encoding (should never happen)
         self.out_of_box: list[tuple[int, float]] = []
+        #: the encoding error just after the last packet's centroid, x(t_k) − z_D,k
+        self.residual: FloatArray = np.zeros(shared.n)
 
     @property
     def busy(self) -> bool:
         """A packet was sent and not yet delivered (Theorem V.4 waits for r_k)."""
         return self._pending is not None
 
-    def encode(self, x: FloatArray, t_k: float, p: int) -> bytes:
-        """Steps 2-4: store z_k = x̂(t_k^-), quantize x(t_k) with p bits per coordinate."""
+    def encode(self, error: FloatArray, t_k: float, p: int) -> bytes:
+        """Steps 2-4: store z_k = x̂(t_k^-), quantize x(t_k) with p bits per coordinate.
+
+        The sensor measures the encoding error ``error`` = x(t_k) − x̂(t_k^-) (the plant
+        state relative to the controller's state, which both ends know); a simulation
+        knows it as its own state coordinate, to its own relative precision. The error
+        left after the centroid, x_e(t_k), is :attr:`residual`.
+        """
         if self._pending is not None:
             raise RuntimeError("the encoder is still waiting for the previous delivery")
         z_k = self.xhat(t_k)
         half = self.de(t_k)  # d_e(t_k^-)
         q = self.shared.quantizer
-        idx = q.encode(x, z_k, half, p)
-        excess = inf_norm(np.asarray(x) - z_k) - half
-        # a coordinate exactly on the box edge (a tie of the quantizer rule, e.g. n = 1 with
-        # the paper's d_e(t0) = 2|x0|) may land an ulp outside by rounding: not a violation
-        slack = 1e-12 * (inf_norm(np.asarray(x)) + half)
-        if excess > slack:
+        idx, self.residual = q.encode(error, half, p)
+        excess = inf_norm(np.asarray(error)) - half
+        # the paper's d_e(t0) = 2 ||x(t0) - xhat(t0)||, and the same tie for n = 1, put a
+        # coordinate on the box's edge: an ulp outside by rounding is not a violation
+        if excess > 1e-12 * half:
             self.out_of_box.append((self.k + 1, excess))
         packet = Packet(p=p, indices=tuple(idx))
         self._pending = (packet, z_k, half, q.cell_half_width(half, p), t_k)

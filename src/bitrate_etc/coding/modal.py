@@ -38,7 +38,7 @@ import numpy as np
 from .._linalg import FloatArray
 from ..modal import ModalForm
 from .endpoints import SharedKnowledge, _Endpoint
-from .quantizer import post_bound
+from .quantizer import cell, post_bound
 from .wire import pack_fields, unpack_fields
 
 __all__ = ["ModalDecoder", "ModalEncoder", "ModalPacket", "ModalScheme"]
@@ -216,27 +216,30 @@ class ModalScheme:
         return self.allocate(d, 0.0, budget, weights, fill=True)[1]
 
     def encode(
-        self, x: FloatArray, center: FloatArray, d: FloatArray, alloc: Sequence[int]
-    ) -> tuple[list[int], float]:
-        """Cell indices of y = T⁻¹x in the boxes of half-width d_g around T⁻¹ center.
+        self, error: FloatArray, d: FloatArray, alloc: Sequence[int]
+    ) -> tuple[list[int], float, FloatArray]:
+        """Cell indices of y = T⁻¹ x_e (x_e = x − center) in the boxes of half-width d_g.
 
-        Returns the indices and the largest excess ‖(y − ŷ)_g‖₂ − d_g (≤ 0 when the
-        bound holds).
+        Returns the indices, the largest excess ‖y_g‖₂ − d_g (≤ 0 when the bound holds)
+        and the error left after the centroids, T (y − ŷ): each cell is decided exactly and
+        y − ŷ rounded once (:func:`~bitrate_etc.coding.quantizer.cell`), so the residual
+        keeps its own relative precision.
         """
-        y = self.form.Tinv @ np.asarray(x, dtype=float)
-        yc = self.form.Tinv @ np.asarray(center, dtype=float)
+        y = self.form.Tinv @ np.asarray(error, dtype=float)
         out: list[int] = []
         excess = -math.inf
+        y_res = y.copy()
         for g, (a, b) in enumerate(self.form.blocks):
-            excess = max(excess, float(np.linalg.norm(y[a:b] - yc[a:b])) - float(d[g]))
+            excess = max(excess, float(np.linalg.norm(y[a:b])) - float(d[g]))
             p = alloc[g]
             if p == 0:
                 continue
             half = float(d[g])
-            top = (1 << p) - 1
-            u = np.ldexp((y[a:b] - (yc[a:b] - half)) / (2.0 * half), p)
-            out += [int(min(max(i, 0), top)) for i in np.floor(u)]
-        return out, excess
+            for j in range(a, b):
+                i, y_res[j] = cell(float(y[j]), half, p)
+                out.append(i)
+        residual: FloatArray = self.form.T @ y_res
+        return out, excess, residual
 
     def decode(
         self, indices: Sequence[int], center: FloatArray, d: FloatArray, alloc: Sequence[int]
@@ -281,18 +284,22 @@ class ModalEncoder(_ModalEndpoint):
         super().__init__(shared, scheme)
         self._pending: tuple[ModalPacket, FloatArray, FloatArray, float] | None = None
         self.out_of_box: list[tuple[int, float]] = []
+        #: the encoding error just after the last packet's centroids, x(t_k) − z_D,k
+        self.residual: FloatArray = np.zeros(shared.n)
 
     @property
     def busy(self) -> bool:
         return self._pending is not None
 
-    def encode(self, x: FloatArray, t_k: float, alloc: Sequence[int]) -> bytes:
+    def encode(self, error: FloatArray, t_k: float, alloc: Sequence[int]) -> bytes:
+        """Quantize the encoding error x(t_k) − x̂(t_k^-) (as for
+        :meth:`bitrate_etc.coding.Encoder.encode`); the error left is :attr:`residual`."""
         if self._pending is not None:
             raise RuntimeError("the encoder is still waiting for the previous delivery")
         z_k = self.xhat(t_k)
         d = self.bounds(t_k)
-        idx, excess = self.scheme.encode(x, z_k, d, alloc)
-        if excess > 1e-9 * max(1.0, float(np.max(d))):
+        idx, excess, self.residual = self.scheme.encode(error, d, alloc)
+        if excess > 1e-9 * float(np.max(d)):
             self.out_of_box.append((self.k + 1, excess))
         packet = ModalPacket(alloc=tuple(int(p) for p in alloc), indices=tuple(idx))
         self._pending = (packet, z_k, d, t_k)

@@ -13,13 +13,17 @@ nearest cell, and the encoder reports it.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import Protocol
 
 import numpy as np
 
 from .._linalg import FloatArray
 
-__all__ = ["GUARD", "HypercubeQuantizer", "Quantizer", "post_bound"]
+__all__ = ["GUARD", "P_MAX", "HypercubeQuantizer", "Quantizer", "cell", "post_bound"]
+
+#: The most bits per coordinate a packet's header can carry (one unsigned byte).
+P_MAX = 255
 
 #: Relative inflation of the post-transmission bound, δ_k = (1 + GUARD) d_e(t_k^-) / 2^{p_k}.
 #: When (12) is attained exactly (n = 1, or a diagonal A), the error sits on its bound and the
@@ -36,13 +40,29 @@ def post_bound(bound: float, p: int) -> float:
     return math.ldexp(bound, -p) * (1.0 + GUARD)
 
 
+def cell(e: float, half: float, p: int) -> tuple[int, float]:
+    """The cell of the error e ∈ [−half, half] among 2^p equal cells, decided exactly, and
+    the error left after the centroid: e − half (2i + 1 − 2^p) / 2^p.
+
+    Exact rational arithmetic (the floats' own values): the index is floor((e + half) 2^p /
+    (2 half)) with the tie rule of (13) (a boundary goes to the upper cell, the upper edge
+    to the top cell, an e outside the box to the nearest cell), and the residual is the
+    exact difference rounded once, so it keeps its own relative precision for any p.
+    """
+    E, H = Fraction(e), Fraction(half)
+    two_p = 1 << p
+    i = min(max(math.floor((E + H) * two_p / (2 * H)), 0), two_p - 1)
+    return i, float(E - H * (2 * i + 1 - two_p) / two_p)
+
+
 class Quantizer(Protocol):
     """What an encoder and a decoder need from a quantizer (pluggable)."""
 
     name: str
 
-    def encode(self, x: FloatArray, center: FloatArray, half_width: float, p: int) -> list[int]:
-        """Cell indices (one per coordinate, each in [0, 2^p)) of ``x``."""
+    def encode(self, error: FloatArray, half_width: float, p: int) -> tuple[list[int], FloatArray]:
+        """Cell indices (one per coordinate, each in [0, 2^p)) of the encoding error
+        ``error`` = x − center, and the error left after the cells' centroids."""
         ...
 
     def decode(
@@ -61,25 +81,18 @@ class HypercubeQuantizer:
 
     name = "hypercube"
 
-    def encode(self, x: FloatArray, center: FloatArray, half_width: float, p: int) -> list[int]:
+    def encode(self, error: FloatArray, half_width: float, p: int) -> tuple[list[int], FloatArray]:
+        """The cells of x = center + error (:func:`cell`, exact for any p ≤ :data:`P_MAX`)
+        and the error left after their centroids, x_e(t_k) of (13)."""
         if not (half_width > 0 and math.isfinite(half_width)):
             raise ValueError(f"the quantization box needs 0 < d_e < inf; got {half_width!r}")
-        if not 1 <= p <= 52:
-            raise ValueError(f"p must lie in [1, 52] bits per coordinate; got {p}")
-        top = (1 << p) - 1
-        # u = (x − (x̂ − d_e)) 2^p / (2 d_e): the scaling by 2^p is exact in binary floats;
-        # coordinate by coordinate, the same IEEE operations as numpy's, without its overhead
-        width = 2.0 * half_width
-        xs = np.asarray(x, dtype=float).tolist()
-        cs = np.asarray(center, dtype=float).tolist()
-        out = []
-        for xi, ci in zip(xs, cs, strict=True):
-            u = math.ldexp((xi - (ci - half_width)) / width, p)
-            if u != u:  # NaN: numpy's floor would give NaN, and int() refuses it
-                raise ValueError(f"the state to quantize is not finite: {xs}")
-            i = math.floor(u)  # interior boundaries go to the upper cell
-            out.append(min(max(i, 0), top))  # upper edge -> top cell
-        return out
+        if not 1 <= p <= P_MAX:
+            raise ValueError(f"p must lie in [1, {P_MAX}] bits per coordinate; got {p}")
+        es = np.asarray(error, dtype=float).tolist()
+        if not all(math.isfinite(e) for e in es):
+            raise ValueError(f"the state to quantize is not finite: {es}")
+        cells = [cell(e, half_width, p) for e in es]
+        return [i for i, _ in cells], np.array([r for _, r in cells])
 
     def decode(
         self, indices: list[int], center: FloatArray, half_width: float, p: int
@@ -87,7 +100,7 @@ class HypercubeQuantizer:
         # centroid = x̂ − d_e + (i + 1/2) 2 d_e / 2^p = x̂ + d_e ((2 i + 1 − 2^p) / 2^p)
         two_p = 1 << p
         cs = np.asarray(center, dtype=float).tolist()
-        # 2i + 1 − 2^p is an exact integer (p ≤ 52), scaled exactly by 2^-p
+        # 2i + 1 − 2^p is an exact integer (a double for p ≤ 52), scaled exactly by 2^-p
         return np.array(
             [
                 c + half_width * math.ldexp(float(2 * i + 1 - two_p), -p)

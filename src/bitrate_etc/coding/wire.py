@@ -2,7 +2,7 @@
 
 Packet = header ‖ payload.
 
-* **Header** (``HEADER_BITS`` = 8 bits): one unsigned byte, p_k (1..52), the number of
+* **Header** (``HEADER_BITS`` = 8 bits): one unsigned byte, p_k (1..255), the number of
   bits per coordinate. The decoder cannot infer p_k (the encoder chooses it from the
   state), so the packet must carry it (notes for implementers, item 4). The paper's bit
   count n·p_k leaves the header out; bitrate-etc reports header bits apart.
@@ -71,8 +71,8 @@ class Packet:
         return pack_fields(self.indices, [self.p] * len(self.indices))
 
     def to_bytes(self) -> bytes:
-        if not 1 <= self.p <= 52:
-            raise ValueError(f"p must lie in [1, 52]; got {self.p}")
+        if not 1 <= self.p <= 255:
+            raise ValueError(f"p must lie in [1, 255]; got {self.p}")
         return bytes([self.p]) + self.payload()
 
     @classmethod
@@ -81,6 +81,6 @@ class Packet:
         if len(data) < 1:
             raise ValueError("empty packet")
         p = data[0]
-        if not 1 <= p <= 52:
-            raise ValueError(f"bad header: p = {p} is outside [1, 52]")
+        if p == 0:
+            raise ValueError("bad header: p = 0 (a packet carries at least 1 bit per coordinate)")
         return cls(p=p, indices=tuple(unpack_fields(data[1:], [p] * n)))
