@@ -42,7 +42,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_columns_and_statuses(reference: Path):
     runs, tx = rows(reference)
     expected = ["run_id", "point", "replicate", "channel.pbar", "performance.beta_fraction"]
-    expected += ["initial.x0", "seed", "status", "message", *SUMMARY]
+    expected += ["initial.x0", "seed", "status", "message", "reason", *SUMMARY]
     assert list(runs.columns) == expected
     assert list(tx.columns) == ["run_id", "k", "t", "r", "p", "bits"]
     # pbar = 2 is infeasible (Theorem IV.7): a row with its status and message, no numbers.
@@ -110,13 +110,15 @@ def test_failed_and_invalid_runs_are_rows(write_sweep, monkeypatch):
     monkeypatch.setattr(sim_module, "simulate", flaky)
     out = write_sweep(text).parent / "fail"
     o = run_sweep(load_sweep(write_sweep(text)), out)
-    assert o.statuses == {"error": 2, "invalid": 4, "success": 6}
+    # an exception that is not a BitrateEtcError is a bug: its own status
+    assert o.statuses == {"internal_error": 2, "invalid": 4, "success": 6}
     runs, _ = rows(out)
     invalid = runs[runs["status"] == "invalid"]
     assert (invalid["channel.pbar"] == 0).all()
     assert invalid["message"].str.contains("channel.pbar").all()
-    err = runs[runs["status"] == "error"]
+    err = runs[runs["status"] == "internal_error"]
     assert err["message"].eq("RuntimeError: boom").all()
+    assert err["reason"].eq("RuntimeError").all()
     assert err["rate_bps"].isna().all()
 
 

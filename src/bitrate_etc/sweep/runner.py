@@ -96,10 +96,11 @@ class BatchResult:
 _NAN = float("nan")
 
 
-def _failed_row(status: str, message: str) -> dict[str, Any]:
+def _failed_row(status: str, message: str, reason: str) -> dict[str, Any]:
     return {
         "status": status,
         "message": message,
+        "reason": reason,
         "count": None,
         "total_bits": None,
         "rate_bps": _NAN,
@@ -107,6 +108,11 @@ def _failed_row(status: str, message: str) -> dict[str, Any]:
         "min_inter_transmission": _NAN,
         "max_performance_ratio": _NAN,
     }
+
+
+def _rejection(exc: InfeasibleDesign) -> str:
+    """What the design calculator refused: the parameter and the rule."""
+    return f"{exc.parameter or '?'}: {exc.rule or '?'}"
 
 
 def _one_run(
@@ -131,13 +137,13 @@ def _one_run(
         finally:
             clock[0] += time.perf_counter() - t0
     except InfeasibleDesign as exc:
-        return _failed_row("infeasible", str(exc))
+        return _failed_row("infeasible", str(exc), _rejection(exc))
     except InvalidExperiment as exc:
-        return _failed_row("invalid", str(exc))
+        return _failed_row("invalid", str(exc), exc.parameter or "")
     except BitrateEtcError as exc:
-        return _failed_row("error", f"{type(exc).__name__}: {exc}")
-    except Exception as exc:  # a failed run is a row, never the end of the sweep
-        return _failed_row("error", f"{type(exc).__name__}: {exc}")
+        return _failed_row("error", f"{type(exc).__name__}: {exc}", type(exc).__name__)
+    except Exception as exc:  # a bug; a failed run is a row, never the end of the sweep
+        return _failed_row("internal_error", f"{type(exc).__name__}: {exc}", type(exc).__name__)
     s = result.summary
     if settings["keep_transmissions"]:
         for t in result.transmissions:
@@ -150,6 +156,7 @@ def _one_run(
     return {
         "status": result.status,
         "message": result.message,
+        "reason": ",".join(m.name for m in result.monitors if not m.ok),
         "count": int(s.count),
         "total_bits": int(s.total_bits),
         "rate_bps": float(s.rate_bps),
@@ -500,7 +507,11 @@ def _drive(
             row[key] = column_value(kind, run.params[key])
         row["seed"] = run.seed
         row.update(
-            _failed_row("error", f"the run could not be executed: {type(exc).__name__}: {exc}")
+            _failed_row(
+                "error",
+                f"the run could not be executed: {type(exc).__name__}: {exc}",
+                type(exc).__name__,
+            )
         )
         store_batch(BatchResult([row], {k: [] for k in _TX_KEYS}, 0.0))
 

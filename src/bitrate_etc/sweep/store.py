@@ -79,6 +79,8 @@ def runs_schema(kinds: dict[str, Kind]) -> pa.Schema:
         pa.field("seed", pa.int64()),
         pa.field("status", pa.string()),
         pa.field("message", pa.string()),
+        # infeasible: "parameter: rule"; a run: the monitors that failed (comma-separated)
+        pa.field("reason", pa.string()),
     ]
     fields += [pa.field(k, t) for k, t in SUMMARY_COLUMNS.items()]
     return pa.schema(fields)

@@ -1,0 +1,67 @@
+"""``bitrate-etc campaign --out DIR``: a seeded random-plant campaign, run as a sweep."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from ._app import app, state
+
+
+@app.command("campaign")
+def campaign_command(
+    out: str = typer.Option(
+        ..., "--out", "-o", help="Folder of the campaign (created, or resumed)."
+    ),
+    plants: int = typer.Option(200, "--plants", help="Random plants to draw."),
+    seed: int = typer.Option(2026, "--seed", help="Seed of the plant generator."),
+    horizon: float = typer.Option(30.0, "--horizon", help="Horizon of every run (s)."),
+    n_max: int = typer.Option(6, "--n-max", help="Largest state dimension drawn (1..6)."),
+    workers: int = typer.Option(
+        None, "--workers", "-w", help="Worker processes (default: the cores; 1: in-process)."
+    ),
+    scheduler: str = typer.Option(
+        None, "--scheduler", help="Dask: 'local' or a scheduler address (tcp://host:8786)."
+    ),
+) -> None:
+    """Draw random plants, run each with every trigger and both quantizers, tabulate.
+
+    Writes OUT/campaign.toml (a sweep over the experiment's sections; rerun it with
+    `bitrate-etc sweep`), OUT/base.toml, the results in OUT/results/ and the outcome table
+    in OUT/outcomes.md. Exits 1 when an accepted design aborts, violates a guarantee or
+    raises an error (docs/reliability.md).
+
+    Example: bitrate-etc campaign --plants 50 --seed 1 --out runs/campaign
+    """
+    from ..errors import InvalidExperiment
+    from ..sweep import load_results, load_sweep, open_executor, run_sweep
+    from ..sweep.campaign import CampaignSpec, outcome_markdown, outcome_table, write_campaign
+
+    if not 1 <= n_max <= 6:
+        raise InvalidExperiment(f"`--n-max` = {n_max} must lie in 1..6", parameter="--n-max")
+    if plants < 1:
+        raise InvalidExperiment(f"`--plants` = {plants} must be at least 1", parameter="--plants")
+    spec = CampaignSpec(seed=seed, plants=plants, horizon=horizon, n_max=n_max)
+    folder = Path(out)
+    sweep = load_sweep(write_campaign(spec, folder))
+    with open_executor(workers, scheduler) as handle:
+        print(
+            f"bitrate-etc: campaign of {sweep.n_runs} runs ({plants} plants, seed {seed}) on "
+            f"{handle.description}",
+            file=sys.stderr,
+        )
+        outcome = run_sweep(sweep, folder / "results", executor=handle)
+    runs, _, _ = load_results(folder / "results")
+    table = outcome_table(runs)
+    text = outcome_markdown(table)
+    (folder / "outcomes.md").write_text(text, encoding="utf-8")
+    typer.echo(text)
+    failed = runs[runs["status"].isin(["violation", "error", "internal_error"])]
+    failed = failed[failed["reason"] != "transmission_cap"]
+    for _, row in failed.head(10).iterrows():
+        typer.echo(f"{row['run_id']} [{row['status']}] {row['message'][:300]}")
+    typer.echo(f"{outcome.total} runs in {outcome.seconds:.3g} s; table in {folder}/outcomes.md")
+    if len(failed):
+        state.exit_code = 1
