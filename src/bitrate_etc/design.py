@@ -29,6 +29,10 @@ __all__ = ["Check", "Design", "TriggerKind", "build_design", "largest_feasible_T
 
 TriggerKind = Literal["finite", "bounded", "delayed"]
 _SIM_TM_FACTOR = 0.8  # Section VI: T_M = 0.8 min{Γ1(1,1), T, T*}
+#: The largest condition number of P the design accepts: beyond it the loop's quadratic
+#: forms lose the precision the event detector certifies (measured: random-plant campaigns
+#: succeed up to κ(P) ≈ 1e6 and lose encoder/decoder agreement at 1e14; docs/reliability.md).
+KAPPA_P_MAX = 1e10
 
 
 @dataclass(frozen=True)
@@ -377,6 +381,23 @@ def build_design(
     P = 0.5 * (P + P.T)
     lamP = np.linalg.eigvalsh(P)
     lmP, lMP, lmQ = float(lamP[0]), float(lamP[-1]), float(q_eigs[0])
+    kappa_P = lMP / lmP if lmP > 0 else math.inf
+    record(
+        Check(
+            "P_conditioning",
+            "binary64 precision (docs/numerics.md)",
+            kappa_P,
+            KAPPA_P_MAX,
+            "<=",
+            kappa_P <= KAPPA_P_MAX,
+            f"P of (6) has condition number lambda_M(P)/lambda_m(P) = {kappa_P:.3g} > "
+            f"{KAPPA_P_MAX:.0e}: V = x'Px, its derivatives and c of Lemma IV.1 (here "
+            "||PBK|| is huge) cannot be evaluated in binary64 to the precision the event "
+            "detector certifies; a nearly uncontrollable (A, B) or a large gain K does this "
+            "(try `controller.lqr` with a larger R, or fewer/closer poles)",
+        ),
+        "controller",
+    )
 
     # --- beta, W, w, theta, c -------------------------------------------------------
     if (beta is None) == (beta_fraction is None):

@@ -123,7 +123,9 @@ def design_gain(
                 parameter="controller.poles",
                 rule="pole placement",
             ) from exc
-        return K.reshape(plant.m, plant.n)
+        K = K.reshape(plant.m, plant.n)
+        _check_placed(plant, K, poles)
+        return K
     if lqr is None:  # unreachable: exactly one of the two was checked above
         raise InvalidExperiment("`controller.lqr` is missing", parameter="controller.lqr")
     Qc, Rc = lqr
@@ -134,3 +136,23 @@ def design_gain(
             f"`controller.lqr` has no solution: {exc}", parameter="controller.lqr", rule="LQR"
         ) from exc
     return -np.asarray(Kl, dtype=float).reshape(plant.m, plant.n)
+
+
+def _check_placed(plant: Plant, K: FloatArray, poles: list[complex]) -> None:
+    """The poles of A + BK are the requested ones (to 1e-6 relative); a nearly
+    uncontrollable pair makes the placement inaccurate (and K huge), which is refused."""
+    got = np.sort_complex(np.linalg.eigvals(plant.A + plant.B @ K))
+    want = np.sort_complex(np.asarray(poles, dtype=complex))
+    scale = max(1.0, float(np.max(np.abs(want))))
+    # match each requested pole to the nearest placed one
+    err = max(float(np.min(np.abs(got - w))) for w in want) / scale
+    if err > 1e-6:
+        raise InfeasibleDesign(
+            f"`controller.poles` = {[complex(p) for p in poles]} were placed only to "
+            f"{err:.2g} relative (A + BK has eigenvalues "
+            f"{', '.join(f'{z.real:.6g}{z.imag:+.6g}j' for z in got)}; ||K|| = "
+            f"{np.linalg.norm(K):.3g}): (A, B) is nearly uncontrollable there; use "
+            "`controller.lqr`, or poles closer to the open-loop ones",
+            parameter="controller.poles",
+            rule="pole placement",
+        )

@@ -25,7 +25,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Monitor", "SimulationResult", "Summary", "Trajectory", "Transmission"]
 
-Status = Literal["success", "violation"]
+#: "stopped": the run ended before its horizon for a documented reason (a transmission cap,
+#: a packet beyond the wire format); its record and monitors end there
+Status = Literal["success", "violation", "stopped"]
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ._linalg import FloatArray, inf_norm, inf_norms, row_max, row_sums, single_threaded_blas
 from .coding import Encoder, endpoints
+from .coding.quantizer import P_MAX
 from .coding.wire import HEADER_BITS
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
@@ -283,6 +284,9 @@ def _run(
     steps_total = 0
     fatal: str | None = None
     fatal_name = "bits_exist"
+    fatal_rule = "the run reaches its horizon"
+    stop_at = horizon
+    stop_point: tuple[FloatArray, FloatArray] | None = None  # (z, Φ) where a run stopped
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
@@ -304,6 +308,8 @@ def _run(
                 "raise it to run on"
             )
             fatal_name = "transmission_cap"
+            stop_at = found.point.t
+            stop_point = (found.point.z, found.point.Phi)
             break
         ev = found.point
         t_k, xe_k, Vd_k = ev.t, ev.z[n : 2 * n], ev.Vd  # the flow carries x_e = x − x̂ itself
@@ -318,8 +324,9 @@ def _run(
                 design, encoder, policy, pbar, found, history, k, t_k, xe_k, b_k, eps_minus
             )
         )
-        if isinstance(tx, str):  # only when a guarantee already broke (e.g. nu exceeded)
-            fatal = tx
+        if isinstance(tx, _Fatal):
+            fatal, fatal_name, fatal_rule, stop_at = tx.message, tx.name, tx.rule, t_k
+            stop_point = (ev.z, ev.Phi)
             break
         packet, r_k = tx.packet, tx.r
         history.append(tx.p)
@@ -375,8 +382,10 @@ def _run(
         track.restart(r_k, z_post, Phi_post, encoder.delta, encoder.t_ref)
         jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
         point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
-    segments = track.finish(horizon)
-    traj = _dense(design, flow, segments, jumps, horizon, grid)
+    # a run that stops early is judged up to its stop, where its record ends
+    end = stop_at if fatal is not None else horizon
+    segments = track.finish(end)
+    traj = _dense(design, flow, segments, jumps, end, grid, stop_point)
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
     monitors.insert(
         -1,
@@ -396,9 +405,7 @@ def _run(
         monitors.append(
             Monitor(
                 fatal_name,
-                "p_k of (29) exists (Theorem V.4(i))"
-                if fatal_name == "bits_exist"
-                else "the run reaches its horizon",
+                fatal_rule,
                 False,
                 math.nan,
                 math.nan,
@@ -408,13 +415,18 @@ def _run(
             )
         )
     bad = [m for m in monitors if not m.ok]
+    held = ", ".join(m.name for m in monitors if m.ok)
     status: Any = "violation" if bad else "success"
-    message = (
-        ("all guarantees held: " + ", ".join(m.name for m in monitors))
-        if not bad
-        else ("GUARANTEE VIOLATED: " + "; ".join(m.message for m in bad))
-    )
-    summary = _summary(design, txs, traj, horizon, status, steps_total)
+    if bad and all(m.name in _DOCUMENTED_STOPS for m in bad):
+        status = "stopped"
+        message = (
+            f"STOPPED at t = {end:.9g}: {bad[0].message}; until then every guarantee held: {held}"
+        )
+    elif bad:
+        message = "GUARANTEE VIOLATED: " + "; ".join(m.message for m in bad)
+    else:
+        message = "all guarantees held: " + held
+    summary = _summary(design, txs, traj, end, status, steps_total)
     result = SimulationResult(
         design=design,
         transmissions=tuple(txs),
@@ -435,6 +447,30 @@ def _run(
     if bad and throw:
         raise GuaranteeViolated(message)
     return result
+
+
+#: stops with a documented reason (status "stopped"): a limit of this tool, not of a theorem
+_DOCUMENTED_STOPS = ("transmission_cap", "wire_format")
+
+
+@dataclass(frozen=True)
+class _Fatal:
+    """Why a run stops before its horizon: the monitor's name, its rule, the message."""
+
+    name: str
+    rule: str
+    message: str
+
+
+def _wire_stop(k: int, t_k: float, p: int) -> _Fatal:
+    return _Fatal(
+        "wire_format",
+        f"p_k <= {P_MAX} bits per coordinate (the packet header's byte)",
+        f"transmission {k} at t = {t_k:.9g} needs p_k = {p} bits per coordinate, more than "
+        f"the {P_MAX} a packet's header carries: d_e(t_k^-) has grown to 2^{p} times "
+        "c sqrt(V_d(t_k)) of (20) (with the finite trigger nothing bounds it; the "
+        "bounded trigger of Theorem IV.7 keeps p_k <= pbar); the run stops here",
+    )
 
 
 @dataclass
@@ -459,7 +495,7 @@ def _modal_transmission(
     b_k: float,
     eps_minus: float,
     Vd_k: float,
-) -> _Tx | str:
+) -> _Tx | _Fatal:
     """The modal scheme's transmission: the fewest bits (greedy, per block) that meet the
     trigger's post-transmission condition (docs/theory/modal-quantizer.md, §5):
 
@@ -474,20 +510,26 @@ def _modal_transmission(
     cond = post_condition_of(design)
     room = cond.room(b_k, eps_minus)
     if not room > 0.0:
-        return (
+        return _Fatal(
+            "bits_exist",
+            "p_k of (24)/(29) exists (Theorems IV.7(i), V.4(i))",
             f"transmission {k} at t = {t_k:.9g}: no allocation meets the post-transmission "
             f"condition of the {design.trigger} trigger (its right side is {room:.6g} <= 0); "
-            "the run stops here"
+            "the run stops here",
         )
     target = design.c * math.sqrt(Vd_k) * room / cond.weight  # in units of the numerator N
     budget: int | None = None if design.trigger == "finite" else design.n * design.pbar
     weights = sch.delayed_weights(design.T_M) if design.trigger == "delayed" else None
     alloc, _reached = sch.allocate(d, target, budget, weights)
     if alloc is None:
-        return (
+        if budget is None:  # the finite trigger: only the header's P_MAX per block limits
+            return _wire_stop(k, t_k, P_MAX + 1)
+        return _Fatal(
+            "bits_exist",
+            "p_k of (24)/(29) exists (Theorems IV.7(i), V.4(i))",
             f"transmission {k} at t = {t_k:.9g}: no allocation of n*pbar = {budget} bits meets "
             "the post-transmission condition (the channel trigger should have fired earlier); "
-            "the run stops here"
+            "the run stops here",
         )
     min_bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
     if bits == "max" and budget is not None:  # other policies are refused by _run
@@ -510,14 +552,18 @@ def _hypercube_transmission(
     xe_k: FloatArray,
     b_k: float,
     eps_minus: float,
-) -> _Tx | str:
+) -> _Tx | _Fatal:
     """The paper's transmission: p_k from the bit policy within [max(1, p̲_k), p̄]."""
     p_low = p_lower_bound(design, b_k, eps_minus)
     if p_low is None:
-        return (
+        return _Fatal(
+            "bits_exist",
+            "p_k of (29) exists (Theorem V.4(i))",
             f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
-            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here"
+            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here",
         )
+    if p_low > P_MAX:
+        return _wire_stop(k, t_k, p_low)
     ctx = BitContext(
         k=k,
         t=t_k,
@@ -551,8 +597,13 @@ def _dense(
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]],
     horizon: float,
     grid: int,
+    last: tuple[FloatArray, FloatArray] | None = None,
 ) -> Trajectory:
-    """Rows on the uniform grid (``flow``) plus ``pre``/``post`` rows at every r_k."""
+    """Rows on the uniform grid (``flow``) plus ``pre``/``post`` rows at every r_k.
+
+    ``last``: (z, Φ) at ``horizon`` as the event detector certified it (a run that stopped
+    at an event ends there: its last row is that point, not a recomputation of it).
+    """
     n = design.n
     t0 = design.t0
     ts = t0 + (horizon - t0) * (np.arange(grid + 1) / grid)
@@ -586,6 +637,10 @@ def _dense(
         dim = len(segments[0].z)
         Zf = np.array(zs).reshape(-1, dim)
         Phf = np.array(ps).reshape(-1, n, n)
+    if last is not None and spans and Zf.shape[0]:
+        Zf = Zf.copy()
+        Phf = np.array(Phf)
+        Zf[-1], Phf[-1] = last
     Z_parts: list[FloatArray] = [Zf]
     tau = np.concatenate([ts[lo:hi] - seg.t_ref for seg, lo, hi in spans]) if spans else ts[:0]
     if sch is not None:  # the modal numerator N(t) on every row (per-block deltas)

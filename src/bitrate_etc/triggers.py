@@ -29,6 +29,7 @@ from .design import Design
 from .errors import InvalidPolicy
 
 __all__ = [
+    "CHANNEL_MARGIN",
     "BitContext",
     "BitPolicy",
     "Condition",
@@ -41,6 +42,12 @@ __all__ = [
 ]
 
 Reason = Literal["performance", "channel"]
+
+#: The channel triggers (23) and (28) fire while n·p̄ bits still meet the post-transmission
+#: condition with this relative margin: the detector evaluates d_e from its own propagation
+#: of Φ, the encoder from e^{A(t − t_k)} of the common knowledge, and the two agree to
+#: rounding only. With the margin the encoder's p̲_k is still ≤ p̄ at a channel event.
+CHANNEL_MARGIN = 2.0**-30
 
 
 @dataclass(frozen=True)
@@ -80,7 +87,8 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     """The trigger of ``design.trigger`` as affine conditions on (b, ε).
 
     The channel condition is "n·p̄ bits no longer meet the post-transmission condition":
-    ``weight ψ_best − room(b, ε) ≥ 0`` with ψ_best the ψ of the best use of n·p̄ bits,
+    ``(1 + CHANNEL_MARGIN) weight ψ_best − room(b, ε) ≥ 0`` with ψ_best the ψ of the best
+    use of n·p̄ bits,
     (1 + GUARD) ε / 2^p̄ for the hypercube (an affine term in ε), the scheme's ε_best
     otherwise.
     """
@@ -91,10 +99,13 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     if design.trigger == "delayed":  # (28): b̃(T_M, b, ε) ≥ 1
         a_b, a_e, a_0 = bd.btilde_coefficients(design.constants, design.T_M)
         perf = _normalized("performance", a_b, a_e, a_0 - 1.0)
+    g = 1.0 + CHANNEL_MARGIN
     if design.coding is not None:  # the scheme's ε_best rides in its own term
-        channel = _normalized("channel", -cond.room_b, -cond.room_eps, -cond.room_0, cond.weight)
-    else:  # (23), (28): weight (1 + GUARD) ε / 2^p̄ − room(b, ε) ≥ 0
-        psi_per_eps = math.ldexp(1.0 + GUARD, -design.pbar)
+        channel = _normalized(
+            "channel", -cond.room_b, -cond.room_eps, -cond.room_0, cond.weight * g
+        )
+    else:  # (23), (28): weight (1 + GUARD) ε / 2^p̄ − room(b, ε) ≥ 0, with the margin
+        psi_per_eps = math.ldexp((1.0 + GUARD) * g, -design.pbar)
         channel = _normalized(
             "channel", -cond.room_b, cond.weight * psi_per_eps - cond.room_eps, -cond.room_0
         )

@@ -241,9 +241,23 @@ def test_events_sit_just_before_the_crossing() -> None:
 
 def test_max_transmissions_stops_the_run_loudly() -> None:
     r = be.simulate(short(**{"simulation.max_transmissions": 2}))
-    assert r.summary.count == 2 and r.status == "violation"
+    assert r.summary.count == 2 and r.status == "stopped" and not r.success
+    assert r.message.startswith("STOPPED at t = ")
     cap = next(m for m in r.monitors if m.name == "transmission_cap")
     assert not cap.ok and "max_transmissions = 2" in cap.message
+    # the record ends where the run stopped, at the third event, and holds until there
+    assert r.trajectory.t[-1] == cap.where < r.horizon
+    assert all(m.ok for m in r.monitors if m.name != "transmission_cap")
+
+
+def test_a_packet_beyond_the_wire_format_stops_the_run() -> None:
+    """The finite trigger bounds nothing: a box 2^300 times c sqrt(V_d) would need more
+    bits per coordinate than the header's byte carries; the run stops, clearly."""
+    r = be.simulate(short(**{"initial.de0_factor": 1e95, "simulation.trigger": "finite"}))
+    assert r.status == "stopped", r.message
+    stop = next(m for m in r.monitors if m.name == "wire_format")
+    assert "more than the 255 a packet's header carries" in stop.message
+    assert r.summary.count == 0
 
 
 def test_prop_III2_hypothesis_is_reported_not_binding() -> None:

@@ -59,7 +59,6 @@ def campaign_command(
     (folder / "outcomes.md").write_text(text, encoding="utf-8")
     typer.echo(text)
     failed = runs[runs["status"].isin(["violation", "error", "internal_error"])]
-    failed = failed[failed["reason"] != "transmission_cap"]
     for _, row in failed.head(10).iterrows():
         typer.echo(f"{row['run_id']} [{row['status']}] {row['message'][:300]}")
     typer.echo(f"{outcome.total} runs in {outcome.seconds:.3g} s; table in {folder}/outcomes.md")

@@ -23,7 +23,7 @@ geometrically, so the k greedy steps are the k largest decreases over all blocks
 reaches any reduction with the fewest bits (docs/theory/modal-quantizer.md, §5).
 
 **Wire format** (:class:`ModalPacket`): header of G bytes, p_g for each block in block
-order (0..52); payload: for each block with p_g > 0, in block order, its m_g coordinate
+order (0..255); payload: for each block with p_g > 0, in block order, its m_g coordinate
 cell indices, each p_g bits MSB first; all fields concatenated and zero padded to bytes.
 """
 
@@ -38,12 +38,13 @@ import numpy as np
 from .._linalg import FloatArray
 from ..modal import ModalForm
 from .endpoints import SharedKnowledge, _Endpoint
+from .quantizer import P_MAX as QUANTIZER_P_MAX
 from .quantizer import cell, post_bound
 from .wire import pack_fields, unpack_fields
 
 __all__ = ["ModalDecoder", "ModalEncoder", "ModalPacket", "ModalScheme"]
 
-P_MAX = 52
+P_MAX = QUANTIZER_P_MAX  # a header byte per block; cells are exact for any p
 
 
 @dataclass(frozen=True)

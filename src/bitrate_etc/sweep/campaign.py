@@ -16,8 +16,9 @@ Dask, resumable) and tabulates the outcomes (:func:`outcome_table`):
 
 The generator draws, per plant: n in 1..6, m in 1..min(3, n); eigenvalues with at least one
 unstable real mode or complex pair, the rest stable or unstable; A = S Λ S⁻¹ with a random
-(sometimes ill-conditioned) basis S; B random, sometimes nearly orthogonal to the left
-eigenvector of an unstable mode (nearly uncontrollable, large gains, ill-conditioned P);
+basis S of condition number 3 (100 for a fifth of the plants); B random, sometimes nearly
+orthogonal to the left eigenvector of an unstable mode (nearly uncontrollable, large gains,
+ill-conditioned P);
 an LQR gain (random weights) or a pole placement; β fraction, p̄ in 6..24, ν > 0 with a
 rotating, constant or zero signal for some; x0 uniform in [−3, 3]^n. For the delayed
 trigger, T_M is 0.8 times the largest value that the design accepts
@@ -119,11 +120,11 @@ def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, 
     m = int(rng.integers(1, min(3, n) + 1))
     eigs = _eigenvalues(rng, n)
     J = _real_form(eigs)
-    S = rng.normal(size=(n, n))
-    if rng.random() < 0.2:  # an ill-conditioned modal basis
-        S[:, -1] = S[:, 0] + 0.05 * rng.normal(size=n)
-    if abs(np.linalg.det(S)) < 1e-6:
-        S = S + np.eye(n)
+    # a modal basis S = U Σ Vᵀ with condition number κ: 3, or 100 for some plants
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    kappa = 100.0 if rng.random() < 0.2 else 3.0
+    S = U @ np.diag(np.geomspace(1.0, kappa, n) if n > 1 else [1.0]) @ V.T
     A = S @ J @ np.linalg.inv(S)
     B = rng.normal(size=(n, m))
     if rng.random() < 0.15:  # nearly uncontrollable: B almost orthogonal to a left eigenvector
@@ -150,7 +151,7 @@ def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, 
         disturbance = {"nu": nu, "signal": signal}
         if signal == "constant":
             disturbance["direction"] = rng.normal(size=n).tolist()
-    return {
+    data = {
         "plant": {"A": A.tolist(), "B": B.tolist()},
         "controller": controller,
         "performance": {
@@ -168,6 +169,26 @@ def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, 
             "de0_factor": 2.0,
         },
     }
+    if nu > 0.0:  # V_d(t0) = max(1.1 V(x0), 2 V0): (7) needs V_d(t0) > V0
+        _vd0_above_v0(data)
+    return data
+
+
+def _vd0_above_v0(data: dict[str, Any]) -> None:
+    from ..design import Design
+
+    try:
+        probe = Design.from_experiment(
+            parse_experiment({"title": "probe", **data}, source="<campaign>"), strict=False
+        )
+    except BitrateEtcError:
+        return  # rejected whatever V_d(t0) is; the campaign counts it
+    V_x0 = probe.V(probe.x0)
+    if V_x0 * 1.1 / 2.0 <= probe.V0 and math.isfinite(probe.V0):
+        perf = dict(data["performance"])
+        perf.pop("Vd0_factor")
+        perf["Vd0"] = 2.0 * probe.V0
+        data["performance"] = perf
 
 
 def _with_trigger(
@@ -293,8 +314,6 @@ def outcome_table(runs: Any) -> list[Outcome]:
         if status in ("infeasible", "invalid"):
             why = reason or status
             r["rejected"][why] = r["rejected"].get(why, 0) + 1
-        elif status == "violation" and reason == "transmission_cap":
-            r["stopped"] += 1
         elif status in r:
             r[status] += 1
         else:
