@@ -1,0 +1,72 @@
+"""A/B: ``simulate`` of this tree against another revision, in one process.
+
+Run: ``python benchmarks/bench_ab.py REV`` (REV a git revision of this repository, e.g.
+the commit before a change). The other revision's ``src/bitrate_etc`` is exported with
+``git archive`` into a temporary folder and imported under another package name (the
+package imports itself only relatively), so both run in this process, on the same
+machine state, in interleaved rounds. Reported: per scenario, the median time of each and
+their ratio (this tree / REV; below 1 is faster), and the events of both.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+SCENARIOS = ["inst-p12", "inst-p20", "delayed-disturbed", "delayed-sim1", "delayed-sim2"]
+
+
+def _import_revision(rev: str) -> object:
+    data = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, "src/bitrate_etc"],
+        check=True,
+        capture_output=True,
+    ).stdout
+    tmp = Path(tempfile.mkdtemp(prefix="bitrate-ab-"))
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(tmp, filter="data")
+    (tmp / "src" / "bitrate_etc").rename(tmp / "bitrate_etc_ab")
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("bitrate_etc_ab")
+
+
+def main(rev: str, rounds: int = 7) -> None:
+    import bitrate_etc as new
+
+    old = _import_revision(rev)
+    rows = []
+    for name in SCENARIOS:
+        path = ROOT / "examples" / "paper" / f"{name}.toml"
+        exps = {"new": new.load_experiment(path), "old": old.load_experiment(path)}  # type: ignore[attr-defined]
+        mods = {"new": new, "old": old}
+        designs = {k: mods[k].Design.from_experiment(exps[k]) for k in mods}  # type: ignore[attr-defined]
+        times: dict[str, list[float]] = {"new": [], "old": []}
+        counts = {}
+        for i in range(rounds):
+            for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
+                sim = exps[k].simulation
+                t0 = time.perf_counter()
+                r = mods[k].simulate(designs[k], horizon=sim.horizon, grid=sim.grid, bits=sim.bits)  # type: ignore[attr-defined]
+                times[k].append(time.perf_counter() - t0)
+                counts[k] = r.summary.count
+        mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
+        rows.append((name, mo, mn, mn / mo, counts["old"], counts["new"]))
+    print(f"{'scenario':<20} {'REV ms':>8} {'this ms':>8} {'ratio':>6}  events REV/this")
+    for name, mo, mn, ratio, co, cn in rows:
+        print(f"{name:<20} {1e3 * mo:8.1f} {1e3 * mn:8.1f} {ratio:6.2f}  {co}/{cn}")
+    total = sum(r[2] for r in rows) / sum(r[1] for r in rows)
+    print(f"all scenarios: this tree takes {total:.2f} x the time of {rev}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "HEAD")
