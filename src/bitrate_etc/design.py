@@ -24,10 +24,14 @@ from .plant import Plant, design_gain
 if TYPE_CHECKING:
     from .experiment import Experiment
 
-__all__ = ["Check", "Design", "TriggerKind", "build_design"]
+__all__ = ["Check", "Design", "TMRule", "TriggerKind", "build_design", "choose_T_M"]
 
 TriggerKind = Literal["finite", "bounded", "delayed"]
 _SIM_TM_FACTOR = 0.8  # Section VI: T_M = 0.8 min{Γ1(1,1), T, T*}
+#: ``channel.T_M`` rules: ``"paper"`` is Section VI's 0.8 min{Γ1(1,1), T, T*};
+#: ``"auto"`` is that value when it meets every condition on T_M, else 0.8 times the
+#: largest T_M that meets them (see :func:`choose_T_M`)
+TMRule = Literal["auto", "paper"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,9 @@ class Design:
     #: T* of Section V for ``constants``, or ``None`` until first asked for (only the
     #: delayed trigger's Assumption (A) needs it to build the design); see :attr:`T_star`
     t_star_value: float | None = field(default=None, repr=False)
+    #: how T_M was chosen: ``"given"`` (a number in the file), ``"paper"`` or ``"auto: ..."``
+    #: with the reason (see :func:`choose_T_M`); ``"none"`` for instantaneous triggers
+    T_M_rule: str = "none"
 
     @property
     def T_star(self) -> float:
@@ -227,6 +234,7 @@ class Design:
             "T": self.T,
             "T_star": _json_float(self.T_star),
             "T_M": self.T_M,
+            "T_M_rule": self.T_M_rule,
             "pbar": self.pbar,
             "channel": self.channel.to_dict(),
             "x0": self.x0.tolist(),
@@ -283,7 +291,7 @@ def build_design(
     pbar: int = 12,
     T: float | None = None,
     T_fraction: float | None = None,
-    T_M: float | Literal["auto"] = "auto",
+    T_M: float | TMRule = "auto",
     channel: Channel | None = None,
     trigger: TriggerKind = "bounded",
     title: str = "",
@@ -551,60 +559,6 @@ def build_design(
     )
     t_star: float | None = None  # T* only enters Assumption (A); else computed on demand
 
-    if channel is None:
-        channel = Instantaneous()
-    if trigger == "delayed":
-        t_star = bd.T_star(k)
-        tm_cap = min(g1, T, t_star)
-        T_M_val = _SIM_TM_FACTOR * tm_cap if T_M == "auto" else float(T_M)
-        okA = 0 <= T_M_val < tm_cap
-        record(
-            Check(
-                "T_M_bound",
-                "Assumption (A)",
-                T_M_val,
-                tm_cap,
-                "<",
-                okA,
-                f"T_M = {T_M_val:.6g} breaks Assumption (A): T_M < min{{Gamma1(1,1), T, T*}} "
-                f"= min{{{g1:.6g}, {T:.6g}, {t_star:.6g}}} = {tm_cap:.6g}",
-            ),
-            "channel.T_M",
-        )
-        delay_max = channel.delay(int(pbar))
-        okD = channel.delay(1) >= 0 and delay_max <= T_M_val * (1 + 1e-12)
-        record(
-            Check(
-                "delay_bound",
-                "Assumption (A)",
-                delay_max,
-                T_M_val,
-                "<=",
-                okD,
-                f"the channel's delay Delta(t, pbar) = {delay_max:.6g} s exceeds T_M = "
-                f"{T_M_val:.6g} s (Assumption (A) requires Delta(t, pbar) <= T_M)",
-            ),
-            "channel.delay",
-        )
-    else:
-        T_M_val = 0.0
-        inst = channel.instantaneous
-        record(
-            Check(
-                "instantaneous",
-                "Section IV",
-                channel.delay(int(pbar)),
-                0.0,
-                "==",
-                inst,
-                f'trigger = "{trigger}" (Theorem {"IV.3" if trigger == "finite" else "IV.7"})'
-                f" assumes instantaneous communication, but the channel has "
-                f'Delta(t, pbar) = {channel.delay(int(pbar)):.6g} s; use trigger = "delayed" '
-                "(Theorem V.4)",
-            ),
-            "channel.delay",
-        )
-
     # --- initial condition ------------------------------------------------------------
     x0 = as_matrix([list(np.atleast_1d(np.asarray(x0, dtype=float)))], "initial.x0", (1, n))[0]
     xhat0_v = (
@@ -686,6 +640,63 @@ def build_design(
     )
     b0 = V_x0 / Vd0_val
     eps0 = de0_val / (c * math.sqrt(Vd0_val))
+
+    # --- T_M and the channel (Assumption (A)) -----------------------------------------
+    if channel is None:
+        channel = Instantaneous()
+    if trigger == "delayed":
+        t_star = bd.T_star(k)
+        tm_cap = min(g1, T, t_star)
+        T_M_val, T_M_rule = choose_T_M(
+            k, T_M, b0=b0, eps0=eps0, t_star=t_star, delay_max=channel.delay(int(pbar))
+        )
+        okA = 0 <= T_M_val < tm_cap
+        record(
+            Check(
+                "T_M_bound",
+                "Assumption (A)",
+                T_M_val,
+                tm_cap,
+                "<",
+                okA,
+                f"T_M = {T_M_val:.6g} breaks Assumption (A): T_M < min{{Gamma1(1,1), T, T*}} "
+                f"= min{{{g1:.6g}, {T:.6g}, {t_star:.6g}}} = {tm_cap:.6g}",
+            ),
+            "channel.T_M",
+        )
+        delay_max = channel.delay(int(pbar))
+        okD = channel.delay(1) >= 0 and delay_max <= T_M_val * (1 + 1e-12)
+        record(
+            Check(
+                "delay_bound",
+                "Assumption (A)",
+                delay_max,
+                T_M_val,
+                "<=",
+                okD,
+                f"the channel's delay Delta(t, pbar) = {delay_max:.6g} s exceeds T_M = "
+                f"{T_M_val:.6g} s (Assumption (A) requires Delta(t, pbar) <= T_M)",
+            ),
+            "channel.delay",
+        )
+    else:
+        T_M_val, T_M_rule = 0.0, "none"
+        inst = channel.instantaneous
+        record(
+            Check(
+                "instantaneous",
+                "Section IV",
+                channel.delay(int(pbar)),
+                0.0,
+                "==",
+                inst,
+                f'trigger = "{trigger}" (Theorem {"IV.3" if trigger == "finite" else "IV.7"})'
+                f" assumes instantaneous communication, but the channel has "
+                f'Delta(t, pbar) = {channel.delay(int(pbar)):.6g} s; use trigger = "delayed" '
+                "(Theorem V.4)",
+            ),
+            "channel.delay",
+        )
     if trigger == "bounded":
         h0 = bd.h_ch(k, eps0, b0)
         record(
@@ -773,7 +784,66 @@ def build_design(
         checks=tuple(checks),
         constants=k,
         t_star_value=t_star,
+        T_M_rule=T_M_rule,
     )
+
+
+def choose_T_M(
+    k: bd.LemmaConstants,
+    rule: float | TMRule,
+    *,
+    b0: float,
+    eps0: float,
+    t_star: float,
+    delay_max: float,
+) -> tuple[float, str]:
+    """T_M for the delayed trigger (Theorem V.4), and a sentence saying how it was chosen.
+
+    The conditions on T_M are Assumption (A), Δ(t, p̄) ≤ T_M < min{Γ1(1,1), T, T*}, and
+    the two the design checks at t0: b̃(T_M, b(t0), ε(t0)) ≤ 1 (notes, item 1), which
+    holds exactly for T_M ≤ Γ1(b(t0), ε(t0)), and h̄_ch(T_M, b(t0), ε(t0), ε(t0)/2^p̄) ≤ 1,
+    which holds for T_M below Γ̃2(b(t0), ε(t0), ε(t0)/2^p̄) of (27). The feasible set is
+    therefore [Δ(t, p̄), T_max) with T_max the least of those four bounds.
+
+    * a number: that value (``"given"``), checked by the caller;
+    * ``"paper"``: Section VI's 0.8 min{Γ1(1,1), T, T*}, feasible or not;
+    * ``"auto"``: the paper's value when it meets every condition; else 0.8 T_max, raised
+      to Δ(t, p̄) when the channel's delay exceeds that (the caller's checks then say
+      whether anything is feasible at all).
+    """
+    g11 = bd.gamma1(k, 1.0, 1.0)
+    cap = min(g11, k.T, t_star)
+    paper = _SIM_TM_FACTOR * cap
+    if not isinstance(rule, str):
+        return float(rule), "given (channel.T_M)"
+    if rule == "paper":
+        return paper, "paper: 0.8 min{Gamma1(1,1), T, T*}"
+    if rule != "auto":
+        raise InvalidExperiment(
+            f'`channel.T_M` must be a number, "auto" or "paper"; got {rule!r}',
+            parameter="channel.T_M",
+        )
+    psi0 = eps0 / 2.0**k.pbar
+    broken = []
+    if delay_max > paper * (1 + 1e-12):
+        broken.append(f"Delta(t, pbar) = {delay_max:.6g} s > T_M")
+    if bd.btilde(k, paper, b0, eps0) > 1.0:
+        broken.append("btilde(T_M, b(t0), eps(t0)) > 1")
+    if bd.hbar_ch(k, paper, b0, eps0, psi0) > 1.0:
+        broken.append("hbar_ch(T_M, b(t0), eps(t0), eps(t0)/2**pbar) > 1")
+    if not broken:
+        return paper, "auto: the paper's 0.8 min{Gamma1(1,1), T, T*} (meets every condition)"
+    t_max = min(cap, bd.gamma1(k, min(b0, 1.0), eps0), bd.gamma2_tilde(k, b0, eps0, psi0))
+    value = _SIM_TM_FACTOR * t_max
+    why = f"the paper's 0.8 min{{Gamma1(1,1), T, T*}} = {paper:.6g} s breaks " + " and ".join(
+        broken
+    )
+    if delay_max > value:
+        return delay_max, (
+            f"auto: Delta(t, pbar) = {delay_max:.6g} s, the least T_M the channel allows "
+            f"(0.8 x the largest feasible T_M {t_max:.6g} s is below it; {why})"
+        )
+    return value, f"auto: 0.8 x the largest feasible T_M {t_max:.6g} s ({why})"
 
 
 def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:

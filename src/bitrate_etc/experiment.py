@@ -104,7 +104,9 @@ class ChannelSpec(_Spec):
     pbar: int = Field(default=12, ge=1, le=52)
     T_fraction: PositiveFloat | None = None
     T: PositiveFloat | None = None
-    T_M: Literal["auto"] | Annotated[float, Field(ge=0.0)] = "auto"
+    #: "auto": a feasible T_M (the paper's rule when it is feasible); "paper": Section VI's
+    #: 0.8 min{Gamma1(1,1), T, T*}; or seconds (see bitrate_etc.design.choose_T_M)
+    T_M: Literal["auto", "paper"] | Annotated[float, Field(ge=0.0)] = "auto"
     delay: Literal["T_M"] | Annotated[float, Field(ge=0.0)] = 0.0
     rate_bps: PositiveFloat | None = None
     latency: Annotated[float, Field(ge=0.0)] = 0.0

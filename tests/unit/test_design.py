@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,8 @@ import bitrate_etc as be
 from bitrate_etc.errors import BitrateEtcError, InfeasibleDesign, InvalidExperiment
 from bitrate_etc.paper import scenario_path
 from helpers import PAPER_A, PAPER_B, PAPER_K, paper_design
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def base(name: str = "inst-p12") -> be.Experiment:
@@ -181,7 +184,7 @@ def test_delay_breaks_assumption_A() -> None:
     expect(
         InfeasibleDesign,
         lambda: build(
-            base("delayed-disturbed").with_updates({"channel.delay": 0.01, "channel.T_M": "auto"})
+            base("delayed-disturbed").with_updates({"channel.delay": 0.01, "channel.T_M": "paper"})
         ),
         r"Delta\(t, pbar\) = 0\.01",
         r"T_M = 0\.00109",
@@ -209,7 +212,7 @@ def test_rate_limited_channel_assumption_A() -> None:
 
 def test_theorem_V4_at_t0_note_1() -> None:
     """Notes, item 1: b̃(T_M, b(t0), ε(t0)) ≤ 1 is checked, with the largest T_M that works."""
-    exp = base("delayed-sim1").with_updates({"channel.T_M": "auto"})  # T_M = 0.8 min{...}
+    exp = base("delayed-sim1").with_updates({"channel.T_M": "paper"})  # T_M = 0.8 min{...}
     e = expect(
         InfeasibleDesign,
         lambda: build(exp),
@@ -217,6 +220,68 @@ def test_theorem_V4_at_t0_note_1() -> None:
         r"largest T_M that would do is Gamma1\(b\(t0\), eps\(t0\)\) = 0\.00",
     )
     assert e.parameter == "channel.T_M"
+
+
+def test_T_M_paper_is_section_VI_and_auto_keeps_it_where_feasible() -> None:
+    """On the paper's disturbed scenario the paper's rule is feasible: "auto" chooses it."""
+    paper = build(base("delayed-disturbed"))
+    auto = build(base("delayed-disturbed").with_updates({"channel.T_M": "auto"}))
+    assert paper.T_M == auto.T_M == pytest.approx(0.8 * min(paper.gamma1, paper.T, paper.T_star))
+    assert paper.T_M_rule.startswith("paper: 0.8 min")
+    assert auto.T_M_rule.startswith("auto: the paper's")
+
+
+def test_T_M_auto_when_the_paper_rule_breaks_btilde_at_t0() -> None:
+    """Sim1 (nu = 0): the paper's rule gives T_M = 0.228 s, far above Gamma1(b(t0), eps(t0));
+    "auto" takes 0.8 of the largest feasible T_M and every check holds."""
+    d = build(base("delayed-sim1").with_updates({"channel.T_M": "auto"}))
+    k = d.constants
+    t_max = min(
+        be.bounds.gamma1(k, d.b0, d.eps0),
+        be.bounds.gamma2_tilde(k, d.b0, d.eps0, d.eps0 / 2.0**d.pbar),
+        d.gamma1,
+        d.T,
+        d.T_star,
+    )
+    assert pytest.approx(0.8 * t_max, rel=1e-14) == d.T_M
+    assert 0.8 * min(d.gamma1, d.T, d.T_star) / 100 > d.T_M
+    assert all(c.ok for c in d.checks)
+    assert d.channel.delay(20) == d.T_M
+    assert "largest feasible T_M" in d.T_M_rule and "btilde" in d.T_M_rule
+    assert be.bounds.btilde(k, d.T_M, d.b0, d.eps0) <= 1.0
+
+
+def test_T_M_auto_rises_to_the_channel_delay() -> None:
+    """A rate-limited channel slower than 0.8 T_max: T_M = Delta(t, pbar) if that is feasible
+    (the tutorial's oscillator: Delta = 7.857 ms, T_max = 8.307 ms)."""
+    exp = be.load_experiment(ROOT / "examples" / "tutorial" / "oscillator-delayed.toml")
+    d = build(exp.with_updates({"channel.T_M": "auto"}))
+    assert pytest.approx(0.001 + 24 / 3500, rel=1e-14) == d.T_M
+    assert "the least T_M the channel allows" in d.T_M_rule
+    assert all(c.ok for c in d.checks)
+
+
+def test_T_M_auto_on_random_plants() -> None:
+    """30 random stabilizable plants (n = 2..4, LQR gains, pbar = 20, Delta_k = T_M): "auto" is
+    feasible on every one; the paper's rule fails on most (b̃(T_M, b(t0), ε(t0)) > 1)."""
+    from bitrate_etc.plant import design_gain
+
+    rng = np.random.default_rng(12)
+    paper_fails = 0
+    for _ in range(30):
+        n = int(rng.integers(2, 5))
+        plant = be.Plant(rng.standard_normal((n, n)), rng.standard_normal((n, 1)))
+        K = design_gain(plant, lqr=(np.eye(n), np.eye(1)))
+        kw = dict(x0=rng.uniform(-5, 5, n), beta_fraction=0.8, pbar=20, trigger="delayed")
+        d = be.build_design(plant, K, np.eye(n), T_M="auto", **kw)
+        d = be.build_design(plant, K, np.eye(n), T_M="auto", channel=be.ConstantDelay(d.T_M), **kw)
+        assert all(c.ok for c in d.checks if c.binding)
+        try:
+            be.build_design(plant, K, np.eye(n), T_M="paper", **kw)
+        except InfeasibleDesign as e:
+            assert e.parameter == "channel.T_M"
+            paper_fails += 1
+    assert paper_fails >= 20
 
 
 def test_instantaneous_theorem_with_delay() -> None:

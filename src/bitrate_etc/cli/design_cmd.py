@@ -40,7 +40,10 @@ def design_command(
     def f(x: float) -> str:
         return "inf" if math.isinf(x) else f"{x:.6g}"
 
+    ctl = exp.controller
+    how_K = "controller.K" if ctl.K is not None else ("from " + ("poles" if ctl.poles else "lqr"))
     rows = [
+        ("K", str([[float(f"{v:.6g}") for v in r] for r in d.K.tolist()]), how_K),
         ("P", str([[round(v, 4) for v in r] for r in d.P.tolist()]), "(6)"),
         ("beta", f(d.beta), "(7)"),
         ("W", f(d.W), "(15a)"),
@@ -63,6 +66,8 @@ def design_command(
     for r in rows:
         t.add_row(*r)
     con.print(t)
+    if d.trigger == "delayed":
+        con.print(f"T_M = {f(d.T_M)} s, rule: {d.T_M_rule}")
     a = Table(show_header=True, header_style="bold", title="assumptions")
     for col in ("check", "rule", "value", "limit", "verdict"):
         a.add_column(col)
