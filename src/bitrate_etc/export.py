@@ -17,7 +17,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -27,10 +27,13 @@ from .result import Monitor, SimulationResult, Summary, Trajectory, Transmission
 
 __all__ = [
     "FORMATS",
+    "SIMULATION_FILES",
     "atomic_dir",
+    "figure_owned",
     "is_figure_dir",
     "is_simulation_dir",
     "load_simulation",
+    "simulation_owned",
     "write_simulation",
     "write_transmissions_csv",
 ]
@@ -38,42 +41,90 @@ __all__ = [
 FORMATS = ("csv", "netcdf", "mat")
 
 
+#: Which files of an output folder a command owns, by their path relative to the folder.
+Owned = Callable[[PurePosixPath], bool]
+
+#: the files :func:`write_simulation` writes (any of them, depending on the formats)
+SIMULATION_FILES = frozenset(
+    {"result.json", "trajectory.csv", "transmissions.csv", "trajectory.nc", "result.mat"}
+    | {"experiment.toml"}
+)
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 @contextlib.contextmanager
 def atomic_dir(
-    target: str | Path, *, replaces: Callable[[Path], bool] | None = None
+    target: str | Path,
+    *,
+    owned: Owned,
+    replaces: Callable[[Path], bool] | None = None,
 ) -> Iterator[Path]:
-    """Yield a temporary folder beside ``target``; on success it replaces ``target``.
+    """Yield a temporary folder beside ``target``; on success its files move into ``target``.
 
     On any exception (KeyboardInterrupt included) the temporary folder is removed and
-    ``target`` is left as it was: results appear whole or not at all.
+    ``target`` is left as it was: nothing is half-written. A new ``target`` appears whole
+    (one rename). Into an existing one the files are moved one by one, each atomically,
+    after all of them were written: the files written now replace their previous
+    versions, files that ``owned`` claims and that were not written again (the output of
+    an earlier run, e.g. a format not asked for this time) are removed, and every other
+    file (a user's notes, say) is kept.
 
-    An existing ``target`` is replaced only if it is an empty folder or ``replaces(target)``
-    says it is an output of ours (e.g. it holds ``result.json``); anything else raises
-    :class:`~bitrate_etc.errors.OutputExists` before anything is written, so that
-    ``--out ~/important`` never deletes a user's folder.
+    An existing non-empty ``target`` is used only if ``replaces(target)`` says it is an
+    output of ours (by default: it holds a file that ``owned`` claims); anything else raises
+    :class:`~bitrate_etc.errors.OutputExists` before anything is written.
     """
     target = Path(target).resolve()
-    _check_replaceable(target, replaces)
+    _check_replaceable(target, replaces, owned)
     parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=parent))
     try:
         yield tmp
+        if not target.exists():
+            os.replace(tmp, target)
+            return
+        _merge(tmp, target, owned)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    old: Path | None = None
-    if target.exists():
-        old = parent / f".{target.name}.old-{os.getpid()}"
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(target, old)
-    os.replace(tmp, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _check_replaceable(target: Path, replaces: Callable[[Path], bool] | None) -> None:
+def _files(root: Path) -> set[PurePosixPath]:
+    return {
+        PurePosixPath(p.relative_to(root).as_posix())
+        for p in root.rglob("*")
+        if p.is_file() or p.is_symlink()
+    }
+
+
+def _merge(tmp: Path, target: Path, owned: Owned) -> None:
+    """Move the files of ``tmp`` into ``target``; remove the stale files ``owned`` claims."""
+    new = _files(tmp)
+    for rel in new:  # refuse before moving anything: a folder of the user's in the way
+        dest = target / rel
+        if dest.is_dir() and not dest.is_symlink():
+            raise OutputExists(
+                f"{dest} is a folder where bitrate-etc writes a file; move it away or choose "
+                "another --out",
+                parameter="--out",
+            )
+    emptied: set[Path] = set()
+    for rel in sorted(_files(target) - new):
+        if owned(rel):
+            (target / rel).unlink()
+            emptied.add((target / rel).parent)
+    for rel in sorted(new):
+        dest = target / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp / rel, dest)
+    for folder in sorted(emptied, key=lambda p: len(p.parts), reverse=True):
+        while folder != target and folder.is_dir() and next(folder.iterdir(), None) is None:
+            folder.rmdir()
+            folder = folder.parent
+
+
+def _check_replaceable(target: Path, replaces: Callable[[Path], bool] | None, owned: Owned) -> None:
     if not target.exists() and not target.is_symlink():
         return
     if not target.is_dir() or target.is_symlink():
@@ -81,20 +132,31 @@ def _check_replaceable(target: Path, replaces: Callable[[Path], bool] | None) ->
             f"output folder {target} exists and is not a folder; choose another --out",
             parameter="--out",
         )
-    cwd = Path.cwd().resolve()
-    if cwd == target or target in cwd.parents:
-        raise OutputExists(
-            f"output folder {target} contains the current directory; choose another --out",
-            parameter="--out",
-        )
     if next(target.iterdir(), None) is None:
         return
-    if replaces is None or not replaces(target):
+    ours = replaces(target) if replaces is not None else any(owned(r) for r in _files(target))
+    if not ours:
         raise OutputExists(
             f"output folder {target} exists and does not look like a bitrate-etc output; "
-            "refusing to replace it (remove it or choose another --out)",
+            "refusing to write into it (choose another --out)",
             parameter="--out",
         )
+
+
+def simulation_owned(rel: PurePosixPath) -> bool:
+    """The files of a ``simulate --out`` folder: :data:`SIMULATION_FILES` and the standard
+    figures in ``figures/`` (``--plot``, or ``bitrate-etc plot``)."""
+    if len(rel.parts) == 1:
+        return rel.name in SIMULATION_FILES
+    return len(rel.parts) == 2 and rel.parts[0] == "figures" and figure_owned(rel.name)
+
+
+def figure_owned(name: str) -> bool:
+    """A standard figure of :func:`bitrate_etc.plots.save_standard_figures` (``V.png`` ...)."""
+    from .plots import STANDARD
+
+    stem, dot, suffix = name.rpartition(".")
+    return bool(dot) and stem in STANDARD and f".{suffix}" in FIGURE_SUFFIXES
 
 
 def is_simulation_dir(folder: Path) -> bool:
@@ -103,8 +165,8 @@ def is_simulation_dir(folder: Path) -> bool:
 
 
 def is_figure_dir(folder: Path) -> bool:
-    """A folder of figures only (``.png``, ``.pdf``, ``.svg`` files)."""
-    return all(p.is_file() and p.suffix in (".png", ".pdf", ".svg") for p in folder.iterdir())
+    """A folder that holds a standard figure (``V.png``, ``overview.pdf`` ...)."""
+    return any(p.is_file() and figure_owned(p.name) for p in folder.iterdir())
 
 
 def _fmt(v: Any) -> str:
@@ -205,7 +267,7 @@ def write_simulation(
     for f in formats:
         if f not in FORMATS:
             raise ValueError(f"unknown format {f!r}; choose from {FORMATS}")
-    with atomic_dir(out, replaces=is_simulation_dir) as tmp:
+    with atomic_dir(out, owned=simulation_owned, replaces=is_simulation_dir) as tmp:
         result.to_json(tmp / "result.json")
         result.trajectory.to_csv(tmp / "trajectory.csv")
         write_transmissions_csv(result.transmissions, tmp / "transmissions.csv")

@@ -22,7 +22,7 @@ import platform
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -753,6 +753,23 @@ def _explanations(rep: ReproductionResult) -> list[str]:
 # ============================================================================ reproduce
 
 
+def _owned(rel: PurePosixPath) -> bool:
+    """The files of a ``reproduce --out`` folder (other files there are kept)."""
+    from .export import FIGURE_SUFFIXES, simulation_owned
+
+    names = {sc.name for sc in SCENARIOS}
+    top, rest = rel.parts[0], rel.parts[1:]
+    if not rest:
+        return top in ("report.md", "report.json")
+    if top == "figures" and len(rest) == 1:
+        return rel.stem in {name for name, _ in FIGURES} and rel.suffix in FIGURE_SUFFIXES
+    if top == "experiments" and len(rest) == 1:
+        return rel.suffix == ".toml" and rel.stem in names
+    if top == "runs" and len(rest) >= 2 and rest[0] in names:
+        return simulation_owned(PurePosixPath(*rest[1:]))
+    return False
+
+
 def reproduce(
     out_dir: str | Path,
     *,
@@ -772,7 +789,7 @@ def reproduce(
     total = n_sc + len(FIGURES) + 1
     out = Path(out_dir)
     # enter first: an --out that is not ours is refused before any work is done
-    with atomic_dir(out, replaces=lambda p: (p / "report.md").is_file()) as tmp:
+    with atomic_dir(out, owned=_owned, replaces=lambda p: (p / "report.md").is_file()) as tmp:
         placed = run_placements(progress, total)
         results = placed.pop(PLACEMENTS[0])
         rep = compare(results, placed)

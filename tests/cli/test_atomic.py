@@ -82,7 +82,7 @@ def test_out_never_replaces_a_folder_that_is_not_ours(cli, example, tmp_path):
     ):
         r = cli(*args)
         assert r.rc == 2, args
-        assert "refusing to replace" in r.err and str(mine) in r.err
+        assert "refusing to write into it" in r.err and str(mine) in r.err
         assert (mine / "notes.txt").read_text() == "precious"
     afile = tmp_path / "afile"
     afile.write_text("x")
@@ -101,10 +101,60 @@ def test_out_replaces_its_own_output_and_an_empty_folder(cli, example, tmp_path)
     assert _leftovers(tmp_path) == []
 
 
-def test_out_refuses_the_current_directory(cli, example, tmp_path, monkeypatch):
+def test_out_into_the_current_directory(cli, example, tmp_path, monkeypatch):
+    """An output folder is never renamed once it exists: `--out .` inside it works."""
     out = tmp_path / "run"
     assert cli("simulate", example("inst-p12"), "--out", out).rc == 0
     monkeypatch.chdir(out)
-    r = cli("simulate", example("inst-p12"), "--out", ".")
-    assert r.rc == 2 and "current directory" in r.err
-    assert (out / "result.json").is_file()
+    (out / "notes.txt").write_text("mine")
+    assert cli("simulate", example("inst-p20"), "--out", ".").rc == 0
+    assert (out / "notes.txt").read_text() == "mine"
+    assert "pbar = 20" in (out / "result.json").read_text()
+
+
+def test_a_users_files_survive_every_rerun(cli, example, tmp_path):
+    """simulate, plot, compare, reproduce and sweep-report replace their own files only:
+    a user's file beside them (or in figures/) survives a rerun, and a file an earlier run
+    wrote but this one does not (a format not asked for again) is removed."""
+    run = tmp_path / "run"
+    assert cli("simulate", example("inst-p12"), "--out", run, "-f", "mat", "--plot").rc == 0
+    (run / "notes.txt").write_text("simulate")
+    (run / "figures" / "notes.txt").write_text("figures")
+    assert cli("simulate", example("inst-p20"), "--out", run).rc == 0
+    assert (run / "notes.txt").read_text() == "simulate"
+    assert (run / "figures" / "notes.txt").read_text() == "figures"
+    assert not (run / "result.mat").exists()  # not written this time: stale, removed
+    assert not (run / "figures" / "V.png").exists()  # figures of the pbar = 12 run
+    assert cli("plot", run, "-k", "V", "-f", "png").rc == 0
+    assert cli("plot", run, "-k", "bits", "-f", "png").rc == 0
+    assert sorted(p.name for p in (run / "figures").iterdir()) == ["bits.png", "notes.txt"]
+
+    cmp = tmp_path / "cmp"
+    for _ in range(2):
+        assert cli("compare", example("inst-p12"), "--horizon", "5", "--out", cmp).rc == 0
+        (cmp / "notes.txt").write_text("compare")
+    assert sorted(p.name for p in cmp.iterdir()) == ["compare.json", "compare.png", "notes.txt"]
+
+    assert _leftovers(tmp_path) == []
+
+
+def test_reproduce_rerun_keeps_a_users_file(tmp_path, monkeypatch):
+    import bitrate_etc.report as report
+    from bitrate_etc.paper import PLACEMENTS
+    from bitrate_etc.report import reproduce
+
+    results = report.run_scenarios()  # the same runs at every placement: not under test here
+    monkeypatch.setattr(
+        report, "run_placements", lambda *a, **k: dict.fromkeys(PLACEMENTS, results)
+    )
+    out = tmp_path / "paper"
+    reproduce(out, formats=("png",))
+    (out / "notes.md").write_text("mine")
+    (out / "runs" / "inst-p12" / "notes.md").write_text("mine too")
+    reproduce(out, formats=("png",), write_runs=False)
+    assert (out / "notes.md").read_text() == "mine"
+    assert (out / "runs" / "inst-p12" / "notes.md").read_text() == "mine too"
+    assert not (out / "runs" / "inst-p12" / "result.json").exists()  # --no-runs: stale
+    assert not (out / "runs" / "inst-p20").exists()  # emptied folders go
+    assert (out / "report.md").is_file() and (out / "figures" / "fig1.png").is_file()
+    assert _leftovers(tmp_path) == []

@@ -34,6 +34,17 @@ def test_sweep_then_report(write_sweep, tmp_path: Path, capsys):
     assert table["necessary rate"].notna().all()
     assert (table.loc[2:, "rate mean"] > table.loc[2:, "necessary rate"]).all()
     assert "necessary rate" in captured.out
+    # no leftovers of the sweep itself; a rerun of the report keeps a user's file
+    assert sorted(p.name for p in out.iterdir()) == [
+        "report",
+        "runs.parquet",
+        "sweep.json",
+        "transmissions.parquet",
+    ]
+    (rep / "notes.txt").write_text("mine")
+    assert main(["sweep-report", str(out), "-f", "svg"]) == 0
+    assert (rep / "notes.txt").read_text() == "mine"
+    assert (rep / "rate.svg").is_file()
 
 
 def test_invalid_sweep_file_exits_2(write_sweep, tmp_path: Path, capsys):

@@ -172,15 +172,13 @@ def test_partial_results_orphans_and_duplicates(write_sweep, tmp_path):
     assert not (out / "parts" / "tx-orphan.parquet").exists()
     o = run_sweep(sw, out)
     assert (o.resumed, o.ran, o.rows) == (4, 14, 18)
+    # no leftovers: the lock file and the emptied parts/ are removed
     assert sorted(p.name for p in out.iterdir()) == [
-        ".lock",
-        "parts",
         "runs.parquet",
         "sweep.json",
         "transmissions.parquet",
     ]
     assert pq.read_table(out / "runs.parquet").num_rows == 18
-    assert not any((out / "parts").iterdir())
 
 
 def test_nan_and_types(reference: Path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 import typer
 
@@ -36,11 +35,15 @@ def compare_command(
     exp = load_experiment(experiment)
     res = compare(exp, horizon=horizon, eps_floor=eps_floor)
     if out is not None:
-        os.makedirs(out, exist_ok=True)
-        with open(os.path.join(out, "compare.json"), "w") as fh:
-            json.dump(res.to_dict(), fh, indent=1, default=str)
-        ax = plot_compare(res)
-        ax.figure.savefig(os.path.join(out, "compare.png"), dpi=130, bbox_inches="tight")
+        from ..export import atomic_dir
+
+        owned = {"compare.json", "compare.png"}
+        with atomic_dir(out, owned=lambda rel: str(rel) in owned) as tmp:
+            (tmp / "compare.json").write_text(
+                json.dumps(res.to_dict(), indent=1, default=str), encoding="utf-8"
+            )
+            ax = plot_compare(res)
+            ax.figure.savefig(tmp / "compare.png", dpi=130, bbox_inches="tight")
     if as_json:
         typer.echo(json.dumps(res.to_dict(), indent=1, default=str))
     else:

@@ -23,11 +23,12 @@ def plot_command(
     """Draw the standard figures of a simulation from its files alone.
 
     Reads result.json and trajectory.csv; writes V, b, de, bits, cumulative, inter and
-    overview as PNG and PDF into DIR/figures (replaced whole, never half-written).
+    overview as PNG and PDF into DIR/figures (its earlier figures are replaced, other files
+    there are kept; nothing is half-written).
 
     Example: bitrate-etc simulate examples/paper/inst-p20.toml -o p20 && bitrate-etc plot p20
     """
-    from ..export import atomic_dir, is_figure_dir, load_simulation
+    from ..export import atomic_dir, figure_owned, is_figure_dir, load_simulation
     from ..plots import STANDARD, save_standard_figures
 
     for k in kinds:
@@ -44,7 +45,12 @@ def plot_command(
             )
     result = load_simulation(folder)
     target = Path(out) if out is not None else Path(folder) / "figures"
-    with atomic_dir(target, replaces=is_figure_dir) as tmp:
+    with atomic_dir(
+        target,
+        owned=lambda rel: len(rel.parts) == 1 and figure_owned(rel.name),
+        # DIR/figures belongs to the simulation folder DIR; another --out must hold figures
+        replaces=(lambda p: True) if out is None else is_figure_dir,
+    ) as tmp:
         written = save_standard_figures(
             result, tmp, formats=formats, kinds=kinds or STANDARD, subdir=None
         )

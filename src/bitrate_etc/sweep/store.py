@@ -64,6 +64,7 @@ _ARROW: dict[Kind, pa.DataType] = {
 }
 
 MANIFEST = "sweep.json"
+LOCK = ".lock"  # exists while a sweep writes to the folder
 RUNS = "runs.parquet"
 TRANSMISSIONS = "transmissions.parquet"
 
@@ -169,7 +170,6 @@ class SweepStore:
         """Create or reopen ``root``; refuse a folder that holds a different sweep."""
         r = Path(root)
         r.mkdir(parents=True, exist_ok=True)
-        (r / "parts").mkdir(exist_ok=True)
         store = cls(root=r, sweep=sweep, kinds=column_kinds(sweep), fsync=fsync)
         store._acquire_lock()
         try:
@@ -182,19 +182,34 @@ class SweepStore:
 
     # ------------------------------------------------------------------ setup
     def _acquire_lock(self) -> None:
-        fh = open(self.root / ".lock", "a+")  # noqa: SIM115 - held until close()
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
+        path = self.root / LOCK
+        for _ in range(100):
+            fh = open(path, "a+")  # noqa: SIM115 - held until close()
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                fh.close()
+                raise InvalidExperiment(
+                    f"{self.root}: another sweep is writing to this folder (locked)",
+                    parameter="out",
+                ) from exc
+            # close() removes the lock file: a lock taken on a file that was removed (or
+            # replaced) meanwhile locks nothing another writer would see, so take it again
+            try:
+                same = os.stat(path).st_ino == os.fstat(fh.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._lock = fh
+                return
             fh.close()
-            raise InvalidExperiment(
-                f"{self.root}: another sweep is writing to this folder (locked)",
-                parameter="out",
-            ) from exc
-        self._lock = fh
+        raise InvalidExperiment(f"{self.root}: cannot take the lock {path}", parameter="out")
 
     def close(self) -> None:
+        """Release the lock and remove the lock file (while still holding the lock)."""
         if self._lock is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.root / LOCK)
             with contextlib.suppress(OSError):
                 fcntl.flock(self._lock.fileno(), fcntl.LOCK_UN)
             self._lock.close()
@@ -273,6 +288,7 @@ class SweepStore:
         name = f"{os.getpid()}-{self._parts_written:06d}-{uuid.uuid4().hex[:8]}.parquet"
         self._parts_written += 1
         parts = self.root / "parts"
+        parts.mkdir(exist_ok=True)
         if self.sweep.spec.run.keep_transmissions:
             tx_table = pa.table(tx, schema=transmissions_schema())
             atomic_write_table(tx_table, parts / f"tx-{name}", fsync=self.fsync)
@@ -299,6 +315,8 @@ class SweepStore:
         for p in sorted((self.root / "parts").glob("*.parquet")):
             with contextlib.suppress(OSError):
                 p.unlink()
+        with contextlib.suppress(OSError):  # kept if anything else is in it
+            (self.root / "parts").rmdir()
         return runs.num_rows, tx.num_rows
 
 
