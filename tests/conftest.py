@@ -18,16 +18,27 @@ def paper_plant() -> be.Plant:
 
 
 @pytest.fixture(scope="session")
-def scenario_results(placement_results) -> dict[str, be.SimulationResult]:  # type: ignore[no-untyped-def]
-    """Each Section VI scenario at the default event placement (simulated once a session)."""
-    from bitrate_etc.paper import PLACEMENTS
+def ensemble_runs():  # type: ignore[no-untyped-def]
+    """Every scenario at every member of ``bitrate_etc.paper.ensemble()`` (once a session;
+    the default member's runs whole, the others summarized)."""
+    from bitrate_etc.report import run_ensemble
 
-    return placement_results[PLACEMENTS[0]]
+    return run_ensemble()
 
 
 @pytest.fixture(scope="session")
-def placement_results() -> dict[float, dict[str, be.SimulationResult]]:
-    """Each scenario at each event placement of ``bitrate_etc.paper.PLACEMENTS``."""
-    from bitrate_etc.report import run_placements
+def scenario_results(ensemble_runs) -> dict[str, be.SimulationResult]:  # type: ignore[no-untyped-def]
+    """Each Section VI scenario at the default run (simulated once a session)."""
+    return dict(ensemble_runs.default)
 
-    return run_placements()
+
+@pytest.fixture(scope="session")
+def placement_results(scenario_results) -> dict[float, dict[str, be.SimulationResult]]:  # type: ignore[no-untyped-def]
+    """Each scenario at each event placement of ``bitrate_etc.paper.PLACEMENTS`` (whole runs;
+    the default placement is the default run)."""
+    from bitrate_etc.paper import PLACEMENTS
+    from bitrate_etc.report import run_scenarios
+
+    out = {PLACEMENTS[0]: scenario_results}
+    out.update({rtol: run_scenarios(event_rtol=rtol) for rtol in PLACEMENTS[1:]})
+    return out

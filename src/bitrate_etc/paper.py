@@ -10,15 +10,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 __all__ = [
+    "ENSEMBLE_SEED",
     "FACTS",
+    "PERTURBED_RUNS",
     "PLACEMENTS",
     "PUBLISHED",
     "SCENARIOS",
+    "X0_PERTURBATION",
+    "Member",
     "Published",
     "PublishedFact",
     "Scenario",
+    "ensemble",
     "scenario_path",
     "scenario_text",
 ]
@@ -65,22 +74,78 @@ class Published:
     def matches(self, ours: float) -> bool:
         return abs(ours - self.value) <= self.abs_tol
 
+    #: half a unit of the last printed digit (0 for counts): the paper's value stands for
+    #: [value - resolution, value + resolution] when it is placed within the ensemble
+    resolution: float = 0.0
+
     @property
     def trajectory_sensitive(self) -> bool:
-        """Counts and inter-transmission times depend on where, within its tolerance,
-        each event is placed (design constants do not): judged over :data:`PLACEMENTS`."""
+        """Counts and inter-transmission times depend on the trajectory, which quantization
+        makes sensitive to rounding (design constants do not): judged over the ensemble
+        (:func:`ensemble`)."""
         return self.key.startswith(("count", "mean", "min"))
 
 
-#: Event placements (the detector's time tolerance ``event_rtol``) over which `reproduce`
-#: judges what depends on the trajectory. Every one is a correct simulation: each event sits
-#: within ``event_rtol`` max(1, t) before its true crossing, inside the 1e-10 the issues ask.
-#: Quantization amplifies those differences (a 1e-12 shift of one event moves the next ones
-#: by orders of magnitude more), so counts, inter-transmission times and the paper's
-#: statements about one trajectory are only defined up to this spread. The first is the
-#: default (:data:`bitrate_etc.events.RTOL`); the others are log-spaced around it, fixed here
-#: once and not chosen by their outcome.
+#: Event placements (the detector's time tolerance ``event_rtol``): the first members of
+#: the ensemble (:func:`ensemble`) over which `reproduce` judges what depends on the
+#: trajectory. Every one is a correct simulation: each event sits within ``event_rtol``
+#: max(1, t) before its true crossing, inside the 1e-10 the issues ask. Quantization
+#: amplifies those differences (a 1e-12 shift of one event moves the next ones by orders of
+#: magnitude more), so counts, inter-transmission times and the paper's statements about one
+#: trajectory are only defined up to this spread. The first is the default
+#: (:data:`bitrate_etc.events.RTOL`); the others are log-spaced around it, fixed here once
+#: and not chosen by their outcome.
 PLACEMENTS: tuple[float, ...] = (1e-12, 1e-10, 1e-11, 1e-13, 1e-14)
+
+#: The x(t0) perturbations of the ensemble: each coordinate of x(t0) is multiplied by
+#: 1 + X0_PERTURBATION u, u uniform in [-1, 1] from ``numpy.random.default_rng(ENSEMBLE_SEED)``,
+#: PERTURBED_RUNS times, at the default placement. 1e-6 relative is far below the precision
+#: of the published x(t0) = (6, -4) and far above the detector's 1e-12; quantization
+#: amplifies such a difference at every transmission, so these runs sample the spread that
+#: rounding alone gives the trajectory.
+X0_PERTURBATION = 1e-6
+PERTURBED_RUNS = 95
+ENSEMBLE_SEED = 2014
+
+
+@dataclass(frozen=True)
+class Member:
+    """One run of every scenario in the ensemble: an event placement and an x(t0) factor."""
+
+    index: int
+    event_rtol: float
+    #: x(t0) is multiplied coordinate by coordinate by these factors (all 1: unperturbed)
+    x0_factors: tuple[float, ...]
+
+    @property
+    def label(self) -> str:
+        if all(f == 1.0 for f in self.x0_factors):
+            return f"event_rtol {self.event_rtol:g}"
+        return f"x0 perturbed #{self.index - len(PLACEMENTS) + 1}"
+
+    def x0(self, x0: Sequence[float]) -> list[float]:
+        """The member's x(t0) from the scenario's."""
+        if len(x0) != len(self.x0_factors):
+            raise ValueError(f"x0 has {len(x0)} coordinates; the member has {self.x0_factors}")
+        return [float(v) * f for v, f in zip(x0, self.x0_factors, strict=True)]
+
+
+def ensemble(n: int = 2) -> tuple[Member, ...]:
+    """The ensemble `reproduce` judges trajectory-sensitive items over, fixed in advance:
+    the five event placements of :data:`PLACEMENTS` at the published x(t0) (the default
+    first), then :data:`PERTURBED_RUNS` runs at the default placement with x(t0) perturbed
+    by :data:`X0_PERTURBATION` relative (seeded by :data:`ENSEMBLE_SEED`). ``n`` is the
+    dimension of x(t0) (2 for every Section VI scenario)."""
+    import numpy as np
+
+    ones = (1.0,) * n
+    members = [Member(i, rtol, ones) for i, rtol in enumerate(PLACEMENTS)]
+    u = np.random.default_rng(ENSEMBLE_SEED).uniform(-1.0, 1.0, size=(PERTURBED_RUNS, n))
+    for row in u:
+        factors = tuple(float(1.0 + X0_PERTURBATION * v) for v in row)
+        members.append(Member(len(members), PLACEMENTS[0], factors))
+    return tuple(members)
+
 
 _ROUND4 = "printed to 4 decimals"
 _TRAJ = (
@@ -135,6 +200,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.25,
         "Section VI",
         "the paper does not say how it averages; trajectory-sensitive",
+        resolution=5e-5,
     ),
     Published(
         "min_p12",
@@ -144,6 +210,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.6,
         "Section VI",
         "trajectory-sensitive: one close pair of events sets it",
+        resolution=5e-5,
     ),
     Published(
         "mean_p20",
@@ -153,6 +220,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.25,
         "Section VI",
         "the paper does not say how it averages; trajectory-sensitive",
+        resolution=5e-3,
     ),
     Published(
         "min_p20",
@@ -162,6 +230,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.6,
         "Section VI",
         "trajectory-sensitive: one close pair of events sets it",
+        resolution=5e-4,
     ),
     Published(
         "mean_delayed",
@@ -171,6 +240,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.25,
         "Section VI",
         "1.8182 = 40/22; trajectory-sensitive",
+        resolution=5e-5,
     ),
     Published(
         "min_delayed",
@@ -180,6 +250,7 @@ PUBLISHED: tuple[Published, ...] = (
         0.6,
         "Section VI",
         "trajectory-sensitive: one close pair of events sets it",
+        resolution=5e-5,
     ),
 )
 

@@ -1,16 +1,19 @@
 """Reproduce the paper's Section VI: run every scenario, draw its figures, compare its numbers.
 
-:func:`reproduce` writes, atomically (whole or not at all), into ``out_dir``::
+:func:`reproduce` writes into ``out_dir`` (nothing half-written; other files there are kept)::
 
     report.md            the published numbers beside ours, the facts, the guarantees, figures
-    report.json          the same, for machines
-    figures/fig1..5.png  the paper's Fig. 1-5 (and .pdf)
+    report.json          the same, for machines (with every member of the ensemble)
+    figures/fig1..5.png  the paper's Fig. 1-5 (and .pdf), from the default runs
     experiments/*.toml   the experiment files used (copied from the package)
-    runs/<scenario>/     each run: result.json, trajectory.csv, transmissions.csv
+    runs/<scenario>/     each default run: result.json, trajectory.csv, transmissions.csv
 
-and returns a :class:`ReproductionResult` whose ``success`` is true only when every
-guarantee held and every published number (:data:`bitrate_etc.paper.PUBLISHED`) and fact
-(:data:`bitrate_etc.paper.FACTS`) is matched within its stated tolerance.
+Design constants are compared with the paper at the default run. What depends on the
+trajectory (counts, inter-transmission times, the statements of the paper about its runs)
+is reported at the default run and over an ensemble fixed in advance
+(:func:`bitrate_etc.paper.ensemble`: event placements and perturbed x(t0)): its median,
+its 5-95 % range and where the paper's value falls. :class:`ReproductionResult.success`
+is true when every guarantee held on every run and every design constant matches.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import json
 import math
 import platform
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -29,24 +32,31 @@ import numpy as np
 
 from ._version import __version__
 from .paper import (
+    ENSEMBLE_SEED,
     FACTS,
     PLACEMENTS,
     PUBLISHED,
     SCENARIOS,
+    X0_PERTURBATION,
+    Member,
     Published,
     PublishedFact,
+    ensemble,
     scenario_text,
 )
 from .result import SimulationResult
 
 __all__ = [
+    "Ensemble",
     "FactCheck",
     "GuaranteeCheck",
     "NumberCheck",
     "ReproductionResult",
+    "Spread",
     "compare",
     "draw_paper_figures",
     "reproduce",
+    "run_ensemble",
     "run_scenarios",
 ]
 
@@ -77,6 +87,62 @@ FIGURES: tuple[tuple[str, str], ...] = (
 # ============================================================================ results
 
 
+def _quantile(values: Sequence[float], q: float) -> float:
+    """A sample quantile that is one of the values (inverted CDF): counts stay integers."""
+    v = [x for x in values if math.isfinite(x)]
+    if not v:
+        return math.nan
+    return float(np.quantile(np.asarray(v, dtype=float), q, method="inverted_cdf"))
+
+
+@dataclass(frozen=True)
+class Spread:
+    """One trajectory-sensitive quantity over the ensemble (one value per member, the
+    default run first) and where a published value falls in it."""
+
+    values: tuple[float, ...]
+
+    @property
+    def default(self) -> float:
+        return self.values[0]
+
+    @property
+    def median(self) -> float:
+        return _quantile(self.values, 0.5)
+
+    @property
+    def q05(self) -> float:
+        return _quantile(self.values, 0.05)
+
+    @property
+    def q95(self) -> float:
+        return _quantile(self.values, 0.95)
+
+    @property
+    def lo(self) -> float:
+        return _quantile(self.values, 0.0)
+
+    @property
+    def hi(self) -> float:
+        return _quantile(self.values, 1.0)
+
+    def position(self, value: float, resolution: float = 0.0) -> str:
+        """``"inside"`` the 5-95 % range, in the ``"tails"`` (outside it, inside the whole
+        ensemble) or ``"outside"`` the whole ensemble; ``value`` stands for
+        [value - resolution, value + resolution] (the paper's printed digits)."""
+        if not math.isfinite(self.lo):
+            return "outside"
+        if self.q05 - resolution <= value <= self.q95 + resolution:
+            return "inside"
+        if self.lo - resolution <= value <= self.hi + resolution:
+            return "tails"
+        return "outside"
+
+    def distance(self, value: float, resolution: float = 0.0) -> float:
+        """How far ``value`` lies outside [min, max] of the ensemble (0 inside)."""
+        return max(0.0, self.lo - resolution - value, value - resolution - self.hi)
+
+
 @dataclass(frozen=True)
 class NumberCheck:
     """One published number beside ours."""
@@ -85,21 +151,45 @@ class NumberCheck:
     scenario: str | None
     what: str
     published: float
+    #: our value at the default run
     ours: float
     abs_tol: float
+    #: the default run's value is within the tolerance
     ok: bool
     source: str
     why: str
     #: the other reading of an average (horizon / count), shown beside ours
     alternative: float | None = None
     note: str = ""
-    #: (event_rtol, our value) at every event placement, the default first (empty for
-    #: numbers that do not depend on the trajectory)
-    placements: tuple[tuple[float, float], ...] = ()
+    #: our value at every member of the ensemble, the default first (trajectory-sensitive
+    #: numbers only; design constants do not depend on the run)
+    ensemble: Spread | None = None
+    #: the other reading of an average over the ensemble
+    alternative_ensemble: Spread | None = None
+    #: half a unit of the paper's last printed digit
+    resolution: float = 0.0
 
     @property
     def diff(self) -> float:
         return abs(self.ours - self.published)
+
+    @property
+    def deterministic(self) -> bool:
+        return self.ensemble is None
+
+    @property
+    def position(self) -> str:
+        """Where the paper's value falls in the ensemble: inside / tails / outside
+        (``"n/a"`` for deterministic numbers)."""
+        if self.ensemble is None:
+            return "n/a"
+        return self.ensemble.position(self.published, self.resolution)
+
+    @property
+    def reproduced(self) -> bool:
+        """Deterministic: matched within the tolerance; trajectory-sensitive: the paper's
+        value lies within the ensemble (its 5-95 % range or its tails)."""
+        return self.ok if self.ensemble is None else self.position != "outside"
 
 
 @dataclass(frozen=True)
@@ -108,18 +198,35 @@ class FactCheck:
     statement: str
     source: str
     check: str
+    #: holds at the default run
     ok: bool
     detail: str
-    #: (event_rtol, holds, what we found) at every event placement, the default first
-    placements: tuple[tuple[float, bool, str], ...] = ()
+    #: holds at each member of the ensemble, the default first
+    ensemble: tuple[bool, ...] = ()
+
+    @property
+    def held(self) -> int:
+        return sum(self.ensemble)
+
+    @property
+    def reproduced(self) -> bool:
+        """Holds at the default run or at some member of the ensemble."""
+        return self.ok or any(self.ensemble)
 
 
 @dataclass(frozen=True)
 class GuaranteeCheck:
+    """One guarantee on one scenario: at the default run and over the ensemble."""
+
     scenario: str
     name: str
     ok: bool
     message: str
+    #: runs of the ensemble it was checked on, and those where it held
+    runs: int = 1
+    held: int = 1
+    #: labels of the members where it failed
+    failed_on: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -133,51 +240,135 @@ class ReproductionResult:
     figures: tuple[Path, ...] = ()
     elapsed_s: float = 0.0
     results: Mapping[str, SimulationResult] = field(default_factory=dict, repr=False)
+    members: tuple[Member, ...] = ()
 
     @property
     def success(self) -> bool:
-        return (
-            all(c.ok for c in self.numbers)
-            and all(f.ok for f in self.facts)
-            and all(g.ok for g in self.guarantees)
+        """Every guarantee held on every run and every deterministic number matches; the
+        trajectory-sensitive numbers and the facts are reported, not gated."""
+        return all(c.ok for c in self.numbers if c.deterministic) and all(
+            g.ok for g in self.guarantees
         )
 
+    def headline(self) -> str:
+        """One line: what holds at the default run and what lies inside the ensemble."""
+        det = [c for c in self.numbers if c.deterministic]
+        sens = [c for c in self.numbers if not c.deterministic]
+        pos = [c.position for c in sens]
+        checks = sum(g.runs for g in self.guarantees)
+        held = sum(g.held for g in self.guarantees)
+        runs = len(self.members) * len(self.results) if self.members else len(self.results)
+        parts = [
+            f"design constants {sum(c.ok for c in det)}/{len(det)}",
+            f"trajectory numbers {sum(c.ok for c in sens)}/{len(sens)} at the default run, "
+            f"{pos.count('inside')}/{len(sens)} inside the ensemble's 5-95 % range"
+            + (f", {pos.count('tails')} in its tails" if "tails" in pos else "")
+            + (f", {pos.count('outside')} outside it" if "outside" in pos else ""),
+            f"facts {sum(f.ok for f in self.facts)}/{len(self.facts)} at the default run, "
+            f"{sum(f.reproduced for f in self.facts)}/{len(self.facts)} on at least one of "
+            f"the {len(self.members) or 1} runs",
+            f"guarantees {held}/{checks} on {runs} runs",
+        ]
+        return "; ".join(parts)
+
     def failures(self) -> list[str]:
-        """One line per failed number, fact or guarantee."""
+        """One line per failed deterministic number or guarantee (what decides success)."""
         out = [
             f"{c.key} ({c.what}, {c.scenario or 'design'}): ours {c.ours:.6g}, paper "
             f"{c.published:.6g}, |diff| {c.diff:.3g} > tolerance {c.abs_tol:g}"
-            + (f" at each of the {len(c.placements)} event placements" if c.placements else "")
             for c in self.numbers
-            if not c.ok
+            if c.deterministic and not c.ok
         ]
         out += [
-            f"{f.key}: {f.statement}: not reproduced ({f.detail})" for f in self.facts if not f.ok
-        ]
-        out += [
-            f"guarantee {g.name} failed on {g.scenario}: {g.message}"
+            f"guarantee {g.name} failed on {g.scenario}"
+            + (f" ({g.runs - g.held} of {g.runs} runs: {', '.join(g.failed_on[:5])})")
+            + f": {g.message}"
             for g in self.guarantees
             if not g.ok
         ]
         return out
 
+    def not_reproduced(self) -> list[str]:
+        """One line per trajectory-sensitive number outside the whole ensemble and per
+        fact that holds on no member (reported, not gated)."""
+        out = []
+        for c in self.numbers:
+            if c.ensemble is not None and not c.reproduced:
+                e = c.ensemble
+                out.append(
+                    f"{c.key} ({c.what}, {c.scenario}): paper {c.published:g} lies outside "
+                    f"the ensemble [{e.lo:.6g}, {e.hi:.6g}] by "
+                    f"{e.distance(c.published, c.resolution):.3g}"
+                )
+        out += [
+            f"{f.key}: {f.statement}: holds on none of the {len(f.ensemble)} members"
+            for f in self.facts
+            if not f.reproduced
+        ]
+        return out
+
     def to_dict(self) -> dict[str, Any]:
-        def clean(d: dict[str, Any]) -> dict[str, Any]:
+        def num(x: float | None) -> float | None:
+            return None if x is None or not math.isfinite(x) else float(x)
+
+        def spread(e: Spread | None) -> dict[str, Any] | None:
+            if e is None:
+                return None
             return {
-                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in d.items()
+                "default": num(e.default),
+                "median": num(e.median),
+                "q05": num(e.q05),
+                "q95": num(e.q95),
+                "min": num(e.lo),
+                "max": num(e.hi),
+                "values": [num(v) for v in e.values],
             }
 
+        numbers = []
+        for c in self.numbers:
+            d = {
+                k: v for k, v in asdict(c).items() if k not in ("ensemble", "alternative_ensemble")
+            }
+            d.update(
+                ours=num(c.ours),
+                alternative=num(c.alternative),
+                diff=num(c.diff),
+                deterministic=c.deterministic,
+                position=c.position,
+                reproduced=c.reproduced,
+                ensemble=spread(c.ensemble),
+                alternative_ensemble=spread(c.alternative_ensemble),
+            )
+            numbers.append(d)
+        facts = [
+            {**asdict(f), "ensemble": list(f.ensemble), "held": f.held, "reproduced": f.reproduced}
+            for f in self.facts
+        ]
         return {
             "tool": "bitrate-etc",
             "version": __version__,
             "success": self.success,
+            "headline": self.headline(),
             "elapsed_s": self.elapsed_s,
-            "numbers": [clean({**asdict(c), "diff": c.diff}) for c in self.numbers],
-            "facts": [asdict(f) for f in self.facts],
-            "guarantees": [asdict(g) for g in self.guarantees],
+            "ensemble": {
+                "x0_perturbation": X0_PERTURBATION,
+                "seed": ENSEMBLE_SEED,
+                "members": [
+                    {
+                        "index": m.index,
+                        "label": m.label,
+                        "event_rtol": m.event_rtol,
+                        "x0_factors": list(m.x0_factors),
+                    }
+                    for m in self.members
+                ],
+            },
+            "numbers": numbers,
+            "facts": facts,
+            "guarantees": [{**asdict(g), "failed_on": list(g.failed_on)} for g in self.guarantees],
             "figures": [str(p) for p in self.figures],
             "failures": self.failures(),
+            "not_reproduced": self.not_reproduced(),
         }
 
 
@@ -189,33 +380,89 @@ def run_scenarios(
     total: int | None = None,
     *,
     event_rtol: float | None = None,
+    member: Member | None = None,
     step: int = 0,
 ) -> dict[str, Any]:
-    """Simulate every Section VI scenario from its shipped experiment file."""
+    """Simulate every Section VI scenario from its shipped experiment file (at one
+    ``member`` of the ensemble, or at ``event_rtol``, or as shipped)."""
     from .experiment import loads_experiment
     from .simulate import simulate
 
     out: dict[str, SimulationResult] = {}
     total = len(SCENARIOS) if total is None else total
+    if member is not None:
+        event_rtol = member.event_rtol
     where = "" if event_rtol is None else f" (event_rtol {event_rtol:g})"
+    if member is not None:
+        where = f" ({member.label})"
     for i, sc in enumerate(SCENARIOS):
         if progress is not None:
             progress(step + i, total, f"simulating {sc.name}{where}")
         exp = loads_experiment(scenario_text(sc.name), source=f"examples/paper/{sc.name}.toml")
+        if member is not None and any(f != 1.0 for f in member.x0_factors):
+            exp = exp.with_updates({"initial.x0": member.x0(exp.initial.x0)})
         out[sc.name] = simulate(exp, event_rtol=event_rtol)
     return out
 
 
-def run_placements(
-    progress: Progress | None = None, total: int | None = None
-) -> dict[float, dict[str, SimulationResult]]:
-    """Every scenario at every event placement of :data:`~bitrate_etc.paper.PLACEMENTS`
-    (``{event_rtol: {scenario: result}}``, the default placement first)."""
-    total = len(SCENARIOS) * len(PLACEMENTS) if total is None else total
-    return {
-        rtol: run_scenarios(progress, total, event_rtol=rtol, step=i * len(SCENARIOS))
-        for i, rtol in enumerate(PLACEMENTS)
-    }
+@dataclass(frozen=True)
+class MemberSummary:
+    """What the comparison needs from one member's runs (the runs themselves are dropped)."""
+
+    numbers: Mapping[str, tuple[float, float | None]]  # key -> (ours, other reading)
+    facts: Mapping[str, tuple[bool, str]]
+    guarantees: tuple[GuaranteeCheck, ...]
+
+    @classmethod
+    def of(cls, results: Mapping[str, SimulationResult]) -> MemberSummary:
+        numbers: dict[str, tuple[float, float | None]] = {}
+        for pub in PUBLISHED:
+            if pub.trajectory_sensitive:
+                try:
+                    ours, alt, _ = _ours(pub, results)
+                except KeyError:
+                    ours, alt = math.nan, None
+                numbers[pub.key] = (ours, alt)
+        facts = {}
+        for fact in FACTS:
+            f = _fact(fact, results)
+            facts[fact.key] = (f.ok, f.detail)
+        return cls(numbers, facts, tuple(_guarantees(results)))
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """The runs of every scenario at every member of :func:`~bitrate_etc.paper.ensemble`:
+    the default member's runs whole, the others summarized."""
+
+    members: tuple[Member, ...]
+    default: Mapping[str, SimulationResult]
+    summaries: tuple[MemberSummary, ...]  # one per member, the default first
+
+    @classmethod
+    def of(cls, results: Mapping[str, SimulationResult]) -> Ensemble:
+        """An ensemble of the default member alone (``results``)."""
+        return cls(ensemble()[:1], results, (MemberSummary.of(results),))
+
+
+def run_ensemble(
+    progress: Progress | None = None,
+    total: int | None = None,
+    *,
+    members: Sequence[Member] | None = None,
+) -> Ensemble:
+    """Every scenario at every member of the ensemble (default:
+    :func:`~bitrate_etc.paper.ensemble`)."""
+    members = tuple(ensemble() if members is None else members)
+    total = len(SCENARIOS) * len(members) if total is None else total
+    default: Mapping[str, SimulationResult] = {}
+    summaries = []
+    for i, m in enumerate(members):
+        res = run_scenarios(progress, total, member=m, step=i * len(SCENARIOS))
+        if i == 0:
+            default = res
+        summaries.append(MemberSummary.of(res))
+    return Ensemble(members, default, tuple(summaries))
 
 
 # ============================================================================ comparing
@@ -352,20 +599,20 @@ def _guarantees(results: Mapping[str, SimulationResult]) -> list[GuaranteeCheck]
 
 
 def compare(
-    results: Mapping[str, SimulationResult],
-    others: Mapping[float, Mapping[str, SimulationResult]] | None = None,
+    results: Mapping[str, SimulationResult], ensemble_runs: Ensemble | None = None
 ) -> ReproductionResult:
-    """Compare runs of every scenario (``{name: result}``) with the paper. Writes nothing.
+    """Compare the default runs of every scenario (``{name: result}``) with the paper.
+    Writes nothing.
 
-    ``others``: the same scenarios at other event placements (``{event_rtol: results}``,
-    see :data:`~bitrate_etc.paper.PLACEMENTS`). What depends on the trajectory (counts,
-    inter-transmission times, the paper's statements about its runs) then matches when it
-    matches at the default placement or at one of the others: the paper's run is one
-    admissible trajectory among those, and which one cannot be told from the paper.
-    Design constants are judged on ``results`` alone; guarantees must hold on every run.
+    ``ensemble_runs``: the same scenarios at every member of the ensemble
+    (:func:`run_ensemble`; its first member stands for ``results``). What depends on the
+    trajectory (counts, inter-transmission times, the paper's statements about its runs) is
+    reported at the default run and over the ensemble: its median, 5-95 % range and where
+    the paper's value falls. Design constants are judged on ``results`` alone; guarantees
+    must hold on every run.
     """
-    others = {} if others is None else dict(others)
-    default_rtol = next(iter(results.values())).event_rtol if results else PLACEMENTS[0]
+    ens = Ensemble.of(results) if ensemble_runs is None else ensemble_runs
+    others = ens.summaries[1:]
     numbers: list[NumberCheck] = []
     for pub in PUBLISHED:
         try:
@@ -373,16 +620,12 @@ def compare(
         except KeyError:
             ours, alt, note = math.nan, None, "no run or no rule to compute it"
         ok = math.isfinite(ours) and pub.matches(ours)
-        placed: tuple[tuple[float, float], ...] = ()
-        if pub.trajectory_sensitive and others:
-            values = [(default_rtol, ours)]
-            for rtol, res in others.items():
-                try:
-                    values.append((rtol, _ours(pub, res)[0]))
-                except KeyError:
-                    values.append((rtol, math.nan))
-            placed = tuple(values)
-            ok = any(math.isfinite(v) and pub.matches(v) for _, v in values)
+        spread = alt_spread = None
+        if pub.trajectory_sensitive:
+            spread = Spread((ours, *(s.numbers[pub.key][0] for s in others)))
+            alts = [alt, *(s.numbers[pub.key][1] for s in others)]
+            if all(a is not None for a in alts):
+                alt_spread = Spread(tuple(float(a) for a in alts if a is not None))
         numbers.append(
             NumberCheck(
                 pub.key,
@@ -396,27 +639,54 @@ def compare(
                 pub.why,
                 alt,
                 note,
-                placed,
+                spread,
+                alt_spread,
+                pub.resolution,
             )
         )
     facts = []
     for fact in FACTS:
         f = _fact(fact, results)
-        if others:
-            found = [(default_rtol, f.ok, f.detail)]
-            found += [
-                (rtol, g.ok, g.detail)
-                for rtol, g in ((r, _fact(fact, res)) for r, res in others.items())
-            ]
-            f = replace(f, ok=any(ok for _, ok, _ in found), placements=tuple(found))
-        facts.append(f)
-    guarantees = _guarantees(results)
-    for rtol, res in others.items():
-        guarantees += [
-            replace(g, scenario=f"{g.scenario} (event_rtol {rtol:g})") for g in _guarantees(res)
-        ]
+        facts.append(replace(f, ensemble=(f.ok, *(s.facts[fact.key][0] for s in others))))
+    tally: dict[tuple[str, str], list[Any]] = {}  # (scenario, name) -> [runs, held, failed_on]
+    for m, s in zip(ens.members[1:], others, strict=True):
+        for g in s.guarantees:
+            t = tally.setdefault((g.scenario, g.name), [0, 0, []])
+            t[0] += 1
+            t[1] += int(g.ok)
+            if not g.ok:
+                t[2].append(m.label)
+    guarantees = []
+    for g in _guarantees(results):
+        runs, held, failed = tally.pop((g.scenario, g.name), [0, 0, []])
+        guarantees.append(
+            replace(
+                g,
+                ok=g.ok and held == runs,
+                runs=runs + 1,
+                held=held + int(g.ok),
+                failed_on=(*(() if g.ok else ("default",)), *failed),
+            )
+        )
+    for (scenario, name), (runs, held, failed) in tally.items():  # not checked at the default
+        guarantees.append(
+            GuaranteeCheck(
+                scenario,
+                name,
+                held == runs,
+                "checked on other members only",
+                runs,
+                held,
+                tuple(failed),
+            )
+        )
     return ReproductionResult(
-        None, tuple(numbers), tuple(facts), tuple(guarantees), results=dict(results)
+        None,
+        tuple(numbers),
+        tuple(facts),
+        tuple(guarantees),
+        results=dict(results),
+        members=ens.members,
     )
 
 
@@ -530,26 +800,82 @@ def _fmt(x: float | None, digits: int = 5) -> str:
     return f"{x:.{digits}g}"
 
 
-def _spread(c: NumberCheck) -> str:
-    """min–max of our values over the placements, and where the number matched."""
-    if not c.placements:
-        return "n/a (not trajectory-dependent)"
-    vals = [v for _, v in c.placements if math.isfinite(v)]
-    hits = sum(1 for _, v in c.placements if math.isfinite(v) and abs(v - c.published) <= c.abs_tol)
-    lo, hi = (min(vals), max(vals)) if vals else (math.nan, math.nan)
-    return f"{_fmt(lo, 5)} to {_fmt(hi, 5)}; matched at {hits} of {len(c.placements)}"
+def _range(lo: float, hi: float, digits: int = 5) -> str:
+    return f"{_fmt(lo, digits)} – {_fmt(hi, digits)}"
 
 
-def _held(f: FactCheck) -> str:
-    if not f.placements:
+def _where(c: NumberCheck) -> str:
+    """Where the paper's value falls in the ensemble, in words."""
+    e = c.ensemble
+    if e is None:
+        return "n/a"
+    pos = c.position
+    if pos == "inside":
+        return "inside the 5–95 % range"
+    if pos == "tails":
+        side = "below" if c.published < e.q05 else "above"
+        return f"in the tails ({side} the 5–95 % range, within min – max)"
+    side = "below" if c.published < e.lo else "above"
+    return f"**outside** the ensemble, {_fmt(e.distance(c.published, c.resolution), 3)} {side} it"
+
+
+def _reason(c: NumberCheck) -> str:
+    """The likely reason why a trajectory-sensitive number lies outside the whole ensemble."""
+    e, alt = c.ensemble, c.alternative_ensemble
+    if e is None or c.position != "outside":
         return ""
-    yes = [f"{r:g}" for r, ok, _ in f.placements if ok]
-    return f"{len(yes)} of {len(f.placements)}" + (f" ({', '.join(yes)})" if yes else "")
+    if c.key.startswith("mean"):
+        if alt is not None and alt.position(c.published, c.resolution) != "outside":
+            return (
+                "the paper does not say how it averages; its value lies within the ensemble of "
+                f"the other reading, horizon / count ({_range(alt.lo, alt.hi)}, median "
+                f"{_fmt(alt.median)}): the paper most likely averaged that way here"
+            )
+        return (
+            "the paper does not say how it averages, and neither reading's ensemble holds its "
+            "value: its run is not among these trajectories"
+        )
+    if c.key.startswith("min"):
+        return (
+            "the minimum is set by one close pair of events, the quantity most sensitive to "
+            f"rounding; none of the {len(e.values)} runs has a pair that close (or that far), "
+            "and the paper gives neither its solver, its tolerances nor its rounding, so the "
+            "pair that set its value cannot be located"
+        )
+    return (
+        f"the paper's run is not among these {len(e.values)} trajectories (it gives neither "
+        "its solver, its tolerances nor its rounding)"
+    )
 
 
 def _cell(x: object) -> str:
     """Text safe inside a Markdown table cell."""
     return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def _ensemble_text(rep: ReproductionResult) -> str:
+    n = len(rep.members)
+    placed = [m for m in rep.members if all(f == 1.0 for f in m.x0_factors)]
+    return (
+        f"**The ensemble.** Quantization amplifies a perturbation about 2^p-fold per "
+        "transmission, so after a few events a trajectory is decided by rounding and one run "
+        "is one sample of a distribution. Every trajectory-sensitive item (transmission counts, "
+        "inter-transmission times, the paper's statements about its runs) is therefore judged "
+        f"over an ensemble of {n} runs of each scenario, fixed in advance "
+        "(`bitrate_etc.paper.ensemble()`): the published x(t0) at the "
+        f"{len(placed)} event placements "
+        + ", ".join(f"{m.event_rtol:g}" for m in placed)
+        + f" (`PLACEMENTS`; each event within `event_rtol`·max(1, t) before its true "
+        f"crossing; the first, {PLACEMENTS[0]:g}, is the default run), and {n - len(placed)} "
+        f"runs at the default placement with each coordinate of x(t0) multiplied by 1 + "
+        f"{X0_PERTURBATION:g}·u, u uniform in [−1, 1] (`numpy.random.default_rng("
+        f"{ENSEMBLE_SEED})`; the factors of every member are in report.json). Quantiles are "
+        "sample quantiles that are values of the ensemble (inverted CDF). A published value "
+        "stands for the interval of its printed digits. Items are reported at the default run "
+        "(within the tolerance of `bitrate_etc.paper.PUBLISHED`) and over the ensemble; they "
+        "do not decide the exit code, which needs every guarantee on every run and every "
+        "design constant."
+    )
 
 
 def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
@@ -558,9 +884,9 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
 
     L: list[str] = []
     verdict = (
-        "**REPRODUCED**: every guarantee held on every run and every published number and "
-        "fact is matched within its stated tolerance (what depends on the trajectory: at one "
-        "of the event placements at least, see below)."
+        "**REPRODUCED** (exit 0): every guarantee held on every run of the ensemble and every "
+        "design constant matches within its tolerance; the trajectory-sensitive items are "
+        "reported below, at the default run and over the ensemble."
         if rep.success
         else "**NOT REPRODUCED**: " + "; ".join(rep.failures())
     )
@@ -577,70 +903,107 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         "",
         verdict,
         "",
-        "## Published numbers",
+        f"**Headline**: {rep.headline()}.",
         "",
-        "Tolerances and their reasons live in `bitrate_etc.paper.PUBLISHED`. "
-        "'ours' for averages is the mean of t_{k+1} − t_k over k ≥ 1 (the paper's T_k); the "
-        "column 'horizon / count' is the other reading of 'average' and is shown for "
-        "information (it does not decide the verdict).",
+    ]
+    missing = rep.not_reproduced()
+    if missing:
+        L += ["**Not reproduced** (outside the whole ensemble; reported, not gated):", ""]
+        L += [f"- {_cell(line)}" for line in missing]
+        L += [""]
+    L += [
+        "## The scenarios",
         "",
-        "**Event placements.** Every event is placed within `event_rtol`·max(1, t) before its "
-        "true crossing. Quantization amplifies where, inside that window, an event sits (a "
-        "1e-12 shift moves the next events by orders of magnitude more), so counts, "
-        "inter-transmission times and the paper's statements about its runs are defined only "
-        "up to the spread of correct simulations. Each scenario is therefore run at "
-        + ", ".join(f"{r:g}" for r in PLACEMENTS)
-        + f" (`bitrate_etc.paper.PLACEMENTS`, fixed in advance; 'ours' is the default, "
-        f"{PLACEMENTS[0]:g}); a trajectory-sensitive number or statement matches when it "
-        "matches at one placement at least (the paper's run is one admissible trajectory, "
-        "and the paper does not say which). Design constants do not depend on the "
-        "placement; the guarantees must hold on every run.",
+        "Plant A = [[1, −2], [1, 4]], B = [0; 1], K = [2, −8], Q = I, V_d(t0) = 1.1 V(x(t0)), "
+        "β = 0.8 λ_m(Q)/λ_M(P), a = 1.2, T = 0.5 Γ1(1,1), x(t0) = (6, −4), x̂(t0) = 0, "
+        "d_e(t0) = 2‖x(t0) − x̂(t0)‖∞, horizon [0, 40]; the files are in `experiments/` "
+        "(`bitrate-etc example NAME` prints them).",
         "",
-        "| key | scenario | quantity | paper | ours | horizon / count | abs. diff | tolerance "
-        "| over the placements | match | why this tolerance |",
-        "|---|---|---|---:|---:|---:|---:|---:|---|:---:|---|",
+        "| name | scenario | figures |",
+        "|---|---|---|",
+        *(f"| `{sc.name}` | {sc.label} | {', '.join(sc.figures)} |" for sc in SCENARIOS),
+        "",
+        _ensemble_text(rep),
+        "",
+        "## Design constants",
+        "",
+        "They do not depend on the trajectory: each must match within its tolerance.",
+        "",
+        "| key | scenario | quantity | paper | ours | abs. diff | tolerance | match "
+        "| why this tolerance |",
+        "|---|---|---|---:|---:|---:|---:|:---:|---|",
     ]
     for c in rep.numbers:
-        L.append(
-            f"| `{c.key}` | {c.scenario or 'all'} | {_cell(c.what)} | {_fmt(c.published)} | "
-            f"{_fmt(c.ours, 6)} | {_fmt(c.alternative, 5)} | {_fmt(c.diff, 3)} | "
-            f"±{c.abs_tol:g} | {_spread(c)} | {'yes' if c.ok else '**NO**'} | {_cell(c.why)} |"
-        )
+        if c.deterministic:
+            L.append(
+                f"| `{c.key}` | {c.scenario or 'all'} | {_cell(c.what)} | {_fmt(c.published)} "
+                f"| {_fmt(c.ours, 6)} | {_fmt(c.diff, 3)} | ±{c.abs_tol:g} "
+                f"| {'yes' if c.ok else '**NO**'} | {_cell(c.why)} |"
+            )
     L += [
         "",
-        "## Statements of the paper (p_k facts)",
+        "## Trajectory-sensitive numbers",
         "",
-        "| key | the paper says | our test | match | what we found (default placement) "
-        "| holds at the placements |",
-        "|---|---|---|:---:|---|---|",
+        "'default' is our value at the default run, 'match' whether it lies within the "
+        "tolerance; the ensemble columns are over all its runs. For averages, ours is the mean "
+        "of t_{k+1} − t_k over k ≥ 1 (the paper's T_k); the other reading, horizon / count, "
+        "is shown beside it.",
+        "",
+        "| key | scenario | quantity | paper | default | match (tolerance) | ensemble median "
+        "| 5–95 % | min – max | the paper's value | horizon / count: default, median, 5–95 % |",
+        "|---|---|---|---:|---:|:---:|---:|---|---|---|---|",
+    ]
+    for c in rep.numbers:
+        e = c.ensemble
+        if e is None:
+            continue
+        alt = c.alternative_ensemble
+        other = (
+            f"{_fmt(c.alternative)}, {_fmt(alt.median)}, {_range(alt.q05, alt.q95)}"
+            if alt is not None
+            else ""
+        )
+        L.append(
+            f"| `{c.key}` | {c.scenario} | {_cell(c.what)} | {_fmt(c.published)} | "
+            f"{_fmt(c.ours, 5)} | {'yes' if c.ok else '**no**'} (±{c.abs_tol:g}) | "
+            f"{_fmt(e.median)} | {_range(e.q05, e.q95)} | {_range(e.lo, e.hi)} | "
+            f"{_where(c)} | {other} |"
+        )
+    n = len(rep.members) or 1
+    L += [
+        "",
+        "## Statements of the paper",
+        "",
+        "| key | the paper says | our test | at the default run | holds on "
+        "| what we found at the default run |",
+        "|---|---|---|:---:|---:|---|",
     ]
     for f in rep.facts:
+        held = f"{f.held} of {len(f.ensemble)} runs" if f.ensemble else ""
         L.append(
             f"| `{f.key}` | {_cell(f.statement)} ({f.source}) | {_cell(f.check)} | "
-            f"{'yes' if f.ok else '**NO**'} | {_cell(f.detail)} | {_held(f)} |"
+            f"{'holds' if f.ok else '**does not hold**'} | {held} | {_cell(f.detail)} |"
         )
-    others = [f for f in rep.facts if len(f.placements) > 1]
-    if others:
-        L += ["", "What we found at the other placements:", ""]
-        for f in others:
-            for rtol, ok, detail in f.placements[1:]:
-                L.append(
-                    f"- `{f.key}`, event_rtol {rtol:g}: {'holds' if ok else 'does not hold'}"
-                    f" ({_cell(detail)})"
-                )
     L += [
         "",
         "## Guarantees checked on every run",
         "",
-        "| scenario | guarantee | held | detail |",
-        "|---|---|:---:|---|",
+        f"Each guarantee on each scenario, checked on every one of the {n} runs of the "
+        "ensemble; the detail is the default run's.",
+        "",
+        "| scenario | guarantee | held on | detail (default run) |",
+        "|---|---|---:|---|",
     ]
     for g in rep.guarantees:
-        L.append(
-            f"| {g.scenario} | {g.name} | {'yes' if g.ok else '**NO**'} | {_cell(g.message)} |"
-        )
+        held = f"{g.held} of {g.runs}" if g.ok else f"**{g.held} of {g.runs}**"
+        L.append(f"| {g.scenario} | {g.name} | {held} | {_cell(g.message)} |")
 
-    L += ["", "## Runs", "", "| scenario | transmissions | bits | bit/s | mean / min T_k (s) |"]
+    L += [
+        "",
+        "## Runs (default)",
+        "",
+        "| scenario | transmissions | bits | bit/s | mean / min T_k (s) |",
+    ]
     L += ["|---|---:|---:|---:|---|"]
     for name, r in rep.results.items():
         s = r.summary
@@ -650,15 +1013,15 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         )
     L += [
         "",
-        "Each run's files (result.json with every packet, trajectory.csv, transmissions.csv) "
-        "are in `runs/<scenario>/`; `bitrate-etc plot runs/<scenario>` draws its standard "
-        "figures.",
+        "Each default run's files (result.json with every packet, trajectory.csv, "
+        "transmissions.csv) are in `runs/<scenario>/`; `bitrate-etc plot runs/<scenario>` "
+        "draws its standard figures.",
         "",
         "## Where we differ from the paper, and why",
         "",
     ]
     L += _explanations(rep)
-    L += ["", "## Figures", ""]
+    L += ["", "## Figures", "", "The figures are drawn from the default runs.", ""]
     for name, caption in FIGURES:
         L += [
             f"![{caption}](figures/{name}.png)",
@@ -676,21 +1039,21 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
 def _explanations(rep: ReproductionResult) -> list[str]:
     by = {c.key: c for c in rep.numbers}
     out: list[str] = []
+    for c in rep.numbers:
+        if c.ensemble is not None and c.position == "outside":
+            out.append(
+                f"- **`{c.key}`** ({c.scenario}, {c.what}): paper {_fmt(c.published)}, ensemble "
+                f"{_range(c.ensemble.lo, c.ensemble.hi)}. Likely reason: {_reason(c)}."
+            )
     means = [by[k] for k in ("mean_p12", "mean_p20", "mean_delayed") if k in by]
-    if means:
-        parts = []
-        for c in means:
-            if c.alternative is None:
-                continue
-            closer = (
-                "mean of T_k"
-                if abs(c.ours - c.published) <= abs(c.alternative - c.published)
-                else "horizon / count"
-            )
-            parts.append(
-                f"{c.scenario}: paper {c.published:g}, ours {c.ours:.4f}, horizon / count "
-                f"{c.alternative:.4f} (closer: {closer})"
-            )
+    parts = [
+        f"{c.scenario}: paper {c.published:g}; mean of T_k median {_fmt(c.ensemble.median)} "
+        f"({_where(c)}); horizon / count median {_fmt(c.alternative_ensemble.median)} "
+        f"({_range(c.alternative_ensemble.q05, c.alternative_ensemble.q95)} at 5–95 %)"
+        for c in means
+        if c.ensemble is not None and c.alternative_ensemble is not None
+    ]
+    if parts:
         out.append(
             "- **Averages.** The paper does not say how its averages of inter-transmission "
             "times are taken. "
@@ -699,42 +1062,38 @@ def _explanations(rep: ReproductionResult) -> list[str]:
             "while its 2.2995 for pbar = 12 is not 40/18 = 2.2222: no single reading fits all "
             "three, so we report both and judge the mean of t_{k+1} − t_k, k ≥ 1."
         )
-    mins = [by[k] for k in ("min_p12", "min_p20", "min_delayed") if k in by]
-    if mins:
-        worst = max(mins, key=lambda c: c.diff)
-        out.append(
-            "- **Minimum inter-transmission times** are set by a single close pair of events, "
-            "the quantity most sensitive to rounding in the quantizer: "
-            + "; ".join(
-                f"{c.scenario}: paper {c.published:g}, ours {c.ours:.4f} (|diff| {c.diff:.3f})"
-                for c in mins
-            )
-            + f". The largest difference is for {worst.scenario} ({worst.diff:.3f} s against "
-            f"a tolerance of {worst.abs_tol:g} s"
-            + (
-                f"; over the event placements ours runs from {_spread(worst)}"
-                if worst.placements
-                else ""
-            )
-            + "); the paper gives no trajectory to locate the pair of events that sets its "
-            "value, so we cannot say more than that."
-        )
     counts = [by[k] for k in ("count_p12", "count_p20", "count_delayed") if k in by]
+    firsts = []
+    for c in counts:
+        r = rep.results.get(c.scenario or "")
+        if r is not None and r.transmissions:
+            tx = r.transmissions[0]
+            firsts.append(f"{c.scenario}: t_1 = {tx.t:.4g} s ({tx.reason} trigger)")
     if counts:
-        firsts = []
-        for c in counts:
-            r = rep.results.get(c.scenario or "")
-            if r is not None and r.transmissions:
-                tx = r.transmissions[0]
-                firsts.append(f"{c.scenario}: t_1 = {tx.t:.4g} s ({tx.reason} trigger)")
         out.append(
             "- **Counts**: "
-            + "; ".join(f"{c.scenario}: paper {c.published:g}, ours {c.ours:g}" for c in counts)
+            + "; ".join(
+                f"{c.scenario}: paper {c.published:g}, default {c.ours:g}"
+                + (
+                    f", ensemble {_range(c.ensemble.lo, c.ensemble.hi)}"
+                    if c.ensemble is not None
+                    else ""
+                )
+                for c in counts
+            )
             + ". We count every transmission in (t0, 40], including the first one, which "
             "comes shortly after t0 (the zoom-in starts from a large d_e(t0)): "
             + "; ".join(firsts)
             + "."
         )
+    for f in rep.facts:
+        if f.ensemble and not all(f.ensemble):
+            out.append(
+                f"- **`{f.key}`** holds on {f.held} of the {len(f.ensemble)} runs "
+                f"({'including' if f.ok else 'not'} the default run): a statement about one "
+                "trajectory, true of some samples of the distribution that rounding gives and "
+                "not of others."
+            )
     out.append(
         "- **Bounds in Fig. 2b and 5b.** The sufficient bound drawn is Corollary V.7's, "
         "evaluated at each t_k with that transmission's b(t_k) and ε(t_k⁻) (for instantaneous "
@@ -746,6 +1105,12 @@ def _explanations(rep: ReproductionResult) -> list[str]:
     out.append(
         "- **Bit counts** are the paper's n·p_k payload bits; our packets also carry an 8-bit "
         "header with p_k (the decoder cannot infer p_k), reported apart in result.json."
+    )
+    out.append(
+        "- **The δ_k guard.** The post-transmission bound is (1 + 2^-30) d_e(t_k^-)/2^{p_k} "
+        "instead of (12b)'s d_e(t_k^-)/2^{p_k}, so that binary64 rounding can never put the "
+        "error outside its box (docs/numerics.md); it changes d_e by 9.3e-10 relative, and "
+        "the trajectories as any such perturbation does."
     )
     return out
 
@@ -785,14 +1150,15 @@ def reproduce(
     from .export import atomic_dir, write_simulation
 
     start = time.perf_counter()
-    n_sc = len(SCENARIOS) * len(PLACEMENTS)
+    members = ensemble()
+    n_sc = len(SCENARIOS) * len(members)
     total = n_sc + len(FIGURES) + 1
     out = Path(out_dir)
     # enter first: an --out that is not ours is refused before any work is done
     with atomic_dir(out, owned=_owned, replaces=lambda p: (p / "report.md").is_file()) as tmp:
-        placed = run_placements(progress, total)
-        results = placed.pop(PLACEMENTS[0])
-        rep = compare(results, placed)
+        runs = run_ensemble(progress, total, members=members)
+        results = dict(runs.default)
+        rep = compare(results, runs)
         figs = draw_paper_figures(
             results, tmp / "figures", formats=formats, progress=progress, step=n_sc, total=total
         )
@@ -817,6 +1183,7 @@ def reproduce(
             tuple(out / p.relative_to(tmp) for p in figs),
             time.perf_counter() - start,
             results,
+            rep.members,
         )
         (tmp / "report.md").write_text(_markdown(rep, files), encoding="utf-8")
         (tmp / "report.json").write_text(

@@ -140,13 +140,10 @@ def test_a_users_files_survive_every_rerun(cli, example, tmp_path):
 
 def test_reproduce_rerun_keeps_a_users_file(tmp_path, monkeypatch):
     import bitrate_etc.report as report
-    from bitrate_etc.paper import PLACEMENTS
     from bitrate_etc.report import reproduce
 
-    results = report.run_scenarios()  # the same runs at every placement: not under test here
-    monkeypatch.setattr(
-        report, "run_placements", lambda *a, **k: dict.fromkeys(PLACEMENTS, results)
-    )
+    results = report.run_scenarios()  # the default runs alone: the ensemble is not under test
+    monkeypatch.setattr(report, "run_ensemble", lambda *a, **k: report.Ensemble.of(results))
     out = tmp_path / "paper"
     reproduce(out, formats=("png",))
     (out / "notes.md").write_text("mine")

@@ -49,12 +49,16 @@ def test_report_lists_every_published_number_and_fact(reproduced):
     assert "**REPRODUCED**" in md
     for pub in PUBLISHED:
         (row,) = [line for line in md.splitlines() if line.startswith(f"| `{pub.key}` ")]
-        assert "| yes |" in row, row
+        if pub.trajectory_sensitive:  # default value, median, 5-95 %, min-max, position
+            assert row.count(" – ") >= 2 and ("inside the 5–95 %" in row or "outside" in row)
+        else:
+            assert "| yes |" in row, row
     for fact in FACTS:
         assert f"| `{fact.key}` " in md
     for i in range(1, 6):
         assert f"](figures/fig{i}.png)" in md
     assert "bitrate-etc 0." in md
+    assert "**Headline**: design constants 7/7; trajectory numbers " in md
     for sc in SCENARIOS:
         assert f"experiments/{sc.name}.toml" in md
         assert (folder / "experiments" / f"{sc.name}.toml").is_file()
@@ -62,6 +66,22 @@ def test_report_lists_every_published_number_and_fact(reproduced):
     data = json.loads((folder / "report.json").read_text())
     assert data["success"] is True
     assert data["failures"] == []
+    assert len(data["ensemble"]["members"]) == 100
+    by = {c["key"]: c for c in data["numbers"]}
+    assert by["count_p12"]["ensemble"]["median"] == 18
+    assert len(by["count_p12"]["ensemble"]["values"]) == 100
+    assert by["P11"]["ensemble"] is None and by["P11"]["deterministic"] is True
+
+
+def test_headline_counts_default_and_ensemble_apart(reproduced):
+    rc, out, *_ = reproduced
+    assert rc == 0
+    line = out.splitlines()[0]
+    assert "at the default run" in line and "inside the ensemble's 5-95 % range" in line
+    assert "guarantees 2900/2900 on 500 runs" in line
+    # items outside the whole ensemble are listed, with the distance (reported, not gated)
+    listed = [x for x in out.splitlines() if x.startswith("  not reproduced (reported, not")]
+    assert any("min_p12" in x and "lies outside the ensemble" in x for x in listed)
 
 
 def test_the_numbers_we_know(reproduced):
@@ -83,55 +103,83 @@ def test_the_numbers_we_know(reproduced):
     assert abs(ours["gamma1_nodist"] - 0.5699) < 5e-5
 
 
-def test_a_missed_number_fails_with_its_name(reproduced, monkeypatch, tmp_path):
-    """Exit 1 and say which when a published number is not matched."""
+def test_a_missed_design_constant_fails_with_its_name(monkeypatch, tmp_path):
+    """Exit 1 and say which when a deterministic published number is not matched."""
     import bitrate_etc.report as report
     from bitrate_etc.cli import main
 
     results = report.run_scenarios()
-    wrong = Published("count_p12", "inst-p12", "transmissions in [0, 40]", 30, 2, "test", "test")
+    wrong = Published("P11", None, "P[0,0]", 3.0, 5e-5, "test", "test")
     monkeypatch.setattr(report, "PUBLISHED", (*PUBLISHED, wrong))
-    monkeypatch.setattr(report, "run_scenarios", lambda *a, **k: results)
+    monkeypatch.setattr(report, "run_ensemble", lambda *a, **k: report.Ensemble.of(results))
     monkeypatch.setattr(report, "draw_paper_figures", lambda *a, **k: [])  # not under test
     so, se = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
         rc = main(["reproduce", "--out", str(tmp_path / "p"), "--no-runs"])
     assert rc == 1
     assert "NOT reproduced" in so.getvalue()
-    assert "count_p12" in se.getvalue() and "30" in se.getvalue()
+    assert "P11 (P[0,0], design): ours 2.25, paper 3" in se.getvalue()
     md = (tmp_path / "p" / "report.md").read_text()
     assert "**NOT REPRODUCED**" in md
 
 
-def test_compare_checks_facts_and_guarantees(placement_results):
+def test_a_count_outside_the_ensemble_is_reported_not_gated(monkeypatch, tmp_path):
+    import bitrate_etc.report as report
+    from bitrate_etc.cli import main
+
+    results = report.run_scenarios()
+    wrong = Published("count_p12", "inst-p12", "transmissions in [0, 40]", 30, 2, "test", "test")
+    monkeypatch.setattr(report, "PUBLISHED", (*PUBLISHED, wrong))
+    monkeypatch.setattr(report, "run_ensemble", lambda *a, **k: report.Ensemble.of(results))
+    monkeypatch.setattr(report, "draw_paper_figures", lambda *a, **k: [])
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["reproduce", "--out", str(tmp_path / "p"), "--no-runs"])
+    assert rc == 0, se.getvalue()
+    assert "paper 30 lies outside the ensemble [18, 18] by 12" in so.getvalue()
+    md = (tmp_path / "p" / "report.md").read_text()
+    assert "**outside** the ensemble, 12 above it" in md
+
+
+def test_compare_checks_facts_and_guarantees(scenario_results, ensemble_runs):
     import dataclasses
 
-    from bitrate_etc.paper import PLACEMENTS
-    from bitrate_etc.report import compare
+    from bitrate_etc.report import Ensemble, MemberSummary, compare
 
-    placed = dict(placement_results)  # the session's runs (a copy: the fixture is shared)
-    results = placed.pop(PLACEMENTS[0])
-    rep = compare(results, placed)
+    results = dict(scenario_results)
+    rep = compare(results, ensemble_runs)
     assert rep.success
-    # every trajectory-sensitive number and fact carries its value at every placement
+    # every trajectory-sensitive number and fact carries its value at every member
     sens = [c for c in rep.numbers if c.key.startswith(("count", "mean", "min"))]
-    assert sens and all(len(c.placements) == len(PLACEMENTS) for c in sens)
-    assert all(len(f.placements) == len(PLACEMENTS) for f in rep.facts)
-    # Sim2 sending fewer bits than Sim1 from the start would break the Fig. 5b fact, at
-    # every placement
-    broken = {
-        rtol: dict(res, **{"delayed-sim2": res["delayed-sim1"]}) for rtol, res in placed.items()
-    }
-    rep2 = compare(dict(results, **{"delayed-sim2": results["delayed-sim1"]}), broken)
-    assert not rep2.success
-    assert any("sim2_vs_sim1" in f for f in rep2.failures())
-    # a failed monitor is a failed guarantee
+    assert sens and all(len(c.ensemble.values) == 100 for c in sens)
+    assert all(c.ensemble is None for c in rep.numbers if c not in sens)
+    assert all(len(f.ensemble) == 100 for f in rep.facts)
+    # Sim2 sending what Sim1 sends breaks the Fig. 5b fact: reported as not reproduced,
+    # and not gated
+    swapped = dict(results, **{"delayed-sim2": results["delayed-sim1"]})
+    one = compare(swapped, Ensemble.of(swapped))
+    assert one.success
+    assert any(line.startswith("sim2_vs_sim1") for line in one.not_reproduced())
+    # a failed monitor is a failed guarantee, at the default run or at another member
     bad = dataclasses.replace(
         results["inst-p12"],
         monitors=tuple(dataclasses.replace(m, ok=False) for m in results["inst-p12"].monitors),
     )
-    rep3 = compare(dict(results, **{"inst-p12": bad}), placed)
+    rep3 = compare(dict(results, **{"inst-p12": bad}), ensemble_runs)
+    assert not rep3.success
     assert any(f.startswith("guarantee performance failed on inst-p12") for f in rep3.failures())
+    broken = dataclasses.replace(
+        ensemble_runs,
+        summaries=(
+            *ensemble_runs.summaries[:7],
+            MemberSummary.of(dict(results, **{"inst-p12": bad})),
+            *ensemble_runs.summaries[8:],
+        ),
+    )
+    rep4 = compare(results, broken)
+    assert not rep4.success
+    (line,) = [f for f in rep4.failures() if f.startswith("guarantee performance")]
+    assert "(1 of 100 runs: x0 perturbed #3)" in line
 
 
 def test_reproduce_library_call(tmp_path):

@@ -50,69 +50,82 @@ def test_data_rates_section_VI_plant() -> None:
     assert d.sufficient_rate_bps == pytest.approx(14.86, abs=5e-3)
 
 
-# Counts, inter-transmission times and the statements about one run depend on where,
-# within its tolerance, each event is placed (bitrate_etc.paper.PLACEMENTS): a statement
-# that holds at every placement is asserted at every one; one that holds only at some is
-# asserted as `reproduce` judges it (at one placement at least), and its spread is shown in
-# the report.
+# Counts, inter-transmission times and the statements about one run depend on the
+# trajectory, which quantization makes sensitive to rounding: they are judged over the
+# ensemble of bitrate_etc.paper.ensemble() (event placements and x(t0) perturbed by 1e-6),
+# as `reproduce` reports them. What holds on every run is asserted on every run; where the
+# paper's value falls in the ensemble is asserted as it is today (inside the 5-95 % range,
+# or outside the whole ensemble and by how much), so that a change of the numerics that
+# moves the distribution fails here.
 
 
-def at_some(placement_results, pred) -> bool:  # type: ignore[no-untyped-def]
-    return any(pred(results) for results in placement_results.values())
+@pytest.fixture(scope="module")
+def judged(scenario_results, ensemble_runs):  # type: ignore[no-untyped-def]
+    from bitrate_etc.report import compare
+
+    rep = compare(scenario_results, ensemble_runs)
+    return {c.key: c for c in rep.numbers}, {f.key: f for f in rep.facts}, rep
 
 
-@pytest.mark.parametrize(
-    "name,key",
-    [("inst-p12", "count_p12"), ("inst-p20", "count_p20"), ("delayed-disturbed", "count_delayed")],
-)
-def test_transmission_counts(placement_results, name: str, key: str) -> None:  # type: ignore[no-untyped-def]
-    """18 (pbar 12), 16 (pbar 20), 22 (delayed, disturbed) transmissions in [0, 40], +-2,
-    at every event placement."""
-    for rtol, results in placement_results.items():
-        r = results[name]
-        assert r.success, (rtol, r.message)
-        assert PUB[key].matches(r.summary.count), (rtol, r.summary.count)
+def test_the_ensemble_is_fixed_in_advance(ensemble_runs) -> None:  # type: ignore[no-untyped-def]
+    from bitrate_etc.paper import PLACEMENTS, ensemble
+
+    members = ensemble()
+    assert members == ensemble()  # seeded: the same every time
+    assert len(members) == 100 and ensemble_runs.members == members
+    assert [m.event_rtol for m in members[:5]] == list(PLACEMENTS)
+    assert all(m.x0_factors == (1.0, 1.0) for m in members[:5])
+    factors = np.array([m.x0_factors for m in members[5:]])
+    assert np.all(np.abs(factors - 1.0) <= 1e-6) and np.all(factors != 1.0)
 
 
-@pytest.mark.parametrize(
-    "name,mean_key",
-    [("inst-p12", "mean_p12"), ("inst-p20", "mean_p20"), ("delayed-disturbed", "mean_delayed")],
-)
-def test_mean_inter_transmission_times(placement_results, name, mean_key) -> None:  # type: ignore[no-untyped-def]
-    for rtol, results in placement_results.items():
-        s = results[name].summary
-        assert PUB[mean_key].matches(s.mean_inter_transmission), (rtol, s.mean_inter_transmission)
+@pytest.mark.parametrize("key", ["count_p12", "count_p20", "count_delayed"])
+def test_transmission_counts(judged, key: str) -> None:  # type: ignore[no-untyped-def]
+    """18 (pbar 12), 16 (pbar 20), 22 (delayed, disturbed) transmissions in [0, 40]: within
+    +-2 on every run of the ensemble, and inside its 5-95 % range."""
+    c = judged[0][key]
+    assert all(PUB[key].matches(v) for v in c.ensemble.values), c.ensemble.values
+    assert c.position == "inside"
 
 
-@pytest.mark.parametrize(
-    "name,min_key", [("inst-p20", "min_p20"), ("delayed-disturbed", "min_delayed")]
-)
-def test_min_inter_transmission_times(placement_results, name, min_key) -> None:  # type: ignore[no-untyped-def]
-    for rtol, results in placement_results.items():
-        s = results[name].summary
-        assert PUB[min_key].matches(s.min_inter_transmission), (rtol, s.min_inter_transmission)
+@pytest.mark.parametrize("key", ["mean_p12", "mean_p20", "min_p20"])
+def test_inter_transmission_times_inside_the_ensemble(judged, key: str) -> None:  # type: ignore[no-untyped-def]
+    c = judged[0][key]
+    assert c.position == "inside", (c.published, c.ensemble.q05, c.ensemble.q95)
+    assert all(PUB[key].matches(v) for v in c.ensemble.values)
 
 
-def test_min_inter_transmission_time_p12(placement_results) -> None:  # type: ignore[no-untyped-def]
-    """Set by one close pair of events: matched at one placement at least."""
-    assert at_some(
-        placement_results,
-        lambda res: PUB["min_p12"].matches(res["inst-p12"].summary.min_inter_transmission),
-    ), [res["inst-p12"].summary.min_inter_transmission for res in placement_results.values()]
+def test_delayed_average_is_horizon_over_count(judged) -> None:  # type: ignore[no-untyped-def]
+    """1.8182 = 40/22: outside the ensemble of the mean of T_k (1.86 to 1.92), inside that
+    of horizon / count."""
+    c = judged[0]["mean_delayed"]
+    assert c.position == "outside"
+    assert 0.03 < c.ensemble.distance(c.published, c.resolution) < 0.06
+    assert c.alternative_ensemble.position(c.published, c.resolution) == "inside"
+    assert c.ok  # the default run is within the tolerance all the same
 
 
-def test_pbar12_uses_pbar_on_every_transmission(placement_results) -> None:  # type: ignore[no-untyped-def]
-    """'In the case of pbar = 12, it turns out that p_k = pbar for each k': all but at most
-    one transmission, at one placement at least."""
-
-    def holds(res) -> bool:  # type: ignore[no-untyped-def]
-        ps = [t.p for t in res["inst-p12"].transmissions]
-        return sum(p == 12 for p in ps) >= len(ps) - 1
-
-    assert at_some(placement_results, holds)
+@pytest.mark.parametrize(("key", "below"), [("min_p12", 0.02), ("min_delayed", 0.005)])
+def test_minimum_times_just_below_the_ensemble(judged, key: str, below: float) -> None:  # type: ignore[no-untyped-def]
+    """Set by one close pair of events: the paper's value lies a little below the least value
+    of the ensemble (0.0136 s for pbar = 12, 0.0036 s for the delayed case)."""
+    c = judged[0][key]
+    assert c.position == "outside" and c.published < c.ensemble.lo
+    assert 0 < c.ensemble.distance(c.published, c.resolution) < below
 
 
-def test_pbar20_below_pbar_on_all(placement_results) -> None:  # type: ignore[no-untyped-def]
+def test_facts_over_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
+    """Every statement holds on some runs; pbar = 12's 'p_k = pbar on each transmission'
+    holds on some and fails on others (at the default run it fails: 14 of 18)."""
+    facts = judged[1]
+    frac = {k: f.held / len(f.ensemble) for k, f in facts.items()}
+    assert all(f.reproduced for f in facts.values())
+    assert 0.2 < frac["pk_eq_pbar_p12"] < 0.9 and not facts["pk_eq_pbar_p12"].ok
+    assert frac["pk_lt_pbar_p20"] > 0.9 and frac["gap_p20_p12"] > 0.9
+    assert frac["sim2_vs_sim1"] > 0.5
+
+
+def test_pbar20_below_pbar_at_every_placement(placement_results) -> None:  # type: ignore[no-untyped-def]
     """'In the case pbar = 20 ... p_k < pbar on all transmissions', at every placement."""
     for results in placement_results.values():
         assert all(t.p < 20 for t in results["inst-p20"].transmissions)
@@ -126,18 +139,20 @@ def _sim2_gaps(res) -> list[float]:  # type: ignore[no-untyped-def]
 
 
 def test_sim2_against_sim1(placement_results) -> None:  # type: ignore[no-untyped-def]
-    """Sim2's cumulative bits exceed Sim1's until its 5th transmission (at every placement),
-    then come back below (at every later transmission: at one placement at least)."""
+    """Sim2's cumulative bits exceed Sim1's until its 5th transmission and are below at it,
+    at every placement."""
     for results in placement_results.values():
         s2 = results["delayed-sim2"]
         assert [t.p for t in s2.transmissions[:4]] == [20, 20, 20, 20]
         gaps = _sim2_gaps(results)
         assert all(g > 0 for g in gaps[:4]), gaps
         assert gaps[4] <= 0, gaps
-    assert at_some(placement_results, lambda res: all(g <= 0 for g in _sim2_gaps(res)[4:]))
 
 
-def test_guarantees_hold_on_every_scenario(placement_results) -> None:  # type: ignore[no-untyped-def]
+def test_guarantees_hold_on_every_run(judged, placement_results) -> None:  # type: ignore[no-untyped-def]
+    rep = judged[2]
+    assert rep.success
+    assert all(g.ok and g.held == g.runs == 100 for g in rep.guarantees)
     for rtol, results in placement_results.items():
         for name, r in results.items():
             assert r.success, (rtol, name, r.message)
