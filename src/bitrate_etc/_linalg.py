@@ -141,7 +141,8 @@ def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> Fl
         raise InvalidExperiment(
             f"`{name}` must be a matrix of numbers; got {value!r}", parameter=name
         ) from exc
-    if arr.ndim == 1 and shape[0] is not None and shape[0] == 1:
+    vector = arr.ndim == 1 and shape[0] == 1  # a row given as a flat list (x0, xhat0)
+    if vector:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2:
         raise InvalidExperiment(
@@ -149,14 +150,19 @@ def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> Fl
             f"{arr.ndim} dimension(s)",
             parameter=name,
         )
-    for axis, want in enumerate(shape):
-        if want is not None and arr.shape[axis] != want:
-            raise InvalidExperiment(
-                f"`{name}` has shape {arr.shape[0]}x{arr.shape[1]}; expected "
-                f"{shape[0] if shape[0] is not None else 'any'}x"
-                f"{shape[1] if shape[1] is not None else 'any'}",
-                parameter=name,
-            )
+    rows, cols = shape
+    if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
+        if vector:
+            got, want = f"{arr.shape[1]} entries", f"{cols}"
+        else:
+            got = f"shape {arr.shape[0]}x{arr.shape[1]}"
+            if rows is not None and cols is not None:
+                want = f"{rows}x{cols}"
+            elif rows is not None:
+                want = f"{rows} rows (any number of columns)"
+            else:
+                want = f"{cols} columns (any number of rows)"
+        raise InvalidExperiment(f"`{name}` has {got}; expected {want}", parameter=name)
     if not np.all(np.isfinite(arr)):
         raise InvalidExperiment(f"`{name}` has a non-finite entry: {arr.tolist()}", parameter=name)
     return arr

@@ -59,11 +59,21 @@ class CompareResult:
     def necessary(self, t: FloatArray | float) -> FloatArray | float:
         return self.design.necessary_bits(t)
 
+    def note(self) -> str:
+        """What the table's columns bound, and what they do not."""
+        return (
+            f"bit/s, 2nd half: the rate over [{self.horizon / 2:g}, {self.horizon:g}] s. The "
+            "necessary rate of Proposition III.2 bounds the bits sent from t0 (B(t, t0) of "
+            "(10), the column B and 'bits / B'), not the rate over a window: a second half "
+            "below it is no violation. 1 − max V/V_d is the worst performance margin (>= 0: "
+            "V <= V_d held)."
+        )
+
     def table(self) -> str:
         """The comparison as a Markdown table."""
         H = self.horizon
         head = (
-            "| loop | bits | bit/s | bit/s, 2nd half | tx | min gap (s) | max V/V_d "
+            "| loop | bits | bit/s | bit/s, 2nd half | tx | min gap (s) | 1 − max V/V_d "
             f"| B({H:g}, t0) | bits / B | min over t_k of bits − B | status |"
         )
         lines = [head, "|" + "---|" * 11]
@@ -73,7 +83,7 @@ class CompareResult:
                 continue
             lines.append(
                 f"| {r.loop} | {r.total_bits} | {r.rate_bps:.3f} | {r.rate_second_half_bps:.3f} "
-                f"| {r.transmissions} | {r.min_inter_transmission:.4g} | {r.worst_b:.6f} "
+                f"| {r.transmissions} | {r.min_inter_transmission:.4g} | {1.0 - r.worst_b:.2e} "
                 f"| {r.necessary_bits:.1f} | {r.ratio_to_bound:.4f} | {r.min_margin_bits:.1f} "
                 f"| {r.status}{' (' + r.note + ')' if r.note else ''} |"
             )

@@ -560,13 +560,9 @@ def build_design(
     t_star: float | None = None  # T* only enters Assumption (A); else computed on demand
 
     # --- initial condition ------------------------------------------------------------
-    x0 = as_matrix([list(np.atleast_1d(np.asarray(x0, dtype=float)))], "initial.x0", (1, n))[0]
+    x0 = as_matrix(np.ravel(x0), "initial.x0", (1, n))[0]
     xhat0_v = (
-        np.zeros(n)
-        if xhat0 is None
-        else as_matrix(
-            [list(np.atleast_1d(np.asarray(xhat0, dtype=float)))], "initial.xhat0", (1, n)
-        )[0]
+        np.zeros(n) if xhat0 is None else as_matrix(np.ravel(xhat0), "initial.xhat0", (1, n))[0]
     )
     V_x0 = float(x0 @ P @ x0)
     if Vd0 is not None and Vd0_factor is not None:

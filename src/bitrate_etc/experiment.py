@@ -1,17 +1,29 @@
 """Experiment files: the TOML schema (pydantic v2), loading and dumping.
 
 Every key is documented in ``docs/experiment-file.md``. Unknown keys are rejected with
-their location (``extra="forbid"``); numbers must be finite.
+their location and the nearest known key (``extra="forbid"``); numbers must be finite and
+are strict: a string such as ``"12"`` is refused where a number is expected, and an
+integer key (``pbar``) refuses 12.5.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
+import re
 import tomllib
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationError,
+    model_validator,
+)
 
 from .errors import InvalidExperiment
 
@@ -39,8 +51,27 @@ Vector = list[float]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 
 
+def _pole(value: Any) -> float | list[float]:
+    """A pole of ``controller.poles``: a number (real) or a pair [re, im] (complex)."""
+
+    def number(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool)
+
+    if number(value):
+        return float(value)
+    if isinstance(value, list) and len(value) == 2 and all(number(x) for x in value):
+        return [float(x) for x in value]
+    raise ValueError(
+        "each pole is a number (a real pole) or a pair [re, im] (a complex pole, listed with "
+        f"its conjugate); got {value!r}"
+    )
+
+
+Pole = Annotated[float | list[float], PlainValidator(_pole)]
+
+
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
 
 
 class PlantSpec(_Spec):
@@ -59,7 +90,8 @@ class ControllerSpec(_Spec):
     """``[controller]``: exactly one of ``K``, ``poles`` or ``lqr`` (u = K x̂, Ā = A + BK)."""
 
     K: Matrix | None = None
-    poles: list[float] | list[list[float]] | None = None
+    #: real poles as numbers, complex ones as [re, im] pairs: [-1.0, [-1.5, 1.5], [-1.5, -1.5]]
+    poles: list[Pole] | None = None
     lqr: LqrSpec | None = None
 
     @model_validator(mode="after")
@@ -212,32 +244,81 @@ class Experiment(_Spec):
         return parse_experiment(data, source="<updated experiment>")
 
 
-def _format_validation_error(exc: ValidationError, source: str) -> InvalidExperiment:
-    first = exc.errors()[0]
-    loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in first["loc"]).replace(
-        ".[", "["
-    )
+#: parts of a pydantic error location that name a branch of a union, not a key
+_UNION_TAG = re.compile(r"^(float|int|str|bool|constrained-\w+|function-\w+|.*[\[\]'(].*)$")
+
+
+def _keys_at(model: type[BaseModel], path: tuple[str, ...]) -> list[str]:
+    """The keys allowed in the table at ``path`` of ``model`` (``()``: the top level)."""
+    for part in path:
+        field = model.model_fields.get(part)
+        if field is None:
+            return []
+        inner = [
+            a
+            for a in (field.annotation, *typing.get_args(field.annotation))
+            if isinstance(a, type) and issubclass(a, BaseModel)
+        ]
+        if not inner:
+            return []
+        model = inner[0]
+    return list(model.model_fields)
+
+
+def _unknown_key(loc: tuple[Any, ...], root: type[BaseModel]) -> str:
+    """`a.b` is not a key: the nearest key, or the keys of its table."""
+    path = tuple(str(p) for p in loc)
+    where = ".".join(path)
+    keys = _keys_at(root, path[:-1])
+    near = difflib.get_close_matches(path[-1], keys, n=1, cutoff=0.6)
+    prefix = ".".join(path[:-1])
+    table = f"[{prefix}]" if prefix else "the top level"
+    if near:
+        return f"unknown key `{where}` (did you mean `{'.'.join((*path[:-1], near[0]))}`?)"
+    if keys:
+        return f"unknown key `{where}` (the keys of {table}: {', '.join(keys)})"
+    return f"unknown key `{where}`"
+
+
+def _format_validation_error(
+    exc: ValidationError, source: str, root: type[BaseModel] | None = None
+) -> InvalidExperiment:
+    errors = exc.errors()
+    first = errors[0]
+
+    def clean(loc: tuple[Any, ...]) -> tuple[Any, ...]:
+        return tuple(p for p in loc if isinstance(p, int) or not _UNION_TAG.match(str(p)))
+
+    key = clean(first["loc"])
+    same = [e for e in errors if clean(e["loc"]) == key]  # the branches of one union
+    loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in key).replace(".[", "[")
     kind = first["type"]
     if kind == "extra_forbidden":
-        msg = f"{source}: unknown key `{loc}`"
+        msg = f"{source}: {_unknown_key(key, root or Experiment)}"
     elif kind == "missing":
         msg = f"{source}: missing required key `{loc}`"
     elif kind in ("finite_number",):
         msg = f"{source}: `{loc}` must be a finite number; got {first.get('input')!r}"
     else:
-        text = first["msg"]
-        if text.startswith("Value error, "):
-            text = text[len("Value error, ") :]
+        texts = []
+        for e in same:
+            text = e["msg"]
+            if text.startswith("Value error, "):
+                text = text[len("Value error, ") :]
+            if e["type"] in ("float_type", "int_type") and isinstance(e.get("input"), str):
+                text += " (write it without quotes)"
+            if text not in texts:
+                texts.append(text)
         where = f"`{loc}`" if loc else "the experiment"
-        msg = f"{source}: {where}: {text}"
+        msg = f"{source}: {where}: {'; or: '.join(texts)}"
         if (
             "input" in first
             and kind not in ("value_error",)
             and not isinstance(first["input"], dict)
         ):
             msg += f" (got {first['input']!r})"
-    extra = len(exc.errors()) - 1
-    if extra:
+    extra = len(errors) - len(same)
+    if extra > 0:
         msg += f" (and {extra} more problem{'s' if extra > 1 else ''})"
     return InvalidExperiment(msg, parameter=loc or None)
 

@@ -418,12 +418,23 @@ def plot(result: SimulationResult, kind: str = "overview", **kwargs: Any) -> Any
 def save_figure(
     fig: Figure, base: str | Path, formats: Sequence[str] = ("png", "pdf")
 ) -> list[Path]:
-    """Write ``fig`` as ``base.png``, ``base.pdf`` ...; returns the paths."""
+    """Write ``fig`` as ``base.png``, ``base.pdf`` ...; returns the paths.
+
+    The layout (constrained layout: about a third of the time of a save) is computed for
+    the first format and kept for the others; the figure's layout engine is restored after.
+    """
     paths = []
-    for fmt in formats:
-        p = Path(f"{base}.{fmt}")
-        fig.savefig(p, dpi=150 if fmt == "png" else None, metadata=_metadata(fmt))
-        paths.append(p)
+    engine = fig.get_layout_engine()
+    try:
+        for i, fmt in enumerate(formats):
+            p = Path(f"{base}.{fmt}")
+            fig.savefig(p, dpi=150 if fmt == "png" else None, metadata=_metadata(fmt))
+            paths.append(p)
+            if i == 0 and engine is not None:
+                fig.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return paths
 
 

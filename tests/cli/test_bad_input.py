@@ -20,10 +20,16 @@ def _edit(text: str, key: str, line: str | None) -> str:
 
 # (id, base scenario, key to edit, new line, words the message must contain)
 CASES = [
-    ("unknown-key", P12, "a", "a = 1.2\nfoo = 3", ["unknown key", "performance.foo"]),
+    ("unknown-key", P12, "a", "a = 1.2\nfoo = 3", ["unknown key", "performance.foo", "sigma"]),
+    ("misspelt-key", P12, "pbar", "pbr = 12", ["`channel.pbr`", "did you mean `channel.pbar`?"]),
+    ("string-number", P12, "pbar", 'pbar = "12"', ["channel.pbar", "without quotes", "'12'"]),
+    ("string-in-A", P12, "A", 'A = [["1.0", -2.0], [1.0, 4.0]]', ["plant.A[0][0]", "'1.0'"]),
+    ("fractional-pbar", P12, "pbar", "pbar = 12.5", ["channel.pbar", "integer", "12.5"]),
+    ("bad-pole", P12, "K", "poles = [-1.0, [-2.0]]", ["controller.poles[1]", "[re, im]"]),
+    ("T_M-rule", DELAYED, "T_M", 'T_M = "papr"', ["channel.T_M", "'auto' or 'paper'", "papr"]),
     ("unknown-section", P12, "title", 'title = "x"\n[plnt]\nA = 1', ["unknown key", "plnt"]),
-    ("wrong-shape-x0", P12, "x0", "x0 = [6.0, -4.0, 1.0]", ["initial.x0", "shape", "1x2"]),
-    ("wrong-shape-A", P12, "A", "A = [[1.0, -2.0, 0.0], [1.0, 4.0, 0.0]]", ["plant.A", "shape"]),
+    ("wrong-shape-x0", P12, "x0", "x0 = [6.0, -4.0, 1.0]", ["x0", "3 entries", "expected 2"]),
+    ("wrong-shape-A", P12, "A", "A = [[1.0, 0.0, 0.0], [1.0, 4.0, 0.0]]", ["plant.A", "2x3"]),
     ("wrong-type", P12, "pbar", 'pbar = "twelve"', ["channel.pbar", "twelve"]),
     ("missing-key", P12, "Q", None, ["missing", "performance.Q"]),
     ("nan", P12, "x0", "x0 = [nan, -4.0]", ["initial.x0[0]", "finite", "nan"]),

@@ -97,3 +97,18 @@ def test_unreachable_scheduler_exits_2(write_sweep, tmp_path: Path, capsys, monk
     args = ["sweep", str(write_sweep()), "--out", str(tmp_path / "o"), "--no-progress"]
     assert main([*args, "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_ctrl_c_is_reported_once(write_sweep, tmp_path: Path, capsys, monkeypatch):
+    import bitrate_etc.sweep as sweep_pkg
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_pkg, "run_sweep", interrupted)
+    out = tmp_path / "out"
+    rc = main(["sweep", str(write_sweep()), "--out", str(out), "-w", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 130
+    assert err.count("interrupted") == 1, err
+    assert "rerun the same command to resume" in err

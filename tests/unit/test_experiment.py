@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import bitrate_etc as be
@@ -84,3 +85,38 @@ def test_with_updates_validates() -> None:
 def test_missing_file() -> None:
     with pytest.raises(InvalidExperiment, match="no such file"):
         be.load_experiment("/nonexistent/exp.toml")
+
+
+def test_poles_mix_real_numbers_and_complex_pairs() -> None:
+    """A real pole is a number beside [re, im] pairs (the issue's 3-state example)."""
+    text = """
+[plant]
+A = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -2.0, 0.5]]
+B = [[0.0], [0.0], [1.0]]
+[controller]
+poles = [-1.0, [-1.5, 1.5], [-1.5, -1.5]]
+[performance]
+Q = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+beta_fraction = 0.8
+[initial]
+x0 = [1.0, -0.5, 0.2]
+"""
+    d = be.Design.from_experiment(loads_experiment(text))
+    eig = sorted(np.linalg.eigvals(d.Abar), key=lambda z: (z.real, z.imag))
+    np.testing.assert_allclose(eig, [-1.5 - 1.5j, -1.5 + 1.5j, -1.0], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("line", "words"),
+    [
+        ('pbar = "12"', ["channel.pbar", "without quotes"]),
+        ("pbar = 12.0", ["channel.pbar", "integer"]),
+        ("pbar = true", ["channel.pbar"]),
+        ('T = "0.1"', ["channel.T", "without quotes"]),
+    ],
+)
+def test_numbers_are_strict(line: str, words: list[str]) -> None:
+    with pytest.raises(InvalidExperiment) as info:
+        loads_experiment(MINIMAL + f"[channel]\n{line}\n")
+    for w in words:
+        assert w in str(info.value)

@@ -63,12 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     state.debug = "--debug" in args
     state.exit_code = 0
+    state.interrupt_reported = False
     try:
         rv = app(args=args, prog_name="bitrate-etc", standalone_mode=False)
         # Without standalone mode typer returns the code of an Exit, and turns
         # KeyboardInterrupt into Exit(130), instead of raising.
         if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
-            if rv == 130:
+            if rv == 130 and not state.interrupt_reported:
                 print("bitrate-etc: interrupted", file=sys.stderr)
             return rv
     except BitrateEtcError as exc:
@@ -87,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         exc.show(file=sys.stderr)  # type: ignore[attr-defined]
         return 2
     except _INTERRUPT:
-        print("bitrate-etc: interrupted", file=sys.stderr)
+        if not state.interrupt_reported:
+            print("bitrate-etc: interrupted", file=sys.stderr)
         return 130
     except _EXIT as exc:
         return int(getattr(exc, "exit_code", 0) or 0)

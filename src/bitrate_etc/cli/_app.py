@@ -13,6 +13,8 @@ from .._version import __version__
 class _State:
     debug: bool = False
     exit_code: int = 0
+    #: a command said on stderr what an interruption left behind (main then says no more)
+    interrupt_reported: bool = False
 
 
 state = _State()

@@ -52,3 +52,4 @@ def compare_command(
             f"{res.design.necessary_rate_bps:.3f} bit/s (Proposition III.2)"
         )
         typer.echo(res.table())
+        typer.echo(res.note())

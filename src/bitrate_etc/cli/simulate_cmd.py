@@ -72,7 +72,8 @@ def simulate_command(
             f"{result.title or experiment}: {s.count} transmissions, {s.total_bits} bits "
             f"({s.rate_bps:.4g} bit/s), mean / min inter-transmission "
             f"{s.mean_inter_transmission:.4g} / {s.min_inter_transmission:.4g} s, "
-            f"max V/V_d = {s.max_performance_ratio:.12g}" + (f"; written to {out}" if out else "")
+            f"margin 1 - max V/V_d = {1.0 - s.max_performance_ratio:.2e}"
+            + (f"; written to {out}" if out else "")
         )
     if not result.success:
         print(f"bitrate-etc: {result.message}", file=sys.stderr)

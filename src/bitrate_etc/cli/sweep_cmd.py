@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from ._app import app
+from ._app import app, state
 
 
 class _Progress:
@@ -126,6 +126,7 @@ def sweep_command(
                 "rerun the same command to resume",
                 file=sys.stderr,
             )
+            state.interrupt_reported = True
             raise
         finally:
             bar.stop()
@@ -165,9 +166,10 @@ def sweep_report_command(
 
     con = Console(highlight=False, width=None if sys.stdout.isatty() else 200)
     t = Table(show_header=True, header_style="bold", title=rep.title or None)
-    for col in rep.table.columns:
-        t.add_column(str(col).rsplit(".", 1)[-1], justify="right")
+    cols = rep.shown
+    for col in cols:
+        t.add_column(col.rsplit(".", 1)[-1], justify="right")
     for _, row in rep.table.iterrows():
-        t.add_row(*[rep.format_cell(v) for v in row.tolist()])
+        t.add_row(*[rep.format_cell(row[c], c) for c in cols])
     con.print(t)
     typer.echo("written: " + ", ".join(str(p) for p in rep.files))

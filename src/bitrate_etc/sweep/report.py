@@ -5,7 +5,8 @@
   bars from min to max), beside the necessary rate of Proposition III.2;
 * ``inter_transmission.<fmt>``: the distribution of the inter-transmission times
   ``t_{k+1} - t_k`` per grid point (box plots over every run's transmissions);
-* ``margin.<fmt>``: the worst margin ``max V/V_d`` per grid point (at most 1 by design);
+* ``margin.<fmt>``: the worst ``max V/V_d`` per grid point (at most 1 by design), labelled
+  with the margin 1 - max V/V_d;
 * ``summary.csv`` and ``summary.md``: one row per grid point.
 
 The folder may hold a sweep still running or interrupted: what is stored is reported.
@@ -37,10 +38,19 @@ class SweepReport:
     table: pd.DataFrame
     files: list[Path] = field(default_factory=list)
 
+    #: the columns printed (``summary.md``, ``bitrate-etc sweep-report``): those of
+    #: ``summary.csv`` but ``max V/Vd``, which prints as 1 for a worst V/V_d of 1 - 1e-12 and
+    #: reads like a violation; ``margin`` (1 - max V/Vd) says it in scientific notation
+    @property
+    def shown(self) -> list[str]:
+        return [str(c) for c in self.table.columns if c != "max V/Vd"]
+
     @staticmethod
-    def format_cell(v: Any) -> str:
+    def format_cell(v: Any, column: str = "") -> str:
         if isinstance(v, float | np.floating):
-            return "" if math.isnan(v) else f"{v:.6g}"
+            if math.isnan(v):
+                return ""
+            return f"{v:.2e}" if column == "margin" else f"{v:.6g}"
         return str(v)
 
 
@@ -100,7 +110,8 @@ def summary_table(
     (infeasible, invalid or error), ``rate mean`` / ``rate max`` (bit/s over the runs that
     ran), ``necessary rate`` (Prop. III.2, bit/s), ``count mean``, ``mean dt`` (mean of the
     runs' mean inter-transmission times, s), ``min dt`` (smallest inter-transmission time,
-    s), ``max V/Vd`` (the worst margin).
+    s), ``max V/Vd`` (the worst V/V_d, at most 1 by design) and ``margin`` (1 - max V/Vd,
+    printed in scientific notation: a margin of 1e-12 is a run that held, not a violation).
     """
     import pandas as pd
 
@@ -121,6 +132,7 @@ def summary_table(
         row["mean dt"] = float(ok["mean_inter_transmission"].mean()) if len(ok) else math.nan
         row["min dt"] = float(ok["min_inter_transmission"].min()) if len(ok) else math.nan
         row["max V/Vd"] = float(ok["max_performance_ratio"].max()) if len(ok) else math.nan
+        row["margin"] = 1.0 - row["max V/Vd"]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -141,11 +153,11 @@ def _x_key(grid: dict[str, list[Any]]) -> str | None:
     return None
 
 
-def _markdown(df: pd.DataFrame) -> str:
-    cols = [str(c) for c in df.columns]
+def _markdown(df: pd.DataFrame, cols: list[str]) -> str:
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---:" for _ in cols) + "|"]
     for _, row in df.iterrows():
-        lines.append("| " + " | ".join(SweepReport.format_cell(v) for v in row.tolist()) + " |")
+        cells = [SweepReport.format_cell(row[c], c) for c in cols]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -268,7 +280,7 @@ def write_report(
             ax.text(
                 x,
                 lo_y,
-                f" {w:.12g}" if ok_w else " no run ran",
+                f" margin {1.0 - w:.2e}" if ok_w else " no run ran",
                 rotation=90,
                 ha="center",
                 va="bottom",
@@ -287,7 +299,7 @@ def write_report(
     csv = dest / "summary.csv"
     table.to_csv(csv, index=False)
     md = dest / "summary.md"
-    md.write_text(f"# {title}\n\n" + _markdown(table), encoding="utf-8")
+    md.write_text(f"# {title}\n\n" + _markdown(table, rep.shown), encoding="utf-8")
     rep.files += [csv, md]
     return rep
 
