@@ -42,3 +42,20 @@ def placement_results(scenario_results) -> dict[float, dict[str, be.SimulationRe
     out = {PLACEMENTS[0]: scenario_results}
     out.update({rtol: run_scenarios(event_rtol=rtol) for rtol in PLACEMENTS[1:]})
     return out
+
+
+@pytest.fixture(scope="session")
+def reproduced(tmp_path_factory):  # type: ignore[no-untyped-def]
+    """``bitrate-etc reproduce --out DIR``, once a session: (rc, stdout, stderr, DIR, seconds)."""
+    import contextlib
+    import io
+    import time
+
+    from bitrate_etc.cli import main
+
+    out = tmp_path_factory.mktemp("repro") / "paper"
+    so, se = io.StringIO(), io.StringIO()
+    start = time.perf_counter()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["reproduce", "--out", str(out)])
+    return rc, so.getvalue(), se.getvalue(), out, time.perf_counter() - start

@@ -149,7 +149,7 @@ def ensemble(n: int = 2) -> tuple[Member, ...]:
 
 _ROUND4 = "printed to 4 decimals"
 _TRAJ = (
-    "quantization makes trajectories sensitive to rounding (shared/paper/README.md); "
+    "quantization makes trajectories sensitive to rounding (docs/numerics.md); "
     "counts are held to +-2"
 )
 

@@ -5,24 +5,9 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import time
 from pathlib import Path
 
-import pytest
-
 from bitrate_etc.paper import FACTS, PUBLISHED, SCENARIOS, Published
-
-
-@pytest.fixture(scope="module")
-def reproduced(tmp_path_factory):
-    from bitrate_etc.cli import main
-
-    out = tmp_path_factory.mktemp("repro") / "paper"
-    so, se = io.StringIO(), io.StringIO()
-    start = time.perf_counter()
-    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
-        rc = main(["reproduce", "--out", str(out)])
-    return rc, so.getvalue(), se.getvalue(), out, time.perf_counter() - start
 
 
 def test_reproduce_succeeds_quickly(reproduced):

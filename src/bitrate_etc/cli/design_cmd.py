@@ -67,7 +67,7 @@ def design_command(
         t.add_row(*r)
     con.print(t)
     if d.trigger == "delayed":
-        con.print(f"T_M = {f(d.T_M)} s, rule: {d.T_M_rule}")
+        con.print(f"T_M = {f(d.T_M)} s, rule: {d.T_M_rule}", soft_wrap=True)
     a = Table(show_header=True, header_style="bold", title="assumptions")
     for col in ("check", "rule", "value", "limit", "verdict"):
         a.add_column(col)
