@@ -857,10 +857,12 @@ def _ensemble_text(rep: ReproductionResult) -> str:
     n = len(rep.members)
     placed = [m for m in rep.members if all(f == 1.0 for f in m.x0_factors)]
     return (
-        f"**The ensemble.** Quantization amplifies a perturbation about 2^p-fold per "
-        "transmission, so after a few events a trajectory is decided by rounding and one run "
-        "is one sample of a distribution. Every trajectory-sensitive item (transmission counts, "
-        "inter-transmission times, the paper's statements about its runs) is therefore judged "
+        f"**The ensemble.** Quantization amplifies a small perturbation at every "
+        "transmission (a 1e-12 shift of one event moves the next ones by orders of magnitude "
+        "more, docs/numerics.md), so after a few events a trajectory is decided by rounding "
+        "and one run is one sample of a distribution. Every trajectory-sensitive item "
+        "(transmission counts, inter-transmission times, the paper's statements about its "
+        "runs) is therefore judged "
         f"over an ensemble of {n} runs of each scenario, fixed in advance "
         "(`bitrate_etc.paper.ensemble()`): the published x(t0) at the "
         f"{len(placed)} event placements "

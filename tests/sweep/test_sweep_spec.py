@@ -108,7 +108,11 @@ seed = 7
     [
         (('mode = "product"', 'mode = "zipped"'), "mode"),
         (("[run]", "[run]\nbogus = 1"), "unknown key `run.bogus`"),
-        (('"channel.pbar"', '"channel.pbarr"'), "`channel.pbarr` is not a key"),
+        (
+            ("runs = 3", "run = 3"),
+            r"unknown key `monte_carlo.run` \(did you mean `monte_carlo.runs`",
+        ),
+        (('"channel.pbar"', '"channel.pbarr"'), r"`channel.pbarr` is not a key.*`channel.pbar`\?"),
         (("[2, 12, 20]", "12"), "`grid.channel.pbar`: Input should be a valid list"),
         (("[2, 12, 20]", "[2, 12, 12]"), "repeats a value"),
         (("box = [[-6.0, 6.0], [-6.0, 6.0]]", "box = [[6.0, -6.0]]"), "lo <= hi"),

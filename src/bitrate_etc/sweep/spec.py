@@ -9,6 +9,7 @@ every rerun. The format is documented in ``docs/sweeps.md``.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import itertools
 import json
@@ -324,8 +325,11 @@ def _check_key(key: str, where: str) -> None:
     for i, part in enumerate(parts):
         fields = getattr(model, "model_fields", None)
         if fields is None or part not in fields:
+            near = difflib.get_close_matches(part, list(fields or ()), n=1, cutoff=0.6)
+            hint = f" (did you mean `{'.'.join([*parts[:i], near[0]])}`?)" if near else ""
             raise InvalidExperiment(
-                f"`{where}.{key}`: `{key}` is not a key of the experiment file", parameter=where
+                f"`{where}.{key}`: `{key}` is not a key of the experiment file{hint}",
+                parameter=where,
             )
         ann = fields[part].annotation
         if i < len(parts) - 1:
@@ -347,23 +351,10 @@ def _resolve_base(base: str, here: Path | None) -> Path:
 
 
 def _format(exc: ValidationError, source: str) -> InvalidExperiment:
-    first = exc.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"])
-    if first["type"] == "extra_forbidden":
-        msg = f"{source}: unknown key `{loc}`"
-    elif first["type"] == "missing":
-        msg = f"{source}: missing required key `{loc}`"
-    else:
-        text = first["msg"].removeprefix("Value error, ")
-        msg = f"{source}: `{loc}`: {text}" if loc else f"{source}: {text}"
-        if "input" in first and first["type"] != "value_error":
-            inp = first["input"]
-            if not isinstance(inp, dict):
-                msg += f" (got {inp!r})"
-    n = len(exc.errors()) - 1
-    if n:
-        msg += f" (and {n} more problem{'s' if n > 1 else ''})"
-    return InvalidExperiment(msg, parameter=loc or None)
+    """One line for a sweep file's first problem (unknown keys with the nearest key)."""
+    from ..experiment import _format_validation_error
+
+    return _format_validation_error(exc, source, SweepSpec)
 
 
 def parse_sweep(
