@@ -34,6 +34,17 @@ def test_sweep_then_report(write_sweep, tmp_path: Path, capsys):
     assert table["necessary rate"].notna().all()
     assert (table.loc[2:, "rate mean"] > table.loc[2:, "necessary rate"]).all()
     assert "necessary rate" in captured.out
+    # no leftovers of the sweep itself; a rerun of the report keeps a user's file
+    assert sorted(p.name for p in out.iterdir()) == [
+        "report",
+        "runs.parquet",
+        "sweep.json",
+        "transmissions.parquet",
+    ]
+    (rep / "notes.txt").write_text("mine")
+    assert main(["sweep-report", str(out), "-f", "svg"]) == 0
+    assert (rep / "notes.txt").read_text() == "mine"
+    assert (rep / "rate.svg").is_file()
 
 
 def test_invalid_sweep_file_exits_2(write_sweep, tmp_path: Path, capsys):
@@ -86,3 +97,18 @@ def test_unreachable_scheduler_exits_2(write_sweep, tmp_path: Path, capsys, monk
     args = ["sweep", str(write_sweep()), "--out", str(tmp_path / "o"), "--no-progress"]
     assert main([*args, "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_ctrl_c_is_reported_once(write_sweep, tmp_path: Path, capsys, monkeypatch):
+    import bitrate_etc.sweep as sweep_pkg
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_pkg, "run_sweep", interrupted)
+    out = tmp_path / "out"
+    rc = main(["sweep", str(write_sweep()), "--out", str(out), "-w", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 130
+    assert err.count("interrupted") == 1, err
+    assert "rerun the same command to resume" in err

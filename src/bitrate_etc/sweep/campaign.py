@@ -22,7 +22,7 @@ ill-conditioned P);
 an LQR gain (random weights) or a pole placement; β fraction, p̄ in 6..24, ν > 0 with a
 rotating, constant or zero signal for some; x0 uniform in [−3, 3]^n. For the delayed
 trigger, T_M is 0.8 times the largest value that the design accepts
-(:func:`~bitrate_etc.design.largest_feasible_T_M`), with Δ_k = T_M.
+(:func:`~bitrate_etc.design.choose_T_M`), with Δ_k = T_M.
 """
 
 from __future__ import annotations
@@ -193,24 +193,13 @@ def _vd0_above_v0(data: dict[str, Any]) -> None:
 
 def _with_trigger(
     data: dict[str, Any], trigger: str, quantizer: str, horizon: float
-) -> dict[str, Any] | None:
-    """The campaign run of one plant, trigger and quantizer; ``None`` when no T_M exists
-    (the design is then rejected for that reason, counted by :func:`outcome_table`)."""
-    from ..design import largest_feasible_T_M
-
+) -> dict[str, Any]:
+    """The campaign run of one plant, trigger and quantizer."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     out["simulation"] = {"horizon": horizon, "trigger": trigger, "bits": "minimum"}
     out["quantizer"] = {"kind": quantizer}
-    if trigger == "delayed":
-        try:
-            exp = parse_experiment({"title": "probe", **out}, source="<campaign>")
-            cap = largest_feasible_T_M(exp)
-        except BitrateEtcError:
-            cap = None
-        if cap is not None and cap > 0.0 and math.isfinite(cap):
-            out["channel"] = {**out["channel"], "T_M": 0.8 * cap, "delay": "T_M"}
-        else:  # T_M = 0: the calculator rejects it and says why
-            out["channel"] = {**out["channel"], "T_M": 0.0, "delay": "T_M"}
+    if trigger == "delayed":  # T_M by the design's feasible rule, Delta_k = T_M
+        out["channel"] = {**out["channel"], "T_M": "auto", "delay": "T_M"}
     return out
 
 
@@ -223,9 +212,7 @@ def campaign_runs(spec: CampaignSpec) -> list[dict[str, Any]]:
         data = random_experiment(rng, n_max=spec.n_max)
         for trigger in spec.triggers:
             for quantizer in spec.quantizers:
-                run = _with_trigger(data, trigger, quantizer, spec.horizon)
-                if run is not None:
-                    runs.append(run)
+                runs.append(_with_trigger(data, trigger, quantizer, spec.horizon))
     return runs
 
 
