@@ -63,10 +63,13 @@ def test_headline_counts_default_and_ensemble_apart(reproduced):
     assert rc == 0
     line = out.splitlines()[0]
     assert "at the default run" in line and "inside the ensemble's 5-95 % range" in line
-    assert "guarantees 2900/2900 on 500 runs" in line
+    assert "7/9 inside the ensemble's 5-95 % range, 2 outside it" in line
+    assert "guarantees 3400/3400 on 500 runs" in line
     # items outside the whole ensemble are listed, with the distance (reported, not gated)
     listed = [x for x in out.splitlines() if x.startswith("  not reproduced (reported, not")]
-    assert any("min_p12" in x and "lies outside the ensemble" in x for x in listed)
+    assert [x.split(": ", 1)[1].split(" ", 1)[0] for x in listed] == ["mean_delayed", "min_delayed"]
+    assert all("lies outside the ensemble" in x for x in listed)
+    assert listed[0].endswith(" by 0.0501") and listed[1].endswith(" by 0.00703")
 
 
 def test_the_numbers_we_know(reproduced):

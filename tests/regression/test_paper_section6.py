@@ -96,8 +96,8 @@ def test_inter_transmission_times_inside_the_ensemble(judged, key: str) -> None:
 
 
 def test_delayed_average_is_horizon_over_count(judged) -> None:  # type: ignore[no-untyped-def]
-    """1.8182 = 40/22: outside the ensemble of the mean of T_k (1.86 to 1.92), inside that
-    of horizon / count."""
+    """1.8182 = 40/22: outside the ensemble of the mean of T_k (1.868 to 1.923, 0.0501
+    below it), inside that of horizon / count."""
     c = judged[0]["mean_delayed"]
     assert c.position == "outside"
     assert 0.03 < c.ensemble.distance(c.published, c.resolution) < 0.06
@@ -105,18 +105,27 @@ def test_delayed_average_is_horizon_over_count(judged) -> None:  # type: ignore[
     assert c.ok  # the default run is within the tolerance all the same
 
 
-@pytest.mark.parametrize(("key", "below"), [("min_p12", 0.02), ("min_delayed", 0.005)])
-def test_minimum_times_just_below_the_ensemble(judged, key: str, below: float) -> None:  # type: ignore[no-untyped-def]
-    """Set by one close pair of events: the paper's value lies a little below the least value
-    of the ensemble (0.0136 s for pbar = 12, 0.0036 s for the delayed case)."""
-    c = judged[0][key]
+def test_minimum_time_p12_inside_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
+    """Set by one close pair of events: for pbar = 12 the paper's 0.8585 lies inside the
+    ensemble's 5-95 % range (0.8115 to 1.861), in its lower half, and the default run (0.8115,
+    the 5 % quantile) is within the tolerance."""
+    c = judged[0]["min_p12"]
+    assert c.position == "inside", (c.published, c.ensemble.q05, c.ensemble.q95)
+    assert c.ensemble.q05 <= c.published < c.ensemble.median
+    assert c.ok
+
+
+def test_minimum_time_delayed_just_below_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
+    """Set by one close pair of events: for the delayed case the paper's 1.5739 lies a little
+    below the least value of the ensemble (1.581, 0.00703 s below it)."""
+    c = judged[0]["min_delayed"]
     assert c.position == "outside" and c.published < c.ensemble.lo
-    assert 0 < c.ensemble.distance(c.published, c.resolution) < below
+    assert 0.005 < c.ensemble.distance(c.published, c.resolution) < 0.01
 
 
 def test_facts_over_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
     """Every statement holds on some runs; pbar = 12's 'p_k = pbar on each transmission'
-    holds on some and fails on others (at the default run it fails: 14 of 18)."""
+    holds on some and fails on others (at the default run it fails: 16 of 18)."""
     facts = judged[1]
     frac = {k: f.held / len(f.ensemble) for k, f in facts.items()}
     assert all(f.reproduced for f in facts.values())
