@@ -366,18 +366,17 @@ def T_star(k: LemmaConstants) -> float:
 def smallest_power_of_two(x: float, y: float) -> int:
     """The smallest integer p with x ≤ 2^p · y (x, y > 0), decided exactly.
 
-    Multiplying by a power of two is exact in binary floating point, so the comparison
-    ``x <= ldexp(y, p)`` has no rounding: this is ⌈log2(x / y)⌉ without its rounding
-    trap at the crossings (notes, item 3).
+    From the binary exponents and mantissas of x and y (``math.frexp``), so there is no
+    rounding and no overflow: this is ⌈log2(x / y)⌉ without its rounding trap at the
+    crossings (notes, item 3), for any finite x, y > 0.
     """
     if not (x > 0.0 and y > 0.0) or not (math.isfinite(x) and math.isfinite(y)):
         raise ValueError(f"smallest_power_of_two needs finite x, y > 0; got {x!r}, {y!r}")
-    p = math.ceil(math.log2(x) - math.log2(y))
-    while x <= math.ldexp(y, p - 1):
-        p -= 1
-    while x > math.ldexp(y, p):
-        p += 1
-    return p
+    # x = m_x 2^e_x, y = m_y 2^e_y with m in [1/2, 1): x <= 2^p y  <=>  m_x / m_y <= 2^(p + e_y
+    # - e_x), and m_x / m_y lies in (1/2, 2): exact, and no power of two is ever formed
+    mx, ex = math.frexp(x)
+    my, ey = math.frexp(y)
+    return ex - ey + (1 if mx > my else 0)
 
 
 @dataclass(frozen=True)

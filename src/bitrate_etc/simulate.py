@@ -42,6 +42,12 @@ __all__ = ["simulate"]
 TOL_V = 1e-12
 TOL_XE = 1e-9
 TOL_SYNC = 1e-9
+#: The plant's x̂ = x − x_e against the decoder's x̂ (relative to max(1, ‖x‖, ‖x_e‖)): a
+#: consistency check of the simulation, not a guarantee of the paper. The two are roundings
+#: of one exact quantity, apart by the propagation error of x and x_e (measured up to 2e-8
+#: on the random-plant campaign, docs/reliability.md); beyond 1e-6 a run is too
+#: ill-conditioned for binary64 and is reported.
+TOL_CONTROLLER = 1e-6
 
 
 @dataclass
@@ -286,17 +292,22 @@ def _run(
     fatal_name = "bits_exist"
     fatal_rule = "the run reaches its horizon"
     stop_at = horizon
+    run_to = min(horizon, _underflow_time(design))
     stop_point: tuple[FloatArray, FloatArray] | None = None  # (z, Φ) where a run stopped
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
-        t_end = min(track.next_break, horizon)
+        t_end = min(track.next_break, run_to)
         found, last, steps = scan(
             flow, conds, point, track.delta, track.t_ref, t_end, rtol=event_rtol
         )
         steps_total += steps
         if found is None:
-            if t_end >= horizon:
+            if t_end >= run_to:
+                if run_to < horizon:  # V_d would leave binary64's range
+                    fatal, fatal_name = _underflow_message(design, run_to), "binary64_range"
+                    fatal_rule = _RANGE_RULE
+                    stop_at, stop_point = run_to, (last.z, last.Phi)
                 break
             track.reset_disturbance(last.z, last.Phi)
             point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
@@ -315,6 +326,16 @@ def _run(
         t_k, xe_k, Vd_k = ev.t, ev.z[n : 2 * n], ev.Vd  # the flow carries x_e = x − x̂ itself
         de_minus = encoder.de(t_k)
         eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
+        if not (math.isfinite(eps_minus) and eps_minus > 0.0):
+            fatal, fatal_name, fatal_rule = (
+                f"transmission {len(txs) + 1} at t = {t_k:.9g}: eps(t_k^-) = d_e / (c sqrt(V_d)) "
+                f"= {de_minus!r} / (c sqrt({Vd_k!r})) is outside binary64's range (the bound "
+                "(12a) grew unchecked, or V_d underflowed); the run stops here",
+                "binary64_range",
+                _RANGE_RULE,
+            )
+            stop_at, stop_point = t_k, (ev.z, ev.Phi)
+            break
         b_k = ev.V / Vd_k
         k = len(txs) + 1
         tx = (
@@ -392,10 +413,10 @@ def _run(
         Monitor(
             "controller_state",
             "u = K xhat with the decoder's xhat (Section II)",
-            plant_gap <= TOL_SYNC,
+            plant_gap <= TOL_CONTROLLER,
             plant_gap,
             0.0,
-            TOL_SYNC,
+            TOL_CONTROLLER,
             plant_gap_at,
             f"the plant's xhat = x - x_e and the decoder's xhat differ by {plant_gap:.3g} "
             "(relative to max(1, |x|, |x_e|))",
@@ -450,7 +471,27 @@ def _run(
 
 
 #: stops with a documented reason (status "stopped"): a limit of this tool, not of a theorem
-_DOCUMENTED_STOPS = ("transmission_cap", "wire_format")
+_DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range")
+_RANGE_RULE = "the loop's quantities stay within binary64's range"
+#: The least V_d the run follows: below 2^-900 the state (√V ~ 2^-450) and its box approach
+#: the subnormals, where doubles lose relative precision.
+VD_MIN = 2.0**-900
+
+
+def _underflow_time(design: Design) -> float:
+    """When V_d of (7) falls to VD_MIN (``inf``: never, V0 >= VD_MIN)."""
+    if design.V0 >= VD_MIN or design.Vd0 <= VD_MIN:
+        return math.inf if design.V0 >= VD_MIN else design.t0
+    return design.t0 + math.log((design.Vd0 - design.V0) / (VD_MIN - design.V0)) / design.beta
+
+
+def _underflow_message(design: Design, t: float) -> str:
+    return (
+        f"V_d(t) of (7) falls to 2^-900 at t = {t:.9g} (beta = {design.beta:.6g}, V0 = "
+        f"{design.V0:.3g}): below it the state and its quantization box approach binary64's "
+        "subnormals and lose their precision; the run stops here (a shorter horizon, a "
+        "smaller beta or V0 > 0 keeps it in range)"
+    )
 
 
 @dataclass(frozen=True)

@@ -44,9 +44,11 @@ __all__ = [
 Reason = Literal["performance", "channel"]
 
 #: The channel triggers (23) and (28) fire while n·p̄ bits still meet the post-transmission
-#: condition with this relative margin: the detector evaluates d_e from its own propagation
-#: of Φ, the encoder from e^{A(t − t_k)} of the common knowledge, and the two agree to
-#: rounding only. With the margin the encoder's p̲_k is still ≤ p̄ at a channel event.
+#: condition with this margin, relative to the size of the condition's terms: the detector
+#: evaluates d_e from its own propagation of Φ and b in the form α V + κ V_d, the encoder
+#: d_e from e^{A(t − t_k)} of the common knowledge and b = V / V_d; they agree to rounding
+#: of those terms only (ρ_T(b) = c3 (1 − b) + 1 cancels terms of size c3, up to 1e7 and
+#: more). With the margin the encoder's p̲_k is still ≤ p̄ at every event.
 CHANNEL_MARGIN = 2.0**-30
 
 
@@ -73,6 +75,20 @@ def _normalized(
     return Condition(reason, alpha / s, gamma / s, kappa / s, gamma_best / s)
 
 
+def _with_margin(k: Condition) -> Condition:
+    """The condition moved to fire earlier by CHANNEL_MARGIN of the size of its terms:
+    each coefficient c becomes c + CHANNEL_MARGIN |c| (b, ε, ψ ≥ 0), so the value grows by
+    CHANNEL_MARGIN (|α| b + |γ| ε + |κ| + |γ_best| ψ)."""
+    m = CHANNEL_MARGIN
+    return Condition(
+        k.reason,
+        k.alpha + m * abs(k.alpha),
+        k.gamma + m * abs(k.gamma),
+        k.kappa + m * abs(k.kappa),
+        k.gamma_best + m * abs(k.gamma_best),
+    )
+
+
 def post_condition_of(design: Design) -> bd.PostCondition:
     """The design's post-transmission condition (:func:`bitrate_etc.bounds.post_condition`).
 
@@ -87,8 +103,8 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     """The trigger of ``design.trigger`` as affine conditions on (b, ε).
 
     The channel condition is "n·p̄ bits no longer meet the post-transmission condition":
-    ``(1 + CHANNEL_MARGIN) weight ψ_best − room(b, ε) ≥ 0`` with ψ_best the ψ of the best
-    use of n·p̄ bits,
+    ``weight ψ_best − room(b, ε) ≥ 0`` (moved earlier by :data:`CHANNEL_MARGIN` of the
+    size of its terms) with ψ_best the ψ of the best use of n·p̄ bits,
     (1 + GUARD) ε / 2^p̄ for the hypercube (an affine term in ε), the scheme's ε_best
     otherwise.
     """
@@ -99,15 +115,16 @@ def conditions_for(design: Design) -> tuple[Condition, ...]:
     if design.trigger == "delayed":  # (28): b̃(T_M, b, ε) ≥ 1
         a_b, a_e, a_0 = bd.btilde_coefficients(design.constants, design.T_M)
         perf = _normalized("performance", a_b, a_e, a_0 - 1.0)
-    g = 1.0 + CHANNEL_MARGIN
     if design.coding is not None:  # the scheme's ε_best rides in its own term
-        channel = _normalized(
-            "channel", -cond.room_b, -cond.room_eps, -cond.room_0, cond.weight * g
+        channel = _with_margin(
+            _normalized("channel", -cond.room_b, -cond.room_eps, -cond.room_0, cond.weight)
         )
-    else:  # (23), (28): weight (1 + GUARD) ε / 2^p̄ − room(b, ε) ≥ 0, with the margin
-        psi_per_eps = math.ldexp((1.0 + GUARD) * g, -design.pbar)
-        channel = _normalized(
-            "channel", -cond.room_b, cond.weight * psi_per_eps - cond.room_eps, -cond.room_0
+    else:  # (23), (28): weight (1 + GUARD) ε / 2^p̄ − room(b, ε) ≥ 0
+        psi_per_eps = math.ldexp(1.0 + GUARD, -design.pbar)
+        channel = _with_margin(
+            _normalized(
+                "channel", -cond.room_b, cond.weight * psi_per_eps - cond.room_eps, -cond.room_0
+            )
         )
     return (perf, channel)
 

@@ -20,6 +20,7 @@ from bitrate_etc.disturbance import (
 from bitrate_etc.errors import InvalidPolicy
 from bitrate_etc.export import write_simulation
 from bitrate_etc.paper import scenario_path
+from bitrate_etc.triggers import CHANNEL_MARGIN
 
 
 def exp(name: str = "inst-p12", **updates: object) -> be.Experiment:
@@ -234,8 +235,11 @@ def test_events_sit_just_before_the_crossing() -> None:
             assert t.b > 1.0 - 1e-9
         else:
             h = t.eps_minus / (k.c3 * (1 - t.b) + 1)
-            # h_ch moves fast near b = 1 (rho_T has slope -c3): 1e-12 s is ~1e-9 in value
-            assert h < 2.0**d.pbar and h > 2.0**d.pbar * (1 - 1e-7)
+            # the channel trigger fires CHANNEL_MARGIN of the size of its terms early
+            # (c3 b + c3 + 1 + need ~ 2 c3 + 2 against rho_T(b) ~ 1), and h_ch moves fast
+            # near b = 1 (rho_T has slope -c3): 1e-12 s is ~1e-9 in value
+            early = CHANNEL_MARGIN * (2.0 * k.c3 + 3.0) * 2.0 + 1e-7
+            assert h < 2.0**d.pbar and h > 2.0**d.pbar * (1 - early)
     assert math.isfinite(r.summary.max_performance_ratio) and r.summary.max_performance_ratio < 1
 
 

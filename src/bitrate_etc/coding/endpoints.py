@@ -190,8 +190,9 @@ class Decoder(_Endpoint):
         p = packet.p
         dk = self.shared.channel.delay(p)  # common knowledge of the communication time
         t_k = r_k - dk
-        xhat_minus = self.xhat(r_k)  # x̂(r_k^-)
-        z_k = xhat_minus if dk == 0.0 else self._eAbar(-dk) @ xhat_minus  # step 2
+        # step 2: z_k = e^{-Ā Δ_k} x̂(r_k^-) = x̂(t_k^-), the flow of (4a) from (x̂(r_{k-1}),
+        # r_{k-1}) to t_k ≥ r_{k-1}: the encoder's own computation, not a backward one
+        z_k = self.xhat(t_k)
         de_minus = self.de(t_k)  # the parenthesis of step 4: d_e(t_k^-)
         delta_k = self.shared.quantizer.cell_half_width(de_minus, p)  # step 4 (guarded)
         z_D = self.shared.quantizer.decode(list(packet.indices), z_k, de_minus, p)  # step 5

@@ -326,8 +326,7 @@ class ModalDecoder(_ModalEndpoint):
         packet = ModalPacket.from_bytes(bytes(data), self.scheme.sizes)
         dk = self._delay(packet.payload_bits(self.scheme.sizes))
         t_k = r_k - dk
-        xhat_minus = self.xhat(r_k)
-        z_k = xhat_minus if dk == 0.0 else self._eAbar(-dk) @ xhat_minus
+        z_k = self.xhat(t_k)  # x̂(t_k^-) = e^{-Ā Δ_k} x̂(r_k^-), as the encoder computes it
         d = self.bounds(t_k)
         z_D = self.scheme.decode(packet.indices, z_k, d, packet.alloc)
         self._update(z_k, z_D, self.scheme.post(d, packet.alloc), t_k, r_k)  # type: ignore[arg-type]

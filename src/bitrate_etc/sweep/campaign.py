@@ -21,8 +21,8 @@ orthogonal to the left eigenvector of an unstable mode (nearly uncontrollable, l
 ill-conditioned P);
 an LQR gain (random weights) or a pole placement; β fraction, p̄ in 6..24, ν > 0 with a
 rotating, constant or zero signal for some; x0 uniform in [−3, 3]^n. For the delayed
-trigger, T_M is 0.8 times the largest value that the design accepts
-(:func:`~bitrate_etc.design.choose_T_M`), with Δ_k = T_M.
+trigger, T_M = "auto" (0.8 times the largest value the design accepts, or the paper's rule
+when that is feasible: :func:`~bitrate_etc.design.choose_T_M`), with Δ_k = T_M.
 """
 
 from __future__ import annotations
