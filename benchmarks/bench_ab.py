@@ -4,7 +4,7 @@ Run: ``python benchmarks/bench_ab.py REV`` (REV a git revision of this repositor
 the commit before a change). The other revision's ``src/bitrate_etc`` is exported with
 ``git archive`` into a temporary folder and imported under another package name (the
 package imports itself only relatively), so both run in this process, on the same
-machine state, in interleaved rounds. Reported: per scenario, the median time of each and
+machine state, in interleaved rounds; each runs the scenario files of its own revision. Reported: per scenario, the median time of each and
 their ratio (this tree / REV; below 1 is faster), and the events of both.
 """
 
@@ -46,8 +46,14 @@ def main(rev: str, rounds: int = 7) -> None:
     old = _import_revision(rev)
     rows = []
     for name in SCENARIOS:
-        path = ROOT / "examples" / "paper" / f"{name}.toml"
-        exps = {"new": new.load_experiment(path), "old": old.load_experiment(path)}  # type: ignore[attr-defined]
+        path = ROOT / "src" / "bitrate_etc" / "examples" / f"{name}.toml"
+        old_text = subprocess.run(  # the revision's own file: its schema may differ
+            ["git", "-C", str(ROOT), "show", f"{rev}:src/bitrate_etc/examples/{name}.toml"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+        exps = {"new": new.load_experiment(path), "old": old.loads_experiment(old_text)}  # type: ignore[attr-defined]
         mods = {"new": new, "old": old}
         designs = {k: mods[k].Design.from_experiment(exps[k]) for k in mods}  # type: ignore[attr-defined]
         times: dict[str, list[float]] = {"new": [], "old": []}

@@ -7,6 +7,7 @@ parameter, the rule (equation or assumption of the paper) and the numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
@@ -34,9 +35,10 @@ _SIM_TM_FACTOR = 0.8  # Section VI: T_M = 0.8 min{Γ1(1,1), T, T*}
 #: largest T_M that meets them (see :func:`choose_T_M`)
 TMRule = Literal["auto", "paper"]
 #: The largest condition number of P the design accepts: beyond it the loop's quadratic
-#: forms lose the precision the event detector certifies (measured: random-plant campaigns
-#: succeed up to κ(P) ≈ 1e6 and lose encoder/decoder agreement at 1e14; docs/reliability.md).
-KAPPA_P_MAX = 1e10
+#: forms and ‖PBK‖ lose the precision the simulation needs (measured on random-plant
+#: campaigns: the plant's x̂ = x − x_e and the decoder's drift apart by 1e-6 to 3e-4 at
+#: κ(P) = 4e8 to 4e9, and encoder and decoder disagree at 1e14; docs/reliability.md).
+KAPPA_P_MAX = 1e8
 
 
 @dataclass(frozen=True)
@@ -264,6 +266,8 @@ class Design:
         if getattr(exp.quantizer, "kind", "hypercube") == "modal":
             from .modal import modal_design
 
+            if exp.simulation.trigger == "delayed" and exp.channel.T_M == "auto":
+                return _modal_auto_T_M(exp, strict)
             return modal_design(design_from_experiment(exp, strict=strict), strict=strict)
         return design_from_experiment(exp, strict=strict)
 
@@ -940,3 +944,28 @@ def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
             plant, K, perf.Q, channel=ConstantDelay(probe.T_M), strict=strict, **kwargs
         )
     return build_design(plant, K, perf.Q, channel=channel, strict=strict, **kwargs)
+
+
+def _modal_auto_T_M(exp: Experiment, strict: bool) -> Design:
+    """``T_M = "auto"`` for the modal scheme: :func:`choose_T_M` with the modal constants
+    and the modal ε(t0) (the modal bound of the initial box, larger than the hypercube's
+    by up to κ(T)), so that the modal design's own checks on T_M hold; then the design
+    with that T_M (and Δ_k = T_M where the channel says so)."""
+    from .modal import modal_design
+
+    at_zero = exp.with_updates({"channel.T_M": 0.0, "channel.delay": 0.0})
+    probe = modal_design(design_from_experiment(at_zero, strict=False), strict=False)
+    k = probe.constants
+    sch = probe.coding
+    eps0 = sch.numerator(sch.initial(probe.de0)) / (probe.c * math.sqrt(probe.Vd0))
+    delay_max = 0.0 if exp.channel.delay == "T_M" else probe.channel.delay(probe.pbar)
+    if exp.channel.rate_bps is None and exp.channel.delay != "T_M":
+        delay_max = float(exp.channel.delay)
+    T_M, why = choose_T_M(
+        k, "auto", b0=probe.b0, eps0=eps0, t_star=bd.T_star(k), delay_max=delay_max
+    )
+    d = modal_design(
+        design_from_experiment(exp.with_updates({"channel.T_M": T_M}), strict=strict),
+        strict=strict,
+    )
+    return dataclasses.replace(d, T_M_rule=why.replace("auto:", "auto (modal constants):", 1))
