@@ -56,3 +56,24 @@ def test_a_seeded_campaign_is_the_same_every_time() -> None:
     spec = be.sweep.campaign.CampaignSpec(seed=5, plants=2)
     a, b = campaign_runs(spec), campaign_runs(spec)
     assert a == b and len(a) == 2 * len(TRIGGERS) * len(QUANTIZERS)
+
+
+def test_auto_T_M_is_never_the_reason_a_design_is_refused() -> None:
+    """T_M = "auto" chooses a T_M that meets every condition on it, for both quantizers
+    (the modal one with its own constants and ε(t0)): over random plants, no design is
+    refused for `channel.T_M` (issues 10, 12)."""
+    from bitrate_etc.sweep.campaign import _with_trigger
+
+    rng = np.random.default_rng(20261216)
+    refused = []
+    for _ in range(12):
+        data = random_experiment(rng)
+        for quantizer in QUANTIZERS:
+            run = _with_trigger(data, "delayed", quantizer, 20.0)
+            exp = parse_experiment({"title": "auto T_M", **run}, source="<random plant>")
+            try:
+                be.Design.from_experiment(exp)
+            except be.InfeasibleDesign as exc:
+                if exc.parameter in ("channel.T_M", "channel.delay"):
+                    refused.append((quantizer, str(exc)))
+    assert not refused, refused
