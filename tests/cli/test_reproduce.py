@@ -32,12 +32,18 @@ def test_report_lists_every_published_number_and_fact(reproduced):
     *_, folder, _ = reproduced
     md = (folder / "report.md").read_text()
     assert "**REPRODUCED**" in md
+    tails = []
     for pub in PUBLISHED:
         (row,) = [line for line in md.splitlines() if line.startswith(f"| `{pub.key}` ")]
         if pub.trajectory_sensitive:  # default value, median, 5-95 %, min-max, position
-            assert row.count(" – ") >= 2 and ("inside the 5–95 %" in row or "outside" in row)
+            assert row.count(" – ") >= 2, row
+            assert "inside the 5–95 %" in row or "in the tails" in row or "outside" in row, row
+            if "in the tails" in row:
+                tails.append(pub.key)
+                assert "in the tails (below the 5–95 % range, within min – max)" in row
         else:
             assert "| yes |" in row, row
+    assert tails == ["min_p12"]
     for fact in FACTS:
         assert f"| `{fact.key}` " in md
     for i in range(1, 6):
@@ -63,7 +69,8 @@ def test_headline_counts_default_and_ensemble_apart(reproduced):
     assert rc == 0
     line = out.splitlines()[0]
     assert "at the default run" in line and "inside the ensemble's 5-95 % range" in line
-    assert "7/9 inside the ensemble's 5-95 % range, 2 outside it" in line
+    assert "6/9 inside the ensemble's 5-95 % range, 1 in its tails, 2 outside it" in line
+    assert "facts 4/4 at the default run" in line
     assert "guarantees 3400/3400 on 500 runs" in line
     # items outside the whole ensemble are listed, with the distance (reported, not gated)
     listed = [x for x in out.splitlines() if x.startswith("  not reproduced (reported, not")]

@@ -55,8 +55,8 @@ def test_data_rates_section_VI_plant() -> None:
 # ensemble of bitrate_etc.paper.ensemble() (event placements and x(t0) perturbed by 1e-6),
 # as `reproduce` reports them. What holds on every run is asserted on every run; where the
 # paper's value falls in the ensemble is asserted as it is today (inside the 5-95 % range,
-# or outside the whole ensemble and by how much), so that a change of the numerics that
-# moves the distribution fails here.
+# in its tails and by how much, or outside the whole ensemble and by how much), so that a
+# change of the numerics that moves the distribution fails here.
 
 
 @pytest.fixture(scope="module")
@@ -105,14 +105,18 @@ def test_delayed_average_is_horizon_over_count(judged) -> None:  # type: ignore[
     assert c.ok  # the default run is within the tolerance all the same
 
 
-def test_minimum_time_p12_inside_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
-    """Set by one close pair of events: for pbar = 12 the paper's 0.8585 lies inside the
-    ensemble's 5-95 % range (0.8115 to 1.861), in its lower half, and the default run (0.8115,
-    the 5 % quantile) is within the tolerance."""
+def test_minimum_time_p12_in_the_tails(judged) -> None:  # type: ignore[no-untyped-def]
+    """Set by one close pair of events: for pbar = 12 the paper's 0.8585 lies in the
+    ensemble's lower tail, below its 5-95 % range (0.889 to 1.824, 0.0305 below it) and above
+    its least value (0.8395, 0.019 above it); the default run (1.162) is within the
+    tolerance."""
     c = judged[0]["min_p12"]
-    assert c.position == "inside", (c.published, c.ensemble.q05, c.ensemble.q95)
-    assert c.ensemble.q05 <= c.published < c.ensemble.median
-    assert c.ok
+    e = c.ensemble
+    assert c.position == "tails", (c.published, e.lo, e.q05, e.q95, e.hi)
+    assert e.lo < c.published < e.q05
+    assert 0.02 < e.q05 - c.published < 0.04
+    assert 0.01 < c.published - e.lo < 0.03
+    assert c.reproduced and c.ok
 
 
 def test_minimum_time_delayed_just_below_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
@@ -124,12 +128,14 @@ def test_minimum_time_delayed_just_below_the_ensemble(judged) -> None:  # type: 
 
 
 def test_facts_over_the_ensemble(judged) -> None:  # type: ignore[no-untyped-def]
-    """Every statement holds on some runs; pbar = 12's 'p_k = pbar on each transmission'
-    holds on some and fails on others (at the default run it fails: 16 of 18)."""
+    """Every statement holds at the default run and on some runs; pbar = 12's 'p_k = pbar on
+    each transmission' holds on some and fails on others (at the default run it holds: 18 of
+    18; on 60 of the 100 runs)."""
     facts = judged[1]
     frac = {k: f.held / len(f.ensemble) for k, f in facts.items()}
     assert all(f.reproduced for f in facts.values())
-    assert 0.2 < frac["pk_eq_pbar_p12"] < 0.9 and not facts["pk_eq_pbar_p12"].ok
+    assert all(f.ok for f in facts.values())
+    assert 0.2 < frac["pk_eq_pbar_p12"] < 0.9
     assert frac["pk_lt_pbar_p20"] > 0.9 and frac["gap_p20_p12"] > 0.9
     assert frac["sim2_vs_sim1"] > 0.5
 
