@@ -241,3 +241,15 @@ def test_modal_over_a_rate_limited_channel() -> None:
     for tx in r.transmissions:
         assert tx.r is not None
         assert tx.r - tx.t == pytest.approx(tx.bits / 4e5, rel=1e-12)
+
+
+def test_block_bounds_have_a_rounding_floor() -> None:
+    """No block bound falls below LEAK of the largest: binary64 mixes a few ulps of the
+    largest mode into every block, which a stable block beside a fast unstable one would
+    otherwise not cover (docs/numerics.md)."""
+    from bitrate_etc.coding.modal import LEAK, _floored
+
+    d = np.array([1e-20, 3.0, 1e-3])
+    out = _floored(d)
+    assert out[0] == LEAK * 3.0 and out[1] == 3.0 and out[2] == 1e-3
+    assert _floored(np.array([2.0])) == 2.0

@@ -45,6 +45,18 @@ from .wire import pack_fields, unpack_fields
 __all__ = ["ModalDecoder", "ModalEncoder", "ModalPacket", "ModalScheme"]
 
 P_MAX = QUANTIZER_P_MAX  # a header byte per block; cells are exact for any p
+#: The least block bound, relative to the largest. In exact arithmetic the modes do not
+#: mix; in binary64, y = T⁻¹ x_e and the propagation of x_e by e^{Aτ} carry an absolute
+#: error of a few ulps of the largest mode into every block, and a stable block beside a
+#: fast unstable one (its bound shrinking like e^{−|λ| τ} while the other grows) is then
+#: dominated by that rounding: measured 7e-16 of the largest block after 26 s, 70 times its
+#: bound. 2^-40 covers the rounding of thousands of steps and binds only for such blocks.
+LEAK = 2.0**-40
+
+
+def _floored(d: FloatArray) -> FloatArray:
+    """The block bounds with every block at least LEAK times the largest."""
+    return np.maximum(d, LEAK * float(np.max(d))) if d.size > 1 else d
 
 
 @dataclass(frozen=True)
@@ -120,8 +132,9 @@ class ModalScheme:
         return self.nu_g * out
 
     def bounds(self, gn: FloatArray, delta: FloatArray, tau: float) -> FloatArray:
-        """d(t) from the block norms gn = ‖e^{J_g τ}‖₂ and δ = d(t_k)."""
-        return gn * delta + self.dist(tau)
+        """d(t) from the block norms gn = ‖e^{J_g τ}‖₂ and δ = d(t_k), each at least
+        :data:`LEAK` of the largest (:func:`_floored`)."""
+        return _floored(gn * delta + self.dist(tau))
 
     def numerator(self, d: FloatArray) -> float:
         """N = ‖T‖₂ ‖d‖₂ / √n (ε = N / (c √V_d))."""
@@ -139,7 +152,7 @@ class ModalScheme:
         increases in τ, so its value at τ_b bounds it."""
         up_a = gna * np.exp(np.maximum(self.mu_g, 0.0) * h)
         up_b = gnb * np.exp(np.maximum(self.mu_neg, 0.0) * h)
-        return np.minimum(up_a, up_b) * delta + self.dist(tau_b)
+        return _floored(np.minimum(up_a, up_b) * delta + self.dist(tau_b))
 
     # ------------------------------------------------------------------ quantization
     def post(self, d: FloatArray, alloc: Sequence[int]) -> FloatArray:
