@@ -3,9 +3,10 @@
 Run: ``python benchmarks/bench_ab.py REV`` (REV a git revision of this repository, e.g.
 the commit before a change). The other revision's ``src/bitrate_etc`` is exported with
 ``git archive`` into a temporary folder and imported under another package name (the
-package imports itself only relatively), so both run in this process, on the same
-machine state, in interleaved rounds; each runs the scenario files of its own revision. Reported: per scenario, the median time of each and
-their ratio (this tree / REV; below 1 is faster), and the events of both.
+package imports itself only relatively), so both run in this process, on the same machine
+state, in interleaved rounds; each runs the scenario files of its own revision. Reported:
+per scenario, the median time of each and their ratio (this tree / REV; below 1 is
+faster), and the events of both.
 """
 
 from __future__ import annotations
