@@ -13,7 +13,6 @@ nearest cell, and the encoder reports it.
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 from typing import Protocol
 
 import numpy as np
@@ -44,15 +43,19 @@ def cell(e: float, half: float, p: int) -> tuple[int, float]:
     """The cell of the error e ∈ [−half, half] among 2^p equal cells, decided exactly, and
     the error left after the centroid: e − half (2i + 1 − 2^p) / 2^p.
 
-    Exact rational arithmetic (the floats' own values): the index is floor((e + half) 2^p /
-    (2 half)) with the tie rule of (13) (a boundary goes to the upper cell, the upper edge
-    to the top cell, an e outside the box to the nearest cell), and the residual is the
-    exact difference rounded once, so it keeps its own relative precision for any p.
+    Exact rational arithmetic on the doubles' own values (integers over powers of two): the
+    index is floor((e + half) 2^p / (2 half)) with the tie rule of (13) (a boundary goes to
+    the upper cell, the upper edge to the top cell, an e outside the box to the nearest
+    cell), and the residual is the exact difference rounded once (Python's integer true
+    division rounds correctly), so it keeps its own relative precision for any p.
     """
-    E, H = Fraction(e), Fraction(half)
+    en, ed = float(e).as_integer_ratio()
+    hn, hd = float(half).as_integer_ratio()
     two_p = 1 << p
-    i = min(max(math.floor((E + H) * two_p / (2 * H)), 0), two_p - 1)
-    return i, float(E - H * (2 * i + 1 - two_p) / two_p)
+    # (e + half) 2^p / (2 half) = (en hd + hn ed) 2^p / (2 hn ed), hn > 0
+    i = min(max(((en * hd + hn * ed) << p) // (2 * hn * ed), 0), two_p - 1)
+    # e − half m / 2^p = (en hd 2^p − hn ed m) / (ed hd 2^p)
+    return i, (((en * hd) << p) - hn * ed * (2 * i + 1 - two_p)) / ((ed * hd) << p)
 
 
 class Quantizer(Protocol):
