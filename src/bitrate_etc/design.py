@@ -145,8 +145,15 @@ class Design:
 
     @property
     def normA(self) -> float:
-        """‖A‖₂."""
-        return self.constants.normA
+        """‖A‖₂ of the plant (the modal scheme's constants use its modal rate μ̄ in its
+        place: :attr:`mu_bar`)."""
+        return two_norm(self.A)
+
+    @property
+    def mu_bar(self) -> float | None:
+        """The modal rate μ̄ that the modal scheme's Lemma IV.1 constants use in place of
+        ‖A‖₂ (docs/theory/modal-quantizer.md); ``None`` for the paper's hypercube."""
+        return None if self.coding is None else self.constants.normA
 
     @property
     def normA_inf(self) -> float:
@@ -255,6 +262,7 @@ class Design:
             "quantizer": self.quantizer,
             "norm_A_2": self.normA,
             "norm_A_inf": self.normA_inf,
+            "modal_rate_mu_bar": self.mu_bar,
             "necessary_rate_bps": self.necessary_rate_bps,
             "sufficient_rate_bps": self.sufficient_rate_bps,
             "assumptions": [c.to_dict() for c in self.checks],

@@ -253,3 +253,18 @@ def test_block_bounds_have_a_rounding_floor() -> None:
     out = _floored(d)
     assert out[0] == LEAK * 3.0 and out[1] == 3.0 and out[2] == 1e-3
     assert _floored(np.array([2.0])) == 2.0
+
+
+def test_modal_design_reports_norm_A_and_its_modal_rate_apart() -> None:
+    """norm_A_2 is ‖A‖₂ for every design; the modal constants' μ̄ has its own name."""
+    from pathlib import Path
+
+    from bitrate_etc.modal import modal_design
+
+    paper = Path(__file__).resolve().parents[2] / "examples" / "paper"
+    d = be.Design.from_experiment(be.load_experiment(paper / "inst-p12.toml"))
+    m = modal_design(d)
+    norm = float(np.linalg.norm(d.A, 2))
+    assert m.to_dict()["norm_A_2"] == d.to_dict()["norm_A_2"] == pytest.approx(norm, rel=1e-15)
+    assert d.to_dict()["modal_rate_mu_bar"] is None
+    assert m.to_dict()["modal_rate_mu_bar"] == m.constants.normA != norm
