@@ -288,12 +288,9 @@ def _run(
     plant_gap, plant_gap_at = 0.0, None  # |x̂ of the plant − x̂ of the decoder| at receptions
     jumps: list[tuple[float, FloatArray, FloatArray, float, float]] = []  # r, z-, z+, de-, de+
     steps_total = 0
-    fatal: str | None = None
-    fatal_name = "bits_exist"
-    fatal_rule = "the run reaches its horizon"
-    stop_at = horizon
     run_to = min(horizon, _underflow_time(design))
-    stop_point: tuple[FloatArray, FloatArray] | None = None  # (z, Φ) where a run stopped
+    # why, when and at which certified (z, Φ) a run stopped before its horizon
+    stop: tuple[_Fatal, float, tuple[FloatArray, FloatArray]] | None = None
 
     point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
     while True:
@@ -305,36 +302,35 @@ def _run(
         if found is None:
             if t_end >= run_to:
                 if run_to < horizon:  # V_d would leave binary64's range
-                    fatal, fatal_name = _underflow_message(design, run_to), "binary64_range"
-                    fatal_rule = _RANGE_RULE
-                    stop_at, stop_point = run_to, (last.z, last.Phi)
+                    why = _Fatal("binary64_range", _RANGE_RULE, _underflow_message(design, run_to))
+                    stop = (why, run_to, (last.z, last.Phi))
                 break
             track.reset_disturbance(last.z, last.Phi)
             point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
             continue
         if len(txs) >= max_transmissions:
-            fatal = (
+            why = _Fatal(
+                "transmission_cap",
+                "the run reaches its horizon",
                 f"the run stopped at simulation.max_transmissions = {max_transmissions} "
                 f"transmissions, at t = {found.point.t:.9g} before the horizon {horizon}; "
-                "raise it to run on"
+                "raise it to run on",
             )
-            fatal_name = "transmission_cap"
-            stop_at = found.point.t
-            stop_point = (found.point.z, found.point.Phi)
+            stop = (why, found.point.t, (found.point.z, found.point.Phi))
             break
         ev = found.point
         t_k, xe_k, Vd_k = ev.t, ev.z[n : 2 * n], ev.Vd  # the flow carries x_e = x − x̂ itself
         de_minus = encoder.de(t_k)
         eps_minus = de_minus / (design.c * math.sqrt(Vd_k))
         if not (math.isfinite(eps_minus) and eps_minus > 0.0):
-            fatal, fatal_name, fatal_rule = (
+            why = _Fatal(
+                "binary64_range",
+                _RANGE_RULE,
                 f"transmission {len(txs) + 1} at t = {t_k:.9g}: eps(t_k^-) = d_e / (c sqrt(V_d)) "
                 f"= {de_minus!r} / (c sqrt({Vd_k!r})) is outside binary64's range (the bound "
                 "(12a) grew unchecked, or V_d underflowed); the run stops here",
-                "binary64_range",
-                _RANGE_RULE,
             )
-            stop_at, stop_point = t_k, (ev.z, ev.Phi)
+            stop = (why, t_k, (ev.z, ev.Phi))
             break
         b_k = ev.V / Vd_k
         k = len(txs) + 1
@@ -346,8 +342,7 @@ def _run(
             )
         )
         if isinstance(tx, _Fatal):
-            fatal, fatal_name, fatal_rule, stop_at = tx.message, tx.name, tx.rule, t_k
-            stop_point = (ev.z, ev.Phi)
+            stop = (tx, t_k, (ev.z, ev.Phi))
             break
         packet, r_k = tx.packet, tx.r
         history.append(tx.p)
@@ -404,9 +399,9 @@ def _run(
         jumps.append((r_k, z_r, z_post, de_pre, encoder.de(r_k)))
         point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
     # a run that stops early is judged up to its stop, where its record ends
-    end = stop_at if fatal is not None else horizon
+    end = horizon if stop is None else stop[1]
     segments = track.finish(end)
-    traj = _dense(design, flow, segments, jumps, end, grid, stop_point)
+    traj = _dense(design, flow, segments, jumps, end, grid, None if stop is None else stop[2])
     monitors = _monitors(design, traj, txs, sync_err, sync_where, encoder, bounded)
     monitors.insert(
         -1,
@@ -422,18 +417,11 @@ def _run(
             "(relative to max(1, |x|, |x_e|))",
         ),
     )
-    if fatal is not None:
+    if stop is not None:
+        why = stop[0]
+        where = traj.t[-1] if traj.t.size else None
         monitors.append(
-            Monitor(
-                fatal_name,
-                fatal_rule,
-                False,
-                math.nan,
-                math.nan,
-                0.0,
-                traj.t[-1] if traj.t.size else None,
-                fatal,
-            )
+            Monitor(why.name, why.rule, False, math.nan, math.nan, 0.0, where, why.message)
         )
     bad = [m for m in monitors if not m.ok]
     held = ", ".join(m.name for m in monitors if m.ok)
@@ -473,6 +461,7 @@ def _run(
 #: stops with a documented reason (status "stopped"): a limit of this tool, not of a theorem
 _DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range")
 _RANGE_RULE = "the loop's quantities stay within binary64's range"
+_MODAL_BITS_RULE = "p_k of (24)/(29) exists (Theorems IV.7(i), V.4(i))"
 #: The least V_d the run follows: below 2^-900 the state (√V ~ 2^-450) and its box approach
 #: the subnormals, where doubles lose relative precision.
 VD_MIN = 2.0**-900
@@ -501,6 +490,11 @@ class _Fatal:
     name: str
     rule: str
     message: str
+
+
+def _no_bits(rule: str, message: str) -> _Fatal:
+    """The theorem's p_k does not exist at this transmission (a guarantee already broke)."""
+    return _Fatal("bits_exist", rule, message + "; the run stops here")
 
 
 def _wire_stop(k: int, t_k: float, p: int) -> _Fatal:
@@ -551,12 +545,10 @@ def _modal_transmission(
     cond = post_condition_of(design)
     room = cond.room(b_k, eps_minus)
     if not room > 0.0:
-        return _Fatal(
-            "bits_exist",
-            "p_k of (24)/(29) exists (Theorems IV.7(i), V.4(i))",
+        return _no_bits(
+            _MODAL_BITS_RULE,
             f"transmission {k} at t = {t_k:.9g}: no allocation meets the post-transmission "
-            f"condition of the {design.trigger} trigger (its right side is {room:.6g} <= 0); "
-            "the run stops here",
+            f"condition of the {design.trigger} trigger (its right side is {room:.6g} <= 0)",
         )
     target = design.c * math.sqrt(Vd_k) * room / cond.weight  # in units of the numerator N
     budget: int | None = None if design.trigger == "finite" else design.n * design.pbar
@@ -565,12 +557,10 @@ def _modal_transmission(
     if alloc is None:
         if budget is None:  # the finite trigger: only the header's P_MAX per block limits
             return _wire_stop(k, t_k, P_MAX + 1)
-        return _Fatal(
-            "bits_exist",
-            "p_k of (24)/(29) exists (Theorems IV.7(i), V.4(i))",
+        return _no_bits(
+            _MODAL_BITS_RULE,
             f"transmission {k} at t = {t_k:.9g}: no allocation of n*pbar = {budget} bits meets "
-            "the post-transmission condition (the channel trigger should have fired earlier); "
-            "the run stops here",
+            "the post-transmission condition (the channel trigger should have fired earlier)",
         )
     min_bits = sum(p * m for p, m in zip(alloc, sch.sizes, strict=True))
     if bits == "max" and budget is not None:  # other policies are refused by _run
@@ -597,11 +587,10 @@ def _hypercube_transmission(
     """The paper's transmission: p_k from the bit policy within [max(1, p̲_k), p̄]."""
     p_low = p_lower_bound(design, b_k, eps_minus)
     if p_low is None:
-        return _Fatal(
-            "bits_exist",
+        return _no_bits(
             "p_k of (29) exists (Theorem V.4(i))",
             f"transmission {k} at t = {t_k:.9g}: no number of bits satisfies (29) "
-            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M)); the run stops here",
+            "(rho_T(btilde(T_M, b, eps)) <= alpha(T_M))",
         )
     if p_low > P_MAX:
         return _wire_stop(k, t_k, p_low)
