@@ -864,7 +864,8 @@ def choose_T_M(
         broken.append(f"Delta(t, pbar) = {delay_max:.6g} s > T_M")
     if bd.btilde(k, paper, b0, eps0) > 1.0:
         broken.append("btilde(T_M, b(t0), eps(t0)) > 1")
-    if bd.hbar_ch(k, paper, b0, eps0, psi0) > 1.0:
+    need = bd.pk_lower(bd.post_condition(k, "delayed", paper), b0, eps0, GUARD)
+    if need is None or need > k.pbar:  # the design's own hbar_ch_t0 check
         broken.append("hbar_ch(T_M, b(t0), eps(t0), eps(t0)/2**pbar) > 1")
     if not broken:
         return paper, "auto: the paper's 0.8 min{Gamma1(1,1), T, T*} (meets every condition)"
