@@ -8,13 +8,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.frame import Frame, encode_frame
 from bitrate_etc.network.launcher import run_network
 from bitrate_etc.network.nodes import ControllerNode, SensorNode
 from bitrate_etc.network.processes import SENSOR_PERIOD, choose_slot
-from bitrate_etc.network.recovery import reception_slot
+from bitrate_etc.network.recovery import reception_slot, slot_time, within_T_M
 from bitrate_etc.network.runtime import PlantCore, prepare
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "network" / "paper-delayed-wall.toml"
@@ -31,9 +33,31 @@ def test_choose_slot() -> None:
     assert m == 261 and r == t_k + 261 * h and r - t_k > 0.25
     m, r = choose_slot(t_k, 1.1e-3, 1.1e-3, t_k + 0.5e-3, h, "latest")  # Δ = T_M: slot 0
     assert (m, r) == (0, t_k + 1.1e-3)
-    for tm in (0.0011, 0.05, 0.1, 0.25):
+    for tm in (0.0011, 0.05, 0.095, 0.1, 0.25):
         m, r = choose_slot(t_k, 0.0, tm, t_k, h, "latest")
-        assert r <= t_k + tm < t_k + (m + 1) * h
+        assert r <= t_k + tm < t_k + (m + 1) * h and within_T_M(t_k, r, tm)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    j=st.integers(min_value=0, max_value=400_000),
+    tm_ms=st.integers(min_value=2, max_value=300),
+    ready_ms=st.integers(min_value=0, max_value=300),
+)
+def test_latest_slot_meets_the_deadline_the_report_judges(
+    j: int, tm_ms: int, ready_ms: int
+) -> None:
+    """On the 1 ms grid (t_k = j h) the latest slot is the last whose jump the report calls
+    within T_M (one predicate, :func:`within_T_M`), whatever the rounding of t_k + m h."""
+    h = SENSOR_PERIOD
+    t_k, tm = j * h, tm_ms * 1e-3
+    ready = t_k + ready_ms * 1e-3
+    m, r = choose_slot(t_k, 0.0, tm, ready, h, "latest")
+    if within_T_M(t_k, r, tm):
+        assert not within_T_M(t_k, slot_time(t_k, 0.0, m + 1, h), tm)
+    else:  # no slot within T_M was still ahead of ``ready``: the first after it
+        assert (m, r) == reception_slot(t_k, 0.0, ready, h)
+    assert r >= ready
 
 
 def test_slot_decoding_keeps_encoder_and_decoder_identical() -> None:
@@ -96,7 +120,8 @@ def test_honest_wall_clock_delayed_design() -> None:
         if "applied_at" not in f:
             continue
         late_jump = f["plant_arrival"] > f["r_k"]
-        assert (f["seq"] in suspended) == (f["applied_delay"] > 0.25 or late_jump)
+        beyond = not within_T_M(f["t_k"], f["applied_at"], 0.25)
+        assert (f["seq"] in suspended) == (beyond or late_jump)
     assert late["max_delay"] == max(f["applied_delay"] for f in late["frames"] if "applied_at" in f)
     if not suspended:
         assert late["theorem_premises_hold"] and late["within_budget"]
@@ -147,3 +172,32 @@ def test_wall_clock_recovery_under_faults() -> None:
         assert all(s["reasons"] for s in late["guarantee_suspended"])
     for o in rec["outages"]:
         assert o["end"] >= o["start"] and o["recovery_time"] >= 0
+
+
+def test_a_frame_on_its_deadline_does_not_suspend_the_guarantee() -> None:
+    """A frame applied at the slot t_k + T_M is within T_M although (t_k + T_M) − t_k
+    rounds above T_M (t_k = 3.894, T_M = 0.095: 0.09500000000000020): the report judges
+    by the predicate the slot was chosen by; one slot later suspends it."""
+    from bitrate_etc.network.launcher import NetworkRun
+
+    t_k, tm, h = 3.894, 0.095, SENSOR_PERIOD
+    m, r = choose_slot(t_k, 0.0, tm, t_k + 0.02, h, "latest")
+    assert r == t_k + tm and r - t_k > tm  # the rounding this test is about
+
+    def report(a: float) -> dict:
+        frame = {"seq": 1, "t_k": t_k, "lateness": 0.02, "lateness_vs_T_M": 0.02 - tm}
+        applied = {"seq": 1, "k": 1, "a": a, "r": a, "arrival": t_k + 0.03}
+        run = NetworkRun(
+            result=None,  # type: ignore[arg-type]  # the report reads the processes' records
+            channel={"data": [], "ack": []},
+            controller={"frames": [frame]},
+            sensor={"protocol": "slot", "plant_applied": [applied]},
+            options={"actuator": "arrival", "T_M": tm},
+        )
+        late = run.lateness()
+        assert late is not None
+        return late
+
+    assert report(r)["guarantee_suspended"] == [] and report(r)["theorem_premises_hold"]
+    later = report(slot_time(t_k, 0.0, m + 1, h))["guarantee_suspended"]
+    assert [s["reasons"] for s in later] == [["a_k - t_k > T_M"]]

@@ -28,6 +28,7 @@ from .budget import frame_budget
 from .emulator import Faults
 from .errors import NetworkError
 from .frame import FrameKey, FrameKind, frame_overhead_bits
+from .recovery import within_T_M
 from .runtime import RunSpec, assemble, prepare
 
 __all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
@@ -114,7 +115,7 @@ class NetworkRun:
             f["applied_at"] = float(u["a"])
             f["applied_delay"] = float(u["a"]) - float(f["t_k"])
             why = []
-            if f["applied_delay"] > T_M:
+            if not within_T_M(float(f["t_k"]), f["applied_at"], T_M):
                 why.append("a_k - t_k > T_M")
             if u.get("arrival") is not None and float(u["arrival"]) > float(u["r"]):
                 why.append("the update reached the plant after the decoder's r_k (x_e off the box)")

@@ -74,6 +74,7 @@ from .recovery import (
     reception_slot,
     slot_time,
     unpack_resync,
+    within_T_M,
 )
 from .runtime import (
     EndpointState,
@@ -622,11 +623,11 @@ def choose_slot(
     if policy != "latest":
         return m_first, r_first
     m = max(0, math.floor((T_M - delay) / h))
-    while m > 0 and slot_time(t_k, delay, m, h) > t_k + T_M:  # the rounding of the floor
+    while m > 0 and not within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):  # the floor's rounding
         m -= 1
-    while slot_time(t_k, delay, m + 1, h) <= t_k + T_M:
+    while within_T_M(t_k, slot_time(t_k, delay, m + 1, h), T_M):
         m += 1
-    if m >= m_first and slot_time(t_k, delay, m, h) <= t_k + T_M:
+    if m >= m_first and within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):
         return m, slot_time(t_k, delay, m, h)
     return m_first, r_first
 
@@ -1438,9 +1439,9 @@ async def _sensor_wall_recovery(node: _Node) -> None:
     txs = {tx.k: tx for tx in sensor.transmissions}
     # retransmissions sent after t_k + T_M: the guarantee needed the jump by then
     late_retx = [
-        {"seq": k, "t_k": txs[k].t, "sent": [t for t in v[1:] if t > txs[k].t + T_M]}
+        {"seq": k, "t_k": txs[k].t, "sent": after}
         for k, v in sends.items()
-        if any(t > txs[k].t + T_M for t in v[1:])
+        if (after := [t for t in v[1:] if not within_T_M(txs[k].t, t, T_M)])
     ]
     node.write_report(
         {

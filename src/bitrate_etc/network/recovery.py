@@ -61,6 +61,7 @@ __all__ = [
     "pack_data",
     "pack_resync",
     "reception_slot",
+    "slot_time",
     "unpack_data",
     "unpack_resync",
 ]
@@ -140,6 +141,15 @@ def reception_slot(t_k: float, delay: float, arrival: float, slot: float) -> tup
 def slot_time(t_k: float, delay: float, m: int, slot: float) -> float:
     """r = t_k + Δ + m h (:func:`reception_slot`'s expression)."""
     return t_k + delay + m * slot
+
+
+def within_T_M(t_k: float, a: float, T_M: float) -> bool:
+    """Theorem V.4's premise for one frame (Assumption (A), Δ_k ≤ T_M): its jump at ``a``
+    is no later than the deadline t_k + T_M. The one test of it: the slot protocol picks
+    its slots by it and the run's report judges them by it. The deadline is the binary64
+    sum t_k + T_M, as the simulator's reception t_k + Δ(p) is a sum; the difference a − t_k
+    of a slot on that deadline can exceed T_M by an ulp of t_k."""
+    return a <= t_k + T_M
 
 
 def pack_data(t_k: float, packet: bytes) -> bytes:
