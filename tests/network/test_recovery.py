@@ -27,8 +27,12 @@ from bitrate_etc.paper import scenario_path
 FAULTS = Faults(loss=0.05, duplication=0.05, reorder=0.05, reorder_delay=0.01, bit_flip_rate=1e-4)
 
 
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "network"
+
+
 def _nodes(name: str = "delayed-sim1") -> tuple:
-    spec = prepare(str(scenario_path(name)))
+    path = EXAMPLES / f"{name}.toml" if name.startswith("paper-") else scenario_path(name)
+    spec = prepare(str(path))
     rec = recovery_of(spec)
     plant = PlantCore(spec)
     sensor = SensorNode(spec.design, bits=spec.bits, recovery=rec)
@@ -83,6 +87,41 @@ def test_lost_data_is_retransmitted_and_decoded_late_in_agreement() -> None:
     (o,) = sensor.outages
     assert o.start == t_k + spec.design.channel.delay(20) and o.end == got.r
     assert plant.loop.plant_gap.value < 1e-9
+
+
+def test_a_retransmission_within_T_M_is_no_outage() -> None:
+    """Δ(p) = 0 < T_M = 0.095 s (examples/network/paper-p12-wall.toml): a lost frame
+    retransmitted and decoded at a slot r ≤ t_k + T_M keeps Theorem V.4's premise (both
+    ends take the delay r − t_k): no outage; a frame given up on is one (on the virtual
+    clock a copy later than t_k + 4 rto < t_k + T_M is refused, so a frame is never
+    acknowledged after its deadline there),
+    from its earliest slot t_k + Δ(p_k) = t_k to the RESYNC's (the decoder may have
+    applied it while the encoder did not)."""
+    spec, rec, plant, sensor, controller = _nodes("paper-p12-wall")
+    T_M = spec.design.T_M
+    assert spec.design.channel.delay(12) == 0.0 < rec.rto < T_M
+    t_k, frame = _first_event(plant, sensor)
+    again = sensor.timeout(t_k + rec.rto)
+    got = controller.on_frame(again, t_k + rec.rto)
+    assert got.r is not None and t_k < got.r <= t_k + T_M
+    plant.update(got.r, got.xhat, controller.decoder.received[-1])
+    assert sensor.on_frame(got.ack) == ("ack", 1)
+    assert sensor.outages == []
+    t_k, frame = _first_event(plant, sensor)
+    t = t_k
+    for _ in range(rec.retries):  # every copy lost
+        t += rec.rto
+        assert sensor.timeout(t) == frame
+    t += rec.rto
+    assert sensor.timeout(t) is None and sensor.abandoned == [2]
+    enc = sensor.encoder
+    ev = plant.sample(t, "resync", enc.delta, enc.t_ref)
+    got = controller.on_frame(sensor.resync(t, ev.x, ev.V, ev.Vd), t)
+    assert got.r is not None and got.r <= t_k + T_M
+    assert sensor.on_frame(got.ack) == ("ack", 3)
+    _agree(sensor, controller)
+    (o,) = sensor.outages
+    assert (o.seq, o.start, o.end, o.restored_by, o.resyncs) == (2, t_k, got.r, 3, 1)
 
 
 def test_duplicate_is_reacknowledged_not_decoded_and_old_ones_refused() -> None:

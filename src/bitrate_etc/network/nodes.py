@@ -50,6 +50,7 @@ from .recovery import (
     slot_time,
     unpack_data,
     unpack_resync,
+    within_T_M,
 )
 
 if TYPE_CHECKING:
@@ -101,7 +102,8 @@ class SensorNode:
         self._echo = 0
         #: when the pending frame's retransmission timer runs out (simulated s)
         self.deadline = math.inf
-        #: the outage in progress: (seq lost, its model reception time, sends, RESYNCs)
+        #: the outage in progress: (seq given up on, its earliest slot t_k + Δ(p_k), sends,
+        #: RESYNCs)
         self._outage: tuple[int, float, int, int] | None = None
         self.outages: list[Outage] = []
         #: frames refused, by reason (the error's class name)
@@ -111,10 +113,6 @@ class SensorNode:
         self.abandoned: list[int] = []
         #: RESYNCs sent with p̄ bits because no p met the post-transmission condition
         self.unmet: list[int] = []
-        #: the wall clock's slot protocol: a frame is an outage only when its slot is after
-        #: t_k + grace (grace = T_M; the outage starts there); None: when its slot is after
-        #: its model reception time (the virtual clock)
-        self.grace: float | None = None
 
     def transmit(self, t_k: float, error: FloatArray, V: float, Vd: float, reason: str) -> bytes:
         """The k-th transmission at the event t_k, as a DATA frame (:meth:`transmit_packet`
@@ -152,12 +150,12 @@ class SensorNode:
     def give_up(self) -> None:
         """Abandon the frame in flight (:meth:`Encoder.abandon`): the encoder keeps the state
         of the last acknowledged transmission; an outage starts at the frame's model
-        reception time unless one is open."""
+        reception time t_k + Δ(p_k), its earliest slot, unless one is open: the decoder may
+        have applied it there while the encoder now does not (every ACK lost), so from then
+        on the encoder's model is not certain until a RESYNC restores agreement."""
         if self.pending is None:
             return
         seq, r_model = self.pending
-        if self.grace is not None:
-            r_model = self.transmissions[-1].t + self.grace
         self.encoder.abandon()
         self.pending = None
         self.deadline = math.inf
@@ -207,7 +205,7 @@ class SensorNode:
             self.refused[type(exc).__name__] += 1
             raise
         assert self.pending is not None  # _slot_of checked it
-        seq, r_model = self.pending
+        seq, _ = self.pending
         tx = self.transmissions[-1]
         r = slot_time(tx.t, self._delay, m, rec.slot)
         self.encoder.deliver(r)
@@ -219,12 +217,9 @@ class SensorNode:
             s0, start, sends, resyncs = self._outage
             self.outages.append(Outage(s0, start, r, seq, sends + self._sends, resyncs + resync))
             self._outage = None
-        elif self.grace is not None:
-            if r > tx.t + self.grace:
-                start = tx.t + self.grace
-                self.outages.append(Outage(seq, start, r, seq, self._sends, resync))
-        elif m > 0:
-            self.outages.append(Outage(seq, r_model, r, seq, self._sends, resync))
+        elif not within_T_M(tx.t, r, self.design.T_M):
+            start = tx.t + self.design.T_M
+            self.outages.append(Outage(seq, start, r, seq, self._sends, resync))
         return "ack", seq
 
     def _need_recovery(self, what: str) -> Recovery:

@@ -1325,7 +1325,6 @@ async def _sensor_wall_recovery(node: _Node) -> None:
     assert clock is not None
     rec = wall_recovery_of(spec, opts)
     sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec)
-    sensor.grace = spec.design.T_M
     enc = sensor.encoder
 
     def stray(msg: dict[str, Any]) -> None:  # a late copy of an ACK_AT: stale, refused

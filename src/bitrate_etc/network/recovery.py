@@ -232,10 +232,15 @@ def unpack_resync(payload: bytes, n: int, scalar_delta: bool) -> tuple[BaseState
 
 @dataclass(frozen=True)
 class Outage:
-    """An interval without the paper's guarantee: the frame ``seq`` was not applied at its
-    model reception time ``start`` = t_k + Δ(p_k); agreement (and the jump) came back at the
-    slot ``end`` of the acknowledged frame ``restored_by``, sent ``attempts`` times in all
-    (retransmissions and RESYNCs), ``resyncs`` of them RESYNC frames."""
+    """An interval without the paper's guarantee, from ``start`` to the slot ``end`` at
+    which agreement (and the jump) came back with the acknowledged frame ``restored_by``,
+    sent ``attempts`` times in all (retransmissions and RESYNCs), ``resyncs`` of them
+    RESYNC frames. Two kinds: the frame ``seq`` was acknowledged at a slot after its
+    deadline t_k + T_M (Theorem V.4's premise, :func:`within_T_M`; T_M = 0 for the
+    instantaneous Theorems IV.3 and IV.7), then ``start`` = t_k + T_M; or the sensor gave up
+    on it, then ``start`` = t_k + Δ(p_k), its earliest slot (the decoder may have applied
+    it while the encoder did not). A frame acknowledged at a later slot within T_M is no
+    outage: Theorem V.4 admits any delay up to T_M that both ends know."""
 
     seq: int
     start: float
