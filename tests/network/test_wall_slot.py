@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,7 +20,8 @@ from bitrate_etc.network.processes import SENSOR_PERIOD, choose_slot
 from bitrate_etc.network.recovery import reception_slot, slot_time, within_T_M
 from bitrate_etc.network.runtime import PlantCore, prepare
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "network" / "paper-delayed-wall.toml"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "network"
+EXAMPLE = EXAMPLES / "paper-delayed-wall.toml"
 
 
 def test_choose_slot() -> None:
@@ -91,17 +93,27 @@ def test_slot_decoding_keeps_encoder_and_decoder_identical() -> None:
     assert plant.late_jumps == []
 
 
-def test_honest_wall_clock_delayed_design() -> None:
-    """One honest wall-clock run of examples/network/paper-delayed-wall.toml (speed 8, 8 s of
-    the run: 1 s real after the 5 s start). Every frame is decoded at a slot, both ends agree,
-    each frame's a_k − t_k is reported against T_M, and the run says which frames suspend the
-    guarantee. The guarantee's rule is asserted as a conditional, since the timing of this
-    machine is not a bound: every monitor holds when no frame is suspended; otherwise the
-    suspended frames are listed, each with its reason."""
-    run = run_network(str(EXAMPLE), clock="wall", speed=8.0, timeout=30, horizon=8.0)
+@pytest.mark.parametrize(
+    ("example", "T_M"), [("paper-delayed-wall.toml", 0.25), ("paper-p12-wall.toml", 0.095)]
+)
+def test_honest_wall_clock_delayed_design(example: str, T_M: float) -> None:
+    """One honest wall-clock run of each example of examples/network (speed 8, 8 s of the
+    run: 1 s real after the 5 s start; the pbar = 12 one is the Section VI pbar = 12
+    scenario with a lateness allowance T_M), the sensor sampling every 1 ms. Every frame is
+    decoded at a slot, both ends agree, each frame's a_k − t_k is reported against T_M, the
+    channel's DATA bits are the result's frames' bits, and the run says which frames suspend
+    the guarantee. The guarantee's rule is asserted as a conditional, since the timing of
+    this machine is not a bound: every monitor holds when no frame is suspended; otherwise
+    the suspended frames are listed, each with its reason."""
+    run = run_network(str(EXAMPLES / example), clock="wall", speed=8.0, timeout=30, horizon=8.0)
     res, late = run.result, run.lateness()
     assert late is not None
-    assert late["protocol"] == "slot" and late["T_M"] == 0.25 and late["warning"] is None
+    assert late["protocol"] == "slot" and late["T_M"] == T_M and late["warning"] is None
+    assert late["sensor_period"] == SENSOR_PERIOD == 1e-3
+    bits = run.bits()  # every DATA frame: 80 frame bits, the 16-bit tick, the packet
+    assert bits["data_frames"] == len(res.transmissions)
+    assert bits["data_frame_bits"] == sum(80 + 16 + 4 * len(tx.packet) for tx in res.transmissions)
+    assert bits["payload_bits"] == res.summary.total_bits
     assert len(late["frames"]) == len(res.transmissions) >= 3
     for f, tx in zip(late["frames"], res.transmissions, strict=True):
         assert f["seq"] == tx.k and f["t_k"] == tx.t
@@ -120,12 +132,12 @@ def test_honest_wall_clock_delayed_design() -> None:
         if "applied_at" not in f:
             continue
         late_jump = f["plant_arrival"] > f["r_k"]
-        beyond = not within_T_M(f["t_k"], f["applied_at"], 0.25)
+        beyond = not within_T_M(f["t_k"], f["applied_at"], T_M)
         assert (f["seq"] in suspended) == (beyond or late_jump)
     assert late["max_delay"] == max(f["applied_delay"] for f in late["frames"] if "applied_at" in f)
     if not suspended:
         assert late["theorem_premises_hold"] and late["within_budget"]
-        assert late["max_delay"] <= 0.25 and late["actuator_late_jumps"] == 0
+        assert late["actuator_late_jumps"] == 0  # and every a_k within T_M: none suspended
         assert res.success, res.message
         assert all(m.ok for m in res.monitors), [m.name for m in res.monitors if not m.ok]
     else:  # this machine's timing exceeded T_M or missed a slot: the run says so
