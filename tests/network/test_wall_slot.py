@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bitrate_etc import load_experiment, simulate
 from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.frame import Frame, encode_frame
 from bitrate_etc.network.launcher import run_network
@@ -140,6 +141,14 @@ def test_honest_wall_clock_delayed_design(example: str, T_M: float) -> None:
         assert late["actuator_late_jumps"] == 0  # and every a_k within T_M: none suspended
         assert res.success, res.message
         assert all(m.ok for m in res.monitors), [m.name for m in res.monitors if not m.ok]
+        # every frame applied at its slot t_k + T_M: the simulator's loop with Δ = T_M and
+        # the same sampled sensor sends the same packets at the same times
+        exp = load_experiment(str(EXAMPLES / example))
+        worst = exp.model_copy(update={"channel": exp.channel.model_copy(update={"delay": T_M})})
+        ref = simulate(worst, horizon=8.0, sensor_period=SENSOR_PERIOD)
+        assert [(tx.t, tx.p, tx.packet) for tx in res.transmissions] == [
+            (tx.t, tx.p, tx.packet) for tx in ref.transmissions
+        ]
     else:  # this machine's timing exceeded T_M or missed a slot: the run says so
         assert not late["theorem_premises_hold"] and not late["within_budget"]
         assert all(s["reasons"] for s in late["guarantee_suspended"])

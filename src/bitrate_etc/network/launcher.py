@@ -156,8 +156,10 @@ class NetworkRun:
             warning = (
                 f"the {self.options.get('trigger')} design decodes at r_k = t_k + Δ(p_k) on the "
                 f"honest wall clock: T_M = {T_M!r} admits no lateness, so every late frame "
-                "suspends the guarantee (use a delayed design, Theorem V.4, with T_M above "
-                "the lateness)"
+                "suspends the guarantee; run it as a delayed design (simulation.trigger = "
+                "'delayed', Theorem V.4) with channel.T_M above the lateness, which Assumption "
+                "(A) bounds by min{Gamma1(1,1), T, T*} (`bitrate-etc design` checks it; "
+                "docs/network.md, 'The pbar = 12 scenario on the wall clock')"
             )
         return {
             "protocol": protocol,

@@ -1,16 +1,22 @@
-"""Run an experiment N times over the four processes on the wall clock; print one row per run.
+"""Run an experiment N times over the four processes; print one markdown row per run.
 
-The rows of docs/network.md's wall-clock tables come from this script. A wall-clock run is
-one sample of this machine's scheduling: judge it over the ensemble, never one run.
+The rows of docs/network.md's tables come from this script. A wall-clock run is one sample
+of this machine's scheduling, a run with faults one sample of the channel's seed: judge
+them over the ensemble, never one run.
 
-    python scripts/wall_clock_runs.py examples/network/paper-p12-wall.toml --runs 6 --speed 8
+    python scripts/network_runs.py examples/network/paper-p12-wall.toml --runs 6 --speed 8
+    python scripts/network_runs.py examples/network/paper-p12-wall.toml --clock virtual \
+        --loss 0.05 --duplication 0.05 --reorder 0.05 --reorder-delay 0.01 --bit-flips 1e-4
 
 Columns: frames; the lateness a − t_k of the DATA frames at the controller (simulated ms:
 mean / median / p95 / max); the latest decision d − t_k; a_k − t_k (the applied delays);
 the least plant slack r_k − (the update's arrival at the plant); frames with the guarantee
 suspended; the channel's DATA bits against the sum over the result's transmissions of the
 frame's bits (payload, packet header, padding, tick, overhead, tag); the monitors; where
-the record ends.
+the record ends. With faults, then: retransmissions, outages (frames acknowledged after
+t_k + T_M or given up on) and their longest recovery time, frames refused by their CRC at
+the controller, corrupted copies the controller decoded, the largest disagreement of
+encoder and decoder at an acknowledged frame. Rows of the virtual clock have no lateness.
 """
 
 from __future__ import annotations
@@ -70,10 +76,25 @@ def row(run: NetworkRun) -> str:
     )
 
 
+def recovery_cells(run: NetworkRun) -> str:
+    """The recovery protocol's cells of the row."""
+    rec = run.recovery()
+    if rec is None:
+        return "| – | – | – | – | – |"
+    longest = rec["recovery_time_max"]
+    crc = rec["controller_refused"].get("FrameCRCError", 0)
+    return (
+        f"| {rec['retransmissions']} | {len(rec['outages'])}"
+        f"{'' if longest is None else f' ({_ms(longest)} ms)'} | {crc} "
+        f"| {rec['corrupted_frames_decoded']} | {rec['sync']['max_disagreement']:.3g} |"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("experiment")
     ap.add_argument("--runs", type=int, default=6)
+    ap.add_argument("--clock", choices=("wall", "virtual"), default="wall")
     ap.add_argument("--speed", type=float, default=8.0)
     ap.add_argument("--horizon", type=float, default=None)
     ap.add_argument("--loss", type=float, default=0.0)
@@ -91,22 +112,28 @@ def main(argv: list[str] | None = None) -> int:
         bit_flip_rate=args.bit_flips,
     )
     faulty = faults != Faults()
-    print(
+    head = (
         "| run | frames | a − t_k at the controller mean / median / p95 / max | max decided "
         "| a_k − t_k | least plant slack | suspended | channel DATA bits / the result's "
         "| monitors | ends |"
     )
-    print("|---:|---:|---|---:|---|---:|---:|---|---|---:|")
+    rule = "|---:|---:|---|---:|---|---:|---:|---|---|---:|"
+    if faulty:
+        head += " retransmissions | outages (longest) | CRC refusals | corrupted decoded | sync |"
+        rule += "---:|---|---:|---:|---:|"
+    print(head)
+    print(rule)
     for i in range(args.runs):
         run = run_network(
             args.experiment,
-            clock="wall",
+            clock=args.clock,
             speed=args.speed,
             horizon=args.horizon,
             faults=faults if faulty else None,
             channel_seed=args.seed + i,
         )
-        print(f"| {i + 1} " + row(run), flush=True)
+        cells = row(run) + (recovery_cells(run)[1:] if faulty else "")
+        print(f"| {i + 1} " + cells, flush=True)
     return 0
 
 
