@@ -52,6 +52,22 @@ def _first_event(plant: PlantCore, sensor: SensorNode) -> tuple[float, bytes]:
     return ev.t, sensor.transmit(ev.t, ev.xe, ev.V, ev.Vd, ev.reason)
 
 
+def _give_up_and_resync(
+    rec: Recovery, plant: PlantCore, sensor: SensorNode, frame: bytes, t_k: float
+) -> tuple[float, bytes]:
+    """Every copy of ``frame`` (sent at t_k) times out: 1 + retries sends, then the sensor
+    gives up; returns (t_s, the RESYNC it sends at t_s)."""
+    t = t_k
+    for _ in range(rec.retries):
+        t += rec.rto
+        assert sensor.timeout(t) == frame
+    t += rec.rto
+    assert sensor.timeout(t) is None
+    enc = sensor.encoder
+    ev = plant.sample(t, "resync", enc.delta, enc.t_ref)
+    return t, sensor.resync(t, ev.x, ev.V, ev.Vd)
+
+
 def test_slot_and_resync_payload_round_trip() -> None:
     """The slot is the first grid point at or after the arrival; a RESYNC payload carries
     the base state in binary64, exactly."""
@@ -108,15 +124,9 @@ def test_a_retransmission_within_T_M_is_no_outage() -> None:
     assert sensor.on_frame(got.ack) == ("ack", 1)
     assert sensor.outages == []
     t_k, frame = _first_event(plant, sensor)
-    t = t_k
-    for _ in range(rec.retries):  # every copy lost
-        t += rec.rto
-        assert sensor.timeout(t) == frame
-    t += rec.rto
-    assert sensor.timeout(t) is None and sensor.abandoned == [2]
-    enc = sensor.encoder
-    ev = plant.sample(t, "resync", enc.delta, enc.t_ref)
-    got = controller.on_frame(sensor.resync(t, ev.x, ev.V, ev.Vd), t)
+    t, resync = _give_up_and_resync(rec, plant, sensor, frame, t_k)  # every copy lost
+    assert sensor.abandoned == [2]
+    got = controller.on_frame(resync, t)
     assert got.r is not None and got.r <= t_k + T_M
     assert sensor.on_frame(got.ack) == ("ack", 3)
     _agree(sensor, controller)
@@ -152,15 +162,8 @@ def test_give_up_resync_restores_agreement_whether_or_not_the_frame_was_decoded(
     t_k, frame = _first_event(plant, sensor)
     got = controller.on_frame(frame, t_k + spec.design.channel.delay(20))  # decoded; ACK lost
     plant.update(got.r, got.xhat, controller.decoder.received[-1])
-    t = t_k
-    for _ in range(rec.retries):
-        t += rec.rto
-        assert sensor.timeout(t) == frame
-    t += rec.rto
-    assert sensor.timeout(t) is None and sensor.abandoned == [1]
-    enc = sensor.encoder
-    ev = plant.sample(t, "resync", enc.delta, enc.t_ref)
-    resync = sensor.resync(t, ev.x, ev.V, ev.Vd)
+    t, resync = _give_up_and_resync(rec, plant, sensor, frame, t_k)
+    assert sensor.abandoned == [1]
     assert decode_frame(resync).kind is FrameKind.RESYNC
     got2 = controller.on_frame(resync, t + spec.design.channel.delay(20))
     assert got2.xhat is not None and got2.base is not None
