@@ -222,3 +222,22 @@ def test_a_frame_on_its_deadline_does_not_suspend_the_guarantee() -> None:
     assert report(r)["guarantee_suspended"] == [] and report(r)["theorem_premises_hold"]
     later = report(slot_time(t_k, 0.0, m + 1, h))["guarantee_suspended"]
     assert [s["reasons"] for s in later] == [["a_k - t_k > T_M"]]
+
+
+@pytest.mark.parametrize("example", ["paper-delayed-wall.toml", "paper-p12-wall.toml"])
+@pytest.mark.parametrize("speed", [0.25, 1.0, 8.0])
+def test_the_latest_slot_is_never_past_the_expiry(example: str, speed: float) -> None:
+    """On the wall clock the sensor retransmits until after t_k + T_M before it gives up,
+    so the controller never refuses as expired a frame whose latest slot is t_k + T_M (at
+    S = 1 with 3 retries it refused every frame of both examples)."""
+    from types import SimpleNamespace
+
+    from bitrate_etc.network.processes import wall_recovery_of
+
+    spec = prepare(str(EXAMPLES / example))
+    rec = wall_recovery_of(spec, SimpleNamespace(key=None, speed=speed))  # type: ignore[arg-type]
+    T_M = spec.design.T_M
+    assert rec.retries >= 3 and rec.retries * rec.rto <= max(3 * rec.rto, T_M)
+    for t_k in (0.0, 1.998, 3.894, 39.9):
+        _, r = choose_slot(t_k, 0.0, T_M, t_k + rec.rto, SENSOR_PERIOD, "latest")
+        assert r <= t_k + T_M < t_k + rec.expiry

@@ -1304,9 +1304,18 @@ RTO_REAL = 10e-3
 def wall_recovery_of(spec: RunSpec, opts: NodeOptions) -> Recovery:
     """The recovery protocol on the wall clock (slot protocol; both ends derive it from the
     design and the speed): slot h = 1 ms (the sensor's grid), rto = the virtual clock's
-    (Δ(p̄) + the ACK_AT's delay + 2 h) + :data:`RTO_REAL` × speed, 3 retries."""
+    (Δ(p̄) + the ACK_AT's delay + 2 h) + :data:`RTO_REAL` × speed, and at least 3 retries,
+    more when T_M needs them: the sensor gives up only after t_k + T_M,
+    (1 + retries) rto > T_M, so that the latest slot (:func:`choose_slot`, at most
+    t_k + T_M) is never past the expiry the controller refuses a frame by. (With 3
+    retries at S = 1, rto = 12 ms, the expiry 48 ms was before the slot t_k + T_M of both
+    examples: every frame was refused.)"""
     base = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
-    return Recovery(slot=SENSOR_PERIOD, rto=base.rto + RTO_REAL * opts.speed, retries=base.retries)
+    rto = base.rto + RTO_REAL * opts.speed
+    retries = max(base.retries, math.floor(spec.design.T_M / rto))
+    while (retries + 1) * rto <= spec.design.T_M:  # the rounding of the floor
+        retries += 1
+    return Recovery(slot=SENSOR_PERIOD, rto=rto, retries=retries)
 
 
 async def _sensor_wall_recovery(node: _Node) -> None:
