@@ -1,5 +1,6 @@
 """What every event loop of the package shares: the piecewise history of the flow, the
-stop of a run before its horizon, the dense output, the run-time monitors and the result.
+stop of a run before its horizon, the event tolerance, the agreement of the two ends, the
+dense output, the run-time monitors and the result.
 
 :mod:`bitrate_etc.loop` (the paper's triggers, ``bitrate_etc.simulate``),
 :mod:`bitrate_etc.threshold_loop` (schemes with their own thresholds over a channel of
@@ -16,11 +17,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._linalg import FloatArray, row_max, row_sums
+from ._linalg import FloatArray, inf_norm, row_max, row_sums
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
-from .errors import GuaranteeViolated
-from .events import Flow
+from .errors import GuaranteeViolated, InvalidExperiment
+from .events import RTOL, Flow
 from .flow import LinearFlow
 from .policies import policy_name
 from .result import Jump, Monitor, SimulationResult, Status, Summary, Trajectory, Transmission
@@ -34,12 +35,15 @@ __all__ = [
     "TOL_V",
     "TOL_XE",
     "VD_MIN",
+    "CoderState",
     "LoopState",
     "Segment",
     "Stop",
     "Track",
     "Worst",
+    "checked_event_rtol",
     "dense",
+    "disagreement",
     "firing_sample",
     "result_of",
     "sample_time",
@@ -82,6 +86,78 @@ def firing_sample(
     while j > j_first and sample_time(base, j - 1, h) + h + lookahead >= t_event:
         j -= 1
     return j
+
+
+def checked_event_rtol(value: float | None) -> float:
+    """The event detector's time tolerance relative to max(1, |t|), checked.
+
+    Parameters
+    ----------
+    value : float or None
+        The requested tolerance; ``None`` for :data:`bitrate_etc.events.RTOL` (1e-12).
+
+    Returns
+    -------
+    float
+        ``value`` as a float: every event is then placed before its crossing t*, within
+        ``value`` max(1, |t*|) of it plus the certificate's resolution
+        (:mod:`bitrate_etc.events`).
+
+    Raises
+    ------
+    InvalidExperiment
+        ``value`` is not a finite number in (0, 1e-10].
+    """
+    if value is None:
+        return RTOL
+    if not (isinstance(value, int | float) and math.isfinite(value) and 0 < value <= 1e-10):
+        raise InvalidExperiment(
+            f"`event_rtol` = {value!r} must lie in (0, 1e-10]: events are placed within "
+            "1e-10 relative of their crossings (and never after them)",
+            parameter="event_rtol",
+        )
+    return float(value)
+
+
+class CoderState(Protocol):
+    """What an encoder or a decoder carries from one transmission to the next
+    (Algorithms 1 and 2): x̂(r_k), the box's state δ_k and its reference time t_ref."""
+
+    @property
+    def xhat_r(self) -> FloatArray: ...
+
+    @property
+    def delta(self) -> Any: ...
+
+    @property
+    def t_ref(self) -> float: ...
+
+
+def disagreement(enc: CoderState, dec: CoderState) -> float:
+    """How far the encoder's and the decoder's states are apart, relative: the measure
+    of the ``encoder_decoder_sync`` monitor (Lemma V.1: both ends hold the same x̂(r_k),
+    δ_k and t_ref after every reception).
+
+    Parameters
+    ----------
+    enc, dec : CoderState
+        The encoder's and the decoder's state after the same transmission.
+
+    Returns
+    -------
+    float
+        The largest of ‖x̂_enc − x̂_dec‖∞ / max(1, ‖x̂_dec‖∞), ‖δ_enc − δ_dec‖∞ / ‖δ_enc‖∞
+        and |t_ref,enc − t_ref,dec| / max(1, |t_ref,enc|); 0 when the two agree bit for bit.
+    """
+    xhat_dec = dec.xhat_r
+    err = inf_norm(enc.xhat_r - xhat_dec) / max(1.0, inf_norm(xhat_dec))
+    d_enc = np.atleast_1d(np.asarray(enc.delta, dtype=float))
+    d_dec = np.atleast_1d(np.asarray(dec.delta, dtype=float))
+    return max(
+        err,
+        inf_norm(d_enc - d_dec) / inf_norm(d_enc),
+        abs(enc.t_ref - dec.t_ref) / max(1.0, abs(enc.t_ref)),
+    )
 
 
 class LoopState(Protocol):

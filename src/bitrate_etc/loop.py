@@ -19,7 +19,6 @@ import numpy as np
 
 from ._linalg import FloatArray, inf_norm, single_threaded_blas
 from .coding.base import NoAllocation
-from .coding.endpoints import Decoder, Encoder
 from .conditions import Condition
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
@@ -32,6 +31,8 @@ from .kernel import (
     Stop,
     Track,
     Worst,
+    checked_event_rtol,
+    disagreement,
     firing_sample,
     result_of,
     sample_time,
@@ -44,10 +45,7 @@ from .result import Jump, SimulationResult, Transmission
 from .threshold_loop import run_threshold
 from .triggers import conditions_for
 
-__all__ = ["simulate"]
-
-#: the kernel's names as the network runtime uses them
-_Stop, _result = Stop, result_of
+__all__ = ["Loop", "next_event", "simulate", "start_loop"]
 
 
 def simulate(
@@ -140,27 +138,54 @@ def simulate(
                 parameter="simulation.sensor_period",
             )
         with single_threaded_blas():
-            return run_threshold(*run, _event_rtol(event_rtol))
+            return run_threshold(*run, checked_event_rtol(event_rtol))
     sampling = _Sampling.of(sensor_period, sensor_lookahead, design, disturbance)
     with single_threaded_blas():
-        return _run(*run, _event_rtol(event_rtol), sampling)
-
-
-def _event_rtol(value: float | None) -> float:
-    if value is None:
-        return RTOL
-    if not (isinstance(value, int | float) and math.isfinite(value) and 0 < value <= 1e-10):
-        raise InvalidExperiment(
-            f"`event_rtol` = {value!r} must lie in (0, 1e-10]: events are placed within "
-            "1e-10 relative of their crossings (and never after them)",
-            parameter="event_rtol",
-        )
-    return float(value)
+        return _run(*run, checked_event_rtol(event_rtol), sampling)
 
 
 @dataclass
-class _Loop:
-    """What the event loop carries from one event to the next."""
+class Loop:
+    """What the event loop of the paper's triggers carries from one event to the next.
+
+    :func:`start_loop` makes it at t0; :func:`next_event` moves it to the next event;
+    :func:`~bitrate_etc.kernel.result_of` judges it. The network runtime's plant
+    (:class:`bitrate_etc.network.runtime.PlantCore`) drives one of its own.
+
+    Attributes
+    ----------
+    design : Design
+        The loop's design.
+    flow : Flow
+        The flow of z = (x, x_e, w): exact, or numerical for a callable disturbance.
+    track : Track
+        The piecewise history, cut at the receptions r_k and the disturbance resets.
+    sensor, controller : SensorNode, ControllerNode
+        The two ends: the trigger, the bit policy and the encoder (Algorithm 1); the
+        decoder (Algorithm 2).
+    conds : tuple of Condition
+        The trigger conditions of the design ((19), (23) or (28)).
+    point : Point
+        Where the loop is: the last event, reception or disturbance reset.
+    horizon : float
+        The end of the run.
+    run_to : float
+        The end of the detection: the horizon, or earlier where V_d of (7) leaves
+        binary64's range (:func:`~bitrate_etc.kernel.underflow_time`).
+    max_transmissions : int
+        The transmission cap; the run stops (``transmission_cap``) beyond it.
+    event_rtol : float
+        The event detector's time tolerance (:func:`~bitrate_etc.kernel.checked_event_rtol`).
+    txs, jumps : list
+        The transmissions and the jumps of x̂ at the receptions so far.
+    steps : int
+        The detector's steps so far.
+    sync, plant_gap : Worst
+        The largest encoder-decoder disagreement (:func:`~bitrate_etc.kernel.disagreement`)
+        and the largest gap between the plant's x − x_e and the decoder's x̂.
+    sampling : _Sampling or None
+        Sampled sensing (``None``: the sensor sees x continuously).
+    """
 
     design: Design
     flow: Flow
@@ -205,11 +230,11 @@ def _run(
     sampling: _Sampling | None = None,
 ) -> SimulationResult:
     """flow → find the event → encode → channel → decode, until the horizon or a stop."""
-    loop = _start(design, dist, bits, horizon, max_transmissions, event_rtol)
+    loop = start_loop(design, dist, bits, horizon, max_transmissions, event_rtol)
     loop.sampling = sampling
     stop: Stop | None = None
     try:
-        while (found := _next_event(loop)) is not None:
+        while (found := next_event(loop)) is not None:
             tx, packet = _transmit(loop, found)
             loop.txs.append(tx)
             if tx.r is None:  # in flight at the horizon
@@ -220,15 +245,46 @@ def _run(
     return result_of(loop, stop, dist, bits, grid, seed, throw, title)
 
 
-def _start(
+def start_loop(
     design: Design,
     dist: Disturbance | CallableDisturbance,
     bits: Any,
     horizon: float,
     max_transmissions: int,
     event_rtol: float,
-) -> _Loop:
-    """The flow of the disturbance, the endpoints and the loop at t0."""
+) -> Loop:
+    """The loop at t0: the flow of the disturbance, the endpoints, the history.
+
+    Parameters
+    ----------
+    design : Design
+        The loop's design.
+    dist : Disturbance or CallableDisturbance
+        The disturbance: an exosystem (the exact flow, its resets cut the history) or a
+        callable (the numerical flow; the hypercube scheme only).
+    bits : Any
+        The bit policy of the sensor (:func:`bitrate_etc.simulate`'s ``bits``).
+    horizon : float
+        The end of the run.
+    max_transmissions : int
+        The transmission cap.
+    event_rtol : float
+        The event detector's time tolerance, checked
+        (:func:`~bitrate_etc.kernel.checked_event_rtol`).
+
+    Returns
+    -------
+    Loop
+        The loop at t0, with x̂(t0) = design.xhat0 at both ends and no transmission.
+
+    Raises
+    ------
+    InvalidExperiment
+        A callable disturbance with a scheme that needs the exact flow, or a bit policy
+        the scheme does not support.
+    InvalidPolicy
+        A bit policy that is none of those :func:`bitrate_etc.simulate` takes.
+    """
     scheme = design.coding
     sensor = SensorNode(design, bits=bits)  # refuses a policy the scheme does not support
     controller = ControllerNode(design)
@@ -251,7 +307,7 @@ def _start(
     enc = sensor.encoder
     z0 = np.concatenate([design.x0, design.x0 - design.xhat0, w0])  # (x, x_e, w): flow
     track = Track(flow, breaks, design.t0, z0, np.eye(design.n), enc.delta, enc.t_ref)
-    return _Loop(
+    return Loop(
         design=design,
         flow=flow,
         track=track,
@@ -303,7 +359,7 @@ class _Sampling:
             )
         return cls(float(period), la)
 
-    def fire(self, loop: _Loop, found: Found) -> Found:
+    def fire(self, loop: Loop, found: Found) -> Found:
         """The sample the sensor fires at: the first r + j h (j ≥ 0) from which the
         trigger cannot be certified negative up to r + (j + 1) h + lookahead, i.e. the
         smallest with r + (j + 1) h + lookahead ≥ t_event; it is at or before the event
@@ -318,8 +374,28 @@ class _Sampling:
         return Found(point=point, reason=found.reason, steps=found.steps)
 
 
-def _next_event(loop: _Loop) -> Found | None:
-    """The next event, across disturbance resets; ``None`` at the horizon."""
+def next_event(loop: Loop) -> Found | None:
+    """Move the loop to its next event: the first certified crossing of the trigger
+    (:func:`bitrate_etc.events.scan`, never a late one), across the disturbance resets;
+    with sampled sensing, the sample the sensor fires at.
+
+    Parameters
+    ----------
+    loop : Loop
+        The loop at its last reception (or t0); its ``point``, ``track`` and ``steps``
+        move on.
+
+    Returns
+    -------
+    Found or None
+        The event (its point and the trigger's reason); ``None`` at the horizon.
+
+    Raises
+    ------
+    Stop
+        ``binary64_range`` where V_d of (7) leaves binary64's range before the horizon;
+        ``transmission_cap`` at an event beyond ``loop.max_transmissions``.
+    """
     track = loop.track
     while True:
         t_end = min(track.next_break, loop.run_to)
@@ -357,7 +433,7 @@ def _next_event(loop: _Loop) -> Found | None:
     return found
 
 
-def _transmit(loop: _Loop, found: Found) -> tuple[Transmission, bytes]:
+def _transmit(loop: Loop, found: Found) -> tuple[Transmission, bytes]:
     """The sensor at the event: its measurement of x_e(t_k^-) and V, its DATA frame."""
     ev, n = found.point, loop.design.n
     try:  # the flow carries x_e = x − x̂ itself
@@ -370,7 +446,7 @@ def _transmit(loop: _Loop, found: Found) -> tuple[Transmission, bytes]:
     return tx, packet
 
 
-def _receive(loop: _Loop, ev: Point, packet: bytes, r_k: float) -> None:
+def _receive(loop: Loop, ev: Point, packet: bytes, r_k: float) -> None:
     """The packet reaches the controller at r_k (bytes only, over the simulator's lossless
     link: no frame), x̂ jumps, the sensor learns of it, the loop goes on."""
     d, flow, track = loop.design, loop.flow, loop.track
@@ -386,7 +462,7 @@ def _receive(loop: _Loop, ev: Point, packet: bytes, r_k: float) -> None:
     de_pre = enc.de(r_k)
     xhat_dec = loop.controller.receive_packet(packet, r_k)  # bytes only
     loop.sensor.acknowledged(len(loop.txs))
-    loop.sync.see(_disagreement(enc, dec, xhat_dec), r_k)
+    loop.sync.see(disagreement(enc, dec), r_k)
     # the plant's x stays; its controller state x̂ = x − x_e is the decoder's, to rounding
     z_post = z_r.copy()
     z_post[n : 2 * n] = xe_post
@@ -397,15 +473,3 @@ def _receive(loop: _Loop, ev: Point, packet: bytes, r_k: float) -> None:
     track.restart(r_k, z_post, Phi_post, enc.delta, enc.t_ref)
     loop.jumps.append(Jump(r_k, z_r, z_post, de_pre, enc.de(r_k)))
     loop.point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
-
-
-def _disagreement(enc: Encoder, dec: Decoder, xhat_dec: FloatArray) -> float:
-    """How far the encoder's and the decoder's states are apart (relative)."""
-    err = inf_norm(enc.xhat_r - xhat_dec) / max(1.0, inf_norm(xhat_dec))
-    d_enc = np.atleast_1d(np.asarray(enc.delta, dtype=float))
-    d_dec = np.atleast_1d(np.asarray(dec.delta, dtype=float))
-    return max(
-        err,
-        inf_norm(d_enc - d_dec) / inf_norm(d_enc),
-        abs(enc.t_ref - dec.t_ref) / max(1.0, abs(enc.t_ref)),
-    )

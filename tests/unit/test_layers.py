@@ -322,3 +322,59 @@ def test_imports_go_down_the_layers() -> None:
         if d != PACKAGE and (m, d) not in UPWARD and (_layer_of(d) or 0) > (_layer_of(m) or 0)
     ]
     assert up == [], "imports up the layers:\n" + "\n".join(up)
+
+
+def private_uses(module: str, mods: dict[str, Path], source: str | None = None) -> list[str]:
+    """The private names (one leading underscore) of other modules of the package that
+    ``module`` reads: ``from m import _name`` (``_name`` not itself a module) and
+    ``alias._name`` for an imported module ``alias``; ``source``: its text, if not the file's."""
+    if source is None:
+        source = mods[module].read_text(encoding="utf-8")
+    tree = ast.parse(source)
+    bound: dict[str, str] = {}  # a local name -> the module of the package it is
+    out: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name in mods and alias.asname:
+                    bound[alias.asname] = alias.name
+        elif isinstance(node, ast.ImportFrom):
+            src = _resolve(module, node.level, node.module, mods)
+            for alias in node.names:
+                full = f"{src}.{alias.name}"
+                if full in mods:
+                    bound[alias.asname or alias.name] = full
+                elif alias.name.startswith("_") and not alias.name.startswith("__"):
+                    out.append(f"{_short(src)}.{alias.name}")
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in bound
+            and node.attr.startswith("_")
+            and not node.attr.startswith("__")
+            and f"{bound[node.value.id]}.{node.attr}" not in mods
+        ):
+            out.append(f"{_short(bound[node.value.id])}.{node.attr}")
+    return sorted(set(out))
+
+
+def test_no_module_reads_another_modules_private_names() -> None:
+    """A module uses the public names of the others (``loop.start_loop``, not
+    ``loop._start``); private modules (``_linalg``, ``cli._app``) are modules, not names."""
+    mods = modules()
+    probe = (
+        "from .. import loop as _loop\n"
+        "from ..kernel import _performance, result_of\n"
+        "from .. import _linalg\n"
+        "x = _loop._start, _loop.simulate, _linalg.inf_norm\n"
+    )
+    assert private_uses("bitrate_etc.network._probe", mods, probe) == [
+        "kernel._performance",
+        "loop._start",
+    ]
+    found = {m: private_uses(m, mods) for m in mods}
+    found = {m: names for m, names in found.items() if names}
+    assert not found, "private names read across modules:\n" + "\n".join(
+        f"  {_short(m)}: {', '.join(names)}" for m, names in sorted(found.items())
+    )

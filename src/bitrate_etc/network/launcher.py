@@ -189,10 +189,10 @@ class NetworkRun:
 
     def sync(self) -> dict[str, Any]:
         """The encoder's and the decoder's (x̂(r_k), δ, t_ref) at every acknowledged frame:
-        the largest disagreement (relative, :func:`bitrate_etc.loop._disagreement`) and the
+        the largest disagreement (relative, :func:`bitrate_etc.kernel.disagreement`) and the
         count of acknowledged frames the decoder has no state for."""
-        from .. import loop as _loop
-        from .runtime import EndpointState, _State
+        from ..kernel import disagreement
+        from .runtime import EndpointState
 
         enc = {s.k: s for s in map(EndpointState.from_message, self.sensor.get("states", []))}
         dec = {s.k: s for s in map(EndpointState.from_message, self.controller.get("states", []))}
@@ -202,7 +202,7 @@ class NetworkRun:
                 missing += 1
                 continue
             d = dec[k]
-            worst = max(worst, _loop._disagreement(_State(e), _State(d), d.xhat))  # type: ignore[arg-type]
+            worst = max(worst, disagreement(e, d))
         return {"acknowledged": len(enc), "max_disagreement": worst, "not_decoded": missing}
 
     def recovery(self) -> dict[str, Any] | None:

@@ -12,7 +12,7 @@ module holds what is not I/O:
   exact flow, the "continuous observation" of the paper's sensor;
 * :func:`assemble` — the :class:`~bitrate_etc.result.SimulationResult` of a networked run
   from the reports of the plant, the sensor and the controller, judged by the loop's own
-  monitors (:data:`bitrate_etc.loop.MONITORS`);
+  monitors (:data:`bitrate_etc.kernel.MONITORS`);
 * the messages of the local links (JSON; floats round-trip exactly through ``repr``).
 
 The plant, like the simulator, carries the augmented state z = (x, x_e, w) with
@@ -36,15 +36,16 @@ from typing import Any
 
 import numpy as np
 
-from .. import loop as _loop
 from .._linalg import FloatArray, factorization, inf_norm
 from ..coding.base import CodingScheme
 from ..coding.endpoints import Encoder, SharedKnowledge
 from ..design import Design
 from ..disturbance import CallableDisturbance, Disturbance, disturbance_from_spec
 from ..errors import InvalidExperiment
-from ..events import Found
+from ..events import Found, scan
 from ..experiment import Experiment, load_experiment
+from ..kernel import Stop, checked_event_rtol, disagreement, result_of
+from ..loop import Loop, next_event, start_loop
 from ..result import Jump, SimulationResult, Transmission
 from .budget import framed_design
 from .errors import NetworkUsageError
@@ -124,7 +125,7 @@ def prepare(
         seed=seed_used if seed_used is not None else seed,
         title=exp.title,
         max_transmissions=100_000 if sim.max_transmissions is None else int(sim.max_transmissions),
-        event_rtol=_loop._event_rtol(sim.event_rtol),
+        event_rtol=checked_event_rtol(sim.event_rtol),
     )
 
 
@@ -212,7 +213,7 @@ class PlantCore:
     def __init__(self, spec: RunSpec) -> None:
         self.spec = spec
         d = spec.design
-        self.loop = _loop._start(
+        self.loop: Loop = start_loop(
             d, spec.disturbance, spec.bits, spec.horizon, spec.max_transmissions, spec.event_rtol
         )
         # the plant holds no encoder or decoder of its own: the simulator's are dropped
@@ -248,8 +249,8 @@ class PlantCore:
             track.delta, track.t_ref = delta, float(t_ref)
             loop.point = loop.flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
         try:
-            found = _loop._next_event(loop)
-        except _loop._Stop as exc:
+            found = next_event(loop)
+        except Stop as exc:
             self.stop = (exc.name, exc.rule, exc.message, exc.t, exc.last)
             return None
         if found is None:
@@ -280,7 +281,7 @@ class PlantCore:
                 f"resets at t = {loop.track.next_break!r} (use the virtual clock)",
                 parameter="disturbance",
             )
-        found, _last, steps = _loop.scan(
+        found, _last, steps = scan(
             loop.flow,
             loop.conds,
             loop.point,
@@ -330,7 +331,8 @@ class PlantCore:
         arrival: float | None = None,
     ) -> None:
         """The controller's x̂(r_k^+) after the packet of the pending event: the loop coasts
-        to r_k and x̂ jumps (:func:`bitrate_etc.loop._receive`). A RESYNC's packet quantized
+        to r_k and x̂ jumps, as at a reception of the simulator (:mod:`bitrate_etc.loop`).
+        A RESYNC's packet quantized
         x(t_k) − x̂_base(t_k) in the base state's box (``base``, the encoder's state after
         its last acknowledged transmission), not the plant's own x_e coordinate.
 
@@ -446,11 +448,12 @@ class PlantCore:
 
 @dataclass(frozen=True)
 class EndpointState:
-    """An endpoint's decoder state after transmission k: x̂(r_k), δ_k, t_ref (= t_k), r_k."""
+    """An endpoint's state after transmission k: x̂(r_k), δ_k, t_ref (= t_k), r_k (a
+    :class:`~bitrate_etc.kernel.CoderState`; its message names x̂(r_k) ``xhat``)."""
 
     k: int
     r: float
-    xhat: FloatArray
+    xhat_r: FloatArray
     delta: Any
     t_ref: float
 
@@ -458,7 +461,7 @@ class EndpointState:
         return {
             "k": self.k,
             "r": self.r,
-            "xhat": self.xhat,
+            "xhat": self.xhat_r,
             "delta": self.delta,
             "t_ref": self.t_ref,
         }
@@ -487,13 +490,13 @@ def assemble(
     controller_report: dict[str, Any],
 ) -> SimulationResult:
     """The run's :class:`~bitrate_etc.result.SimulationResult`, judged by the simulator's
-    monitors (:data:`bitrate_etc.loop.MONITORS`) on the plant's trajectory.
+    monitors (:data:`bitrate_etc.kernel.MONITORS`) on the plant's trajectory.
 
     ``encoder_decoder_sync`` compares, at every acknowledged transmission k, the sensor's
     encoder state after the ACK with the controller's decoder state after decoding k
-    (:func:`bitrate_etc.loop._disagreement`), at the decoder's r_k."""
+    (:func:`bitrate_etc.kernel.disagreement`), at the decoder's r_k."""
     rec = pickle.loads(plant_report)
-    loop = _loop._start(
+    loop = start_loop(
         spec.design,
         spec.disturbance,
         spec.bits,
@@ -521,7 +524,7 @@ def assemble(
         if dec is None:  # acknowledged but not decoded: a disagreement the monitor shows
             loop.sync.see(math.inf, enc.r)
             continue
-        loop.sync.see(_loop._disagreement(_State(enc), _State(dec), dec.xhat), dec.r)  # type: ignore[arg-type]
+        loop.sync.see(disagreement(enc, dec), dec.r)
     loop.sensor = _Stub(encoder=_Stub(out_of_box=[tuple(o) for o in sensor_report["out_of_box"]]))  # type: ignore[assignment]
     loop.controller = _Stub(  # type: ignore[assignment]
         decoder=_Stub(received=[bytes.fromhex(p) for p in controller_report["received"]])
@@ -529,17 +532,10 @@ def assemble(
     stop = None
     if rec["stop"] is not None:
         name, rule, message, t, last = rec["stop"]
-        stop = _loop._Stop(name, rule, message, t, last)
-    return _loop._result(
+        stop = Stop(name, rule, message, t, last)
+    return result_of(
         loop, stop, spec.disturbance, spec.bits, spec.grid, spec.seed, False, spec.title
     )
-
-
-class _State:
-    """An :class:`EndpointState` with the attribute names of an endpoint."""
-
-    def __init__(self, s: EndpointState) -> None:
-        self.xhat_r, self.delta, self.t_ref = s.xhat, s.delta, s.t_ref
 
 
 class _Stub:
