@@ -5,14 +5,15 @@ dense output, the run-time monitors and the result.
 :mod:`bitrate_etc.loop` (the paper's triggers, ``bitrate_etc.simulate``),
 :mod:`bitrate_etc.threshold_loop` (schemes with their own thresholds over a channel of
 unknown delay) and :mod:`bitrate_etc.network.runtime` (the loop over processes) drive it;
-a loop's state is anything with the fields of :class:`LoopState`.
+a loop's state extends :class:`LoopState`.
 """
 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -22,7 +23,7 @@ from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
 from .errors import GuaranteeViolated, InvalidExperiment
 from .events import RTOL, Flow
-from .flow import LinearFlow
+from .flow import LinearFlow, Point
 from .policies import policy_name
 from .result import Jump, Monitor, SimulationResult, Status, Summary, Trajectory, Transmission
 
@@ -160,28 +161,6 @@ def disagreement(enc: CoderState, dec: CoderState) -> float:
     )
 
 
-class LoopState(Protocol):
-    """What :func:`result_of` and the monitors read of a loop's state."""
-
-    design: Design
-    flow: Flow
-    track: Track
-    horizon: float
-    event_rtol: float
-    txs: list[Transmission]
-    jumps: list[Jump]
-    steps: int
-    sync: Worst
-    plant_gap: Worst
-    sampling: Any
-
-    @property
-    def out_of_box(self) -> list[tuple[int, float]]: ...
-
-    @property
-    def received(self) -> tuple[bytes, ...]: ...
-
-
 #: Monitor tolerances (relative). Events are placed where V < V_d exactly as computed;
 #: grid rows are recomputed along another path, so they get a rounding allowance.
 TOL_V = 1e-12
@@ -295,6 +274,77 @@ class Worst:
             self.value, self.where = value, where
 
 
+@dataclass(kw_only=True)
+class LoopState(ABC):
+    """What every event loop carries from one event to the next, and what
+    :func:`result_of` and the monitors read of it. A loop's own state extends it
+    (:class:`bitrate_etc.loop.Loop`, the threshold loop's).
+
+    Attributes
+    ----------
+    design : Design
+        The loop's design.
+    flow : Flow
+        The flow of z = (x, x_e, w) between receptions.
+    track : Track
+        The piecewise history, cut at the receptions and the disturbance resets.
+    horizon : float
+        The end of the run.
+    max_transmissions : int
+        The transmission cap; the run stops (``transmission_cap``) at an event beyond it.
+    event_rtol : float
+        The event detector's time tolerance (:func:`checked_event_rtol`).
+    point : Point
+        Where the loop is: the last event, reception or disturbance reset.
+    txs : list of Transmission
+        The transmissions so far.
+    jumps : list of Jump
+        The jumps of x̂ at the receptions so far (the ``pre``/``post`` rows).
+    steps : int
+        The event detector's steps so far.
+    sync : Worst
+        The largest disagreement of the encoder's and the decoder's states at a reception
+        (the ``encoder_decoder_sync`` monitor, Lemma V.1).
+    plant_gap : Worst
+        The largest gap between the plant's x − x_e and the decoder's x̂ at a reception
+        (the ``controller_state`` monitor).
+    sent : tuple of float
+        The send time of every transmission, for loops whose packets can wait for the
+        channel (the threshold loop: a packet formed while another is in flight is sent at
+        that one's reception); empty: every packet is sent at its t_k.
+    """
+
+    design: Design
+    flow: Flow
+    track: Track
+    horizon: float
+    max_transmissions: int
+    event_rtol: float
+    point: Point
+    txs: list[Transmission] = field(default_factory=list)
+    jumps: list[Jump] = field(default_factory=list)
+    steps: int = 0
+    sync: Worst = field(default_factory=Worst)
+    plant_gap: Worst = field(default_factory=Worst)
+    sent: tuple[float, ...] = ()
+
+    @property
+    @abstractmethod
+    def out_of_box(self) -> list[tuple[int, float]]:
+        """The transmissions k whose error fell outside the quantization box, with how far
+        (never, by design: the ``encoding_error`` monitor, (12))."""
+
+    @property
+    @abstractmethod
+    def received(self) -> tuple[bytes, ...]:
+        """The packets the decoder received, in order."""
+
+    @property
+    def sensor_period(self) -> float | None:
+        """The sampled sensor's period h (``None``: the sensor sees x continuously)."""
+        return None
+
+
 def result_of(
     loop: LoopState,
     stop: Stop | None,
@@ -350,8 +400,8 @@ def result_of(
         title=title,
         received_packets=loop.received,
         event_rtol=loop.event_rtol,
-        sensor_period=None if loop.sampling is None else loop.sampling.period,
-        sent=getattr(loop, "sent", ()),
+        sensor_period=loop.sensor_period,
+        sent=loop.sent,
     )
     if bad and throw:
         raise GuaranteeViolated(message)

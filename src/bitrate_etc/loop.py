@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,9 +28,9 @@ from .experiment import Experiment
 from .flow import LinearFlow, Point
 from .kernel import (
     RANGE_RULE,
+    LoopState,
     Stop,
     Track,
-    Worst,
     checked_event_rtol,
     disagreement,
     firing_sample,
@@ -144,9 +144,11 @@ def simulate(
         return _run(*run, checked_event_rtol(event_rtol), sampling)
 
 
-@dataclass
-class Loop:
-    """What the event loop of the paper's triggers carries from one event to the next.
+@dataclass(kw_only=True)
+class Loop(LoopState):
+    """What the event loop of the paper's triggers carries from one event to the next:
+    the kernel's :class:`~bitrate_etc.kernel.LoopState` and its two ends, trigger and
+    sampling.
 
     :func:`start_loop` makes it at t0; :func:`next_event` moves it to the next event;
     :func:`~bitrate_etc.kernel.result_of` judges it. The network runtime's plant
@@ -154,55 +156,22 @@ class Loop:
 
     Attributes
     ----------
-    design : Design
-        The loop's design.
-    flow : Flow
-        The flow of z = (x, x_e, w): exact, or numerical for a callable disturbance.
-    track : Track
-        The piecewise history, cut at the receptions r_k and the disturbance resets.
     sensor, controller : SensorNode, ControllerNode
         The two ends: the trigger, the bit policy and the encoder (Algorithm 1); the
         decoder (Algorithm 2).
     conds : tuple of Condition
         The trigger conditions of the design ((19), (23) or (28)).
-    point : Point
-        Where the loop is: the last event, reception or disturbance reset.
-    horizon : float
-        The end of the run.
     run_to : float
         The end of the detection: the horizon, or earlier where V_d of (7) leaves
         binary64's range (:func:`~bitrate_etc.kernel.underflow_time`).
-    max_transmissions : int
-        The transmission cap; the run stops (``transmission_cap``) beyond it.
-    event_rtol : float
-        The event detector's time tolerance (:func:`~bitrate_etc.kernel.checked_event_rtol`).
-    txs, jumps : list
-        The transmissions and the jumps of x̂ at the receptions so far.
-    steps : int
-        The detector's steps so far.
-    sync, plant_gap : Worst
-        The largest encoder-decoder disagreement (:func:`~bitrate_etc.kernel.disagreement`)
-        and the largest gap between the plant's x − x_e and the decoder's x̂.
     sampling : _Sampling or None
         Sampled sensing (``None``: the sensor sees x continuously).
     """
 
-    design: Design
-    flow: Flow
-    track: Track
     sensor: SensorNode
     controller: ControllerNode
     conds: tuple[Condition, ...]
-    point: Point
-    horizon: float
     run_to: float
-    max_transmissions: int
-    event_rtol: float
-    txs: list[Transmission] = field(default_factory=list)
-    jumps: list[Jump] = field(default_factory=list)
-    steps: int = 0
-    sync: Worst = field(default_factory=Worst)
-    plant_gap: Worst = field(default_factory=Worst)
     sampling: _Sampling | None = None
 
     @property
@@ -214,6 +183,11 @@ class Loop:
     def received(self) -> tuple[bytes, ...]:
         """The packets the decoder received, in order."""
         return tuple(self.controller.decoder.received)
+
+    @property
+    def sensor_period(self) -> float | None:
+        """The sampled sensor's period h (``None``: the sensor sees x continuously)."""
+        return None if self.sampling is None else self.sampling.period
 
 
 def _run(

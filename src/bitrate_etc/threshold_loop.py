@@ -27,7 +27,7 @@ from .disturbance import CallableDisturbance, Disturbance
 from .errors import InvalidExperiment
 from .events import scan_thresholds
 from .flow import LinearFlow, Point
-from .kernel import TOL_XE, Stop, Track, Worst, result_of
+from .kernel import TOL_XE, LoopState, Stop, Track, Worst, result_of
 from .result import Jump, Monitor, SimulationResult, Trajectory, Transmission
 
 __all__ = ["run_threshold"]
@@ -51,35 +51,25 @@ class _Record:
     r: float = math.nan
 
 
-@dataclass
-class _ThresholdLoop:
-    """What the threshold path carries (the fields the monitors and _result read)."""
+@dataclass(kw_only=True)
+class _ThresholdLoop(LoopState):
+    """What the threshold path carries: the kernel's
+    :class:`~bitrate_etc.kernel.LoopState`, the scheme's two ends and the residual and
+    window measures of :func:`threshold_residual`."""
 
-    design: Design
-    flow: LinearFlow
-    track: Track
     sensor: ThresholdSensor
     decoder: ThresholdDecoder
-    horizon: float
-    max_transmissions: int
-    event_rtol: float
-    point: Point
-    txs: list[Transmission] = field(default_factory=list)
-    jumps: list[Jump] = field(default_factory=list)
-    steps: int = 0
-    sync: Worst = field(default_factory=Worst)
-    plant_gap: Worst = field(default_factory=Worst)
     residual: Worst = field(default_factory=Worst)
     window: Worst = field(default_factory=Worst)
-    sampling: Any = None
-    sent: tuple[float, ...] = ()
 
     @property
     def out_of_box(self) -> list[tuple[int, float]]:
+        """None: the scheme's thresholds bound the error, not a quantization box."""
         return []
 
     @property
     def received(self) -> tuple[bytes, ...]:
+        """The packets the decoder received, in order."""
         return tuple(self.decoder.received)
 
 
@@ -214,17 +204,7 @@ def run_threshold(
             )
         )
     loop.sent = tuple(rec.sent for rec in records)
-    return result_of(
-        loop,  # type: ignore[arg-type]
-        stop,
-        dist,
-        bits,
-        grid,
-        seed,
-        throw,
-        title,
-        (threshold_residual,),
-    )
+    return result_of(loop, stop, dist, bits, grid, seed, throw, title, (threshold_residual,))
 
 
 def _threshold_record(
