@@ -39,6 +39,35 @@ def test_top_level_help_lists_commands(cli):
         assert command in r.out
 
 
+def test_network_and_node_share_their_network_options():
+    """``network`` (the four processes) and ``node`` (one of them) take the same options of
+    a networked loop, each with one default and one help (``cli/_network_options.py``);
+    the faults' seed is ``network --seed`` and ``node --channel-seed``."""
+    import typer.main
+
+    from bitrate_etc.cli import app
+
+    group = typer.main.get_command(app)
+    ctx = typer.Context(group)
+
+    def options(name: str) -> dict[str, tuple[object, str | None]]:
+        command = group.get_command(ctx, name)  # type: ignore[attr-defined]
+        return {
+            p.opts[0]: (p.default, p.help) for p in command.params if p.param_type_name == "option"
+        }
+
+    network, node = options("network"), options("node")
+    shared = {
+        "--clock", "--speed", "--key-file", "--horizon", "--loss", "--duplication",
+        "--reorder", "--reorder-delay", "--bit-flips", "--inject", "--inject-seed",
+        "--lookahead", "--actuator", "--slot-policy",
+    }  # fmt: skip
+    assert shared <= set(network) & set(node)
+    for flag in sorted(shared):
+        assert network[flag] == node[flag], flag
+    assert network["--seed"] == node["--channel-seed"]
+
+
 def test_example_lists_scenarios(cli):
     r = cli("example")
     assert r.rc == 0

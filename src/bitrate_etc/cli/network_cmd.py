@@ -9,9 +9,11 @@ import typer
 
 from ._app import app, state
 from ._common import load_checked
+from ._network_options import NetOptions, net_options
 
 
 @app.command("network")
+@net_options(seed_flag="--seed")
 def network_command(
     experiment: str = typer.Argument(..., help="Experiment file (TOML)."),
     out: str = typer.Option(
@@ -21,48 +23,12 @@ def network_command(
         help="Folder for result.json, trajectory.csv, transmissions.csv, "
         "channel_log.csv, network.json.",
     ),
-    clock: str = typer.Option("virtual", "--clock", help="virtual (deterministic) or wall."),
-    speed: float = typer.Option(1.0, "--speed", help="Wall clock: simulated s per real s."),
-    key_file: str = typer.Option(None, "--key-file", help="Pre-shared key: authenticated frames."),
-    loss: float = typer.Option(0.0, "--loss", help="Loss probability per frame."),
-    duplication: float = typer.Option(0.0, "--duplication", help="Duplication probability."),
-    reorder: float = typer.Option(0.0, "--reorder", help="Reordering probability."),
-    reorder_delay: float = typer.Option(0.0, "--reorder-delay", help="Max extra delay (s)."),
-    bit_flips: float = typer.Option(0.0, "--bit-flips", help="Bit-flip probability per bit."),
-    seed: int = typer.Option(0, "--seed", help="The channel's seed (faults)."),
-    inject: int = typer.Option(
-        0, "--inject", help="A fifth process sends this many forged and as many replayed frames."
-    ),
-    inject_seed: int = typer.Option(0, "--inject-seed", help="The injector's seed."),
+    *,
+    net: NetOptions,
     kill_controller_after: int = typer.Option(
         None,
         "--kill-controller-after",
         help="SIGKILL the controller after it decoded N frames; it restarts and rejoins.",
-    ),
-    horizon: float = typer.Option(None, "--horizon", help="Override simulation.horizon (s)."),
-    lookahead: float = typer.Option(
-        None,
-        "--lookahead",
-        help="Wall clock: the lateness budget L (simulated s) the sampled sensor certifies "
-        "beyond the next sample (default: 4 ms real times the speed, about the 95th "
-        "percentile measured; 0 for a delayed design on the honest actuator, whose T_M "
-        "is the budget) (docs/network.md).",
-    ),
-    actuator: str = typer.Option(
-        "arrival",
-        "--actuator",
-        help="Wall clock: the plant applies each x̂ at its real arrival (arrival, the honest "
-        "trajectory; a delayed design is decoded at a slot after the arrival and the "
-        "guarantee holds when every a_k - t_k <= T_M) or at its model reception time r_k "
-        "(model).",
-    ),
-    slot_policy: str = typer.Option(
-        "latest",
-        "--slot-policy",
-        help="Wall clock, delayed design, honest actuator: the controller decodes each frame at "
-        "the latest slot r <= t_k + T_M still ahead of it (latest, a playout buffer: the "
-        "most time for the update to reach the plant) or at the first slot after it "
-        "(earliest).",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -73,31 +39,23 @@ def network_command(
     Example: bitrate-etc network examples/paper/inst-p12.toml --out runs/p12-net
     """
     from ..experiment import dump_experiment
-    from ..network.emulator import Faults
     from ..network.launcher import run_network, write_network
 
     exp = load_checked(experiment)
-    faults = Faults(
-        loss=loss,
-        duplication=duplication,
-        reorder=reorder,
-        reorder_delay=reorder_delay,
-        bit_flip_rate=bit_flips,
-    )
     run = run_network(
         experiment,
-        clock=clock,
-        speed=speed,
-        key_file=key_file,
-        faults=faults,
-        channel_seed=seed,
-        horizon=horizon,
-        inject=inject,
-        inject_seed=inject_seed,
+        clock=net.clock,
+        speed=net.speed,
+        key_file=net.key_file,
+        faults=net.faults,
+        channel_seed=net.channel_seed,
+        horizon=net.horizon,
+        inject=net.inject,
+        inject_seed=net.inject_seed,
         kill_controller_after=kill_controller_after,
-        lookahead=lookahead,
-        actuator=actuator,
-        slot_policy=slot_policy,
+        lookahead=net.lookahead,
+        actuator=net.actuator,
+        slot_policy=net.slot_policy,
     )
     if out is not None:
         write_network(run, out, dump_experiment(exp))
