@@ -39,6 +39,9 @@ def network_command(
         "--kill-controller-after",
         help="SIGKILL the controller after it decoded N frames; it restarts and rejoins.",
     ),
+    restart: str = typer.Option(
+        "cold", "--restart", help="cold (a new process) or standby (started ahead, wall clock)."
+    ),
     horizon: float = typer.Option(None, "--horizon", help="Override simulation.horizon (s)."),
     lookahead: float = typer.Option(
         None,
@@ -95,6 +98,7 @@ def network_command(
         inject=inject,
         inject_seed=inject_seed,
         kill_controller_after=kill_controller_after,
+        restart=restart,
         lookahead=lookahead,
         actuator=actuator,
         slot_policy=slot_policy,

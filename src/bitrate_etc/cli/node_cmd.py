@@ -51,6 +51,9 @@ def node_command(
     rejoin: bool = typer.Option(
         False, "--rejoin", help="Controller: restarted, no state; resynchronise."
     ),
+    standby: bool = typer.Option(
+        False, "--standby", help="Controller, with --rejoin: warm up, take over on 'go' (stdin)."
+    ),
     inject: int = typer.Option(0, "--inject", help="Injector: forged and replayed frames each."),
     inject_seed: int = typer.Option(0, "--inject-seed", help="Injector: its seed."),
     lookahead: float = typer.Option(
@@ -114,6 +117,7 @@ def node_command(
         tag_bits=tag_bits,
         recovery=recovery,
         rejoin=rejoin,
+        standby=standby,
         inject=inject,
         inject_seed=inject_seed,
         lookahead=lookahead,

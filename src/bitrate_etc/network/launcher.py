@@ -8,6 +8,7 @@ their reports into the :class:`~bitrate_etc.result.SimulationResult` of the run
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -29,7 +30,7 @@ from .emulator import Faults
 from .errors import NetworkError
 from .frame import FrameKey, FrameKind, frame_overhead_bits
 from .recovery import within_T_M
-from .runtime import RunSpec, assemble, prepare
+from .runtime import RunSpec, assemble, encode_message, prepare
 
 __all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
 
@@ -39,6 +40,10 @@ RUN_TIMEOUT = 120.0
 #: the design, a warm-up frame) on two cores in 2-4 s; a run whose sensor is ready after t0
 #: says so (``sensor.ready_at`` > t0 in the lateness record)
 STARTUP = 5.0
+#: real seconds more per process beyond the four (the injector, a standby controller): one
+#: more import of numpy and scipy and a warm-up on the two cores (measured: with a standby
+#: and an injector in 5 s the sensor was ready 0.8 s real after t0)
+STARTUP_EXTRA = 1.5
 #: the channel log's columns (one row per frame and direction)
 LOG_COLUMNS = (
     "direction",
@@ -229,6 +234,7 @@ class NetworkRun:
         return {
             "guarantee_suspended": [[o["start"], o["end"]] for o in outages],
             "outage_open_at_end": self.sensor.get("open_outage", False),
+            "outage_open_from": self.sensor.get("open_outage_from"),
             "outages": outages,
             "recovery_time_median": times[len(times) // 2] if times else None,
             "recovery_time_max": times[-1] if times else None,
@@ -244,15 +250,117 @@ class NetworkRun:
             "late_retransmissions": self.sensor.get("late_retransmissions", []),
             "retransmitted_frames": self._retransmitted(),
             "lost_at_controller": self.channel.get("lost_at_controller", []),
-            "injected": {
-                "sent": self.options.get("injector", {}).get("sent"),
-                "dropped_by_controller": self.controller.get("injected", {}),
-                "dropped_by_sensor": self.sensor.get("injected", {}),
-            },
-            "restarts": self.options.get("restarts", []),
+            "injected": self._injected(),
+            "restarts": self._restarts(),
             "resync_model_gaps": self.sensor.get("resync_gaps", []),
             "sync": self.sync(),
         }
+
+    def _sim(self, real: float) -> float | None:
+        """Simulated time of a real time (``time.time()``) on the wall clock; None else."""
+        if self.options.get("clock") != "wall" or self.options.get("epoch") is None:
+            return None
+        t0, epoch = float(self.options.get("t0", 0.0)), float(self.options["epoch"])
+        return t0 + (real - epoch) * float(self.options["speed"])
+
+    def _restarts(self) -> list[dict[str, Any]]:
+        """Each controller restart: when the controller was killed and when its successor
+        bound the port (real and, on the wall clock, simulated s), its RESYNC_REQUEST, the
+        slot of the first frame it decoded (agreement restored: a RESYNC echoing its
+        nonce), the recovery time from the kill to that slot, the outages of the sensor
+        that overlap it and the monitors that failed after the kill."""
+        out = []
+        starts = [x for x in self.controller.get("starts", []) if x.get("rejoin")]
+        rejoined = [
+            f for f in self.controller.get("frames", []) if f.get("rejoined") and "lateness" in f
+        ]
+        for i, r in enumerate(self.options.get("restarts", [])):
+            rec = dict(r)
+            st = starts[i] if i < len(starts) else None
+            killed = self._sim(float(r["killed_real"])) if "killed_real" in r else None
+            rec["killed_at"] = killed
+            rec["bound_real"] = None if st is None else st["started"]
+            rec["bound_at"] = None if st is None else st["at"]
+            if st is not None and "killed_real" in r:
+                rec["down_real_s"] = float(st["started"]) - float(r["killed_real"])
+            req = self.controller.get("requests", [])
+            rec["request_at"] = req[i]["at"] if i < len(req) else None
+            first = rejoined[0] if rejoined else None
+            rec["restored_by"] = (
+                None if first is None else {"seq": first["seq"], "kind": first["kind"]}
+            )
+            rec["agreement_restored_at"] = None if first is None else first["r_k"]
+            rec["recovery_time"] = (
+                None if first is None or killed is None else float(first["r_k"]) - killed
+            )
+            if killed is not None:
+                end = math.inf if first is None else float(first["r_k"])
+                rec["outages"] = [
+                    o
+                    for o in self.sensor.get("outages", [])
+                    if float(o["end"]) >= killed and float(o["start"]) <= end
+                ]
+                if self.sensor.get("open_outage_from") is not None:  # never restored
+                    rec["outages"].append(
+                        {"start": self.sensor["open_outage_from"], "end": None, "open": True}
+                    )
+                rec["monitors_failed_after_kill"] = [
+                    {"name": m.name, "where": m.where}
+                    for m in self.result.monitors
+                    if not m.ok and (m.where is None or m.where >= killed)
+                ]
+                rec["monitors_failed_before_kill"] = [
+                    {"name": m.name, "where": m.where}
+                    for m in self.result.monitors
+                    if not m.ok and m.where is not None and m.where < killed
+                ]
+            out.append(rec)
+        return out
+
+    def _injected(self) -> dict[str, Any]:
+        """The third process's frames: how many it sent (forged, replayed; per target), what
+        each target made of those it read (refused, by reason; ``decoded``/``accepted``
+        must never appear), and of those not read: sent after the target's run ended (its
+        port closed), while no controller was bound (a restart), or neither (lost with the
+        killed process, or in a socket buffer: ``unaccounted``)."""
+        inj = self.options.get("injector", {})
+        out: dict[str, Any] = {
+            "sent": inj.get("sent"),
+            "dropped_by_controller": self.controller.get("injected", {}),
+            "dropped_by_sensor": self.sensor.get("injected", {}),
+        }
+        log = inj.get("log")
+        if not log:
+            return out
+        down = [
+            (float(r["killed_real"]), float(x["bound_real"]))
+            for r, x in zip(self.options.get("restarts", []), self._restarts(), strict=True)
+            if x.get("bound_real") is not None and "killed_real" in r
+        ]
+        for target, got in (("controller", self.controller), ("sensor", self.sensor)):
+            sent = [x for x in log if x["target"] == target]
+            counts = dict(got.get("injected", {}))
+            read = sum(counts.values())
+            ended = got.get("ended_real")
+            after = sum(1 for x in sent if ended is not None and x["real"] >= float(ended))
+            while_down = sum(
+                1
+                for x in sent
+                if any(a <= x["real"] < b for a, b in down)
+                and not (ended is not None and x["real"] >= float(ended))
+            )
+            missing = len(sent) - read
+            out[target] = {
+                "sent": len(sent),
+                "read": counts,
+                "not_read_after_end": min(after, max(missing, 0)),
+                "not_read_while_down": min(while_down, max(missing - after, 0)),
+                "unaccounted": max(0, missing - after - while_down),
+                "applied": counts.get("decoded", 0)
+                + counts.get("accepted", 0)
+                + counts.get("answered", 0),
+            }
+        return out
 
     def _retransmitted(self) -> list[dict[str, Any]]:
         """Wall clock: each frame sent more than once, with its first send, the arrival of
@@ -340,6 +448,7 @@ def run_network(
     inject: int = 0,
     inject_seed: int = 0,
     kill_controller_after: int | None = None,
+    restart: str = "cold",
     lookahead: float | None = None,
     actuator: str = "arrival",
     slot_policy: str = "latest",
@@ -351,7 +460,10 @@ def run_network(
     virtual clock). ``inject`` > 0 starts a fifth process that sends that many forged and
     that many replayed frames (seed ``inject_seed``) to the sensor and the controller.
     ``kill_controller_after`` = N: the controller is killed (SIGKILL) once it has decoded N
-    frames and started again with ``--rejoin``; it resynchronises by RESYNC_REQUEST.
+    frames and another takes over with ``--rejoin``; it resynchronises by RESYNC_REQUEST.
+    ``restart``: ``"cold"``, the new controller is started after the kill (its imports and
+    warm-up are part of the outage), or ``"standby"``, it was started with the others and
+    waits, warmed up, for the launcher's ``go`` after the kill (the outage is the protocol's).
     ``lookahead`` (wall clock): the sampled sensor's lateness budget L in simulated seconds
     (None: :func:`~bitrate_etc.network.processes.lookahead_of`'s default, 4 ms real, about
     the 95th percentile of the measured lateness, times the speed). ``actuator`` (wall
@@ -377,7 +489,8 @@ def run_network(
         "controller": ("channel", "plant"),
     }
     # the wall clock's t0: after the processes have started (about 1 s each on 2 cores)
-    epoch = time.time() + (STARTUP if clock == "wall" else 0.0)
+    extra = (inject > 0) + (kill_controller_after is not None and restart == "standby")
+    epoch = time.time() + (STARTUP + STARTUP_EXTRA * extra if clock == "wall" else 0.0)
     common = ["--clock", clock, "--speed", repr(float(speed)), "--epoch", repr(epoch)]
     common += ["--tag-bits", str(tag_bits)]
     if spec.seed is not None:
@@ -394,17 +507,26 @@ def run_network(
             "injected frames and a controller restart need the recovery protocol (recovery=True)",
             parameter="recovery",
         )
+    if restart not in ("cold", "standby"):
+        raise NetworkError(f"`restart` = {restart!r} must be cold or standby", parameter="restart")
     if recovery:
         if clock != "virtual" and not (actuator == "arrival" and spec.design.trigger == "delayed"):
+            asked = [
+                f"faults {faults.to_dict()}" if faults.any else "",
+                f"inject = {inject}" if inject else "",
+                f"kill_controller_after = {kill_controller_after}"
+                if kill_controller_after is not None
+                else "",
+            ]
             raise NetworkError(
-                "the recovery protocol runs on the virtual clock, and on the wall clock with "
-                f"the slot protocol only (a delayed design, actuator = 'arrival'); `clock` = "
-                f"{clock!r}, trigger = {spec.design.trigger!r}, actuator = {actuator!r}",
-                parameter="clock",
-            )
-        if clock != "virtual" and (inject > 0 or kill_controller_after is not None):
-            raise NetworkError(
-                "injected frames and a controller restart run on the virtual clock only",
+                "on the wall clock the recovery protocol (for "
+                f"{', '.join(w for w in asked if w) or 'recovery = True'}) runs over the slot "
+                "protocol, which needs a delayed design (Theorem V.4: a late frame is decoded "
+                "at a slot r_k <= t_k + T_M, and an instantaneous design has T_M = 0, no room "
+                "for a retransmission or a RESYNC) with the honest actuator; `clock` = "
+                f"{clock!r}, trigger = {spec.design.trigger!r}, T_M = {spec.design.T_M!r}, "
+                f"actuator = {actuator!r} (use clock = 'virtual', or a delayed design with "
+                "actuator = 'arrival')",
                 parameter="clock",
             )
         common += ["--recovery"]
@@ -414,9 +536,10 @@ def run_network(
         peers["injector"] = ("sensor", "controller")
         roles.append("injector")
     procs: dict[str, subprocess.Popen[bytes]] = {}
-    restarts: list[dict[str, float]] = []
+    restarts: list[dict[str, Any]] = []
+    standby: subprocess.Popen[bytes] | None = None
 
-    def start(role: str, *extra: str) -> subprocess.Popen[bytes]:
+    def start(role: str, *extra: str, stdin: Any = None) -> subprocess.Popen[bytes]:
         args = [experiment, "--listen", f"{host}:{ports[role]}"]
         for p in peers[role]:
             args += ["--peer", f"{p}={host}:{ports[p]}"]
@@ -431,6 +554,7 @@ def run_network(
             args += ["--inject", str(inject), "--inject-seed", str(inject_seed)]
         return subprocess.Popen(
             node_command(role, args),
+            stdin=stdin,
             stdout=subprocess.DEVNULL,
             stderr=open(work / f"{role}.stderr", "ab"),
         )
@@ -439,18 +563,40 @@ def run_network(
     try:
         for role in roles:
             procs[role] = start(role)
+        if kill_controller_after is not None and restart == "standby":
+            standby = start("controller", "--rejoin", "--standby", stdin=subprocess.PIPE)
         deadline = time.monotonic() + timeout
-        t_start = time.monotonic()
+        t_start = told = time.monotonic()
         while any(p.poll() is None for p in procs.values()):  # the first failure ends the run
             if kill_controller_after is not None and not restarts and journal.exists():
                 decoded = journal.read_text().count("\n")
                 if decoded >= kill_controller_after:
                     procs["controller"].send_signal(signal.SIGKILL)
                     procs["controller"].wait()
-                    killed = time.monotonic()
-                    procs["controller"] = start("controller", "--rejoin")
+                    killed, killed_real = time.monotonic(), time.time()
+                    if standby is not None:
+                        procs["controller"], standby = _take_over(standby, work), None
+                    else:
+                        procs["controller"] = start("controller", "--rejoin")
                     restarts.append(
-                        {"decoded_before": decoded, "killed_at_real_s": killed - t_start}
+                        {
+                            "mode": restart,
+                            "decoded_before": decoded,
+                            "killed_at_real_s": killed - t_start,
+                            "killed_real": killed_real,
+                            "resumed_real": time.time(),
+                        }
+                    )
+            if (
+                restarts
+                and procs["controller"].poll() is None
+                and all(p.poll() is not None for r, p in procs.items() if r != "controller")
+                and time.monotonic() > told + 0.5
+            ):  # the run ended while the controller was down: it missed the channel's finish
+                told = time.monotonic()
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                    s.sendto(
+                        encode_message("finish", sender="launcher"), (host, ports["controller"])
                     )
             failed = [r for r, p in procs.items() if p.returncode not in (None, 0)]
             if failed or time.monotonic() > deadline:
@@ -466,6 +612,9 @@ def run_network(
                 )
                 raise NetworkError(f"{what}; stderr: {errs or '(empty)'}", parameter="network")
             time.sleep(0.02)
+        if standby is not None:  # never needed (the run ended before the kill): it exits
+            _dismiss(standby)
+            standby = None
         failed = [r for r, p in procs.items() if p.returncode != 0]
         if failed:
             err = (work / f"{failed[0]}.stderr").read_text(errors="replace").strip()[-1500:]
@@ -502,6 +651,8 @@ def run_network(
             "inject": inject,
             "inject_seed": inject_seed,
             "restarts": restarts,
+            "restart": restart,
+            "epoch": epoch,
             "injector": injector,
             "horizon": spec.horizon,
             "t0": spec.design.t0,
@@ -513,11 +664,38 @@ def run_network(
         }
         return NetworkRun(result, channel, controller, sensor, options)
     finally:
-        for proc in procs.values():  # only the processes this run started
-            if proc.poll() is None:
+        for proc in [*procs.values(), *([] if standby is None else [standby])]:
+            if proc.poll() is None:  # only the processes this run started
                 proc.send_signal(signal.SIGKILL)
                 proc.wait()
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _take_over(standby: subprocess.Popen[bytes], work: Path) -> subprocess.Popen[bytes]:
+    """Tell the standby controller to bind the killed one's port and rejoin."""
+    assert standby.stdin is not None
+    try:
+        standby.stdin.write(b"go\n")
+        standby.stdin.flush()
+    except BrokenPipeError:
+        err = (work / "controller.stderr").read_text(errors="replace").strip()[-1500:]
+        raise NetworkError(
+            f"the standby controller exited (code {standby.poll()}) before it was needed: {err}",
+            parameter="restart",
+        ) from None
+    return standby
+
+
+def _dismiss(standby: subprocess.Popen[bytes]) -> None:
+    """A standby controller that was not needed: end of its input, it exits."""
+    assert standby.stdin is not None
+    with contextlib.suppress(BrokenPipeError):
+        standby.stdin.close()
+    try:
+        standby.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        standby.send_signal(signal.SIGKILL)
+        standby.wait()
 
 
 def _fault_args(faults: Faults) -> list[str]:

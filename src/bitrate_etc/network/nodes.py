@@ -41,9 +41,11 @@ from .errors import (
 from .frame import Frame, FrameKey, FrameKind, ReplayWindow, decode_frame, encode_frame
 from .recovery import (
     SLOT_MAX,
+    TICK_BYTES,
     BaseState,
     Outage,
     Recovery,
+    SlotRule,
     pack_data,
     pack_resync,
     reception_slot,
@@ -111,6 +113,9 @@ class SensorNode:
         self.abandoned: list[int] = []
         #: RESYNCs sent with p̄ bits because no p met the post-transmission condition
         self.unmet: list[int] = []
+        #: the RESYNC_REQUEST nonces whose RESYNC was acknowledged: a request repeating one
+        #: is a replay (or a late copy) and is refused, so it cannot force another RESYNC
+        self.answered: set[int] = set()
         #: the wall clock's slot protocol: a frame is an outage only when its slot is after
         #: t_k + grace (grace = T_M; the outage starts there); None: when its slot is after
         #: its model reception time (the virtual clock)
@@ -201,6 +206,12 @@ class SensorNode:
         try:
             frame = decode_frame(data, key=self.key)
             if frame.kind is FrameKind.RESYNC_REQUEST:
+                if frame.seq in self.answered:
+                    raise FrameReplayed(
+                        f"RESYNC_REQUEST of nonce {frame.seq}: its RESYNC was acknowledged "
+                        "already (a controller asks with a fresh nonce after each restart)",
+                        parameter="frame.seq",
+                    )
                 return "request", frame.seq
             m = self._slot_of(frame, "ACK_AT with a 2-byte slot and RESYNC_REQUEST")
         except FrameError as exc:
@@ -215,9 +226,16 @@ class SensorNode:
         self.deadline = math.inf
         self.transmissions[-1] = dataclass_replace(tx, r=r)
         resync = 1 if self._kind is FrameKind.RESYNC else 0
+        if resync and self._echo:
+            self.answered.add(self._echo)
         if self._outage is not None:
             s0, start, sends, resyncs = self._outage
-            self.outages.append(Outage(s0, start, r, seq, sends + self._sends, resyncs + resync))
+            # the slot protocol's outage starts at t_k + T_M of the frame given up on; a
+            # RESYNC applied by then ends none (the frame stays reported as abandoned)
+            if self.grace is None or r > start:
+                self.outages.append(
+                    Outage(s0, start, r, seq, sends + self._sends, resyncs + resync)
+                )
             self._outage = None
         elif self.grace is not None:
             if r > tx.t + self.grace:
@@ -387,6 +405,14 @@ class Reception:
     seq: int | None = None
     base: BaseState | None = None
     duplicate: bool = False
+    #: a refused frame: the class name of its :class:`FrameError` ("" when not refused)
+    refusal: str = ""
+    #: a decoded frame: its kind, t_k, Δ(p_k), slot index m and the scheme's packet
+    kind: FrameKind | None = None
+    t_k: float | None = None
+    delay: float | None = None
+    slot: int | None = None
+    packet: bytes = b""
 
 
 class ControllerNode:
@@ -402,6 +428,10 @@ class ControllerNode:
         ended there).
     rejoin : a restarted controller: no decoder state; it answers every frame with a
         RESYNC_REQUEST of a fresh nonce (:attr:`nonce`) until the RESYNC echoing it arrives.
+    slots : with ``recovery``, the wall clock's slot protocol (:class:`SlotRule`): a DATA
+        payload is the tick and the packet, and a frame is decoded at the slot the rule picks
+        after the ``ready`` time given to :meth:`on_frame`. None: the virtual clock's, t_k
+        in the payload and the first slot at or after the arrival.
     """
 
     def __init__(
@@ -412,8 +442,10 @@ class ControllerNode:
         recovery: Recovery | None = None,
         horizon: float = math.inf,
         rejoin: bool = False,
+        slots: SlotRule | None = None,
     ) -> None:
         self.design = design
+        self.slots = slots
         self.decoder = Decoder(SharedKnowledge.from_design(design))
         self.key = key
         self.window = ReplayWindow()
@@ -440,14 +472,15 @@ class ControllerNode:
             )
         return encode_frame(Frame.resync_request(self.nonce), key=self.key)
 
-    def on_frame(self, data: bytes, r: float) -> Reception:
+    def on_frame(self, data: bytes, r: float, *, ready: float | None = None) -> Reception:
         """A frame arrived at r. Lossless protocol: r is the reception time r_k of its
         transmission (steps 2-7 of Algorithm 2). Recovery protocol: r is the arrival time
-        and the frame is decoded at its slot (:mod:`bitrate_etc.network.recovery`). A frame
-        that fails its CRC or tag, or repeats a sequence number, is refused and logged,
-        never decoded."""
+        and the frame is decoded at its slot (:mod:`bitrate_etc.network.recovery`); under
+        the slot protocol (``slots``) at the slot chosen for an update that can reach the
+        actuator from ``ready`` on (default: the arrival). A frame that fails its CRC or tag,
+        or repeats a sequence number, is refused and logged, never decoded."""
         if self.recovery is not None:
-            return self._on_frame_recovery(data, r, self.recovery)
+            return self._on_frame_recovery(data, r, self.recovery, r if ready is None else ready)
         try:
             frame = decode_frame(data, key=self.key)
             if frame.kind is not FrameKind.DATA:
@@ -458,12 +491,12 @@ class ControllerNode:
         except FrameError as exc:
             self.refused.append(str(exc))
             self.refusals[type(exc).__name__] += 1
-            return Reception(None, None, str(exc))
+            return Reception(None, None, str(exc), refusal=type(exc).__name__)
         xhat = self.receive_packet(frame.payload, r)
         return Reception(xhat, encode_frame(Frame.ack(frame.seq), key=self.key), r=r, seq=frame.seq)
 
-    def _on_frame_recovery(self, data: bytes, a: float, rec: Recovery) -> Reception:
-        d, scheme = self.design, self.design.coding
+    def _on_frame_recovery(self, data: bytes, a: float, rec: Recovery, ready: float) -> Reception:
+        d, scheme, slots = self.design, self.design.coding, self.slots
         try:
             frame = decode_frame(data, key=self.key)
             if frame.kind not in (FrameKind.DATA, FrameKind.RESYNC):
@@ -482,16 +515,30 @@ class ControllerNode:
                     f"waits for the RESYNC echoing its nonce {self.nonce}"
                 )
                 self.refused.append(msg)
-                return Reception(None, self.request(), msg)
+                return Reception(None, self.request(), msg, refusal="FrameStale")
             self.window.check(frame.seq)
             base: BaseState | None = None
             if frame.kind is FrameKind.RESYNC:
                 base, t_k, packet = unpack_resync(frame.payload, d.n, self._scalar_delta)
+            elif slots is not None:  # the tick j mod 2^16 of t_k on the sensor's grid
+                if len(frame.payload) <= TICK_BYTES:
+                    raise FrameMalformed(
+                        f"DATA frame {frame.seq}: a payload of {len(frame.payload)} bytes has "
+                        f"no packet after the {TICK_BYTES}-byte tick",
+                        parameter="frame.payload",
+                    )
+                dec = self.decoder
+                tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+                j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+                t_k, packet = slots.t_k(tick, dec.r, a, j_min), frame.payload[TICK_BYTES:]
             else:
                 t_k, packet = unpack_data(frame.payload)
             alloc, _ = scheme.unpack(packet)
             delay = d.channel.delay(scheme.delay_argument(alloc))
-            m, r = reception_slot(t_k, delay, a, rec.slot)
+            if slots is not None:
+                m, r = slots.choose(t_k, delay, ready)
+            else:
+                m, r = reception_slot(t_k, delay, a, rec.slot)
             if m > SLOT_MAX or r > t_k + rec.expiry or r > self.horizon:
                 raise FrameExpired(
                     f"{frame.kind.name} frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: "
@@ -508,7 +555,7 @@ class ControllerNode:
         except FrameError as exc:
             self.refused.append(str(exc))
             self.refusals[type(exc).__name__] += 1
-            return Reception(None, None, str(exc))
+            return Reception(None, None, str(exc), refusal=type(exc).__name__)
         self.window.accept(frame.seq)
         if base is not None:
             self.decoder.restore(base.xhat_r, base.r, base.delta, base.t_ref)
@@ -516,7 +563,18 @@ class ControllerNode:
         xhat = self.decoder.receive_at(packet, t_k, r)
         ack = encode_frame(Frame.ack_at(frame.seq, m), key=self.key)
         self._last = (frame.seq, ack)
-        return Reception(xhat, ack, r=r, seq=frame.seq, base=base)
+        return Reception(
+            xhat,
+            ack,
+            r=r,
+            seq=frame.seq,
+            base=base,
+            kind=frame.kind,
+            t_k=t_k,
+            delay=delay,
+            slot=m,
+            packet=packet,
+        )
 
     def receive_packet(self, packet: bytes, r: float) -> FloatArray:
         """The scheme's packet of a transmission, received at r (a lossless link: the

@@ -38,9 +38,9 @@ process then writes its report (``--report``) and exits.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
+import sys
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -57,8 +57,6 @@ from .emulator import ChannelConfig, ChannelEmulator, ConstantLatency, Faults
 from .errors import (
     FrameAuthError,
     FrameError,
-    FrameExpired,
-    FrameMalformed,
     FrameReplayed,
     FrameStale,
     NetworkUsageError,
@@ -69,11 +67,13 @@ from .nodes import ControllerNode, SensorNode
 from .recovery import (
     REF_BYTES,
     SLOT_MAX,
+    TICK_BYTES,
+    TICK_MOD,
     BaseState,
     Recovery,
-    reception_slot,
-    slot_time,
-    unpack_resync,
+    SlotRule,
+    choose_slot,
+    tick_index,
     within_T_M,
 )
 from .runtime import (
@@ -100,6 +100,8 @@ PEERS = {
 #: real seconds a process waits for a message before it gives up (a peer died)
 IDLE_TIMEOUT = 30.0
 PING_EVERY = 0.05
+#: real seconds a process still reads its socket after its run ended (frames on their way)
+END_DRAIN = 0.005
 
 
 def parse_address(text: str, *, parameter: str) -> Address:
@@ -137,6 +139,10 @@ class NodeOptions:
     recovery : the recovery protocol (:mod:`bitrate_etc.network.recovery`) on the virtual
         clock: the sensor, the controller and the channel must agree on it.
     rejoin : the controller was restarted: it has no state and asks for a RESYNC.
+    standby : with ``rejoin``, a standby controller (wall clock): it loads the design and
+        warms up, then waits for a line ``go`` on its standard input before it binds
+        ``listen`` (free once the launcher killed the active controller) and rejoins; end
+        of input without it: it exits without taking over.
     inject : the injector: how many forged and how many replayed frames it sends.
     inject_seed : the injector's seed.
     lookahead : the wall clock's lateness budget L (simulated s): the sampled sensor fires
@@ -165,6 +171,7 @@ class NodeOptions:
     tag_bits: int = 0
     recovery: bool = False
     rejoin: bool = False
+    standby: bool = False
     inject: int = 0
     inject_seed: int = 0
     lookahead: float | None = None
@@ -198,6 +205,12 @@ class NodeOptions:
             raise NetworkUsageError(
                 f"`--slot-policy` = {self.slot_policy!r} must be latest or earliest",
                 parameter="--slot-policy",
+            )
+        if self.standby and not (self.rejoin and self.role == "controller"):
+            raise NetworkUsageError(
+                f"`--standby` is a controller's that rejoins (--rejoin); role = {self.role!r}, "
+                f"rejoin = {self.rejoin!r}",
+                parameter="--standby",
             )
         if self.clock not in ("virtual", "wall"):
             raise NetworkUsageError(
@@ -245,7 +258,11 @@ class _Node:
                 await self.inbox.put({"op": "timeout"})
                 return
             if dg.data[:1] != b"{":  # a frame (version byte 1), not a local-link message
-                await self.inbox.put({"op": "raw", "data": dg.data, "at": self.now()})
+                # the sender's address: a report tells the run's frames from a third
+                # process's (the protocol does not: an address proves nothing)
+                await self.inbox.put(
+                    {"op": "raw", "data": dg.data, "at": self.now(), "from": dg.addr}
+                )
                 continue
             try:
                 msg = decode_message(dg.data)
@@ -300,6 +317,19 @@ class _Node:
                 f"the {self.role} expected {'/'.join(ops)}, got {msg['op']}", parameter="message"
             )
         return msg
+
+    async def ended(self, counts: dict[str, int], source: str) -> float:
+        """The run's loop has ended: the real time of it (``time.time()``), after which the
+        frames still on their way are read (a few ms) and those from an address other than
+        ``source``'s (a third process) are counted in ``counts`` as ``after the end``, not
+        processed. A frame sent later than that finds the port closed."""
+        stamp = time.time()
+        await asyncio.sleep(END_DRAIN)
+        while not self.inbox.empty():
+            msg = self.inbox.get_nowait()
+            if msg["op"] == "raw" and msg.get("from") != self.peers[source]:
+                counts["after the end"] = counts.get("after the end", 0) + 1
+        return stamp
 
     def write_report(self, data: bytes | dict[str, Any]) -> None:
         if self.opts.report is None:
@@ -578,10 +608,6 @@ async def _channel(node: _Node) -> None:
 
 #: the sampled sensor's period h (simulated s)
 SENSOR_PERIOD = 1e-3
-#: the DATA payload's tick: the sample index j of t_k = r_{k-1} + j h, modulo 2^16, in two
-#: bytes before the packet (a frame up to 2^16 h = 65.5 s late is placed right)
-TICK_BYTES = 2
-TICK_MOD = 1 << (8 * TICK_BYTES)
 
 
 #: a frame's lateness in real seconds on this runtime (loopback, four processes on two
@@ -609,29 +635,6 @@ def slot_protocol(opts: NodeOptions, spec: RunSpec) -> bool:
     return opts.clock == "wall" and opts.actuator == "arrival" and spec.design.trigger == "delayed"
 
 
-def choose_slot(
-    t_k: float, delay: float, T_M: float, ready: float, h: float, policy: str
-) -> tuple[int, float]:
-    """(m, r): the slot r = t_k + Δ + m h at which the controller decodes a frame of t_k it
-    can hand to the actuator from ``ready`` on (its decision time plus
-    :data:`ACTUATOR_MARGIN_REAL` × speed). ``"earliest"``: the first slot at or after
-    ``ready``. ``"latest"``: the last slot at or before t_k + T_M when that is at or after
-    ``ready`` (a playout buffer: every frame applied at the same delay, with the most time
-    for the update to reach the plant), else the first slot after ``ready`` (the frame then
-    suspends the guarantee: r − t_k > T_M)."""
-    m_first, r_first = reception_slot(t_k, delay, ready, h)
-    if policy != "latest":
-        return m_first, r_first
-    m = max(0, math.floor((T_M - delay) / h))
-    while m > 0 and not within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):  # the floor's rounding
-        m -= 1
-    while within_T_M(t_k, slot_time(t_k, delay, m + 1, h), T_M):
-        m += 1
-    if m >= m_first and within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):
-        return m, slot_time(t_k, delay, m, h)
-    return m_first, r_first
-
-
 def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
     """The lateness budget L (simulated s) the sampled sensor certifies beyond the next
     sample: ``--lookahead``, else :data:`LATENESS_REAL_BOUND` × speed (at least h); under the
@@ -642,14 +645,6 @@ def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
     if slot:
         return 0.0
     return max(SENSOR_PERIOD, LATENESS_REAL_BOUND * opts.speed)
-
-
-def tick_index(tick: int, base: float, h: float, arrival: float, j_min: int) -> int:
-    """The sample index j ≡ ``tick`` (mod 2^16), j ≥ j_min, of the latest grid point at or
-    before ``arrival``: the sender's j when the frame is less than 2^16 h late."""
-    j_hi = max(j_min, math.floor((arrival - base) / h))
-    j = j_hi - ((j_hi - tick) % TICK_MOD)
-    return j if j >= j_min else j + TICK_MOD
 
 
 async def _sensor_wall(node: _Node) -> None:
@@ -860,6 +855,8 @@ async def _channel_wall(node: _Node) -> None:
 
     def deliver_now(d: Any, to: str, direction: str) -> None:
         node.send_raw(to, d.data)
+        if "tap" in node.peers:  # an eavesdropper on the path (the injector) hears it too
+            node.send_raw("tap", d.data)
         sent.append(
             {
                 "direction": direction,
@@ -1259,10 +1256,22 @@ def forge_frame(rng: np.random.Generator, tag_bytes: int) -> tuple[str, bytes]:
     return target, body + zlib.crc32(body).to_bytes(4, "big")
 
 
+def _kind_of(data: bytes) -> FrameKind | int:
+    """The kind code of a frame's bytes (a :class:`FrameKind`, or the unknown code)."""
+    code = data[1] & 0x0F if len(data) > 1 else 0
+    try:
+        return FrameKind(code)
+    except ValueError:
+        return code
+
+
 async def _injector(node: _Node) -> None:
     """A third process (seeded): ``inject`` forged frames and ``inject`` replays of frames it
     overheard (the channel copies what it delivers to the ``tap`` peer), sent to the
-    controller's and the sensor's ports while the run goes on."""
+    controller's and the sensor's ports while the run goes on: ACK_AT, ACK and RESYNC_REQUEST
+    frames to the sensor, DATA and RESYNC frames to the controller. Its report logs every
+    frame sent (real time, target, forged or replayed, kind), so that the run can count
+    those that reached a process after it ended or while it was down."""
     opts = node.opts
     rng = np.random.default_rng(opts.inject_seed)
     tag_bytes = 0 if opts.tag_bits == 0 else opts.tag_bits // 8
@@ -1275,22 +1284,26 @@ async def _injector(node: _Node) -> None:
             )
         heard.append(bytes(m["data"]))
     sent = {"forged": 0, "replayed": 0}
+    log: list[dict[str, Any]] = []
+    to_sensor = (FrameKind.ACK_AT, FrameKind.ACK, FrameKind.RESYNC_REQUEST)
     for i in range(2 * opts.inject):
         await asyncio.sleep(INJECT_EVERY)
         while not node.inbox.empty():
             m = node.inbox.get_nowait()
             if m["op"] == "raw":
                 heard.append(bytes(m["data"]))
-        if i % 2 == 0 or not heard:
+        how = "forged" if i % 2 == 0 or not heard else "replayed"
+        if how == "forged":
             target, data = forge_frame(rng, tag_bytes)
-            sent["forged"] += 1
         else:
             data = heard[int(rng.integers(len(heard)))]
-            kind = data[1] & 0x0F if len(data) > 1 else 0
-            target = "sensor" if kind in (FrameKind.ACK_AT, FrameKind.ACK) else "controller"
-            sent["replayed"] += 1
+            target = "sensor" if _kind_of(data) in to_sensor else "controller"
+        sent[how] += 1
+        kind = _kind_of(data)
+        name = kind.name if isinstance(kind, FrameKind) else str(kind)
+        log.append({"real": time.time(), "target": target, "how": how, "kind": name})
         node.send_raw(target, data)
-    node.write_report({"sent": sent, "heard": len(heard), "seed": opts.inject_seed})
+    node.write_report({"sent": sent, "heard": len(heard), "seed": opts.inject_seed, "log": log})
 
 
 # ============================================================================ wall-clock recovery
@@ -1327,10 +1340,24 @@ async def _sensor_wall_recovery(node: _Node) -> None:
     sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec)
     sensor.grace = spec.design.T_M
     enc = sensor.encoder
+    channel = node.peers["channel"]
+    injected: dict[str, int] = {}
+    requests: list[dict[str, Any]] = []
 
-    def stray(msg: dict[str, Any]) -> None:  # a late copy of an ACK_AT: stale, refused
-        with contextlib.suppress(FrameError):
-            sensor.on_frame(msg["data"])
+    def outcome(msg: dict[str, Any], what: str) -> None:
+        """Count a frame from an address other than the channel's (a third process)."""
+        if msg.get("from") != channel:
+            injected[what] = injected.get(what, 0) + 1
+
+    def stray(msg: dict[str, Any]) -> None:
+        """A frame while nothing is in flight (a late copy of an ACK_AT: stale, refused; a
+        RESYNC_REQUEST: the controller asks again with the next DATA frame)."""
+        try:
+            kind, _seq = sensor.on_frame(msg["data"])
+        except FrameError as exc:
+            outcome(msg, type(exc).__name__)
+            return
+        outcome(msg, "request while idle" if kind == "request" else "accepted")
 
     node.on_raw = stray
     h = SENSOR_PERIOD
@@ -1347,9 +1374,31 @@ async def _sensor_wall_recovery(node: _Node) -> None:
         sends.setdefault(seq, []).append(node.now())
         node.send_raw("channel", frame)
 
+    async def resync(echo: int) -> int | None:
+        """A RESYNC at t_s = now (the encoder's base state, t_s, a packet of
+        x(t_s) − x̂(t_s)), answering the nonce ``echo`` (0: the sensor gave up on its own);
+        its sequence number, or None when the run ends instead (horizon, no allocation)."""
+        t_s = node.now()
+        if t_s > spec.horizon:
+            return None
+        sensor.give_up()  # the frame in flight, if any: the encoder is back at its base
+        node.send("plant", "sample", t=t_s, reason="resync", delta=enc.delta, t_ref=enc.t_ref)
+        ev = await node.get("event")
+        try:
+            frame = sensor.resync(
+                t_s, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
+            )
+        except NoAllocation as exc:
+            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+            return None
+        k = sensor.transmissions[-1].k
+        send(frame, k)
+        return k
+
     async def await_ack(seq: int) -> bool:
         """Until the ACK_AT of the frame in flight (True), or the run ends (False): the
-        retransmission timer on the wall clock, a RESYNC after a give-up."""
+        retransmission timer on the wall clock, a RESYNC after a give-up or in answer to a
+        restarted controller's RESYNC_REQUEST."""
         nonlocal acked
         while True:
             wait = (sensor.deadline - node.now()) / opts.speed
@@ -1363,33 +1412,28 @@ async def _sensor_wall_recovery(node: _Node) -> None:
                     send(again, seq)
                     continue
                 # given up: the encoder is back at its last acknowledged state; RESYNC at t_s
-                t_s = node.now()
-                if t_s > spec.horizon:
+                k = await resync(0)
+                if k is None:
                     return False
-                node.send(
-                    "plant", "sample", t=t_s, reason="resync", delta=enc.delta, t_ref=enc.t_ref
-                )
-                ev = await node.get("event")
-                try:
-                    frame = sensor.resync(
-                        t_s,
-                        np.asarray(ev["x"], dtype=float),
-                        float(ev["V"]),
-                        float(ev["Vd"]),
-                    )
-                except NoAllocation as exc:
-                    node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
-                    return False
-                seq = sensor.transmissions[-1].k
-                send(frame, seq)
+                seq = k
                 continue
             try:
                 kind, got_seq = sensor.on_frame(got["data"])
-            except FrameError:
+            except FrameError as exc:
+                outcome(got, type(exc).__name__)
                 continue
-            if kind != "ack":  # a RESYNC_REQUEST: no controller restarts on the wall clock
-                sensor.refused["FrameStale"] += 1
+            if kind == "request":  # a restarted controller without state asks (its nonce)
+                if sensor.answering(got_seq):
+                    outcome(got, "request answered already (its RESYNC in flight)")
+                    continue
+                outcome(got, "answered")
+                requests.append({"nonce": got_seq, "at": now})
+                k = await resync(got_seq)
+                if k is None:
+                    return False
+                seq = k
                 continue
+            outcome(got, "accepted")
             acked = got_seq
             tx = sensor.transmissions[-1]
             for s in late:
@@ -1435,6 +1479,7 @@ async def _sensor_wall_recovery(node: _Node) -> None:
             break
     for peer in ("plant", "channel"):
         node.send(peer, "finish")
+    ended_real = await node.ended(injected, "channel")
     T_M = spec.design.T_M
     txs = {tx.k: tx for tx in sensor.transmissions}
     # retransmissions sent after t_k + T_M: the guarantee needed the jump by then
@@ -1459,39 +1504,63 @@ async def _sensor_wall_recovery(node: _Node) -> None:
             "recovery": rec.to_dict(),
             "outages": [o.to_dict() for o in sensor.outages],
             "open_outage": sensor._outage is not None or (sensor.pending is not None and ended),
+            # where the outage still open at the end began (t_k + T_M of the frame given up)
+            "open_outage_from": None if sensor._outage is None else sensor._outage[1],
             "retransmissions": sensor.retransmissions,
             "abandoned": sensor.abandoned,
             "resync_unmet": sensor.unmet,
             "refused": dict(sensor.refused),
             "sends": {str(k): v for k, v in sends.items()},
             "late_retransmissions": late_retx,
-            "injected": {},
+            "injected": injected,
+            "requests_answered": requests,
+            "ended_real": ended_real,
         }
     )
 
 
 async def _controller_wall_recovery(node: _Node) -> None:
-    """The controller of the slot protocol with the recovery protocol (wall clock): a DATA
-    frame (tick, packet) or a RESYNC is decoded at the slot :func:`choose_slot` picks after
-    its decision time and answered ACK_AT(seq, m); a copy of the frame accepted last is
-    answered with the same ACK_AT bytes (the same slot), not decoded; a frame failing its
-    CRC or tag, an older sequence number (the replay window) and a frame whose slot is after
-    t_k + expiry (the sensor has given up on it) are refused, never decoded. A RESYNC
-    restores the encoder's base state before its packet is decoded."""
+    """The controller of the slot protocol with the recovery protocol (wall clock), the I/O
+    around :class:`~bitrate_etc.network.nodes.ControllerNode` with a
+    :class:`~bitrate_etc.network.recovery.SlotRule`: a DATA frame (tick, packet) or a RESYNC
+    is decoded at the slot :func:`choose_slot` picks after its decision time plus
+    :data:`ACTUATOR_MARGIN_REAL` × speed and answered ACK_AT(seq, m); a copy of the frame
+    accepted last is answered with the same ACK_AT bytes, not decoded; anything refused (CRC,
+    tag, replay window, expiry) is logged, never decoded. Restarted (``--rejoin``), it has no
+    state: it sends a RESYNC_REQUEST at once and answers every frame but the RESYNC echoing
+    its nonce with another.
+
+    Every decoded frame is journalled at once (``REPORT.journal``) and every other frame and
+    the process's start in ``REPORT.events``, so the records of a controller that is killed
+    survive it; the report at the end is assembled from both. Frames from an address other
+    than the channel's (a third process) are counted by outcome in ``injected``: the
+    protocol treats them as any frame (an address proves nothing)."""
     spec, opts = node.spec, node.opts
     rec = wall_recovery_of(spec, opts)
-    controller = ControllerNode(spec.design, key=opts.key)
-    dec, scheme, d = controller.decoder, spec.design.coding, spec.design
-    scalar_delta = isinstance(dec.delta, float)
+    T_M = spec.design.T_M
+    controller = ControllerNode(
+        spec.design,
+        key=opts.key,
+        recovery=rec,
+        rejoin=opts.rejoin,
+        slots=SlotRule(SENSOR_PERIOD, T_M, opts.slot_policy),
+    )
+    dec = controller.decoder
+    journal = None if opts.report is None else Path(opts.report + ".journal")
+    events = None if opts.report is None else Path(opts.report + ".events")
+
+    def log(path: Path | None, line: dict[str, Any]) -> None:
+        if path is not None:
+            with open(path, "a", encoding="utf-8") as f:
+                f.write(json.dumps(to_plain(line)) + "\n")
+
+    channel = node.peers["channel"]
+    log(events, {"started": time.time(), "at": node.now(), "rejoin": opts.rejoin})
     pinger = asyncio.create_task(node.ping_peers())
-    states: list[dict[str, Any]] = []
-    frames: list[dict[str, Any]] = []
-    decoded_digests: list[int] = []
-    h = SENSOR_PERIOD
-    T_M = d.T_M
     margin = ACTUATOR_MARGIN_REAL * opts.speed
-    last: tuple[int, bytes] | None = None
-    duplicates = 0
+    if opts.rejoin:
+        log(events, {"request": controller.nonce, "at": node.now()})
+        node.send_raw("channel", controller.request())
     while True:
         msg = await node.get()
         if msg["op"] == "finish":
@@ -1500,95 +1569,119 @@ async def _controller_wall_recovery(node: _Node) -> None:
             continue
         a = float(msg["at"])
         data = bytes(msg["data"])
-        try:
-            frame = decode_frame(data, key=opts.key)
-            if frame.kind not in (FrameKind.DATA, FrameKind.RESYNC):
-                raise FrameMalformed(
-                    f"a {frame.kind.name} frame reached the controller", parameter="frame.kind"
-                )
-            if last is not None and frame.seq == last[0]:
-                duplicates += 1  # a copy of the frame accepted last: the same ACK_AT again
-                node.send_raw("channel", last[1])
-                frames.append({"arrival": a, "duplicate": frame.seq})
-                continue
-            controller.window.check(frame.seq)
-            base: BaseState | None = None
-            if frame.kind is FrameKind.RESYNC:
-                base, t_k, packet = unpack_resync(frame.payload, d.n, scalar_delta)
-            else:
-                if len(frame.payload) <= TICK_BYTES:
-                    raise FrameMalformed("a DATA frame without a packet", parameter="frame")
-                tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
-                packet = frame.payload[TICK_BYTES:]
-                j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
-                t_k = sample_time(dec.r, tick_index(tick, dec.r, h, a, j_min), h)
-            alloc, _ = scheme.unpack(packet)
-            delay = d.channel.delay(scheme.delay_argument(alloc))
-            decided = node.now()
-            m, r_k = choose_slot(t_k, delay, T_M, max(a, decided) + margin, h, opts.slot_policy)
-            if m > SLOT_MAX or r_k > t_k + rec.expiry:
-                raise FrameExpired(
-                    f"{frame.kind.name} frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: "
-                    f"its slot r = {r_k!r} is after t_k + expiry = {t_k + rec.expiry!r} (the "
-                    "sensor has given up on it)",
-                    parameter="frame",
-                )
-        except FrameError as exc:
-            controller.refused.append(str(exc))
-            controller.refusals[type(exc).__name__] += 1
-            frames.append({"arrival": a, "refused": str(exc), "error": type(exc).__name__})
+        third = msg.get("from") != channel
+        decided = node.now()
+        got = controller.on_frame(data, a, ready=max(a, decided) + margin)
+        if got.xhat is None:
+            outcome = DUPLICATE if got.duplicate else got.refusal
+            log(
+                events,
+                {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
+                | ({"request": controller.nonce} if controller.nonce is not None else {}),
+            )
+            if got.ack is not None:  # the same ACK_AT again, or a RESYNC_REQUEST
+                node.send_raw("channel", got.ack)
             continue
-        controller.window.accept(frame.seq)
-        if base is not None:
-            dec.restore(base.xhat_r, base.r, base.delta, base.t_ref)
-        xhat = dec.receive_at(packet, t_k, r_k)
-        ack = encode_frame(Frame.ack_at(frame.seq, m), key=opts.key)
-        last = (frame.seq, ack)
-        decoded_digests.append(zlib.crc32(data))
+        assert got.r is not None and got.t_k is not None and got.ack is not None
+        r_k, t_k = got.r, got.t_k
         if r_k <= spec.horizon:  # a slot after the horizon: the record ends
             node.send(
                 "plant",
                 "update",
                 r=r_k,
-                xhat=xhat,
-                packet=packet.hex(),
-                seq=frame.seq,
-                base=None if base is None else base.to_message(),
+                xhat=got.xhat,
+                packet=got.packet.hex(),
+                seq=got.seq,
+                base=None if got.base is None else got.base.to_message(),
             )
-        states.append(
-            EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
-        )
-        node.send_raw("channel", ack)
-        r_model = t_k + delay
-        frames.append(
+        node.send_raw("channel", got.ack)
+        assert got.delay is not None and got.kind is not None
+        r_model = t_k + got.delay
+        log(
+            journal,
             {
-                "seq": frame.seq,
-                "kind": frame.kind.name,
-                "t_k": t_k,
-                "r_k": r_k,
-                "r_model": r_model,
-                "arrival": a,
-                "lateness": a - r_model,
-                "lateness_vs_T_M": a - (t_k + T_M),
-                "slot": m,
-                "decided": decided,
-                "delay": r_k - t_k,
-                "T_M": T_M,
-            }
+                "state": EndpointState(
+                    int(got.seq or 0), dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                ).to_message(),
+                "packet": got.packet.hex(),
+                "digest": zlib.crc32(data),
+                "third": third,
+                "frame": {
+                    "seq": got.seq,
+                    "kind": got.kind.name,
+                    "t_k": t_k,
+                    "r_k": r_k,
+                    "r_model": r_model,
+                    "arrival": a,
+                    "lateness": a - r_model,
+                    "lateness_vs_T_M": a - (t_k + T_M),
+                    "slot": got.slot,
+                    "decided": decided,
+                    "delay": r_k - t_k,
+                    "T_M": T_M,
+                    "rejoined": opts.rejoin,
+                },
+            },
         )
     pinger.cancel()
-    node.write_report(
-        {
-            "states": to_plain(states),
-            "received": [p.hex() for p in dec.received],
-            "refused": list(controller.refused),
-            "refusals": dict(controller.refusals),
-            "duplicates": duplicates,
-            "decoded_digests": decoded_digests,
-            "frames": frames,
-            "injected": {},
-        }
-    )
+    after: dict[str, int] = {}
+    ended = await node.ended(after, "channel")
+    log(events, {"after_end": after.get("after the end", 0)})
+    node.write_report(_controller_wall_report(journal, events, ended, opts.rejoin))
+
+
+#: the outcome of a copy of the frame accepted last: answered with the same ACK_AT bytes
+DUPLICATE = "duplicate (its ACK_AT again, not decoded)"
+
+
+def _controller_wall_report(
+    journal: Path | None, events: Path | None, ended: float, rejoined: bool
+) -> dict[str, Any]:
+    """The wall-clock controller's report from its journals (those of every process that
+    ran as the controller, a killed one's included): the decoded frames' states, packets,
+    digests and records; refusals by reason; duplicates; the frames from a third process by
+    outcome; each process's start; when the last one stopped reading (``ended``, real s)."""
+
+    def lines(path: Path | None) -> list[dict[str, Any]]:
+        if path is None or not path.exists():
+            return []
+        return [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+
+    decoded, other = lines(journal), lines(events)
+    refusals: dict[str, int] = {}
+    injected: dict[str, int] = {}
+    for e in other:
+        if "outcome" not in e:
+            continue
+        if e["outcome"] != DUPLICATE:
+            refusals[e["outcome"]] = refusals.get(e["outcome"], 0) + 1
+        if e["third"]:
+            injected[e["outcome"]] = injected.get(e["outcome"], 0) + 1
+    late = sum(int(e["after_end"]) for e in other if "after_end" in e)
+    if late:
+        injected["after the end"] = late
+    for x in decoded:
+        if x["third"]:  # an injected frame decoded: the run must say so
+            injected["decoded"] = injected.get("decoded", 0) + 1
+    return {
+        "states": [x["state"] for x in decoded],
+        "received": [x["packet"] for x in decoded],
+        "refused": [e["error"] for e in other if e.get("outcome") not in (None, DUPLICATE)],
+        "refusals": refusals,
+        "duplicates": sum(1 for e in other if e.get("outcome") == DUPLICATE),
+        "decoded_digests": [x["digest"] for x in decoded],
+        "frames": [x["frame"] for x in decoded]
+        + [
+            {"arrival": e["arrival"], "refused": e["error"], "error": e["outcome"]}
+            for e in other
+            if e.get("outcome") not in (None, DUPLICATE)
+        ],
+        "injected": injected,
+        "starts": [e for e in other if "started" in e],
+        "requests": [e for e in other if "request" in e and "outcome" not in e],
+        "ended_real": ended,
+        "rejoined": rejoined,
+    }
 
 
 _ROLE_MAIN = {"plant": _plant, "sensor": _sensor, "controller": _controller, "channel": _channel}
@@ -1646,6 +1739,10 @@ async def _main(opts: NodeOptions) -> None:
     spec = prepare(opts.experiment, seed=opts.seed, horizon=opts.horizon, tag_bits=tag_bits)
     if opts.clock == "wall" and opts.role in ("plant", "sensor", "controller", "channel"):
         warm_up(spec)
+    if opts.standby:  # imported and warmed up: take over when told (the port is free then)
+        line = await asyncio.to_thread(sys.stdin.readline)
+        if line.strip() != "go":
+            return
     ep = await open_endpoint(opts.listen[0], opts.listen[1])
     node = _Node(opts, spec, ep)
     pump = asyncio.create_task(node.pump())

@@ -50,20 +50,27 @@ from typing import Any
 import numpy as np
 
 from .._linalg import FloatArray
+from ..kernel import sample_time
 from .errors import FrameMalformed, NetworkUsageError
 
 __all__ = [
     "REF_BYTES",
     "SLOT_MAX",
+    "TICK_BYTES",
+    "TICK_MOD",
     "BaseState",
     "Outage",
     "Recovery",
+    "SlotRule",
+    "choose_slot",
     "pack_data",
     "pack_resync",
     "reception_slot",
     "slot_time",
+    "tick_index",
     "unpack_data",
     "unpack_resync",
+    "within_T_M",
 ]
 
 #: the reference t_k in a DATA or RESYNC payload: one binary64, big-endian
@@ -150,6 +157,76 @@ def within_T_M(t_k: float, a: float, T_M: float) -> bool:
     sum t_k + T_M, as the simulator's reception t_k + Δ(p) is a sum; the difference a − t_k
     of a slot on that deadline can exceed T_M by an ulp of t_k."""
     return a <= t_k + T_M
+
+
+#: the DATA payload's tick: the sample index j of t_k = r_{k-1} + j h, modulo 2^16, in two
+#: bytes before the packet (a frame up to 2^16 h = 65.5 s late is placed right)
+TICK_BYTES = 2
+TICK_MOD = 1 << (8 * TICK_BYTES)
+
+
+def choose_slot(
+    t_k: float, delay: float, T_M: float, ready: float, h: float, policy: str
+) -> tuple[int, float]:
+    """(m, r): the slot r = t_k + Δ + m h at which the controller decodes a frame of t_k it
+    can hand to the actuator from ``ready`` on (its decision time plus
+    :data:`~bitrate_etc.network.processes.ACTUATOR_MARGIN_REAL` × speed). ``"earliest"``:
+    the first slot at or after ``ready``. ``"latest"``: the last slot at or before
+    t_k + T_M when that is at or after ``ready`` (a playout buffer: every frame applied at
+    the same delay, with the most time for the update to reach the plant), else the first
+    slot after ``ready`` (the frame then suspends the guarantee: r − t_k > T_M)."""
+    m_first, r_first = reception_slot(t_k, delay, ready, h)
+    if policy != "latest":
+        return m_first, r_first
+    m = max(0, math.floor((T_M - delay) / h))
+    while m > 0 and not within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):  # the floor's rounding
+        m -= 1
+    while within_T_M(t_k, slot_time(t_k, delay, m + 1, h), T_M):
+        m += 1
+    if m >= m_first and within_T_M(t_k, slot_time(t_k, delay, m, h), T_M):
+        return m, slot_time(t_k, delay, m, h)
+    return m_first, r_first
+
+
+def tick_index(tick: int, base: float, h: float, arrival: float, j_min: int) -> int:
+    """The sample index j ≡ ``tick`` (mod 2^16), j ≥ j_min, of the latest grid point at or
+    before ``arrival``: the sender's j when the frame is less than 2^16 h late."""
+    j_hi = max(j_min, math.floor((arrival - base) / h))
+    j = j_hi - ((j_hi - tick) % TICK_MOD)
+    return j if j >= j_min else j + TICK_MOD
+
+
+@dataclass(frozen=True)
+class SlotRule:
+    """The wall clock's slot protocol at the controller (Theorem V.4): a DATA payload starts
+    with the tick j mod 2^16 of t_k = r_{k-1} + j h (:func:`tick_index`), and a frame is
+    decoded at the slot :func:`choose_slot` picks.
+
+    Attributes
+    ----------
+    h : the sensor's sampling period and the slot grid (simulated s).
+    T_M : the design's largest admissible delay (Assumption (A)).
+    policy : ``"latest"`` (the last slot r ≤ t_k + T_M still ahead) or ``"earliest"``.
+    """
+
+    h: float
+    T_M: float
+    policy: str = "latest"
+
+    def __post_init__(self) -> None:
+        if self.policy not in ("latest", "earliest"):
+            raise NetworkUsageError(
+                f"`slot_policy` = {self.policy!r} must be latest or earliest",
+                parameter="slot_policy",
+            )
+
+    def choose(self, t_k: float, delay: float, ready: float) -> tuple[int, float]:
+        """(m, r) for a frame of t_k whose update can reach the actuator from ``ready`` on."""
+        return choose_slot(t_k, delay, self.T_M, ready, self.h, self.policy)
+
+    def t_k(self, tick: int, base: float, arrival: float, j_min: int) -> float:
+        """The sample time t_k = base + j h of a DATA frame's ``tick`` arriving at ``arrival``."""
+        return sample_time(base, tick_index(tick, base, self.h, arrival, j_min), self.h)
 
 
 def pack_data(t_k: float, packet: bytes) -> bytes:

@@ -1,0 +1,181 @@
+"""Faults on the wall clock (docs/network.md, "Authentication against a third process",
+"Controller restart"): a fifth process's forged and replayed frames, and a controller
+killed (SIGKILL) mid-run and replaced, cold or from a standby, over the slot protocol.
+
+The end-to-end runs are 8 s of examples/network/paper-delayed-wall.toml at speed 8 (about
+1 s real after the start). What they assert holds under any load of the machine: nothing
+injected is decoded or applied, every frame is accounted for, the encoder and the decoder
+agree at every ACK_AT, and a guarantee broken is broken only after the outage began, and
+reported."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bitrate_etc.network.errors import FrameReplayed, NetworkError
+from bitrate_etc.network.frame import Frame, FrameKey, encode_frame
+from bitrate_etc.network.launcher import run_network
+from bitrate_etc.network.nodes import ControllerNode, SensorNode
+from bitrate_etc.network.processes import SENSOR_PERIOD, wall_recovery_of
+from bitrate_etc.network.recovery import SlotRule
+from bitrate_etc.network.runtime import PlantCore, prepare
+from bitrate_etc.paper import scenario_path
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "network" / "paper-delayed-wall.toml"
+KEY = b"0123456789abcdef0123456789abcdef"
+
+
+@pytest.fixture
+def key_file(tmp_path: Path) -> str:
+    path = tmp_path / "key"
+    path.write_bytes(KEY)
+    return str(path)
+
+
+def _agreement(run) -> dict:  # type: ignore[no-untyped-def]
+    rec = run.recovery()
+    assert rec is not None
+    sync = next(m for m in run.result.monitors if m.name == "encoder_decoder_sync")
+    assert sync.ok and rec["sync"]["max_disagreement"] == 0.0 and rec["sync"]["not_decoded"] == 0
+    return rec
+
+
+def _broken_only_after(run, start: float) -> None:  # type: ignore[no-untyped-def]
+    """Every failed monitor failed at or after ``start`` (a monitor without a time: after)."""
+    failed = [m for m in run.result.monitors if not m.ok]
+    assert all(m.where is None or m.where >= start for m in failed), [
+        (m.name, m.where, start) for m in failed
+    ]
+
+
+def test_restarted_controller_on_slots_asks_and_decodes_the_resync_at_a_slot() -> None:
+    """Without sockets: a controller of the slot protocol started with rejoin refuses a DATA
+    frame (it has no state) and answers with its RESYNC_REQUEST; the sensor's RESYNC echoing
+    the nonce is decoded at the slot the rule picks (r ≤ t_s + T_M), both ends agree, and the
+    request repeated afterwards (a replay) is refused by the sensor."""
+    spec = prepare(str(EXAMPLE), tag_bits=64)
+    d = spec.design
+    from bitrate_etc.network.processes import NodeOptions
+
+    opts = NodeOptions(
+        role="sensor",
+        experiment=str(EXAMPLE),
+        listen=("127.0.0.1", 1),
+        peers={"plant": ("127.0.0.1", 2), "channel": ("127.0.0.1", 3)},
+        clock="wall",
+        speed=8.0,
+        key=FrameKey(KEY),
+    )
+    rec = wall_recovery_of(spec, opts)
+    key = FrameKey(KEY)
+    rule = SlotRule(SENSOR_PERIOD, d.T_M)
+    sensor = SensorNode(d, bits=spec.bits, key=key, recovery=rec)
+    sensor.grace = d.T_M
+    fresh = ControllerNode(d, key=key, recovery=rec, rejoin=True, slots=rule)
+    plant = PlantCore(spec)
+    enc = sensor.encoder
+    got = plant.predict(enc.delta, enc.t_ref)
+    assert got is not None
+    ev = plant.sample(got[0] - SENSOR_PERIOD, got[1])
+    _k, packet = sensor.transmit_packet(ev.t, ev.xe, ev.V, ev.Vd, ev.reason)
+    data = encode_frame(Frame.data(1, bytes(2) + packet), key=key)
+    refused = fresh.on_frame(data, ev.t + 0.01)
+    assert refused.xhat is None and refused.refusal == "FrameStale" and refused.ack is not None
+    kind, nonce = sensor.on_frame(refused.ack)
+    assert kind == "request" and nonce == fresh.nonce
+    t_s = ev.t + 0.02
+    ev2 = plant.sample(t_s, "resync", enc.delta, enc.t_ref)
+    frame = sensor.resync(t_s, ev2.x, ev2.V, ev2.Vd, echo=nonce)
+    ok = fresh.on_frame(frame, t_s + 0.005, ready=t_s + 0.03)
+    assert ok.xhat is not None and ok.slot is not None and fresh.nonce is None
+    assert ok.r == t_s + ok.slot * SENSOR_PERIOD and ok.r <= t_s + d.T_M  # the latest slot
+    assert sensor.on_frame(ok.ack or b"") == ("ack", 2)
+    dec = fresh.decoder
+    assert (enc.r, enc.t_ref, enc.delta) == (dec.r, dec.t_ref, dec.delta)
+    assert (enc.xhat_r == dec.xhat_r).all()
+    with pytest.raises(FrameReplayed):  # its RESYNC was acknowledged: a replay
+        sensor.on_frame(refused.ack)
+
+
+def test_wall_clock_refuses_recovery_without_the_slot_protocol(key_file: str) -> None:
+    """An instantaneous design has T_M = 0: on the wall clock no frame may be late, so
+    injection (which needs the recovery protocol) is refused, naming the rule."""
+    with pytest.raises(NetworkError, match="T_M = 0") as exc:
+        run_network(
+            str(scenario_path("inst-p12")), clock="wall", speed=8.0, key_file=key_file, inject=5
+        )
+    assert exc.value.parameter == "clock" and "Theorem V.4" in str(exc.value)
+
+
+def test_wall_clock_injected_frames_are_all_refused(key_file: str) -> None:
+    """With a key, 20 forged and 20 replayed frames (ACK_AT, ACK, RESYNC_REQUEST to the
+    sensor; DATA, RESYNC to the controller) from a fifth process on the wall clock: none is
+    decoded or applied, each one is read and refused or counted as arriving after its target
+    ended; agreement at every ACK_AT; the guarantee as without them (every monitor holds, or
+    the suspended frames are listed with their reasons)."""
+    run = run_network(
+        str(EXAMPLE),
+        clock="wall",
+        speed=8.0,
+        horizon=8.0,
+        timeout=40,
+        key_file=key_file,
+        inject=20,
+        inject_seed=3,
+    )
+    rec = _agreement(run)
+    inj = rec["injected"]
+    assert inj["sent"] == {"forged": 20, "replayed": 20}
+    for target in ("controller", "sensor"):
+        t = inj[target]
+        assert t["applied"] == 0, t
+        assert not {"decoded", "accepted", "answered"} & set(t["read"]), t
+        assert sum(t["read"].values()) + t["not_read_after_end"] + t["unaccounted"] == t["sent"]
+        assert t["unaccounted"] == 0 and t["not_read_while_down"] == 0
+    assert inj["controller"]["sent"] + inj["sensor"]["sent"] == 40
+    # a forged frame fails its tag: every forged frame read is refused as such
+    auth = sum(inj[t]["read"].get("FrameAuthError", 0) for t in ("controller", "sensor"))
+    assert auth <= 20
+    late_report = run.lateness()
+    assert late_report is not None
+    if not all(m.ok for m in run.result.monitors):
+        assert late_report["guarantee_suspended"]
+        assert all(s["reasons"] for s in late_report["guarantee_suspended"])
+
+
+@pytest.mark.parametrize("mode", ["standby", "cold"])
+def test_wall_clock_controller_restart(key_file: str, mode: str) -> None:
+    """The controller is SIGKILLed after 2 decoded frames and replaced (``standby``: a
+    process started and warmed up ahead; ``cold``: a new one, whose imports take about
+    0.5-2 s real, i.e. 4-16 s simulated at speed 8, longer than this run). The run finishes;
+    the restart is reported (kill, bind, request, and the RESYNC that restored agreement at
+    a slot, or none); agreement at every ACK_AT, after the rejoin included; a monitor fails
+    only after the kill, and then the outage is reported (closed, or open at the end)."""
+    run = run_network(
+        str(EXAMPLE),
+        clock="wall",
+        speed=8.0,
+        horizon=8.0,
+        timeout=40,
+        key_file=key_file,
+        kill_controller_after=2,
+        restart=mode,
+    )
+    rec = _agreement(run)
+    [r] = rec["restarts"]
+    assert r["mode"] == mode and r["decoded_before"] >= 2 and r["killed_at"] is not None
+    if r["bound_at"] is not None:
+        assert r["bound_at"] >= r["killed_at"] and r["down_real_s"] > 0
+    if r["agreement_restored_at"] is not None:  # by a RESYNC echoing its nonce, at a slot
+        assert r["restored_by"]["kind"] == "RESYNC" and r["request_at"] is not None
+        assert r["agreement_restored_at"] >= r["request_at"] >= r["bound_at"]
+        assert r["recovery_time"] == r["agreement_restored_at"] - r["killed_at"]
+        frames = [f for f in run.controller["frames"] if f.get("rejoined") and "lateness" in f]
+        assert frames and frames[0]["kind"] == "RESYNC"
+    _broken_only_after(run, r["killed_at"])
+    if r["monitors_failed_after_kill"]:  # the outage is reported, closed or open at the end
+        assert r["outages"] or rec["outage_open_at_end"]
+        suspended = (run.lateness() or {}).get("guarantee_suspended", [])
+        assert suspended and all(s["reasons"] for s in suspended)
