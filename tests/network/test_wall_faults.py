@@ -179,3 +179,28 @@ def test_wall_clock_controller_restart(key_file: str, mode: str) -> None:
         assert r["outages"] or rec["outage_open_at_end"]
         suspended = (run.lateness() or {}).get("guarantee_suspended", [])
         assert suspended and all(s["reasons"] for s in suspended)
+
+
+def test_wall_clock_injected_frames_after_the_end_are_counted(key_file: str) -> None:
+    """More injected frames than the run lasts (2 s at speed 8, 0.25 s real; 160 frames, one
+    per 5 ms real): those that reach a process after its run ended are counted as such, and
+    every frame is accounted for; none is applied."""
+    run = run_network(
+        str(EXAMPLE),
+        clock="wall",
+        speed=8.0,
+        horizon=2.0,
+        timeout=40,
+        key_file=key_file,
+        inject=80,
+        inject_seed=5,
+    )
+    inj = _agreement(run)["injected"]
+    late = 0
+    for target in ("controller", "sensor"):
+        t = inj[target]
+        assert t["applied"] == 0, t
+        assert sum(t["read"].values()) + t["not_read_after_end"] + t["unaccounted"] == t["sent"]
+        late += t["not_read_after_end"] + t["read"].get("after the end", 0)
+    assert inj["controller"]["sent"] + inj["sensor"]["sent"] == 160
+    assert late > 0

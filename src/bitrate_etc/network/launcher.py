@@ -97,8 +97,8 @@ class NetworkRun:
         the slot the decoder used, a sample after the certified crossing). None on the
         virtual clock (every frame arrives at its model time)."""
         frames = [dict(f) for f in self.controller.get("frames", []) if "lateness" in f]
-        if not frames:
-            return None
+        if not frames and not self.sensor.get("abandoned"):  # a wall clock run reports
+            return None  # its frames given up on even when none was decoded
         late = [float(f["lateness"]) for f in frames]
         jumps = self.sensor.get("late_jumps", [])
         budget = self.sensor.get("lateness_budget")
@@ -172,9 +172,9 @@ class NetworkRun:
             "theorem_premises_hold": honest and not suspended,
             "warning": warning,
             "frames": frames,
-            "max_lateness": max(late),
-            "mean_lateness": sum(late) / len(late),
-            "max_lateness_vs_T_M": max(float(f["lateness_vs_T_M"]) for f in frames),
+            "max_lateness": max(late, default=None),
+            "mean_lateness": sum(late) / len(late) if late else None,
+            "max_lateness_vs_T_M": max((float(f["lateness_vs_T_M"]) for f in frames), default=None),
             # the actuator: when the plant applied each x̂ (its a − r_k), and ε(a), the
             # offset of x_e from the encoder's box that the late jump leaves
             "actuator": jumps,
@@ -184,7 +184,9 @@ class NetworkRun:
             "within_budget": (
                 not suspended
                 if protocol == "slot"
-                else budget is not None and max(late) <= budget and max(act, default=0.0) <= budget
+                else budget is not None
+                and max(late, default=0.0) <= budget
+                and max(act, default=0.0) <= budget
             ),
             "sensor_ready_at": self.sensor.get("ready_at"),
             "sensor_samples": self.sensor.get("samples", []),

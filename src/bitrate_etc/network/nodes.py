@@ -539,11 +539,16 @@ class ControllerNode:
                 m, r = slots.choose(t_k, delay, ready)
             else:
                 m, r = reception_slot(t_k, delay, a, rec.slot)
-            if m > SLOT_MAX or r > t_k + rec.expiry or r > self.horizon:
+            # the sensor gives up at t_k + expiry: the virtual clock's first slot after the
+            # arrival must precede it; the slot protocol's ACK_AT names a slot ahead (up to
+            # t_k + T_M, which may exceed the expiry at a low speed), so its arrival must
+            expired = (a if slots is not None else r) > t_k + rec.expiry
+            if m > SLOT_MAX or expired or r > self.horizon:
                 raise FrameExpired(
                     f"{frame.kind.name} frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: "
-                    f"its slot r = {r!r} is after t_k + expiry = {t_k + rec.expiry!r} or the "
-                    f"horizon {self.horizon!r} (the sensor has given up on it)",
+                    f"its {'arrival' if slots is not None else f'slot r = {r!r}'} is after "
+                    f"t_k + expiry = {t_k + rec.expiry!r} or its slot after the horizon "
+                    f"{self.horizon!r} (the sensor has given up on it)",
                     parameter="frame",
                 )
             if base is None and t_k < self.decoder.r:

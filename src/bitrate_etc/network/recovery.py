@@ -50,7 +50,6 @@ from typing import Any
 import numpy as np
 
 from .._linalg import FloatArray
-from ..kernel import sample_time
 from .errors import FrameMalformed, NetworkUsageError
 
 __all__ = [
@@ -225,8 +224,10 @@ class SlotRule:
         return choose_slot(t_k, delay, self.T_M, ready, self.h, self.policy)
 
     def t_k(self, tick: int, base: float, arrival: float, j_min: int) -> float:
-        """The sample time t_k = base + j h of a DATA frame's ``tick`` arriving at ``arrival``."""
-        return sample_time(base, tick_index(tick, base, self.h, arrival, j_min), self.h)
+        """The sample time t_k = base + j h of a DATA frame's ``tick`` arriving at ``arrival``:
+        the sensor's grid, :func:`bitrate_etc.kernel.sample_time`'s expression (a layer above
+        this one; the wall-clock tests check t_k against the sensor's, bit for bit)."""
+        return base + tick_index(tick, base, self.h, arrival, j_min) * self.h
 
 
 def pack_data(t_k: float, packet: bytes) -> bytes:
