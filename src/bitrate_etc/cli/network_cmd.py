@@ -30,6 +30,9 @@ def network_command(
         "--kill-controller-after",
         help="SIGKILL the controller after it decoded N frames; it restarts and rejoins.",
     ),
+    restart: str = typer.Option(
+        "cold", "--restart", help="cold (a new process) or standby (started ahead, wall clock)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run the plant, sensor, channel and controller as four processes on localhost.
@@ -53,6 +56,7 @@ def network_command(
         inject=net.inject,
         inject_seed=net.inject_seed,
         kill_controller_after=kill_controller_after,
+        restart=restart,
         lookahead=net.lookahead,
         actuator=net.actuator,
         slot_policy=net.slot_policy,

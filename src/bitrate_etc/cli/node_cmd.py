@@ -37,6 +37,9 @@ def node_command(
     rejoin: bool = typer.Option(
         False, "--rejoin", help="Controller: restarted, no state; resynchronise."
     ),
+    standby: bool = typer.Option(
+        False, "--standby", help="Controller, with --rejoin: warm up, take over on 'go' (stdin)."
+    ),
 ) -> None:
     """Run one part of the loop as its own process.
 
@@ -71,6 +74,7 @@ def node_command(
         tag_bits=tag_bits,
         recovery=recovery,
         rejoin=rejoin,
+        standby=standby,
         inject=net.inject,
         inject_seed=net.inject_seed,
         lookahead=net.lookahead,
