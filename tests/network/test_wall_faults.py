@@ -71,8 +71,7 @@ def test_restarted_controller_on_slots_asks_and_decodes_the_resync_at_a_slot() -
     rec = wall_recovery_of(spec, opts)
     key = FrameKey(KEY)
     rule = SlotRule(SENSOR_PERIOD, d.T_M)
-    sensor = SensorNode(d, bits=spec.bits, key=key, recovery=rec)
-    sensor.grace = d.T_M
+    sensor = SensorNode(d, bits=spec.bits, key=key, recovery=rec, slots=rule)
     fresh = ControllerNode(d, key=key, recovery=rec, rejoin=True, slots=rule)
     plant = PlantCore(spec)
     enc = sensor.encoder
@@ -97,6 +96,12 @@ def test_restarted_controller_on_slots_asks_and_decodes_the_resync_at_a_slot() -
     assert (enc.xhat_r == dec.xhat_r).all()
     with pytest.raises(FrameReplayed):  # its RESYNC was acknowledged: a replay
         sensor.on_frame(refused.ack)
+    # the frame given up on could have been decoded no earlier than the latest slot within
+    # T_M (the controller's rule, which the sensor holds): the outage runs from there
+    (o,) = sensor.outages
+    start = rule.earliest(ev.t, 0.0)
+    assert start == rule.choose(ev.t, 0.0, ev.t + 0.05)[1] and start <= ev.t + d.T_M
+    assert (o.seq, o.start, o.end, o.resyncs) == (1, start, ok.r, 1)
 
 
 def test_wall_clock_refuses_recovery_without_the_slot_protocol(key_file: str) -> None:
