@@ -370,7 +370,9 @@ def result_of(
     if stop is not None:
         where = traj.t[-1] if traj.t.size else None
         verdicts.append(
-            Monitor(stop.name, stop.rule, False, math.nan, math.nan, 0.0, where, stop.message)
+            Monitor(
+                stop.name, stop.rule, False, math.nan, math.nan, 0.0, where, stop.message, where
+            )
         )
     bad = [m for m in verdicts if not m.ok]
     held = ", ".join(m.name for m in verdicts if m.ok)
@@ -527,21 +529,34 @@ def dense(
     )
 
 
+def _first_time(t: FloatArray, over: np.ndarray, *others: float) -> float | None:
+    """The earliest of the first row time where ``over`` holds and the times ``others``."""
+    rows = np.flatnonzero(over)
+    times = [*others, *([float(t[rows[0]])] if rows.size else [])]
+    return min(times) if times else None
+
+
 def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
     i = int(np.argmax(traj.b))
     worst_rows = float(traj.b[i])
     ev_b = max((tx.b for tx in loop.txs), default=0.0)
     worst = max(worst_rows, ev_b)
+    ok = worst_rows <= 1.0 + TOL_V and ev_b <= 1.0
+    first = None
+    if not ok:
+        events = [tx.t for tx in loop.txs if tx.b > 1.0]
+        first = _first_time(traj.t, traj.b > 1.0 + TOL_V, *events)
     return Monitor(
         "performance",
         "V(x(t)) <= V_d(t) (Theorems IV.3, IV.7, V.4)",
-        worst_rows <= 1.0 + TOL_V and ev_b <= 1.0,
+        ok,
         worst,
         1.0,
         TOL_V,
         float(traj.t[i]),
         f"V/V_d reached {worst:.17g} at t = {float(traj.t[i]):.9g} "
         f"(limit 1, tolerance {TOL_V:g} on grid rows, 0 at events)",
+        first,
     )
 
 
@@ -554,15 +569,23 @@ def _encoding_error(loop: LoopState, traj: Trajectory) -> Monitor:
     msg = f"{claim} reached {float(ratio[j]):.17g} at t = {float(traj.t[j]):.9g}" + (
         f"; x outside the quantization box at transmissions {out}" if out else ""
     )
+    ok = float(ratio[j]) <= 1.0 + TOL_XE and not out
+    at = {tx.k: tx.t for tx in loop.txs}  # out: (k, excess) of the transmissions out of the box
+    first = (
+        None
+        if ok
+        else _first_time(traj.t, ratio > 1.0 + TOL_XE, *(at[k] for k, _ in out if k in at))
+    )
     return Monitor(
         "encoding_error",
         "||x_e(t)||_inf <= d_e(t) ((12), Lemma V.1)",
-        float(ratio[j]) <= 1.0 + TOL_XE and not out,
+        ok,
         float(ratio[j]),
         1.0,
         TOL_XE,
         float(traj.t[j]),
         msg,
+        first,
     )
 
 
@@ -581,6 +604,7 @@ def _bits(loop: LoopState, traj: Trajectory) -> Monitor | None:
         0.0,
         next((tx.t for tx in loop.txs if tx.bits == worst), None),
         f"a transmission carried {worst} bits; the channel allows {limit}",
+        next((tx.t for tx in loop.txs if tx.bits > limit), None),
     )
 
 

@@ -93,7 +93,9 @@ class Transmission:
 
 @dataclass(frozen=True)
 class Monitor:
-    """One guarantee checked on every run."""
+    """One guarantee checked on every run: ``worst`` is its largest measure, at ``where``;
+    ``first`` the time of its first violation (None when it held, or for a measure kept as
+    a running maximum only: then ``where`` is the latest it can have started)."""
 
     name: str
     rule: str
@@ -103,6 +105,7 @@ class Monitor:
     tolerance: float
     where: float | None
     message: str
+    first: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {k: _jsonable(v) for k, v in asdict(self).items()}

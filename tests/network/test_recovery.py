@@ -272,3 +272,37 @@ def test_injected_frames_and_a_killed_controller(tmp_path: Path) -> None:
     assert "accepted" not in inj["dropped_by_sensor"]
     rates = run.rates()
     assert rates["data_bit_rate"] > rates["data_bit_rate_untagged"]
+
+
+def test_failures_are_judged_against_the_declared_outages() -> None:
+    """network.json's ``judged``: each failed monitor's first violation against the declared
+    intervals (outages, suspended frames): during one, after one, or with none before it
+    (``undeclared``: a guarantee broken while the run claimed it)."""
+    from types import SimpleNamespace
+
+    from bitrate_etc.network.launcher import NetworkRun
+    from bitrate_etc.result import Monitor
+
+    def judged(*monitors: Monitor) -> dict:
+        outage = {"seq": 4, "start": 2.0, "end": 2.5, "recovery_time": 0.5, "restored_by": 4}
+        run = NetworkRun(
+            result=SimpleNamespace(monitors=monitors),  # type: ignore[arg-type]
+            channel={"data": [], "ack": []},
+            controller={},
+            sensor={"outages": [outage]},
+            options={},
+        )
+        return run.judged()
+
+    def failed(name: str, first: float | None, where: float | None) -> Monitor:
+        return Monitor(name, "rule", False, 2.0, 1.0, 0.0, where, "message", first)
+
+    held = Monitor("bits", "rule", True, 1.0, 1.0, 0.0, 0.5, "message")
+    j = judged(held, failed("performance", 2.25, 3.0), failed("encoding_error", 2.75, 2.8))
+    assert [d["seq"] for d in j["declared"]] == [4] and j["undeclared"] == []
+    rel = {f["name"]: (f["relation"], f["first"], f["exact"]) for f in j["failures"]}
+    assert rel == {"performance": ("during", 2.25, True), "encoding_error": ("after", 2.75, True)}
+    j = judged(failed("performance", 1.5, 3.0), failed("controller_state", None, 2.1))
+    assert j["undeclared"] == ["performance"]  # it began before the outage: no fault explains it
+    (cs,) = [f for f in j["failures"] if f["name"] == "controller_state"]
+    assert cs["relation"] == "during" and cs["first"] == 2.1 and not cs["exact"]  # its where

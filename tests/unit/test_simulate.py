@@ -198,6 +198,19 @@ def test_monitor_violation_is_loud() -> None:
     r = be.simulate(d, disturbance=big, horizon=8.0, grid=400)
     assert r.status == "violation" and not r.success
     assert "GUARANTEE VIOLATED" in r.message
+    # each failed monitor dates its first violation: the first grid row or event beyond its
+    # limit, never after the worst one; a monitor that held has none
+    perf = next(m for m in r.monitors if m.name == "performance")
+    tr = r.trajectory
+    rows = tr.t[tr.b > 1.0 + 1e-12]
+    events = [tx.t for tx in r.transmissions if tx.b > 1.0]
+    assert perf.first == min([*events, *rows[:1]]) and perf.first <= perf.where
+    assert all(m.first is None for m in r.monitors if m.ok)
+    failed = {m.name: m for m in r.monitors if not m.ok}
+    assert {"performance", "encoding_error", "bits_exist"} <= set(failed)
+    xe = failed["encoding_error"]  # the box was lost long before its worst excess
+    assert xe.first is not None and xe.where is not None and xe.first < xe.where
+    assert failed["bits_exist"].first == failed["bits_exist"].where == tr.t[-1]  # the stop
     with pytest.raises(be.GuaranteeViolated):
         be.simulate(d, disturbance=big, horizon=8.0, grid=400, throw=True)
 

@@ -104,6 +104,25 @@ def network_command(
             f"{len(rec['outages'])} outages"
             + ("" if rmax is None else f", the longest {1e3 * rmax:.4g} ms")
         )
+    judged = run.judged()
+    if judged["failures"] and not as_json:
+        first = min(
+            (f for f in judged["failures"] if f["first"] is not None),
+            key=lambda f: f["first"],
+            default=None,
+        )
+        if judged["undeclared"]:
+            typer.echo(
+                "judged: " + ", ".join(judged["undeclared"]) + " failed with no declared "
+                "outage or suspended frame before: the guarantee broke while the run claimed it"
+            )
+        elif first is not None and first["interval"] is not None:
+            iv = first["interval"]
+            typer.echo(
+                f"judged: every failed guarantee failed in or after a declared interval (the "
+                f"first, {first['name']} at t = {first['first']:.6g}, {first['relation']} the "
+                f"{iv['kind']} of seq {iv['seq']} from t = {float(iv['start']):.6g})"
+            )
     if late is not None and late["warning"]:
         print(f"bitrate-etc: warning: {late['warning']}", file=sys.stderr)
     if not result.success:

@@ -399,8 +399,65 @@ class NetworkRun:
             return {}
         return {"data_bit_rate": bits / span, "data_bit_rate_untagged": (bits - tag) / span}
 
+    def declared(self) -> list[dict[str, Any]]:
+        """The intervals the run declared without the paper's guarantee, in time order: the
+        recovery protocol's outages (``recovery.outages``; ``end`` None when still open at
+        the end) and, on the wall clock, each frame whose premises failed
+        (``lateness.guarantee_suspended``), from its event t_k to its jump (None: never
+        applied)."""
+        out: list[dict[str, Any]] = []
+        rec = self.recovery()
+        for o in [] if rec is None else rec["outages"]:
+            end = o.get("end")
+            out.append({"kind": "outage", "seq": o.get("seq"), "start": o["start"], "end": end})
+        if rec is not None and rec["outage_open_at_end"] and "open_outage_from" in self.sensor:
+            start = self.sensor["open_outage_from"]
+            out.append({"kind": "outage open at the end", "seq": None, "start": start, "end": None})
+        late = self.lateness()
+        for f in [] if late is None else late["guarantee_suspended"]:
+            if math.isfinite(f["t_k"]):
+                out.append(
+                    {
+                        "kind": "suspended frame",
+                        "seq": f["seq"],
+                        "start": f["t_k"],
+                        "end": f["applied_at"],
+                        "reasons": f["reasons"],
+                    }
+                )
+        return sorted(out, key=lambda d: float(d["start"]))
+
+    def judged(self) -> dict[str, Any]:
+        """Each failed monitor judged against the :meth:`declared` intervals: its first
+        violation (``Monitor.first``; its ``where`` when the monitor keeps only a running
+        maximum), the declared interval that contains it or began last before it, and the
+        failures with no declared interval at or before them (``undeclared``: a guarantee
+        broken while the run claimed it, which no fault of the channel explains)."""
+        declared = self.declared()
+        failures, undeclared = [], []
+        for m in self.result.monitors:
+            if m.ok:
+                continue
+            t = m.first if m.first is not None else m.where
+            before = [d for d in declared if t is None or float(d["start"]) <= t]
+            last = before[-1] if before else None
+            during = last is not None and (last["end"] is None or t is None or t <= last["end"])
+            failures.append(
+                {
+                    "name": m.name,
+                    "first": t,
+                    "exact": m.first is not None,
+                    "relation": "during" if during else "after" if last else "none before",
+                    "interval": last,
+                }
+            )
+            if last is None:
+                undeclared.append(m.name)
+        return {"declared": declared, "failures": failures, "undeclared": undeclared}
+
     def summary(self) -> dict[str, Any]:
         return {
+            "judged": self.judged(),
             "recovery": self.recovery(),
             "rates": self.rates(),
             "lateness": self.lateness(),
