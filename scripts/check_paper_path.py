@@ -60,8 +60,12 @@ for i, data in enumerate(campaign_runs(CampaignSpec(seed=7, plants=8, horizon=10
     out[f"campaign seed 7 run {{i}}"] = run(parse_experiment(data))
 for sub in ("compare", "reliability", "tutorial"):
     for path in sorted((root / "examples" / sub).glob("*.toml")):
-        exp = load_experiment(path)
         key = sub + "/" + path.stem
+        try:
+            exp = load_experiment(path)
+        except Exception as exc:
+            out[key] = [type(exc).__name__, str(exc)]
+            continue
         if sub == "compare":
             try:
                 c = compare(exp)
@@ -105,9 +109,14 @@ def main() -> int:
     mine = run(ROOT / "src")
     ok = True
     for name in mine:
-        same = mine[name] == ref.get(name)
-        ok &= same
-        verdict = f"== {rev}" if same else f"!= {rev} {ref.get(name)}"
+        theirs = ref.get(name)
+        same = mine[name] == theirs
+        # an example file of a feature the reference does not have: nothing to compare
+        new = theirs is not None and theirs[:1] == ["InvalidExperiment"] != mine[name][:1]
+        ok &= same or new
+        verdict = f"== {rev}" if same else f"!= {rev} {theirs}"
+        if new:
+            verdict = "new (the reference rejects the file)"
         print(f"{name}: {mine[name]} {verdict}")
     return 0 if ok else 1
 

@@ -307,7 +307,10 @@ class LoopState(ABC):
         (the ``encoder_decoder_sync`` monitor, Lemma V.1).
     plant_gap : Worst
         The largest gap between the plant's x − x_e and the decoder's x̂ at a reception
-        (the ``controller_state`` monitor).
+        (the ``controller_state`` monitor), relative to ``plant_scale``.
+    plant_scale : float
+        max(1, the largest ‖x‖∞, ‖x_e‖∞ at the receptions so far): the scale of the two
+        roundings the gap compares (:meth:`see_plant_gap`).
     sent : tuple of float
         The send time of every transmission, for loops whose packets can wait for the
         channel (the threshold loop: a packet formed while another is in flight is sent at
@@ -326,7 +329,18 @@ class LoopState(ABC):
     steps: int = 0
     sync: Worst = field(default_factory=Worst)
     plant_gap: Worst = field(default_factory=Worst)
+    plant_scale: float = 1.0
     sent: tuple[float, ...] = ()
+
+    def see_plant_gap(self, x: FloatArray, xe: FloatArray, xhat: FloatArray, t: float) -> None:
+        """At a reception t: the plant's controller state x − x_e against the decoder's x̂,
+        relative to the largest state the loop has carried (``plant_scale``). The two are
+        roundings of one quantity along two paths (the augmented flow, the decoder's
+        e^{Ā τ}); an error made when the state was large decays with the modes of Ā, not
+        with the state, so after a transient of a non-normal Ā (‖x‖∞ from 2.6 up to 2.7e3
+        and back to 1.4 on a campaign plant) the current ‖x‖ is no scale for it."""
+        self.plant_scale = max(self.plant_scale, inf_norm(x), inf_norm(xe))
+        self.plant_gap.see(inf_norm(x - xe - xhat) / self.plant_scale, t)
 
     @property
     @abstractmethod
@@ -633,7 +647,7 @@ def _controller_state(loop: LoopState, traj: Trajectory) -> Monitor:
         TOL_CONTROLLER,
         g.where,
         f"the plant's xhat = x - x_e and the decoder's xhat differ by {g.value:.3g} "
-        "(relative to max(1, |x|, |x_e|))",
+        f"(relative to max(1, |x|, |x_e|) so far = {loop.plant_scale:.6g})",
     )
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray, inf_norm, single_threaded_blas
+from ._linalg import FloatArray, single_threaded_blas
 from .coding.base import NoAllocation
 from .conditions import Condition
 from .design import Design
@@ -440,9 +440,7 @@ def _receive(loop: Loop, ev: Point, packet: bytes, r_k: float) -> None:
     # the plant's x stays; its controller state x̂ = x − x_e is the decoder's, to rounding
     z_post = z_r.copy()
     z_post[n : 2 * n] = xe_post
-    x_r = z_r[:n]
-    gap = inf_norm(x_r - xe_post - xhat_dec) / max(1.0, inf_norm(x_r), inf_norm(xe_post))
-    loop.plant_gap.see(gap, r_k)
+    loop.see_plant_gap(z_r[:n], xe_post, xhat_dec, r_k)
     Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
     track.restart(r_k, z_post, Phi_post, enc.delta, enc.t_ref)
     loop.jumps.append(Jump(r_k, z_r, z_post, de_pre, enc.de(r_k)))

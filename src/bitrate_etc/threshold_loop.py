@@ -243,9 +243,7 @@ def _threshold_receive(loop: _ThresholdLoop, rec: _Record) -> None:
     xe_post = pt.z[n : 2 * n] - loop.decoder.last_jump
     z_post = pt.z.copy()
     z_post[n : 2 * n] = xe_post
-    x_r = pt.z[:n]
-    gap = inf_norm(x_r - xe_post - xhat_dec) / max(1.0, inf_norm(x_r), inf_norm(xe_post))
-    loop.plant_gap.see(gap, t_c)
+    loop.see_plant_gap(pt.z[:n], xe_post, xhat_dec, t_c)
     g = loop.decoder.last_threshold
     win = loop.decoder.last_window
     if g is not None and win is not None:

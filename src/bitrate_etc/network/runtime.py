@@ -391,16 +391,15 @@ class PlantCore:
                     "eps_over_de": inf_norm(eps) / box if box > 0 else math.inf,
                 }
             )
-        gap = inf_norm(x_r - xe_post - xhat_dec) / max(1.0, inf_norm(x_r), inf_norm(xe_post))
         if base is not None:
             # the actuator applied its own x̂ on [t_k, r_k], which is the base's only when the
             # decoder had not applied a frame the sensor gave up on: from r_k on it applies
             # x̂_dec, so the error is x − x̂_dec; its distance to the encoder's model
             # (the residual flowed) is recorded, not hidden in the plant's coordinate
-            self.resync_gaps.append((r_k, gap))
+            scale = max(1.0, inf_norm(x_r), inf_norm(xe_post))
+            self.resync_gaps.append((r_k, inf_norm(x_r - xe_post - xhat_dec) / scale))
             xe_post = x_r - np.asarray(xhat_dec, dtype=float)
-            gap = 0.0
-        loop.plant_gap.see(gap, a)
+        loop.see_plant_gap(x_r, xe_post, xhat_dec, a)
         self._jump = (t_k, a, z_r, xe_post, de_pre)
         self.found = None
         self.updates += 1
@@ -431,6 +430,7 @@ class PlantCore:
                     "jumps": self.loop.jumps,
                     "steps": self.loop.steps,
                     "plant_gap": self.loop.plant_gap,
+                    "plant_scale": self.loop.plant_scale,
                     "stop": self.stop,
                     "events": self.events,
                     "seed": self.spec.seed,
@@ -510,6 +510,7 @@ def assemble(
     loop.jumps = list(rec["jumps"])
     loop.steps = int(rec["steps"])
     loop.plant_gap = rec["plant_gap"]
+    loop.plant_scale = float(rec["plant_scale"])
     txs = [_transmission(t) for t in sensor_report["transmissions"]]
     txs = [
         dataclasses.replace(tx, r=None) if tx.r is not None and tx.r > spec.horizon else tx
