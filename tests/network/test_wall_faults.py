@@ -10,6 +10,7 @@ reported."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -150,6 +151,83 @@ def test_wall_clock_injected_frames_are_all_refused(key_file: str) -> None:
         assert all(s["reasons"] for s in late_report["guarantee_suspended"])
 
 
+def _requests_answered_at_once(run) -> None:  # type: ignore[no-untyped-def]
+    """Each RESYNC_REQUEST the sensor took is answered by the next frame it sends, a RESYNC
+    echoing it (sent before the next DATA frame's event, whether a frame was in flight or
+    not), sampled on the encoder's grid t_s = r_j + m h at or after the request's arrival and
+    the plant's last jump before it."""
+    sensor = run.sensor
+    txs = sensor["transmissions"]
+    h = sensor["sensor_period"]
+    for q in sensor["requests_answered"]:
+        if "seq" not in q:  # the run ended before its sample
+            continue
+        tx = txs[q["seq"] - 1]
+        assert tx["k"] == q["seq"] and tx["reason"].startswith("resync") and tx["t"] == q["t_s"]
+        assert all(x["t"] <= q["at"] for x in txs[: q["seq"] - 1]), (q, txs)
+        assert q["at"] <= q["t_s"] <= q["sent"] == sensor["sends"][str(q["seq"])][0]
+        later = [x["t"] for x in txs[q["seq"] :] if not x["reason"].startswith("resync")]
+        assert all(q["sent"] < t for t in later)
+        jumps = [float(u["a"]) for u in sensor["plant_applied"] if float(u["a"]) <= q["at"]]
+        assert q["t_s"] >= max(jumps, default=-math.inf)
+        # the grid restarts at the encoder's last reception: the last acknowledged state's r
+        before = [st["r"] for st in sensor["states"] if st["k"] < q["seq"]]
+        base = before[-1] if before else run.result.design.t0
+        m = round((q["t_s"] - base) / h)
+        assert m >= 0 and q["t_s"] == base + m * h, (q, base)
+
+
+def test_request_to_an_idle_sensor_is_answered_at_its_next_sample() -> None:
+    """Without sockets: a RESYNC_REQUEST taken while nothing is in flight makes a RESYNC due
+    (``asked``); the same nonce again is not answered twice, neither while due nor while its
+    RESYNC is in flight; the RESYNC is sampled at the first grid point r_j + m h at or after
+    the request and the plant's last jump, and the plant withdraws the DATA sample it
+    replaced."""
+    from bitrate_etc.network.processes import NodeOptions, _resync_sample
+
+    spec = prepare(str(EXAMPLE), tag_bits=64)
+    d, h = spec.design, SENSOR_PERIOD
+    key = FrameKey(KEY)
+    opts = NodeOptions(
+        role="sensor",
+        experiment=str(EXAMPLE),
+        listen=("127.0.0.1", 1),
+        peers={"plant": ("127.0.0.1", 2), "channel": ("127.0.0.1", 3)},
+        clock="wall",
+        speed=8.0,
+        key=key,
+    )
+    rule = SlotRule(h, d.T_M)
+    sensor = SensorNode(
+        d, bits=spec.bits, key=key, recovery=wall_recovery_of(spec, opts), slots=rule
+    )
+    fresh = ControllerNode(d, key=key, recovery=sensor.recovery, rejoin=True, slots=rule)
+    plant = PlantCore(spec)
+    enc = sensor.encoder
+    got = plant.predict(enc.delta, enc.t_ref)
+    assert got is not None
+    plant.sample(got[0] - h, got[1])  # the DATA sample the sensor waits for
+    assert plant.events == 1
+    kind, nonce = sensor.on_frame(fresh.request())
+    assert kind == "request" and sensor.pending is None
+    assert sensor.ask(nonce) and sensor.asked == nonce and sensor.answering(nonce)
+    assert not sensor.ask(nonce)  # due already
+    plant.withdraw_sample()
+    assert plant.events == 0 and plant.found is None
+    since = plant.loop.point.t
+    t_s = _resync_sample(enc.r, since + 0.0104, h, 0)
+    assert t_s == enc.r + 11 * h and t_s >= since + 0.0104 > t_s - h
+    assert _resync_sample(enc.r, enc.r, h, 1) == enc.r + h  # j_min
+    ev = plant.sample(t_s, "resync", enc.delta, enc.t_ref)
+    frame = sensor.resync(t_s, ev.x, ev.V, ev.Vd, echo=sensor.asked or 0)
+    assert sensor.asked is None and sensor.answering(nonce) and not sensor.ask(nonce)
+    ok = fresh.on_frame(frame, t_s + 0.005, ready=t_s + 0.03)
+    assert ok.xhat is not None and ok.kind is not None and ok.kind.name == "RESYNC"
+    assert ok.r == rule.choose(t_s, ok.delay or 0.0, t_s + 0.03)[1]
+    assert sensor.on_frame(ok.ack or b"") == ("ack", 1)
+    assert sensor.outages == [] and not sensor.answering(nonce)  # nothing was given up
+
+
 @pytest.mark.parametrize("mode", ["standby", "cold"])
 def test_wall_clock_controller_restart(key_file: str, mode: str) -> None:
     """The controller is SIGKILLed after 2 decoded frames and replaced (``standby``: a
@@ -180,6 +258,9 @@ def test_wall_clock_controller_restart(key_file: str, mode: str) -> None:
         frames = [f for f in run.controller["frames"] if f.get("rejoined") and "lateness" in f]
         assert frames and frames[0]["kind"] == "RESYNC"
     _broken_only_after(run, r["killed_at"])
+    _requests_answered_at_once(run)
+    if r["agreement_restored_at"] is not None:  # by the RESYNC answering its request
+        assert any("seq" in q for q in run.sensor["requests_answered"])
     if r["monitors_failed_after_kill"]:  # the outage is reported, closed or open at the end
         assert r["outages"] or rec["outage_open_at_end"]
         suspended = (run.lateness() or {}).get("guarantee_suspended", [])

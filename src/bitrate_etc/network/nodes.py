@@ -42,6 +42,7 @@ from .frame import Frame, FrameKey, FrameKind, ReplayWindow, decode_frame, encod
 from .recovery import (
     SLOT_MAX,
     TICK_BYTES,
+    TICK_MOD,
     BaseState,
     Outage,
     Recovery,
@@ -123,6 +124,22 @@ class SensorNode:
         #: the RESYNC_REQUEST nonces whose RESYNC was acknowledged: a request repeating one
         #: is a replay (or a late copy) and is refused, so it cannot force another RESYNC
         self.answered: set[int] = set()
+        #: the nonce of a RESYNC_REQUEST taken (:meth:`ask`) whose RESYNC is not built yet
+        self.asked: int | None = None
+
+    def transmit_sampled(
+        self, j: int, t_j: float, error: FloatArray, V: float, Vd: float, reason: str
+    ) -> bytes:
+        """The wall clock's DATA frame of the sample t_j = r + j h (the sampled sensor's
+        grid, :func:`bitrate_etc.kernel.sample_time`): the payload is the tick
+        j mod 2^16 (:data:`~bitrate_etc.network.recovery.TICK_BYTES` bytes), then the scheme's
+        packet (:meth:`transmit_packet`); the controller places t_k on its grid from the tick
+        (:meth:`SlotRule.t_k`). Under the recovery protocol it is the frame in flight, which
+        :meth:`timeout` retransmits."""
+        k, packet = self.transmit_packet(t_j, error, V, Vd, reason)
+        tick = (j % TICK_MOD).to_bytes(TICK_BYTES, "big")
+        frame = encode_frame(Frame.data(k, tick + packet), key=self.key)
+        return frame if self.recovery is None else self._send(frame, t_j)
 
     def transmit(self, t_k: float, error: FloatArray, V: float, Vd: float, reason: str) -> bytes:
         """The k-th transmission at the event t_k, as a DATA frame (:meth:`transmit_packet`
@@ -195,12 +212,26 @@ class SensorNode:
         base = self.base_state()
         error = np.asarray(x, dtype=float) - self.encoder.xhat(t_s)
         k, packet = self.transmit_packet(t_s, error, V, Vd, "resync")
+        if echo and echo == self.asked:
+            self.asked = None
         frame = Frame.resync(k, echo, pack_resync(base, t_s, packet))
         return self._send(encode_frame(frame, key=self.key), t_s, FrameKind.RESYNC, echo)
 
     def answering(self, nonce: int) -> bool:
-        """A RESYNC answering ``nonce`` is in flight."""
-        return self.pending is not None and self._kind is FrameKind.RESYNC and self._echo == nonce
+        """A RESYNC answering ``nonce`` is in flight, or due (:meth:`ask`: taken, not built)."""
+        in_flight = self.pending is not None and self._kind is FrameKind.RESYNC
+        return self.asked == nonce or (in_flight and self._echo == nonce)
+
+    def ask(self, nonce: int) -> bool:
+        """A RESYNC_REQUEST of ``nonce`` (:meth:`on_frame`'s ``("request", nonce)``) is taken:
+        True when a RESYNC must answer it (the caller samples and calls :meth:`resync` with
+        ``echo`` = :attr:`asked`), False when one answering it is in flight or due already.
+        A request is answered whether a frame is in flight or not: a restarted controller
+        has no state until the RESYNC echoing its nonce arrives."""
+        if self.answering(nonce):
+            return False
+        self.asked = nonce
+        return True
 
     def on_frame(self, data: bytes) -> tuple[str, int]:
         """A frame from the controller (recovery protocol): ``("ack", seq)`` when it

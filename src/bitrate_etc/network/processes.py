@@ -68,7 +68,6 @@ from .recovery import (
     REF_BYTES,
     SLOT_MAX,
     TICK_BYTES,
-    TICK_MOD,
     BaseState,
     Recovery,
     SlotRule,
@@ -351,15 +350,19 @@ async def _plant(node: _Node) -> None:
     waiting: dict[str, Any] | None = None
     pinger = asyncio.create_task(node.ping_peers())
 
+    def reading(ev: Any, **extra: Any) -> None:
+        """The plant's reading at a sample (or an event) to the sensor."""
+        node.send(
+            "sensor", "event", t=ev.t, x=ev.x, xe=ev.xe, V=ev.V, Vd=ev.Vd, reason=ev.reason, **extra
+        )
+
     def serve(msg: dict[str, Any]) -> None:
         ev = core.advance(msg["delta"], msg["t_ref"])
         if ev is None:
             stop = core.stop
             node.send("sensor", "end", stop=None if stop is None else list(stop[:4]))
         else:
-            node.send(
-                "sensor", "event", t=ev.t, x=ev.x, xe=ev.xe, V=ev.V, Vd=ev.Vd, reason=ev.reason
-            )
+            reading(ev)
 
     def predict(msg: dict[str, Any]) -> None:
         got = core.predict(msg["delta"], msg["t_ref"])
@@ -373,29 +376,25 @@ async def _plant(node: _Node) -> None:
 
     pushes: set[asyncio.Task[None]] = set()
 
-    async def push(ev: Any) -> None:
+    async def push(ev: Any, sid: Any) -> None:
         assert node.clock is not None
         await node.clock.wait_until(ev.t)
-        node.send(
-            "sensor",
-            "event",
-            t=ev.t,
-            x=ev.x,
-            xe=ev.xe,
-            V=ev.V,
-            Vd=ev.Vd,
-            reason=ev.reason,
-            served=node.now(),
-        )
+        reading(ev, served=node.now(), id=sid)
 
     def sample(msg: dict[str, Any]) -> None:
+        # a sample asked while another's reading is not served yet replaces it (the wall
+        # clock's sensor answers a RESYNC_REQUEST first): a cancelled push has sent nothing
+        for task in pushes:
+            if not task.done() and task.cancel():
+                core.withdraw_sample()
+        pushes.clear()
         ev = core.sample(float(msg["t"]), msg["reason"], msg.get("delta"), msg.get("t_ref"))
         if msg.get("push") and node.clock is not None:
             # the sampler's reading leaves at t on the wall clock (at once if t is past):
             # the sensor asks ahead and sleeps, so no request waits for a process to wake
-            pushes.add(asyncio.create_task(push(ev)))
+            pushes.add(asyncio.create_task(push(ev, msg.get("id"))))
             return
-        node.send("sensor", "event", t=ev.t, x=ev.x, xe=ev.xe, V=ev.V, Vd=ev.Vd, reason=ev.reason)
+        reading(ev, id=msg.get("id"))
 
     serving = {"advance": serve, "predict": predict, "sample": sample}
     # the wall clock's recovery protocol: the sensor names the sequence number it had
@@ -645,109 +644,6 @@ def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
     if slot:
         return 0.0
     return max(SENSOR_PERIOD, LATENESS_REAL_BOUND * opts.speed)
-
-
-async def _sensor_wall(node: _Node) -> None:
-    """The sampled sensor.
-
-    After each reception r_k (and at t0) it asks for the certified first crossing t* of
-    the trigger from the plant's last jump (:meth:`PlantCore.predict`: the detector on the
-    exact flow; ν = 0 makes the loop deterministic between updates). At a sample t_j, at
-    or after that jump, it fires unless the trigger is certified negative until
-    t_j + h + L (L the lateness budget, :func:`lookahead_of`), i.e. unless
-    t_j + h + L < t*; it asks the plant for x(t_j), which the plant sends at t_j, and sends
-    the DATA frame, whose payload starts with the tick j mod 2^16 (two bytes). What this
-    guarantees when frames are late is in docs/network.md ("The wall clock")."""
-    spec, opts = node.spec, node.opts
-    clock = node.clock
-    assert clock is not None
-    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key)
-    enc = sensor.encoder
-    h = SENSOR_PERIOD
-    slot = slot_protocol(opts, spec)
-    budget = lookahead_of(opts, slot=slot)
-    await node.ping_peers(need_ready=("plant", "channel"))
-    ready_at = node.now()  # after t0: every process was still starting at t0
-    states: list[dict[str, Any]] = []
-    late: list[dict[str, Any]] = []
-    acked = 0
-    while True:
-        node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-        msg = await node.get("prediction")
-        if msg["t"] is None:
-            break
-        t_star, reason = float(msg["t"]), str(msg["reason"])
-        base = enc.r
-        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
-        # the plant serves no sample before its last jump (a late update's arrival)
-        since = float(msg.get("since", base))
-        j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
-        t_j = sample_time(base, j, h)
-        if t_j > spec.horizon:
-            break
-        node.send("plant", "sample", t=t_j, reason=reason, push=True)
-        ev = await node.get("event")
-        sampled = node.now()
-        woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
-        try:
-            _k, packet = sensor.transmit_packet(
-                t_j, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), reason
-            )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
-            break
-        tx = sensor.transmissions[-1]
-        tick = (j % TICK_MOD).to_bytes(TICK_BYTES, "big")
-        frame = encode_frame(Frame.data(tx.k, tick + packet), key=opts.key)
-        sent = node.now()
-        node.send_raw("channel", frame)
-        late.append(
-            {
-                "k": tx.k,
-                "t_k": t_j,
-                "woke": woke,
-                "sampled": sampled,
-                "sent": sent,
-                "t_star": t_star,
-            }
-        )
-        if tx.r is not None and tx.r > spec.horizon:
-            break
-        while True:
-            got = await node.get("raw")
-            try:
-                if slot:
-                    seq, m, r = sensor.on_ack_at(got["data"], h)
-                    late[-1].update(slot=m, r=r)
-                else:
-                    seq = sensor.on_ack(got["data"])
-            except FrameError:
-                continue
-            acked = seq
-            states.append(
-                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-            )
-            break
-        if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
-            break
-    for peer in ("plant", "channel"):
-        node.send(peer, "finish")
-    node.write_report(
-        {
-            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-            "states": to_plain(states),
-            "out_of_box": [list(o) for o in enc.out_of_box],
-            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-            "sensor_period": h,
-            "tick_bits": 8 * TICK_BYTES,
-            # the slot protocol's budget is the design's T_M (Theorem V.4); else L
-            "lateness_budget": spec.design.T_M if slot else budget,
-            "lookahead": budget,
-            "protocol": "slot" if slot else "model",
-            "ready_at": ready_at,
-            "samples": late,
-        }
-    )
 
 
 async def _controller_wall(node: _Node) -> None:
@@ -1331,70 +1227,131 @@ def wall_recovery_of(spec: RunSpec, opts: NodeOptions) -> Recovery:
     return Recovery(slot=SENSOR_PERIOD, rto=rto, retries=retries)
 
 
-async def _sensor_wall_recovery(node: _Node) -> None:
-    """The sampled sensor of the slot protocol with the recovery protocol (wall clock).
+async def _sensor_wall(node: _Node) -> None:
+    """The sampled sensor on the wall clock, lossless or with the recovery protocol
+    (``--recovery``; over the slot protocol only, :func:`_main` checks it).
 
-    As :func:`_sensor_wall` (the tick j mod 2^16 before the packet), and: the frame in flight
-    is sent again, the same bytes (same seq, same tick), when no ACK_AT of it arrived
-    ``rto`` (simulated, on the wall clock) after a send; after 1 + ``retries`` sends the
-    encoder abandons it and a RESYNC goes at the give-up time t_s (the encoder's base state,
-    t_s, and a packet of x(t_s) − x̂(t_s)), itself retransmitted the same way. Frames from
-    the controller that fail their CRC or tag, or acknowledge another frame, change nothing
-    (counted in ``refused``). Outages: a frame acknowledged at a slot after t_k + T_M (from
-    t_k + T_M), or given up on (from the earliest slot the controller could pick for it,
-    :meth:`SlotRule.earliest`: t_k + T_M under the latest policy), to the slot of the frame
-    that restored agreement."""
+    After each reception r_k (and at t0) it asks for the certified first crossing t* of
+    the trigger from the plant's last jump (:meth:`PlantCore.predict`: the detector on the
+    exact flow; ν = 0 makes the loop deterministic between updates). At a sample t_j, at
+    or after that jump, it fires unless the trigger is certified negative until
+    t_j + h + L (L the lateness budget, :func:`lookahead_of`), i.e. unless
+    t_j + h + L < t* (:func:`~bitrate_etc.kernel.firing_sample`); it asks the plant for
+    x(t_j), which the plant sends at t_j, and sends the DATA frame, whose payload starts with
+    the tick j mod 2^16 (:meth:`SensorNode.transmit_sampled`). What this guarantees when
+    frames are late is in docs/network.md ("The wall clock").
+
+    With the recovery protocol (:class:`SensorNode` with a :class:`Recovery` and the
+    controller's :class:`SlotRule`): the frame in flight is sent again, the same bytes, when
+    no ACK_AT of it arrived ``rto`` (simulated, on the wall clock) after a send; after
+    1 + ``retries`` sends the encoder abandons it and a RESYNC follows. Every wait (the
+    plant's prediction, its reading, an ACK_AT) is one wait on the node's inbox, where the
+    plant's reading (sent at its sample time by the plant's spin-wait) and the controller's
+    frames arrive in order: a RESYNC_REQUEST of a restarted controller is answered when it
+    arrives, with nothing in flight too (the DATA sample waited for is withdrawn). A RESYNC
+    is sampled at :func:`_resync_sample`'s grid point and carries the encoder's base state,
+    t_s and a packet of x(t_s) − x̂(t_s) (:meth:`SensorNode.resync`); the controller
+    decodes it at a slot. Frames that fail their CRC or tag, or acknowledge another frame,
+    change nothing (counted in ``refused``). Outages: a frame acknowledged at a slot after
+    t_k + T_M (from t_k + T_M), or given up on (from :meth:`SlotRule.earliest`), to the slot
+    of the frame that restored agreement."""
     spec, opts = node.spec, node.opts
-    clock = node.clock
-    assert clock is not None
-    rec = wall_recovery_of(spec, opts)
-    slots = SlotRule(SENSOR_PERIOD, spec.design.T_M, opts.slot_policy)  # the controller's
+    assert node.clock is not None
+    h = SENSOR_PERIOD
+    slot = slot_protocol(opts, spec)
+    recovering = opts.recovery
+    rec = wall_recovery_of(spec, opts) if recovering else None
+    slots = (
+        SlotRule(h, spec.design.T_M, opts.slot_policy) if recovering else None
+    )  # the controller's
     sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec, slots=slots)
     enc = sensor.encoder
+    budget = lookahead_of(opts, slot=slot)
     channel = node.peers["channel"]
     injected: dict[str, int] = {}
     requests: list[dict[str, Any]] = []
+    sends: dict[int, list[float]] = {}
+    frames = ("raw",) if recovering else ()  # the waits that a controller's frame ends
 
     def outcome(msg: dict[str, Any], what: str) -> None:
         """Count a frame from an address other than the channel's (a third process)."""
         if msg.get("from") != channel:
             injected[what] = injected.get(what, 0) + 1
 
-    def stray(msg: dict[str, Any]) -> None:
-        """A frame while nothing is in flight (a late copy of an ACK_AT: stale, refused; a
-        RESYNC_REQUEST: the controller asks again with the next DATA frame)."""
+    def take_request(msg: dict[str, Any], nonce: int) -> bool:
+        """A RESYNC_REQUEST read: True when a RESYNC must answer it (:meth:`SensorNode.ask`)."""
+        if not sensor.ask(nonce):
+            outcome(msg, "request answered already (its RESYNC in flight)")
+            return False
+        outcome(msg, "answered")
+        requests.append({"nonce": nonce, "at": node.now(), "idle": sensor.pending is None})
+        return True
+
+    def idle_frame(msg: dict[str, Any]) -> bool:
+        """A frame while nothing is in flight: True for a RESYNC_REQUEST to answer; anything
+        else (a late copy of an ACK_AT: stale) is refused and counted."""
         try:
-            kind, _seq = sensor.on_frame(msg["data"])
+            kind, nonce = sensor.on_frame(msg["data"])
         except FrameError as exc:
             outcome(msg, type(exc).__name__)
-            return
-        outcome(msg, "request while idle" if kind == "request" else "accepted")
+            return False
+        if kind == "request":
+            return take_request(msg, nonce)
+        outcome(msg, "accepted")
+        return False
 
-    node.on_raw = stray
-    h = SENSOR_PERIOD
-    budget = lookahead_of(opts, slot=True)
+    if recovering:
+        node.on_raw = idle_frame
+    sample_id = 0
+
+    def ask_sample(t: float, reason: str, **state: Any) -> int:
+        """Ask the plant for x(t), which it sends at t on the wall clock; the sample's id."""
+        nonlocal sample_id
+        sample_id += 1
+        node.send("plant", "sample", t=t, reason=reason, push=True, id=sample_id, **state)
+        return sample_id
+
+    async def wait_for(op: str, *, sid: int = 0, interrupt: bool = False) -> dict[str, Any] | None:
+        """The plant's next ``op`` message (a reading: of sample ``sid``; a replaced sample's
+        reading is dropped). Frames from the controller that arrive meanwhile are read
+        (:func:`idle_frame`); with ``interrupt``, a RESYNC_REQUEST to answer ends the wait
+        (None)."""
+        while True:
+            msg = await node.get(op, *frames)
+            if msg["op"] == "raw":
+                if idle_frame(msg) and interrupt:
+                    return None
+                continue
+            if op == "event" and msg.get("id") != sid:
+                continue
+            return msg
+
     await node.ping_peers(need_ready=("plant", "channel"))
-    ready_at = node.now()
+    ready_at = node.now()  # after t0: every process was still starting at t0
     states: list[dict[str, Any]] = []
     late: list[dict[str, Any]] = []
-    sends: dict[int, list[float]] = {}
     acked = 0
+    since = spec.design.t0  # the plant's last jump: no sample before it
     ended = False
 
     def send(frame: bytes, seq: int) -> None:
         sends.setdefault(seq, []).append(node.now())
         node.send_raw("channel", frame)
 
-    async def resync(echo: int) -> int | None:
-        """A RESYNC at t_s = now (the encoder's base state, t_s, a packet of
-        x(t_s) − x̂(t_s)), answering the nonce ``echo`` (0: the sensor gave up on its own);
-        its sequence number, or None when the run ends instead (horizon, no allocation)."""
-        t_s = node.now()
+    async def resync() -> int | None:
+        """A RESYNC (the encoder's base state, t_s, a packet of x(t_s) − x̂(t_s)) at the grid
+        sample :func:`_resync_sample`, answering :attr:`SensorNode.asked` (none: the sensor
+        gave up on its own); its sequence number, or None when the run ends instead (horizon,
+        no allocation)."""
+        sensor.give_up()  # the frame in flight, if any: the encoder is back at its base
+        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
+        t_s = _resync_sample(enc.r, max(node.now(), since), h, j_min)
         if t_s > spec.horizon:
             return None
-        sensor.give_up()  # the frame in flight, if any: the encoder is back at its base
-        node.send("plant", "sample", t=t_s, reason="resync", delta=enc.delta, t_ref=enc.t_ref)
-        ev = await node.get("event")
+        sid = ask_sample(t_s, "resync", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+        ev = await wait_for("event", sid=sid)
+        assert ev is not None
+        echo = sensor.asked or 0  # a request taken while the sample was waited for too
         try:
             frame = sensor.resync(
                 t_s, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
@@ -1404,13 +1361,22 @@ async def _sensor_wall_recovery(node: _Node) -> None:
             return None
         k = sensor.transmissions[-1].k
         send(frame, k)
+        for r in requests:
+            if r["nonce"] == echo and "seq" not in r:
+                r.update(seq=k, t_s=t_s, sent=sends[k][0])
         return k
+
+    def acknowledged(seq: int) -> None:
+        nonlocal acked
+        acked = seq
+        states.append(
+            EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+        )
 
     async def await_ack(seq: int) -> bool:
         """Until the ACK_AT of the frame in flight (True), or the run ends (False): the
         retransmission timer on the wall clock, a RESYNC after a give-up or in answer to a
         restarted controller's RESYNC_REQUEST."""
-        nonlocal acked
         while True:
             wait = (sensor.deadline - node.now()) / opts.speed
             got = await node.get("raw", timeout=max(0.0, wait))
@@ -1422,8 +1388,8 @@ async def _sensor_wall_recovery(node: _Node) -> None:
                 if again is not None:
                     send(again, seq)
                     continue
-                # given up: the encoder is back at its last acknowledged state; RESYNC at t_s
-                k = await resync(0)
+                # given up: the encoder is back at its last acknowledged state; a RESYNC
+                k = await resync()
                 if k is None:
                     return False
                 seq = k
@@ -1434,30 +1400,47 @@ async def _sensor_wall_recovery(node: _Node) -> None:
                 outcome(got, type(exc).__name__)
                 continue
             if kind == "request":  # a restarted controller without state asks (its nonce)
-                if sensor.answering(got_seq):
-                    outcome(got, "request answered already (its RESYNC in flight)")
+                if not take_request(got, got_seq):
                     continue
-                outcome(got, "answered")
-                requests.append({"nonce": got_seq, "at": now})
-                k = await resync(got_seq)
+                k = await resync()
                 if k is None:
                     return False
                 seq = k
                 continue
             outcome(got, "accepted")
-            acked = got_seq
             tx = sensor.transmissions[-1]
             for s in late:
                 if s["k"] == got_seq:
                     s.update(r=tx.r)
-            states.append(
-                EndpointState(got_seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-            )
+            acknowledged(got_seq)
             return True
 
+    async def await_ack_lossless() -> None:
+        while True:
+            got = await node.get("raw")
+            try:
+                if slot:
+                    seq, m, r = sensor.on_ack_at(got["data"], h)
+                    late[-1].update(slot=m, r=r)
+                else:
+                    seq = sensor.on_ack(got["data"])
+            except FrameError:
+                continue
+            acknowledged(seq)
+            return
+
     while True:
+        if sensor.asked is not None:  # a restarted controller's request: answered first
+            k = await resync()
+            if k is None or not await await_ack(k):
+                ended = k is not None
+                break
+            if enc.r > spec.horizon:
+                break
+            continue
         node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-        msg = await node.get("prediction")
+        msg = await wait_for("prediction")
+        assert msg is not None
         if msg["t"] is None:
             break
         t_star, reason = float(msg["t"]), str(msg["reason"])
@@ -1465,69 +1448,109 @@ async def _sensor_wall_recovery(node: _Node) -> None:
         j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
         # the plant serves no sample before its last jump (a late update's arrival)
         since = float(msg.get("since", base))
+        if sensor.asked is not None:
+            continue
         j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
         t_j = sample_time(base, j, h)
         if t_j > spec.horizon:
             break
-        node.send("plant", "sample", t=t_j, reason=reason, push=True)
-        ev = await node.get("event")
+        ev = await wait_for("event", sid=ask_sample(t_j, reason), interrupt=recovering)
+        if ev is None:  # a request came first: its RESYNC replaces this sample
+            continue
+        sampled = node.now()
+        woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
         try:
-            _k, packet = sensor.transmit_packet(
-                t_j, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), reason
+            frame = sensor.transmit_sampled(
+                j, t_j, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), reason
             )
         except NoAllocation as exc:
             node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
             break
         tx = sensor.transmissions[-1]
-        tick = (j % TICK_MOD).to_bytes(TICK_BYTES, "big")
-        frame = sensor._send(encode_frame(Frame.data(tx.k, tick + packet), key=opts.key), t_j)
-        late.append({"k": tx.k, "t_k": t_j, "t_star": t_star, "woke": float(ev["served"])})
+        sent = node.now()
         send(frame, tx.k)
-        if not await await_ack(tx.k):
-            ended = True
-            break
-        if enc.r > spec.horizon:
+        late.append(
+            {
+                "k": tx.k,
+                "t_k": t_j,
+                "woke": woke,
+                "sampled": sampled,
+                "sent": sent,
+                "t_star": t_star,
+            }
+        )
+        if recovering:
+            if not await await_ack(tx.k):
+                ended = True
+                break
+        else:
+            if tx.r is not None and tx.r > spec.horizon:
+                break
+            await await_ack_lossless()
+        if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
             break
     for peer in ("plant", "channel"):
         node.send(peer, "finish")
-    ended_real = await node.ended(injected, "channel")
-    T_M = spec.design.T_M
+    report: dict[str, Any] = {
+        "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+        "states": to_plain(states),
+        "out_of_box": [list(o) for o in enc.out_of_box],
+        "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+        "sensor_period": h,
+        "tick_bits": 8 * TICK_BYTES,
+        # the slot protocol's budget is the design's T_M (Theorem V.4); else L
+        "lateness_budget": spec.design.T_M if slot else budget,
+        "lookahead": budget,
+        "protocol": "slot" if slot else "model",
+        "ready_at": ready_at,
+        "samples": late,
+    }
+    if rec is not None:
+        report |= _sensor_recovery_report(node, sensor, rec, sends, ended)
+        report |= {
+            "injected": injected,
+            "requests_answered": requests,
+            "ended_real": await node.ended(injected, "channel"),
+        }
+    node.write_report(report)
+
+
+def _resync_sample(base: float, start: float, h: float, j_min: int) -> float:
+    """The sample time t_s of a RESYNC: the first point of the sensor's grid
+    t_j = base + j h (j ≥ j_min, base the encoder's last reception r_k) at or after
+    ``start`` (now, and the plant's last jump: the plant has no state before it, and the
+    encoder's x̂ is that of r_k from r_k on) — :func:`~bitrate_etc.kernel.firing_sample` of a
+    crossing at ``start``."""
+    return sample_time(base, firing_sample(base, start, h, 0.0, j_min=j_min, since=start), h)
+
+
+def _sensor_recovery_report(
+    node: _Node, sensor: SensorNode, rec: Recovery, sends: dict[int, list[float]], ended: bool
+) -> dict[str, Any]:
+    """The recovery protocol's part of the wall-clock sensor's report: the protocol, the
+    outages (one still open at the end, and where it began), retransmissions, frames given
+    up on, RESYNCs whose post-condition was unmet, refusals, every send of every frame and
+    the retransmissions sent after t_k + T_M (the guarantee needed the jump by then)."""
+    T_M = node.spec.design.T_M
     txs = {tx.k: tx for tx in sensor.transmissions}
-    # retransmissions sent after t_k + T_M: the guarantee needed the jump by then
     late_retx = [
         {"seq": k, "t_k": txs[k].t, "sent": after}
         for k, v in sends.items()
         if (after := [t for t in v[1:] if not within_T_M(txs[k].t, t, T_M)])
     ]
-    node.write_report(
-        {
-            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-            "states": to_plain(states),
-            "out_of_box": [list(o) for o in enc.out_of_box],
-            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-            "sensor_period": h,
-            "tick_bits": 8 * TICK_BYTES,
-            "lateness_budget": T_M,
-            "lookahead": budget,
-            "protocol": "slot",
-            "ready_at": ready_at,
-            "samples": late,
-            "recovery": rec.to_dict(),
-            "outages": [o.to_dict() for o in sensor.outages],
-            "open_outage": sensor._outage is not None or (sensor.pending is not None and ended),
-            # where the outage still open at the end began (t_k + T_M of the frame given up)
-            "open_outage_from": None if sensor._outage is None else sensor._outage[1],
-            "retransmissions": sensor.retransmissions,
-            "abandoned": sensor.abandoned,
-            "resync_unmet": sensor.unmet,
-            "refused": dict(sensor.refused),
-            "sends": {str(k): v for k, v in sends.items()},
-            "late_retransmissions": late_retx,
-            "injected": injected,
-            "requests_answered": requests,
-            "ended_real": ended_real,
-        }
-    )
+    return {
+        "recovery": rec.to_dict(),
+        "outages": [o.to_dict() for o in sensor.outages],
+        "open_outage": sensor._outage is not None or (sensor.pending is not None and ended),
+        # where the outage still open at the end began (t_k + T_M of the frame given up)
+        "open_outage_from": None if sensor._outage is None else sensor._outage[1],
+        "retransmissions": sensor.retransmissions,
+        "abandoned": sensor.abandoned,
+        "resync_unmet": sensor.unmet,
+        "refused": dict(sensor.refused),
+        "sends": {str(k): v for k, v in sends.items()},
+        "late_retransmissions": late_retx,
+    }
 
 
 async def _controller_wall_recovery(node: _Node) -> None:
@@ -1702,7 +1725,7 @@ _RECOVERY_MAIN = {
     "controller": _controller_recovery,
     "channel": _channel_recovery,
 }
-_WALL_RECOVERY_MAIN = {"sensor": _sensor_wall_recovery, "controller": _controller_wall_recovery}
+_WALL_RECOVERY_MAIN = {"sensor": _sensor_wall, "controller": _controller_wall_recovery}
 
 
 #: real seconds between the wake-ups of a wall-clock process's keep-awake task

@@ -315,6 +315,17 @@ class PlantCore:
         loop.txs.append(None)  # type: ignore[arg-type]
         return PlantEvent(ev.t, ev.z[:n].copy(), ev.z[n : 2 * n].copy(), ev.V, ev.Vd, reason)
 
+    def withdraw_sample(self) -> None:
+        """The sensor replaced its last sample (:meth:`sample`) by another before the reading
+        was served (wall clock: a RESYNC answering a controller's request comes first): the
+        sample is not counted as an event, and the loop's point is where it was."""
+        if self.found is None or self.events == 0:
+            raise NetworkUsageError("no sample to withdraw", parameter="sample")
+        self.found = None
+        self._state_at_event = None
+        self.events -= 1
+        self.loop.txs.pop()
+
     def stop_at_event(self, name: str, rule: str, message: str) -> None:
         """The sensor could not transmit at the event (no allocation): the run stops there."""
         assert self.found is not None
