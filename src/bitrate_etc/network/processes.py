@@ -646,6 +646,22 @@ def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
     return max(SENSOR_PERIOD, LATENESS_REAL_BOUND * opts.speed)
 
 
+def _lateness_record(
+    seq: int, t_k: float, r_k: float, r_model: float, a: float, T_M: float
+) -> dict[str, Any]:
+    """A decoded frame's entry in the wall clock's report: its times and its lateness
+    a − r_model (against the model reception time) and a − (t_k + T_M)."""
+    return {
+        "seq": seq,
+        "t_k": t_k,
+        "r_k": r_k,
+        "r_model": r_model,
+        "arrival": a,
+        "lateness": a - r_model,
+        "lateness_vs_T_M": a - (t_k + T_M),
+    }
+
+
 async def _controller_wall(node: _Node) -> None:
     """The controller on the wall clock: a DATA frame arrives at a (simulated) time a; its
     tick gives t_k on the sensor's grid. It decodes at the model reception time
@@ -712,18 +728,7 @@ async def _controller_wall(node: _Node) -> None:
             EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
         )
         node.send_raw("channel", encode_frame(ack, key=opts.key))
-        frames.append(
-            {
-                "seq": frame.seq,
-                "t_k": t_k,
-                "r_k": r_k,
-                "r_model": r_model,
-                "arrival": a,
-                "lateness": a - r_model,
-                "lateness_vs_T_M": a - (t_k + T_M),
-                **record,
-            }
-        )
+        frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
     pinger.cancel()
     node.write_report(
         {
@@ -813,6 +818,20 @@ async def _channel_wall(node: _Node) -> None:
 DONE_TIMEOUT = 0.5
 
 
+def _resync_frame(
+    node: _Node, sensor: SensorNode, t_s: float, ev: dict[str, Any], echo: int
+) -> bytes | None:
+    """The sensor's RESYNC at t_s from the plant's sample ``ev`` (answering ``echo``), or
+    None when no allocation meets the scheme's rules: the plant is told to stop there."""
+    try:
+        return sensor.resync(
+            t_s, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
+        )
+    except NoAllocation as exc:
+        node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        return None
+
+
 def recovery_of(spec: RunSpec, tag_bits: int = 0) -> Recovery:
     """The recovery protocol of a run (both ends derive it from the shared design): slot
     1 ms, rto = Δ(p̄) + the ACK_AT's delay + 2 slots, 3 retries."""
@@ -869,12 +888,8 @@ async def _sensor_recovery(node: _Node) -> None:
             "plant", "sample", t=t, reason="resync", k=updates, delta=enc.delta, t_ref=enc.t_ref
         )
         ev = await node.get("event")
-        try:
-            frame = sensor.resync(
-                t, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
-            )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        frame = _resync_frame(node, sensor, t, ev, echo)
+        if frame is None:
             return False
         send(frame, t)
         return True
@@ -1352,12 +1367,8 @@ async def _sensor_wall(node: _Node) -> None:
         ev = await wait_for("event", sid=sid)
         assert ev is not None
         echo = sensor.asked or 0  # a request taken while the sample was waited for too
-        try:
-            frame = sensor.resync(
-                t_s, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
-            )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        frame = _resync_frame(node, sensor, t_s, ev, echo)
+        if frame is None:
             return None
         k = sensor.transmissions[-1].k
         send(frame, k)
@@ -1617,6 +1628,7 @@ async def _controller_wall_recovery(node: _Node) -> None:
                 node.send_raw("channel", got.ack)
             continue
         assert got.r is not None and got.t_k is not None and got.ack is not None
+        assert got.seq is not None  # a decoded frame has its sequence number
         r_k, t_k = got.r, got.t_k
         if r_k <= spec.horizon:  # a slot after the horizon: the record ends
             node.send(
@@ -1635,20 +1647,14 @@ async def _controller_wall_recovery(node: _Node) -> None:
             journal,
             {
                 "state": EndpointState(
-                    int(got.seq or 0), dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                    got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
                 ).to_message(),
                 "packet": got.packet.hex(),
                 "digest": zlib.crc32(data),
                 "third": third,
                 "frame": {
-                    "seq": got.seq,
+                    **_lateness_record(got.seq, t_k, r_k, r_model, a, T_M),
                     "kind": got.kind.name,
-                    "t_k": t_k,
-                    "r_k": r_k,
-                    "r_model": r_model,
-                    "arrival": a,
-                    "lateness": a - r_model,
-                    "lateness_vs_T_M": a - (t_k + T_M),
                     "slot": got.slot,
                     "decided": decided,
                     "delay": r_k - t_k,
