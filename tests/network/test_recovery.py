@@ -12,8 +12,8 @@ from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.errors import FrameCRCError
 from bitrate_etc.network.frame import FrameKey, FrameKind, decode_frame
 from bitrate_etc.network.launcher import run_network
+from bitrate_etc.network.node import recovery_of
 from bitrate_etc.network.nodes import ControllerNode, SensorNode
-from bitrate_etc.network.processes import recovery_of
 from bitrate_etc.network.recovery import (
     BaseState,
     Recovery,

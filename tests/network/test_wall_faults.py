@@ -18,8 +18,8 @@ import pytest
 from bitrate_etc.network.errors import FrameReplayed, NetworkError
 from bitrate_etc.network.frame import Frame, FrameKey, encode_frame
 from bitrate_etc.network.launcher import run_network
+from bitrate_etc.network.node import SENSOR_PERIOD, wall_recovery_of
 from bitrate_etc.network.nodes import ControllerNode, SensorNode
-from bitrate_etc.network.processes import SENSOR_PERIOD, wall_recovery_of
 from bitrate_etc.network.recovery import SlotRule
 from bitrate_etc.network.runtime import PlantCore, prepare
 from bitrate_etc.paper import scenario_path
@@ -58,7 +58,7 @@ def test_restarted_controller_on_slots_asks_and_decodes_the_resync_at_a_slot() -
     request repeated afterwards (a replay) is refused by the sensor."""
     spec = prepare(str(EXAMPLE), tag_bits=64)
     d = spec.design
-    from bitrate_etc.network.processes import NodeOptions
+    from bitrate_etc.network.node import NodeOptions
 
     opts = NodeOptions(
         role="sensor",
@@ -183,7 +183,8 @@ def test_request_to_an_idle_sensor_is_answered_at_its_next_sample() -> None:
     RESYNC is in flight; the RESYNC is sampled at the first grid point r_j + m h at or after
     the request and the plant's last jump, and the plant withdraws the DATA sample it
     replaced."""
-    from bitrate_etc.network.processes import NodeOptions, _resync_sample
+    from bitrate_etc.network.node import NodeOptions
+    from bitrate_etc.network.processes import _resync_sample
 
     spec = prepare(str(EXAMPLE), tag_bits=64)
     d, h = spec.design, SENSOR_PERIOD

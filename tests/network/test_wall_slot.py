@@ -16,9 +16,9 @@ from bitrate_etc import load_experiment, simulate
 from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.frame import Frame, encode_frame
 from bitrate_etc.network.launcher import run_network
+from bitrate_etc.network.node import SENSOR_PERIOD
 from bitrate_etc.network.nodes import ControllerNode, SensorNode
-from bitrate_etc.network.processes import SENSOR_PERIOD, choose_slot
-from bitrate_etc.network.recovery import reception_slot, slot_time, within_T_M
+from bitrate_etc.network.recovery import choose_slot, reception_slot, slot_time, within_T_M
 from bitrate_etc.network.runtime import PlantCore, prepare
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "network"
@@ -232,7 +232,7 @@ def test_the_latest_slot_is_never_past_the_expiry(example: str, speed: float) ->
     S = 1 with 3 retries it refused every frame of both examples)."""
     from types import SimpleNamespace
 
-    from bitrate_etc.network.processes import wall_recovery_of
+    from bitrate_etc.network.node import wall_recovery_of
 
     spec = prepare(str(EXAMPLES / example))
     rec = wall_recovery_of(spec, SimpleNamespace(key=None, speed=speed))  # type: ignore[arg-type]

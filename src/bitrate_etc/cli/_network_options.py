@@ -132,7 +132,7 @@ class NetOptions:
         The injector's count of forged (and of replayed) frames, and its seed.
     lookahead : float or None
         Wall clock: the sampled sensor's lateness budget L (simulated s; ``None``: the
-        default of :func:`bitrate_etc.network.processes.lookahead_of`).
+        default of :func:`bitrate_etc.network.node.lookahead_of`).
     actuator, slot_policy : str
         Wall clock: when the plant applies x̂ (``"arrival"`` or ``"model"``), and the slot
         a delayed design's frame is decoded at (``"latest"`` or ``"earliest"``).

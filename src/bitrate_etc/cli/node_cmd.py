@@ -48,7 +48,8 @@ def node_command(
     --peer plant=hostA:7001
     """
     from ..network.frame import FrameKey
-    from ..network.processes import NodeOptions, parse_address, run_node
+    from ..network.node import NodeOptions, parse_address
+    from ..network.processes import run_node
 
     peers = {}
     for p in peer:

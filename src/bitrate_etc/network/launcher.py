@@ -526,13 +526,13 @@ def run_network(
     warm-up are part of the outage), or ``"standby"``, it was started with the others and
     waits, warmed up, for the launcher's ``go`` after the kill (the outage is the protocol's).
     ``lookahead`` (wall clock): the sampled sensor's lateness budget L in simulated seconds
-    (None: :func:`~bitrate_etc.network.processes.lookahead_of`'s default, 4 ms real, about
+    (None: :func:`~bitrate_etc.network.node.lookahead_of`'s default, 4 ms real, about
     the 95th percentile of the measured lateness, times the speed). ``actuator`` (wall
     clock): ``"arrival"``, the plant applies each x̂ when it really arrived (the honest
     trajectory), or ``"model"``, at its model reception time r_k. ``slot_policy`` (wall
     clock, a delayed design, ``actuator="arrival"``): the slot the controller decodes each
     frame at, ``"latest"`` (the last slot r ≤ t_k + T_M still ahead of it) or ``"earliest"``
-    (:func:`~bitrate_etc.network.processes.choose_slot`).
+    (:func:`~bitrate_etc.network.recovery.choose_slot`).
 
     Raises :class:`~bitrate_etc.network.errors.NetworkError` when a process fails or the
     run exceeds ``timeout`` real seconds (its processes are then killed)."""

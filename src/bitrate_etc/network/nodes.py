@@ -574,7 +574,7 @@ class ControllerNode:
             # the sensor gives up at t_k + expiry: the slot must precede it, so that an update
             # decoded but never acknowledged is applied before the RESYNC's sample (on the
             # wall clock the sensor retransmits past t_k + T_M, so the latest slot is never
-            # refused: processes.wall_recovery_of)
+            # refused: node.wall_recovery_of)
             if m > SLOT_MAX or r > t_k + rec.expiry or r > self.horizon:
                 raise FrameExpired(
                     f"{frame.kind.name} frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: "

@@ -39,11 +39,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 import sys
 import time
 import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,18 +49,22 @@ import numpy as np
 
 from ..coding.base import NoAllocation
 from ..kernel import firing_sample, sample_time
-from .budget import FramedRateLimited
-from .clock import WallClock
-from .emulator import ChannelConfig, ChannelEmulator, ConstantLatency, Faults
-from .errors import (
-    FrameAuthError,
-    FrameError,
-    FrameReplayed,
-    FrameStale,
-    NetworkUsageError,
-    ReceiveTimeout,
+from .emulator import ChannelEmulator
+from .errors import FrameAuthError, FrameError, FrameReplayed, FrameStale, NetworkUsageError
+from .frame import Frame, FrameKind, decode_frame, encode_frame
+from .node import (
+    ACTUATOR_MARGIN_REAL,
+    IDLE_TIMEOUT,
+    SENSOR_PERIOD,
+    Node,
+    NodeOptions,
+    channel_configs,
+    lookahead_of,
+    raw_counter,
+    recovery_of,
+    slot_protocol,
+    wall_recovery_of,
 )
-from .frame import Frame, FrameKey, FrameKind, decode_frame, encode_frame, frame_overhead_bits
 from .nodes import ControllerNode, SensorNode
 from .recovery import (
     REF_BYTES,
@@ -84,268 +86,12 @@ from .runtime import (
     prepare,
     to_plain,
 )
-from .udp import Address, UdpEndpoint, open_endpoint
+from .udp import open_endpoint
 
-__all__ = ["ROLES", "NodeOptions", "parse_address", "run_node"]
-
-ROLES = ("plant", "sensor", "controller", "channel", "injector")
-PEERS = {
-    "injector": ("sensor", "controller"),
-    "plant": ("sensor", "controller"),
-    "sensor": ("plant", "channel"),
-    "channel": ("sensor", "controller"),
-    "controller": ("channel", "plant"),
-}
-#: real seconds a process waits for a message before it gives up (a peer died)
-IDLE_TIMEOUT = 30.0
-PING_EVERY = 0.05
-#: real seconds a process still reads its socket after its run ended (frames on their way)
-END_DRAIN = 0.005
+__all__ = ["run_node"]
 
 
-def parse_address(text: str, *, parameter: str) -> Address:
-    """``HOST:PORT`` (IPv6 as ``[::1]:PORT``) as a (host, port) pair."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit():
-        raise NetworkUsageError(
-            f"`{parameter}` = {text!r} must be HOST:PORT (IPv6: [HOST]:PORT)", parameter=parameter
-        )
-    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
-    return host, int(port)
-
-
-@dataclass(frozen=True)
-class NodeOptions:
-    """One process of a networked run.
-
-    Attributes
-    ----------
-    role : one of :data:`ROLES`.
-    experiment : the experiment file (every process loads it: the shared knowledge).
-    listen : the local (host, port).
-    peers : role -> (host, port) of the peers of :data:`PEERS`.
-    clock : ``"virtual"`` or ``"wall"``.
-    speed : simulated seconds per real second (wall clock).
-    epoch : the real time (``time.time()``) at simulated t0 (wall clock; shared).
-    key : the pre-shared frame key (sensor and controller), or None.
-    faults : the channel's faults (channel).
-    channel_seed : the channel's seed (channel).
-    seed : the disturbance's seed (None: the file's).
-    report : where the process writes its report at the end.
-    horizon : override of ``simulation.horizon``.
-    tag_bits : the frames' tag bits (all processes share the framed design; with ``key``,
-        the key's).
-    recovery : the recovery protocol (:mod:`bitrate_etc.network.recovery`) on the virtual
-        clock: the sensor, the controller and the channel must agree on it.
-    rejoin : the controller was restarted: it has no state and asks for a RESYNC.
-    standby : with ``rejoin``, a standby controller (wall clock): it loads the design and
-        warms up, then waits for a line ``go`` on its standard input before it binds
-        ``listen`` (free once the launcher killed the active controller) and rejoins; end
-        of input without it: it exits without taking over.
-    inject : the injector: how many forged and how many replayed frames it sends.
-    inject_seed : the injector's seed.
-    lookahead : the wall clock's lateness budget L (simulated s): the sampled sensor fires
-        unless the trigger is certified negative until the next sample plus L; None:
-        :func:`lookahead_of`'s default from the measured lateness (not a bound).
-    actuator : the wall clock's plant: ``"arrival"`` applies each x̂ update when it really
-        arrived (the honest trajectory), ``"model"`` at its model reception time r_k (a
-        channel whose Δ covers the real latency; the trajectory of the model).
-    slot_policy : the slot protocol's choice of slot (:func:`choose_slot`): ``"latest"`` or
-        ``"earliest"``.
-    """
-
-    role: str
-    experiment: str
-    listen: Address
-    peers: dict[str, Address]
-    clock: str = "virtual"
-    speed: float = 1.0
-    epoch: float | None = None
-    key: FrameKey | None = None
-    faults: Faults = field(default_factory=Faults)
-    channel_seed: int = 0
-    seed: int | None = None
-    report: str | None = None
-    horizon: float | None = None
-    tag_bits: int = 0
-    recovery: bool = False
-    rejoin: bool = False
-    standby: bool = False
-    inject: int = 0
-    inject_seed: int = 0
-    lookahead: float | None = None
-    actuator: str = "arrival"
-    slot_policy: str = "latest"
-
-    def __post_init__(self) -> None:
-        if self.role not in ROLES:
-            raise NetworkUsageError(
-                f"role {self.role!r} is not one of {', '.join(ROLES)}", parameter="role"
-            )
-        missing = [p for p in PEERS[self.role] if p not in self.peers]
-        if missing:
-            raise NetworkUsageError(
-                f"the {self.role} needs --peer {'=HOST:PORT, --peer '.join(missing)}=HOST:PORT",
-                parameter="--peer",
-            )
-        if self.lookahead is not None and not (
-            math.isfinite(self.lookahead) and self.lookahead >= 0
-        ):
-            raise NetworkUsageError(
-                f"`--lookahead` = {self.lookahead!r} must be a finite time >= 0 (simulated s)",
-                parameter="--lookahead",
-            )
-        if self.actuator not in ("arrival", "model"):
-            raise NetworkUsageError(
-                f"`--actuator` = {self.actuator!r} must be arrival or model",
-                parameter="--actuator",
-            )
-        if self.slot_policy not in ("latest", "earliest"):
-            raise NetworkUsageError(
-                f"`--slot-policy` = {self.slot_policy!r} must be latest or earliest",
-                parameter="--slot-policy",
-            )
-        if self.standby and not (self.rejoin and self.role == "controller"):
-            raise NetworkUsageError(
-                f"`--standby` is a controller's that rejoins (--rejoin); role = {self.role!r}, "
-                f"rejoin = {self.rejoin!r}",
-                parameter="--standby",
-            )
-        if self.clock not in ("virtual", "wall"):
-            raise NetworkUsageError(
-                f"`--clock` = {self.clock!r} must be virtual or wall", parameter="--clock"
-            )
-
-
-class _Node:
-    """A process's endpoint, its peers, the ping/pong start and the message loop."""
-
-    def __init__(self, opts: NodeOptions, spec: RunSpec, ep: UdpEndpoint) -> None:
-        self.opts, self.spec, self.ep = opts, spec, ep
-        self.role = opts.role
-        self.peers = dict(opts.peers)
-        self.ready_peers: set[str] = set()
-        self.peer_ready: dict[str, bool] = {}
-        self.inbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
-        self.done = False
-        self.on_raw: Any = None
-        self.clock: WallClock | None = None
-        if opts.clock == "wall":
-            epoch = time.time() if opts.epoch is None else opts.epoch
-            self.clock = WallClock(opts.speed, t0=spec.design.t0, epoch=epoch, time_fn=time.time)
-
-    def now(self) -> float:
-        """Simulated time on the wall clock (``nan`` on the virtual clock: messages carry it)."""
-        return self.clock.now() if self.clock is not None else math.nan
-
-    def send_raw(self, role: str, data: bytes) -> None:
-        self.ep.send(data, self.peers[role])
-
-    def send(self, role: str, op: str, **fields: Any) -> None:
-        self.ep.send(encode_message(op, sender=self.role, **fields), self.peers[role])
-
-    @property
-    def ready(self) -> bool:
-        return all(p in self.ready_peers for p in PEERS[self.role] if p != "sensor")
-
-    async def pump(self) -> None:
-        """Receive datagrams; answer pings here, queue everything else."""
-        while not self.done:
-            try:
-                dg = await self.ep.recv(timeout=IDLE_TIMEOUT)
-            except ReceiveTimeout:
-                await self.inbox.put({"op": "timeout"})
-                return
-            if dg.data[:1] != b"{":  # a frame (version byte 1), not a local-link message
-                # the sender's address: a report tells the run's frames from a third
-                # process's (the protocol does not: an address proves nothing)
-                await self.inbox.put(
-                    {"op": "raw", "data": dg.data, "at": self.now(), "from": dg.addr}
-                )
-                continue
-            try:
-                msg = decode_message(dg.data)
-            except NetworkUsageError:
-                continue  # not ours: dropped
-            sender = str(msg.get("sender"))
-            if msg["op"] == "ping":
-                if sender in self.peers:
-                    self.send(sender, "pong", ready=self.ready)
-                continue
-            if msg["op"] == "pong":
-                self.ready_peers.add(sender)
-                self.peer_ready[sender] = bool(msg.get("ready"))
-                continue
-            msg["_at"] = self.now()  # when it arrived (simulated; nan on the virtual clock)
-            await self.inbox.put(msg)
-
-    async def ping_peers(self, need_ready: tuple[str, ...] = ()) -> None:
-        """Ping every peer until it answered (and, for ``need_ready``, is ready)."""
-        while True:
-            waiting = [
-                p
-                for p in PEERS[self.role]
-                if p not in self.ready_peers or (p in need_ready and not self.peer_ready.get(p))
-            ]
-            if not waiting:
-                return
-            for p in waiting:
-                self.send(p, "ping")
-            await asyncio.sleep(PING_EVERY)
-
-    async def get(self, *ops: str, timeout: float | None = None) -> dict[str, Any]:
-        """The next message (``ops``: one of these). A raw frame that is not asked for goes
-        to :attr:`on_raw` (a frame injected by a third process). With ``timeout`` (real s),
-        ``{"op": "silence"}`` when nothing came."""
-        while True:
-            try:
-                msg = await asyncio.wait_for(self.inbox.get(), timeout)
-            except TimeoutError:
-                return {"op": "silence"}
-            if msg["op"] == "raw" and "raw" not in ops and self.on_raw is not None:
-                self.on_raw(msg)
-                continue
-            break
-        if msg["op"] == "timeout":
-            raise NetworkUsageError(
-                f"the {self.role} heard nothing for {IDLE_TIMEOUT} s: a peer is gone",
-                parameter="--peer",
-            )
-        if ops and msg["op"] not in ops:
-            raise NetworkUsageError(
-                f"the {self.role} expected {'/'.join(ops)}, got {msg['op']}", parameter="message"
-            )
-        return msg
-
-    async def ended(self, counts: dict[str, int], source: str) -> float:
-        """The run's loop has ended: the real time of it (``time.time()``), after which the
-        frames still on their way are read (a few ms) and those from an address other than
-        ``source``'s (a third process) are counted in ``counts`` as ``after the end``, not
-        processed. A frame sent later than that finds the port closed."""
-        stamp = time.time()
-        await asyncio.sleep(END_DRAIN)
-        while not self.inbox.empty():
-            msg = self.inbox.get_nowait()
-            if msg["op"] == "raw" and msg.get("from") != self.peers[source]:
-                counts["after the end"] = counts.get("after the end", 0) + 1
-        return stamp
-
-    def write_report(self, data: bytes | dict[str, Any]) -> None:
-        if self.opts.report is None:
-            return
-        path = Path(self.opts.report)
-        tmp = path.with_name(path.name + ".partial")
-        if isinstance(data, bytes):
-            tmp.write_bytes(data)
-        else:
-            tmp.write_text(json.dumps(data, allow_nan=True), encoding="utf-8")
-        tmp.replace(path)
-
-
-# ============================================================================ roles
-
-
-async def _plant(node: _Node) -> None:
+async def _plant(node: Node) -> None:
     core = PlantCore(node.spec)
     waiting: dict[str, Any] | None = None
     pinger = asyncio.create_task(node.ping_peers())
@@ -452,7 +198,7 @@ async def _plant(node: _Node) -> None:
     node.write_report(core.report())
 
 
-async def _sensor(node: _Node) -> None:
+async def _sensor(node: Node) -> None:
     spec, opts = node.spec, node.opts
     sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key)
     enc = sensor.encoder
@@ -503,7 +249,7 @@ async def _sensor(node: _Node) -> None:
     )
 
 
-async def _controller(node: _Node) -> None:
+async def _controller(node: Node) -> None:
     controller = ControllerNode(node.spec.design, key=node.opts.key)
     dec = controller.decoder
     pinger = asyncio.create_task(node.ping_peers())
@@ -535,37 +281,7 @@ async def _controller(node: _Node) -> None:
     )
 
 
-def channel_configs(spec: RunSpec, faults: Faults) -> tuple[ChannelConfig, ChannelConfig]:
-    """The forward (DATA) and reverse (ACK) channels of a design.
-
-    Forward: the design's Δ as a constant latency when it is constant (instantaneous, or
-    Δ ≡ d), so a frame sent at t_k arrives at t_k + Δ exactly; a rate-limited design
-    (:class:`~bitrate_etc.network.budget.FramedRateLimited`) gets the emulator's rate limit
-    at its rate and its latency, so a frame of b bits arrives b / rate + latency after it
-    is sent, its framed Δ(p); the faults on top. Reverse (ACK): instantaneous, or the same
-    rate and latency for a rate-limited design, and the same faults."""
-    ch = spec.design.channel
-    if isinstance(ch, FramedRateLimited):  # the frame leaves bits / rate after t_k
-        fwd = ChannelConfig(
-            rate_bps=ch.rate_bps, latency=ConstantLatency(ch.latency), faults=faults
-        )
-        rev = ChannelConfig(
-            rate_bps=ch.rate_bps, latency=ConstantLatency(ch.latency), faults=faults
-        )
-        return fwd, rev
-    d0, d1 = ch.delay(1), ch.delay(spec.design.pbar)
-    if d0 != d1:
-        raise NetworkUsageError(
-            f"the channel emulator delivers with a constant latency; the design's channel "
-            f"({ch.describe()}) has Δ(1) = {d0!r} != Δ(pbar) = {d1!r}",
-            parameter="channel",
-        )
-    fwd = ChannelConfig(rate_bps=None, latency=ConstantLatency(d0), faults=faults)
-    rev = ChannelConfig(rate_bps=None, latency=ConstantLatency(0.0), faults=faults)
-    return fwd, rev
-
-
-async def _channel(node: _Node) -> None:
+async def _channel(node: Node) -> None:
     spec, opts = node.spec, node.opts
     fwd_cfg, rev_cfg = channel_configs(spec, opts.faults)
     fwd = ChannelEmulator(fwd_cfg, seed=opts.channel_seed)
@@ -603,49 +319,6 @@ async def _channel(node: _Node) -> None:
     )
 
 
-# ============================================================================ wall clock
-
-#: the sampled sensor's period h (simulated s)
-SENSOR_PERIOD = 1e-3
-
-
-#: a frame's lateness in real seconds on this runtime (loopback, four processes on two
-#: cores, one BLAS thread each): about the 95th percentile of a − r_k measured at speeds 1
-#: and 8 (2.4-5.2 ms real; maxima 5-9 ms real, see docs/network.md). The default lateness
-#: budget L is this times the speed; it is a measurement, not a bound
-LATENESS_REAL_BOUND = 4e-3
-
-
-#: the slot protocol: real seconds the controller leaves between deciding a frame's slot and
-#: the slot, for its x̂ update to reach the plant (one local hop, 0.3-0.6 ms real measured,
-#: with outliers); an update that reaches the plant after its slot is a late jump, reported
-ACTUATOR_MARGIN_REAL = 2e-3
-
-
-def slot_protocol(opts: NodeOptions, spec: RunSpec) -> bool:
-    """The wall clock's slot protocol: with the honest actuator (``--actuator arrival``) and
-    a delayed design (Theorem V.4), the controller decodes each frame at a slot
-    r = t_k + Δ(p_k) + m h after its real arrival (Algorithm 2 for the delay r − t_k,
-    :meth:`~bitrate_etc.coding.endpoints.Decoder.receive_at`), answers ACK_AT(seq, m), the
-    sensor applies Algorithm 1 at the same r, and the plant jumps at r. Theorem V.4 then
-    covers each frame whose r − t_k ≤ T_M (and whose update reached the plant by r).
-    Instantaneous designs (T_M = 0) keep decoding at r_k = t_k + Δ(p_k): no lateness is
-    admissible for them, and every late jump is reported as such."""
-    return opts.clock == "wall" and opts.actuator == "arrival" and spec.design.trigger == "delayed"
-
-
-def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
-    """The lateness budget L (simulated s) the sampled sensor certifies beyond the next
-    sample: ``--lookahead``, else :data:`LATENESS_REAL_BOUND` × speed (at least h); under the
-    slot protocol (``slot``) 0 by default: the delayed trigger anticipates T_M already, and
-    the sensor fires at the last sample before the certified crossing."""
-    if opts.lookahead is not None:
-        return opts.lookahead
-    if slot:
-        return 0.0
-    return max(SENSOR_PERIOD, LATENESS_REAL_BOUND * opts.speed)
-
-
 def _lateness_record(
     seq: int, t_k: float, r_k: float, r_model: float, a: float, T_M: float
 ) -> dict[str, Any]:
@@ -662,7 +335,7 @@ def _lateness_record(
     }
 
 
-async def _controller_wall(node: _Node) -> None:
+async def _controller_wall(node: Node) -> None:
     """The controller on the wall clock: a DATA frame arrives at a (simulated) time a; its
     tick gives t_k on the sensor's grid. It decodes at the model reception time
     r_k = t_k + Δ(p_k) and answers ACK, or, under the slot protocol
@@ -740,7 +413,7 @@ async def _controller_wall(node: _Node) -> None:
     )
 
 
-async def _channel_wall(node: _Node) -> None:
+async def _channel_wall(node: Node) -> None:
     """The channel on the wall clock: each frame is submitted to the emulator at its
     arrival time and sent on when the emulator's delivery time comes (real time)."""
     spec, opts = node.spec, node.opts
@@ -811,15 +484,12 @@ async def _channel_wall(node: _Node) -> None:
     )
 
 
-# ============================================================================ recovery
-
-#: real seconds the channel waits for the controller's answer to a frame before it counts the
 #: frame as lost at the controller (a controller that was killed)
 DONE_TIMEOUT = 0.5
 
 
 def _resync_frame(
-    node: _Node, sensor: SensorNode, t_s: float, ev: dict[str, Any], echo: int
+    node: Node, sensor: SensorNode, t_s: float, ev: dict[str, Any], echo: int
 ) -> bytes | None:
     """The sensor's RESYNC at t_s from the plant's sample ``ev`` (answering ``echo``), or
     None when no allocation meets the scheme's rules: the plant is told to stop there."""
@@ -832,30 +502,7 @@ def _resync_frame(
         return None
 
 
-def recovery_of(spec: RunSpec, tag_bits: int = 0) -> Recovery:
-    """The recovery protocol of a run (both ends derive it from the shared design): slot
-    1 ms, rto = Δ(p̄) + the ACK_AT's delay + 2 slots, 3 retries."""
-    _fwd, rev = channel_configs(spec, Faults())
-    ack_bits = frame_overhead_bits(FrameKind.ACK_AT, tag_bits=tag_bits) + 16
-    ack_delay = rev.latency.max_seconds + (0.0 if rev.rate_bps is None else ack_bits / rev.rate_bps)
-    return Recovery.for_design(spec.design, ack_delay=ack_delay)
-
-
-def _raw_counter(counts: dict[str, int], check: Any) -> Any:
-    """A handler of raw frames (injected by a third process): checked, counted, dropped."""
-
-    def on_raw(msg: dict[str, Any]) -> None:
-        try:
-            check(msg["data"])
-            counts["accepted"] = counts.get("accepted", 0) + 1
-        except FrameError as exc:
-            name = type(exc).__name__
-            counts[name] = counts.get(name, 0) + 1
-
-    return on_raw
-
-
-async def _sensor_recovery(node: _Node) -> None:
+async def _sensor_recovery(node: Node) -> None:
     """The sensor of the recovery protocol on the virtual clock: each frame goes to the
     channel with its retransmission deadline; the channel answers with the frames that reach
     the sensor before it (each one taken or not) or with ``quiet`` at the deadline."""
@@ -870,7 +517,7 @@ async def _sensor_recovery(node: _Node) -> None:
         if kind == "request":  # a valid request outside the channel: not from this run
             raise FrameStale("a RESYNC_REQUEST outside the channel", parameter="frame")
 
-    node.on_raw = _raw_counter(injected, check_raw)
+    node.on_raw = raw_counter(injected, check_raw)
     await node.ping_peers(need_ready=("plant", "channel"))
     states: list[dict[str, Any]] = []
     updates = 0
@@ -971,7 +618,7 @@ async def _sensor_recovery(node: _Node) -> None:
     )
 
 
-async def _controller_recovery(node: _Node) -> None:
+async def _controller_recovery(node: Node) -> None:
     """The controller of the recovery protocol on the virtual clock: it answers each frame
     the channel delivers with ``done`` (the ACK_AT, the RESYNC_REQUEST or nothing, and its
     count of x̂ updates sent to the plant). Every decoded frame is journalled at once
@@ -999,7 +646,7 @@ async def _controller_recovery(node: _Node) -> None:
         )
         raise exc(got.error or "refused", parameter="frame")
 
-    node.on_raw = _raw_counter(injected, check_raw)
+    node.on_raw = raw_counter(injected, check_raw)
     pinger = asyncio.create_task(node.ping_peers())
     updates = 0
     decoded_corrupted = 0
@@ -1060,7 +707,7 @@ async def _controller_recovery(node: _Node) -> None:
     )
 
 
-async def _channel_recovery(node: _Node) -> None:
+async def _channel_recovery(node: Node) -> None:
     """The channel of the recovery protocol on the virtual clock: a discrete-event scheduler
     of the frame path. A sensor frame comes with its deadline T; the channel hands out the
     deliveries of both directions in time order up to T, waits for each receiver's answer
@@ -1176,7 +823,7 @@ def _kind_of(data: bytes) -> FrameKind | int:
         return code
 
 
-async def _injector(node: _Node) -> None:
+async def _injector(node: Node) -> None:
     """A third process (seeded): ``inject`` forged frames and ``inject`` replays of frames it
     overheard (the channel copies what it delivers to the ``tap`` peer), sent to the
     controller's and the sensor's ports while the run goes on: ACK_AT, ACK and RESYNC_REQUEST
@@ -1217,32 +864,7 @@ async def _injector(node: _Node) -> None:
     node.write_report({"sent": sent, "heard": len(heard), "seed": opts.inject_seed, "log": log})
 
 
-# ============================================================================ wall-clock recovery
-
-#: the wall clock's retransmission timeout beyond the frame's model round trip, in real
-#: seconds (times the speed in simulated s): a frame's round trip on this runtime is about
-#: 3-7 ms real (four hops, docs/network.md), with outliers; a measurement, not a bound
-RTO_REAL = 10e-3
-
-
-def wall_recovery_of(spec: RunSpec, opts: NodeOptions) -> Recovery:
-    """The recovery protocol on the wall clock (slot protocol; both ends derive it from the
-    design and the speed): slot h = 1 ms (the sensor's grid), rto = the virtual clock's
-    (Δ(p̄) + the ACK_AT's delay + 2 h) + :data:`RTO_REAL` × speed, and at least 3 retries,
-    more when T_M needs them: the sensor gives up only after t_k + T_M,
-    (1 + retries) rto > T_M, so that the latest slot (:func:`choose_slot`, at most
-    t_k + T_M) is never past the expiry the controller refuses a frame by. (With 3
-    retries at S = 1, rto = 12 ms, the expiry 48 ms was before the slot t_k + T_M of both
-    examples: every frame was refused.)"""
-    base = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
-    rto = base.rto + RTO_REAL * opts.speed
-    retries = max(base.retries, math.floor(spec.design.T_M / rto))
-    while (retries + 1) * rto <= spec.design.T_M:  # the rounding of the floor
-        retries += 1
-    return Recovery(slot=SENSOR_PERIOD, rto=rto, retries=retries)
-
-
-async def _sensor_wall(node: _Node) -> None:
+async def _sensor_wall(node: Node) -> None:
     """The sampled sensor on the wall clock, lossless or with the recovery protocol
     (``--recovery``; over the slot protocol only, :func:`_main` checks it).
 
@@ -1536,7 +1158,7 @@ def _resync_sample(base: float, start: float, h: float, j_min: int) -> float:
 
 
 def _sensor_recovery_report(
-    node: _Node, sensor: SensorNode, rec: Recovery, sends: dict[int, list[float]], ended: bool
+    node: Node, sensor: SensorNode, rec: Recovery, sends: dict[int, list[float]], ended: bool
 ) -> dict[str, Any]:
     """The recovery protocol's part of the wall-clock sensor's report: the protocol, the
     outages (one still open at the end, and where it began), retransmissions, frames given
@@ -1564,7 +1186,7 @@ def _sensor_recovery_report(
     }
 
 
-async def _controller_wall_recovery(node: _Node) -> None:
+async def _controller_wall_recovery(node: Node) -> None:
     """The controller of the slot protocol with the recovery protocol (wall clock), the I/O
     around :class:`~bitrate_etc.network.nodes.ControllerNode` with a
     :class:`~bitrate_etc.network.recovery.SlotRule`: a DATA frame (tick, packet) or a RESYNC
@@ -1784,7 +1406,7 @@ async def _main(opts: NodeOptions) -> None:
         if line.strip() != "go":
             return
     ep = await open_endpoint(opts.listen[0], opts.listen[1])
-    node = _Node(opts, spec, ep)
+    node = Node(opts, spec, ep)
     pump = asyncio.create_task(node.pump())
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
     try:

@@ -169,7 +169,7 @@ def choose_slot(
 ) -> tuple[int, float]:
     """(m, r): the slot r = t_k + Δ + m h at which the controller decodes a frame of t_k it
     can hand to the actuator from ``ready`` on (its decision time plus
-    :data:`~bitrate_etc.network.processes.ACTUATOR_MARGIN_REAL` × speed). ``"earliest"``:
+    :data:`~bitrate_etc.network.node.ACTUATOR_MARGIN_REAL` × speed). ``"earliest"``:
     the first slot at or after ``ready``. ``"latest"``: the last slot at or before
     t_k + T_M when that is at or after ``ready`` (a playout buffer: every frame applied at
     the same delay, with the most time for the update to reach the plant), else the first
