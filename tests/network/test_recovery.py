@@ -204,7 +204,7 @@ def test_restarted_controller_asks_and_accepts_only_its_nonce() -> None:
 
 def test_forged_frames_fail_the_tag() -> None:
     """With a key, a frame made without it is refused by both nodes, never decoded."""
-    from bitrate_etc.network.processes import forge_frame
+    from bitrate_etc.network.roles.injector import forge_frame
 
     spec = prepare(str(scenario_path("delayed-sim1")), tag_bits=64)
     rec = recovery_of(spec, 64)

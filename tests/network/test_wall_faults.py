@@ -184,7 +184,7 @@ def test_request_to_an_idle_sensor_is_answered_at_its_next_sample() -> None:
     the request and the plant's last jump, and the plant withdraws the DATA sample it
     replaced."""
     from bitrate_etc.network.node import NodeOptions
-    from bitrate_etc.network.processes import _resync_sample
+    from bitrate_etc.network.roles.sensor import _resync_sample
 
     spec = prepare(str(EXAMPLE), tag_bits=64)
     d, h = spec.design, SENSOR_PERIOD

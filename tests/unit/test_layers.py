@@ -292,7 +292,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "network.udp", "network.errors"),
     ("flow", "numerical", "events", "kernel", "loop", "threshold_loop", "timetriggered"),
     ("comparison", "report", "paper", "plots", "export", "sweep", "examples",
-     "network.runtime", "network.node", "network.processes", "network.launcher", "network.budget"),
+     "network.runtime", "network.node", "network.roles", "network.processes", "network.launcher",
+     "network.budget"),
     ("cli",),
 )  # fmt: skip
 UPWARD = {("bitrate_etc.result", "bitrate_etc.plots")}

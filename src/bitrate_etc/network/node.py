@@ -33,7 +33,24 @@ from .recovery import Recovery
 from .runtime import RunSpec, decode_message, encode_message
 from .udp import Address, UdpEndpoint
 
-__all__ = ["ROLES", "Node", "NodeOptions", "parse_address"]
+__all__ = [
+    "ACTUATOR_MARGIN_REAL",
+    "IDLE_TIMEOUT",
+    "LATENESS_REAL_BOUND",
+    "PEERS",
+    "ROLES",
+    "RTO_REAL",
+    "SENSOR_PERIOD",
+    "Node",
+    "NodeOptions",
+    "channel_configs",
+    "lookahead_of",
+    "parse_address",
+    "raw_counter",
+    "recovery_of",
+    "slot_protocol",
+    "wall_recovery_of",
+]
 
 
 ROLES = ("plant", "sensor", "controller", "channel", "injector")

@@ -1,0 +1,415 @@
+"""The controller process: :class:`~bitrate_etc.network.nodes.ControllerNode`'s I/O.
+
+Frames in, x̂ updates to the plant, ACK / ACK_AT frames back: on the virtual clock
+(:func:`run_controller`, :func:`run_controller_recovery`) and on the wall clock
+(:func:`run_controller_wall`, the slot protocol with recovery
+:func:`run_controller_wall_recovery`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+from ...kernel import sample_time
+from ..errors import FrameAuthError, FrameError, FrameReplayed, FrameStale, NetworkUsageError
+from ..frame import Frame, FrameKind, decode_frame, encode_frame
+from ..node import (
+    ACTUATOR_MARGIN_REAL,
+    SENSOR_PERIOD,
+    Node,
+    raw_counter,
+    recovery_of,
+    slot_protocol,
+    wall_recovery_of,
+)
+from ..nodes import ControllerNode
+from ..recovery import SLOT_MAX, TICK_BYTES, SlotRule, choose_slot, tick_index
+from ..runtime import EndpointState, to_plain
+
+__all__ = [
+    "run_controller",
+    "run_controller_recovery",
+    "run_controller_wall",
+    "run_controller_wall_recovery",
+]
+
+
+async def run_controller(node: Node) -> None:
+    """The controller on the virtual clock, lossless: each frame decoded at its time."""
+    controller = ControllerNode(node.spec.design, key=node.opts.key)
+    dec = controller.decoder
+    pinger = asyncio.create_task(node.ping_peers())
+    states: list[dict[str, Any]] = []
+    while True:
+        msg = await node.get()
+        if msg["op"] == "finish":
+            break
+        if msg["op"] != "frame":
+            continue
+        r = float(msg["t"])
+        data = bytes.fromhex(msg["data"])
+        rec = controller.on_frame(data, r)
+        if rec.xhat is None or rec.ack is None:
+            continue
+        seq = decode_frame(rec.ack, key=node.opts.key).seq
+        node.send("plant", "update", r=r, xhat=rec.xhat, packet=dec.received[-1].hex())
+        states.append(
+            EndpointState(seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
+        )
+        node.send("channel", "frame", t=r, data=rec.ack.hex())
+    pinger.cancel()
+    node.write_report(
+        {
+            "states": to_plain(states),
+            "received": [p.hex() for p in dec.received],
+            "refused": list(controller.refused),
+        }
+    )
+
+
+def _lateness_record(
+    seq: int, t_k: float, r_k: float, r_model: float, a: float, T_M: float
+) -> dict[str, Any]:
+    """A decoded frame's entry in the wall clock's report: its times and its lateness
+    a − r_model (against the model reception time) and a − (t_k + T_M)."""
+    return {
+        "seq": seq,
+        "t_k": t_k,
+        "r_k": r_k,
+        "r_model": r_model,
+        "arrival": a,
+        "lateness": a - r_model,
+        "lateness_vs_T_M": a - (t_k + T_M),
+    }
+
+
+async def run_controller_wall(node: Node) -> None:
+    """The controller on the wall clock: a DATA frame arrives at a (simulated) time a; its
+    tick gives t_k on the sensor's grid. It decodes at the model reception time
+    r_k = t_k + Δ(p_k) and answers ACK, or, under the slot protocol
+    (:func:`slot_protocol`), at the first slot r = t_k + Δ(p_k) + m h at or after the
+    decision time plus :data:`ACTUATOR_MARGIN_REAL` × speed (``--slot-policy earliest``) or
+    the latest slot r ≤ t_k + T_M after it (``latest``, :func:`choose_slot`), and answers
+    ACK_AT(seq, m).
+    Each frame's lateness a − (t_k + Δ(p_k)) and, with slots, its delay r − t_k against
+    T_M are recorded."""
+    spec, opts = node.spec, node.opts
+    controller = ControllerNode(spec.design, key=opts.key)
+    dec, scheme = controller.decoder, spec.design.coding
+    pinger = asyncio.create_task(node.ping_peers())
+    states: list[dict[str, Any]] = []
+    frames: list[dict[str, Any]] = []
+    h = SENSOR_PERIOD
+    T_M = spec.design.T_M
+    slot = slot_protocol(opts, spec)
+    margin = ACTUATOR_MARGIN_REAL * opts.speed
+    while True:
+        msg = await node.get()
+        if msg["op"] == "finish":
+            break
+        if msg["op"] != "raw":
+            continue
+        a = float(msg["at"])
+        try:
+            frame = decode_frame(msg["data"], key=opts.key)
+            if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
+                raise FrameError(f"a {frame.kind.name} frame reached the controller")
+            controller.window.accept(frame.seq)
+        except FrameError as exc:
+            controller.refused.append(str(exc))
+            frames.append({"arrival": a, "refused": str(exc)})
+            continue
+        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+        packet = frame.payload[TICK_BYTES:]
+        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+        t_k = sample_time(dec.r, tick_index(tick, dec.r, h, a, j_min), h)
+        alloc, _ = scheme.unpack(packet)
+        delay = spec.design.channel.delay(scheme.delay_argument(alloc))
+        r_model = t_k + delay
+        record: dict[str, Any] = {}
+        if slot:
+            decided = node.now()
+            m, r_k = choose_slot(t_k, delay, T_M, max(a, decided) + margin, h, opts.slot_policy)
+            if m > SLOT_MAX:
+                raise NetworkUsageError(
+                    f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
+                    f"{m} does not fit the ACK_AT's 16 bits",
+                    parameter="frame",
+                )
+            xhat = dec.receive_at(packet, t_k, r_k)
+            ack = Frame.ack_at(frame.seq, m)
+            record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
+        else:
+            r_k = r_model
+            xhat = controller.receive_packet(packet, r_k)
+            ack = Frame.ack(frame.seq)
+        if not (slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
+            node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
+        states.append(
+            EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
+        )
+        node.send_raw("channel", encode_frame(ack, key=opts.key))
+        frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
+    pinger.cancel()
+    node.write_report(
+        {
+            "states": to_plain(states),
+            "received": [p.hex() for p in dec.received],
+            "refused": list(controller.refused),
+            "frames": frames,
+        }
+    )
+
+
+async def run_controller_recovery(node: Node) -> None:
+    """The controller of the recovery protocol on the virtual clock: it answers each frame
+    the channel delivers with ``done`` (the ACK_AT, the RESYNC_REQUEST or nothing, and its
+    count of x̂ updates sent to the plant). Every decoded frame is journalled at once
+    (``REPORT.journal``), so the states of a controller that is killed survive it."""
+    spec, opts = node.spec, node.opts
+    rec = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
+    controller = ControllerNode(
+        spec.design, key=opts.key, recovery=rec, horizon=spec.horizon, rejoin=opts.rejoin
+    )
+    dec = controller.decoder
+    journal = None if opts.report is None else Path(opts.report + ".journal")
+    injected: dict[str, int] = {}
+    last_time = [spec.design.t0]
+
+    def check_raw(data: bytes) -> None:
+        before = dict(controller.refusals)
+        got = controller.on_frame(data, last_time[0])
+        if got.xhat is not None:
+            raise NetworkUsageError("an injected frame was decoded", parameter="frame")
+        if got.duplicate:  # a copy of the last accepted frame: not decoded
+            raise FrameReplayed("a copy of the last accepted frame", parameter="frame.seq")
+        grew = [k for k, v in controller.refusals.items() if v > before.get(k, 0)]
+        exc = {"FrameAuthError": FrameAuthError, "FrameReplayed": FrameReplayed}.get(
+            grew[0] if grew else "", FrameStale
+        )
+        raise exc(got.error or "refused", parameter="frame")
+
+    node.on_raw = raw_counter(injected, check_raw)
+    pinger = asyncio.create_task(node.ping_peers())
+    updates = 0
+    decoded_corrupted = 0
+    if opts.rejoin:
+        node.send("channel", "frame", t=None, data=controller.request().hex())
+    while True:
+        msg = await node.get()
+        if msg["op"] == "finish":
+            break
+        if msg["op"] != "frame":
+            continue
+        a = float(msg["t"])
+        last_time[0] = a
+        got = controller.on_frame(bytes.fromhex(msg["data"]), a)
+        if got.xhat is not None:
+            assert got.r is not None and got.seq is not None
+            updates += 1
+            decoded_corrupted += bool(msg.get("corrupted"))
+            node.send(
+                "plant",
+                "update",
+                r=got.r,
+                xhat=got.xhat,
+                packet=dec.received[-1].hex(),
+                base=None if got.base is None else got.base.to_message(),
+            )
+            line = {
+                "state": EndpointState(
+                    got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                ).to_message(),
+                "packet": dec.received[-1].hex(),
+            }
+            if journal is not None:
+                with open(journal, "a", encoding="utf-8") as f:
+                    f.write(json.dumps(to_plain(line)) + "\n")
+        node.send(
+            "channel",
+            "done",
+            t=a if got.r is None else got.r,
+            reply=None if got.ack is None else got.ack.hex(),
+            updates=updates,
+        )
+    pinger.cancel()
+    lines = []
+    if journal is not None and journal.exists():
+        lines = [json.loads(x) for x in journal.read_text().splitlines() if x.strip()]
+    node.write_report(
+        {
+            "states": [x["state"] for x in lines],
+            "received": [x["packet"] for x in lines],
+            "refused": list(controller.refused),
+            "refusals": dict(controller.refusals),
+            "duplicates": controller.duplicates,
+            "decoded_corrupted": decoded_corrupted,
+            "injected": injected,
+            "rejoined": opts.rejoin,
+        }
+    )
+
+
+async def run_controller_wall_recovery(node: Node) -> None:
+    """The controller of the slot protocol with the recovery protocol (wall clock), the I/O
+    around :class:`~bitrate_etc.network.nodes.ControllerNode` with a
+    :class:`~bitrate_etc.network.recovery.SlotRule`: a DATA frame (tick, packet) or a RESYNC
+    is decoded at the slot :func:`choose_slot` picks after its decision time plus
+    :data:`ACTUATOR_MARGIN_REAL` × speed and answered ACK_AT(seq, m); a copy of the frame
+    accepted last is answered with the same ACK_AT bytes, not decoded; anything refused (CRC,
+    tag, replay window, expiry) is logged, never decoded. Restarted (``--rejoin``), it has no
+    state: it sends a RESYNC_REQUEST at once and answers every frame but the RESYNC echoing
+    its nonce with another.
+
+    Every decoded frame is journalled at once (``REPORT.journal``) and every other frame and
+    the process's start in ``REPORT.events``, so the records of a controller that is killed
+    survive it; the report at the end is assembled from both. Frames from an address other
+    than the channel's (a third process) are counted by outcome in ``injected``: the
+    protocol treats them as any frame (an address proves nothing)."""
+    spec, opts = node.spec, node.opts
+    rec = wall_recovery_of(spec, opts)
+    T_M = spec.design.T_M
+    controller = ControllerNode(
+        spec.design,
+        key=opts.key,
+        recovery=rec,
+        rejoin=opts.rejoin,
+        slots=SlotRule(SENSOR_PERIOD, T_M, opts.slot_policy),
+    )
+    dec = controller.decoder
+    journal = None if opts.report is None else Path(opts.report + ".journal")
+    events = None if opts.report is None else Path(opts.report + ".events")
+
+    def log(path: Path | None, line: dict[str, Any]) -> None:
+        if path is not None:
+            with open(path, "a", encoding="utf-8") as f:
+                f.write(json.dumps(to_plain(line)) + "\n")
+
+    channel = node.peers["channel"]
+    log(events, {"started": time.time(), "at": node.now(), "rejoin": opts.rejoin})
+    pinger = asyncio.create_task(node.ping_peers())
+    margin = ACTUATOR_MARGIN_REAL * opts.speed
+    if opts.rejoin:
+        log(events, {"request": controller.nonce, "at": node.now()})
+        node.send_raw("channel", controller.request())
+    while True:
+        msg = await node.get()
+        if msg["op"] == "finish":
+            break
+        if msg["op"] != "raw":
+            continue
+        a = float(msg["at"])
+        data = bytes(msg["data"])
+        third = msg.get("from") != channel
+        decided = node.now()
+        got = controller.on_frame(data, a, ready=max(a, decided) + margin)
+        if got.xhat is None:
+            outcome = DUPLICATE if got.duplicate else got.refusal
+            log(
+                events,
+                {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
+                | ({"request": controller.nonce} if controller.nonce is not None else {}),
+            )
+            if got.ack is not None:  # the same ACK_AT again, or a RESYNC_REQUEST
+                node.send_raw("channel", got.ack)
+            continue
+        assert got.r is not None and got.t_k is not None and got.ack is not None
+        assert got.seq is not None  # a decoded frame has its sequence number
+        r_k, t_k = got.r, got.t_k
+        if r_k <= spec.horizon:  # a slot after the horizon: the record ends
+            node.send(
+                "plant",
+                "update",
+                r=r_k,
+                xhat=got.xhat,
+                packet=got.packet.hex(),
+                seq=got.seq,
+                base=None if got.base is None else got.base.to_message(),
+            )
+        node.send_raw("channel", got.ack)
+        assert got.delay is not None and got.kind is not None
+        r_model = t_k + got.delay
+        log(
+            journal,
+            {
+                "state": EndpointState(
+                    got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                ).to_message(),
+                "packet": got.packet.hex(),
+                "digest": zlib.crc32(data),
+                "third": third,
+                "frame": {
+                    **_lateness_record(got.seq, t_k, r_k, r_model, a, T_M),
+                    "kind": got.kind.name,
+                    "slot": got.slot,
+                    "decided": decided,
+                    "delay": r_k - t_k,
+                    "T_M": T_M,
+                    "rejoined": opts.rejoin,
+                },
+            },
+        )
+    pinger.cancel()
+    after: dict[str, int] = {}
+    ended = await node.ended(after, "channel")
+    log(events, {"after_end": after.get("after the end", 0)})
+    node.write_report(_controller_wall_report(journal, events, ended, opts.rejoin))
+
+
+#: the outcome of a copy of the frame accepted last: answered with the same ACK_AT bytes
+DUPLICATE = "duplicate (its ACK_AT again, not decoded)"
+
+
+def _controller_wall_report(
+    journal: Path | None, events: Path | None, ended: float, rejoined: bool
+) -> dict[str, Any]:
+    """The wall-clock controller's report from its journals (those of every process that
+    ran as the controller, a killed one's included): the decoded frames' states, packets,
+    digests and records; refusals by reason; duplicates; the frames from a third process by
+    outcome; each process's start; when the last one stopped reading (``ended``, real s)."""
+
+    def lines(path: Path | None) -> list[dict[str, Any]]:
+        if path is None or not path.exists():
+            return []
+        return [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+
+    decoded, other = lines(journal), lines(events)
+    refusals: dict[str, int] = {}
+    injected: dict[str, int] = {}
+    for e in other:
+        if "outcome" not in e:
+            continue
+        if e["outcome"] != DUPLICATE:
+            refusals[e["outcome"]] = refusals.get(e["outcome"], 0) + 1
+        if e["third"]:
+            injected[e["outcome"]] = injected.get(e["outcome"], 0) + 1
+    late = sum(int(e["after_end"]) for e in other if "after_end" in e)
+    if late:
+        injected["after the end"] = late
+    for x in decoded:
+        if x["third"]:  # an injected frame decoded: the run must say so
+            injected["decoded"] = injected.get("decoded", 0) + 1
+    return {
+        "states": [x["state"] for x in decoded],
+        "received": [x["packet"] for x in decoded],
+        "refused": [e["error"] for e in other if e.get("outcome") not in (None, DUPLICATE)],
+        "refusals": refusals,
+        "duplicates": sum(1 for e in other if e.get("outcome") == DUPLICATE),
+        "decoded_digests": [x["digest"] for x in decoded],
+        "frames": [x["frame"] for x in decoded]
+        + [
+            {"arrival": e["arrival"], "refused": e["error"], "error": e["outcome"]}
+            for e in other
+            if e.get("outcome") not in (None, DUPLICATE)
+        ],
+        "injected": injected,
+        "starts": [e for e in other if "started" in e],
+        "requests": [e for e in other if "request" in e and "outcome" not in e],
+        "ended_real": ended,
+        "rejoined": rejoined,
+    }

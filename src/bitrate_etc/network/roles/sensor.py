@@ -1,0 +1,535 @@
+"""The sensor process: :class:`~bitrate_etc.network.nodes.SensorNode`'s I/O.
+
+Trigger, bits, encoder; DATA (and RESYNC) frames out, ACK / ACK_AT (and RESYNC_REQUEST)
+frames in: the virtual clock's event-driven sensor (:func:`run_sensor`), its recovery
+protocol (:func:`run_sensor_recovery`), and the wall clock's sampled sensor, lossless or
+recovering (:func:`run_sensor_wall`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ...coding.base import NoAllocation
+from ...kernel import firing_sample, sample_time
+from ..errors import FrameError, FrameStale
+from ..node import (
+    SENSOR_PERIOD,
+    Node,
+    lookahead_of,
+    raw_counter,
+    recovery_of,
+    slot_protocol,
+    wall_recovery_of,
+)
+from ..nodes import SensorNode
+from ..recovery import REF_BYTES, TICK_BYTES, Recovery, SlotRule, within_T_M
+from ..runtime import EndpointState, to_plain
+
+__all__ = ["run_sensor", "run_sensor_recovery", "run_sensor_wall"]
+
+
+async def run_sensor(node: Node) -> None:
+    """The event-driven sensor on the virtual clock, lossless: a frame, its ACK, the next."""
+    spec, opts = node.spec, node.opts
+    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key)
+    enc = sensor.encoder
+    await node.ping_peers(need_ready=("plant", "channel"))
+    states: list[dict[str, Any]] = []
+    acked = 0
+    while True:
+        node.send("plant", "advance", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+        msg = await node.get("event", "end")
+        if msg["op"] == "end":
+            break
+        t_k = float(msg["t"])
+        try:
+            frame = sensor.transmit(
+                t_k,
+                np.asarray(msg["xe"], dtype=float),
+                float(msg["V"]),
+                float(msg["Vd"]),
+                msg["reason"],
+            )
+        except NoAllocation as exc:
+            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+            break
+        tx = sensor.transmissions[-1]
+        node.send("channel", "frame", t=t_k, data=frame.hex())
+        if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
+            break
+        while True:  # the ACK of this frame
+            ack = await node.get("frame")
+            try:
+                seq = sensor.on_ack(bytes.fromhex(ack["data"]))
+            except FrameError:
+                continue
+            acked = seq
+            states.append(
+                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+            )
+            break
+    for peer in ("plant", "channel"):
+        node.send(peer, "finish")
+    node.write_report(
+        {
+            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+            "states": to_plain(states),
+            "out_of_box": [list(o) for o in enc.out_of_box],
+            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+        }
+    )
+
+
+def _resync_frame(
+    node: Node, sensor: SensorNode, t_s: float, ev: dict[str, Any], echo: int
+) -> bytes | None:
+    """The sensor's RESYNC at t_s from the plant's sample ``ev`` (answering ``echo``), or
+    None when no allocation meets the scheme's rules: the plant is told to stop there."""
+    try:
+        return sensor.resync(
+            t_s, np.asarray(ev["x"], dtype=float), float(ev["V"]), float(ev["Vd"]), echo=echo
+        )
+    except NoAllocation as exc:
+        node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        return None
+
+
+async def run_sensor_recovery(node: Node) -> None:
+    """The sensor of the recovery protocol on the virtual clock: each frame goes to the
+    channel with its retransmission deadline; the channel answers with the frames that reach
+    the sensor before it (each one taken or not) or with ``quiet`` at the deadline."""
+    spec, opts = node.spec, node.opts
+    rec = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
+    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec)
+    enc = sensor.encoder
+    injected: dict[str, int] = {}
+
+    def check_raw(data: bytes) -> None:
+        kind, _seq = sensor.on_frame(data)
+        if kind == "request":  # a valid request outside the channel: not from this run
+            raise FrameStale("a RESYNC_REQUEST outside the channel", parameter="frame")
+
+    node.on_raw = raw_counter(injected, check_raw)
+    await node.ping_peers(need_ready=("plant", "channel"))
+    states: list[dict[str, Any]] = []
+    updates = 0
+    ended: list[Any] = []
+
+    def send(frame: bytes, t: float) -> None:
+        node.send("channel", "frame", t=t, data=frame.hex(), timer=sensor.deadline)
+
+    async def resync(t: float, echo: int) -> bool:
+        """A RESYNC at t; False when the run ends instead (horizon, no allocation)."""
+        if t > spec.horizon:
+            return False
+        sensor.give_up()
+        node.send(
+            "plant", "sample", t=t, reason="resync", k=updates, delta=enc.delta, t_ref=enc.t_ref
+        )
+        ev = await node.get("event")
+        frame = _resync_frame(node, sensor, t, ev, echo)
+        if frame is None:
+            return False
+        send(frame, t)
+        return True
+
+    running = True
+    while running:
+        node.send("plant", "advance", k=updates, delta=enc.delta, t_ref=enc.t_ref)
+        msg = await node.get("event", "end")
+        if msg["op"] == "end":
+            ended = msg.get("stop") or []
+            break
+        t_k = float(msg["t"])
+        try:
+            frame = sensor.transmit(
+                t_k,
+                np.asarray(msg["xe"], dtype=float),
+                float(msg["V"]),
+                float(msg["Vd"]),
+                msg["reason"],
+            )
+        except NoAllocation as exc:
+            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+            break
+        tx = sensor.transmissions[-1]
+        if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
+            break
+        send(frame, t_k)
+        while True:  # until an ACK_AT of the frame in flight
+            got = await node.get("frame", "quiet")
+            updates = int(got["updates"])
+            t = float(got["t"])
+            if got["op"] == "quiet":  # the deadline passed without an ACK
+                if t > spec.horizon:
+                    running = False
+                    break
+                again = sensor.timeout(t)
+                if again is not None:
+                    send(again, t)
+                elif not await resync(t, 0):
+                    running = False
+                    break
+                continue
+            try:
+                kind, seq = sensor.on_frame(bytes.fromhex(got["data"]))
+            except FrameError:
+                node.send("channel", "took", accepted=False)
+                continue
+            node.send("channel", "took", accepted=True)
+            if kind == "request":
+                if sensor.answering(seq):
+                    continue  # its RESYNC is in flight
+                if not await resync(t, seq):
+                    running = False
+                    break
+                continue
+            states.append(
+                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+            )
+            break
+    for peer in ("plant", "channel"):
+        node.send(peer, "finish")
+    node.write_report(
+        {
+            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+            "states": to_plain(states),
+            "out_of_box": [list(o) for o in enc.out_of_box],
+            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+            "recovery": rec.to_dict(),
+            "ref_bits": 8 * REF_BYTES,
+            "outages": [o.to_dict() for o in sensor.outages],
+            "open_outage": sensor._outage is not None,
+            "retransmissions": sensor.retransmissions,
+            "abandoned": sensor.abandoned,
+            "resync_unmet": sensor.unmet,
+            "refused": dict(sensor.refused),
+            "injected": injected,
+            "stop": ended,
+        }
+    )
+
+
+async def run_sensor_wall(node: Node) -> None:
+    """The sampled sensor on the wall clock, lossless or with the recovery protocol
+    (``--recovery``; over the slot protocol only, ``processes.run_node`` checks it).
+
+    After each reception r_k (and at t0) it asks for the certified first crossing t* of
+    the trigger from the plant's last jump (:meth:`PlantCore.predict`: the detector on the
+    exact flow; ν = 0 makes the loop deterministic between updates). At a sample t_j, at
+    or after that jump, it fires unless the trigger is certified negative until
+    t_j + h + L (L the lateness budget, :func:`lookahead_of`), i.e. unless
+    t_j + h + L < t* (:func:`~bitrate_etc.kernel.firing_sample`); it asks the plant for
+    x(t_j), which the plant sends at t_j, and sends the DATA frame, whose payload starts with
+    the tick j mod 2^16 (:meth:`SensorNode.transmit_sampled`). What this guarantees when
+    frames are late is in docs/network.md ("The wall clock").
+
+    With the recovery protocol (:class:`SensorNode` with a :class:`Recovery` and the
+    controller's :class:`SlotRule`): the frame in flight is sent again, the same bytes, when
+    no ACK_AT of it arrived ``rto`` (simulated, on the wall clock) after a send; after
+    1 + ``retries`` sends the encoder abandons it and a RESYNC follows. Every wait (the
+    plant's prediction, its reading, an ACK_AT) is one wait on the node's inbox, where the
+    plant's reading (sent at its sample time by the plant's spin-wait) and the controller's
+    frames arrive in order: a RESYNC_REQUEST of a restarted controller is answered when it
+    arrives, with nothing in flight too (the DATA sample waited for is withdrawn). A RESYNC
+    is sampled at :func:`_resync_sample`'s grid point and carries the encoder's base state,
+    t_s and a packet of x(t_s) − x̂(t_s) (:meth:`SensorNode.resync`); the controller
+    decodes it at a slot. Frames that fail their CRC or tag, or acknowledge another frame,
+    change nothing (counted in ``refused``). Outages: a frame acknowledged at a slot after
+    t_k + T_M (from t_k + T_M), or given up on (from :meth:`SlotRule.earliest`), to the slot
+    of the frame that restored agreement."""
+    spec, opts = node.spec, node.opts
+    assert node.clock is not None
+    h = SENSOR_PERIOD
+    slot = slot_protocol(opts, spec)
+    recovering = opts.recovery
+    rec = wall_recovery_of(spec, opts) if recovering else None
+    slots = (
+        SlotRule(h, spec.design.T_M, opts.slot_policy) if recovering else None
+    )  # the controller's
+    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec, slots=slots)
+    enc = sensor.encoder
+    budget = lookahead_of(opts, slot=slot)
+    channel = node.peers["channel"]
+    injected: dict[str, int] = {}
+    requests: list[dict[str, Any]] = []
+    sends: dict[int, list[float]] = {}
+    frames = ("raw",) if recovering else ()  # the waits that a controller's frame ends
+
+    def outcome(msg: dict[str, Any], what: str) -> None:
+        """Count a frame from an address other than the channel's (a third process)."""
+        if msg.get("from") != channel:
+            injected[what] = injected.get(what, 0) + 1
+
+    def take_request(msg: dict[str, Any], nonce: int) -> bool:
+        """A RESYNC_REQUEST read: True when a RESYNC must answer it (:meth:`SensorNode.ask`)."""
+        if not sensor.ask(nonce):
+            outcome(msg, "request answered already (its RESYNC in flight)")
+            return False
+        outcome(msg, "answered")
+        requests.append({"nonce": nonce, "at": node.now(), "idle": sensor.pending is None})
+        return True
+
+    def idle_frame(msg: dict[str, Any]) -> bool:
+        """A frame while nothing is in flight: True for a RESYNC_REQUEST to answer; anything
+        else (a late copy of an ACK_AT: stale) is refused and counted."""
+        try:
+            kind, nonce = sensor.on_frame(msg["data"])
+        except FrameError as exc:
+            outcome(msg, type(exc).__name__)
+            return False
+        if kind == "request":
+            return take_request(msg, nonce)
+        outcome(msg, "accepted")
+        return False
+
+    if recovering:
+        node.on_raw = idle_frame
+    sample_id = 0
+
+    def ask_sample(t: float, reason: str, **state: Any) -> int:
+        """Ask the plant for x(t), which it sends at t on the wall clock; the sample's id."""
+        nonlocal sample_id
+        sample_id += 1
+        node.send("plant", "sample", t=t, reason=reason, push=True, id=sample_id, **state)
+        return sample_id
+
+    async def wait_for(op: str, *, sid: int = 0, interrupt: bool = False) -> dict[str, Any] | None:
+        """The plant's next ``op`` message (a reading: of sample ``sid``; a replaced sample's
+        reading is dropped). Frames from the controller that arrive meanwhile are read
+        (:func:`idle_frame`); with ``interrupt``, a RESYNC_REQUEST to answer ends the wait
+        (None)."""
+        while True:
+            msg = await node.get(op, *frames)
+            if msg["op"] == "raw":
+                if idle_frame(msg) and interrupt:
+                    return None
+                continue
+            if op == "event" and msg.get("id") != sid:
+                continue
+            return msg
+
+    await node.ping_peers(need_ready=("plant", "channel"))
+    ready_at = node.now()  # after t0: every process was still starting at t0
+    states: list[dict[str, Any]] = []
+    late: list[dict[str, Any]] = []
+    acked = 0
+    since = spec.design.t0  # the plant's last jump: no sample before it
+    ended = False
+
+    def send(frame: bytes, seq: int) -> None:
+        sends.setdefault(seq, []).append(node.now())
+        node.send_raw("channel", frame)
+
+    async def resync() -> int | None:
+        """A RESYNC (the encoder's base state, t_s, a packet of x(t_s) − x̂(t_s)) at the grid
+        sample :func:`_resync_sample`, answering :attr:`SensorNode.asked` (none: the sensor
+        gave up on its own); its sequence number, or None when the run ends instead (horizon,
+        no allocation)."""
+        sensor.give_up()  # the frame in flight, if any: the encoder is back at its base
+        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
+        t_s = _resync_sample(enc.r, max(node.now(), since), h, j_min)
+        if t_s > spec.horizon:
+            return None
+        sid = ask_sample(t_s, "resync", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+        ev = await wait_for("event", sid=sid)
+        assert ev is not None
+        echo = sensor.asked or 0  # a request taken while the sample was waited for too
+        frame = _resync_frame(node, sensor, t_s, ev, echo)
+        if frame is None:
+            return None
+        k = sensor.transmissions[-1].k
+        send(frame, k)
+        for r in requests:
+            if r["nonce"] == echo and "seq" not in r:
+                r.update(seq=k, t_s=t_s, sent=sends[k][0])
+        return k
+
+    def acknowledged(seq: int) -> None:
+        nonlocal acked
+        acked = seq
+        states.append(
+            EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+        )
+
+    async def await_ack(seq: int) -> bool:
+        """Until the ACK_AT of the frame in flight (True), or the run ends (False): the
+        retransmission timer on the wall clock, a RESYNC after a give-up or in answer to a
+        restarted controller's RESYNC_REQUEST."""
+        while True:
+            wait = (sensor.deadline - node.now()) / opts.speed
+            got = await node.get("raw", timeout=max(0.0, wait))
+            now = node.now()
+            if got["op"] == "silence":
+                if now > spec.horizon:
+                    return False
+                again = sensor.timeout(now)
+                if again is not None:
+                    send(again, seq)
+                    continue
+                # given up: the encoder is back at its last acknowledged state; a RESYNC
+                k = await resync()
+                if k is None:
+                    return False
+                seq = k
+                continue
+            try:
+                kind, got_seq = sensor.on_frame(got["data"])
+            except FrameError as exc:
+                outcome(got, type(exc).__name__)
+                continue
+            if kind == "request":  # a restarted controller without state asks (its nonce)
+                if not take_request(got, got_seq):
+                    continue
+                k = await resync()
+                if k is None:
+                    return False
+                seq = k
+                continue
+            outcome(got, "accepted")
+            tx = sensor.transmissions[-1]
+            for s in late:
+                if s["k"] == got_seq:
+                    s.update(r=tx.r)
+            acknowledged(got_seq)
+            return True
+
+    async def await_ack_lossless() -> None:
+        while True:
+            got = await node.get("raw")
+            try:
+                if slot:
+                    seq, m, r = sensor.on_ack_at(got["data"], h)
+                    late[-1].update(slot=m, r=r)
+                else:
+                    seq = sensor.on_ack(got["data"])
+            except FrameError:
+                continue
+            acknowledged(seq)
+            return
+
+    while True:
+        if sensor.asked is not None:  # a restarted controller's request: answered first
+            k = await resync()
+            if k is None or not await await_ack(k):
+                ended = k is not None
+                break
+            if enc.r > spec.horizon:
+                break
+            continue
+        node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+        msg = await wait_for("prediction")
+        assert msg is not None
+        if msg["t"] is None:
+            break
+        t_star, reason = float(msg["t"]), str(msg["reason"])
+        base = enc.r
+        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
+        # the plant serves no sample before its last jump (a late update's arrival)
+        since = float(msg.get("since", base))
+        if sensor.asked is not None:
+            continue
+        j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
+        t_j = sample_time(base, j, h)
+        if t_j > spec.horizon:
+            break
+        ev = await wait_for("event", sid=ask_sample(t_j, reason), interrupt=recovering)
+        if ev is None:  # a request came first: its RESYNC replaces this sample
+            continue
+        sampled = node.now()
+        woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
+        try:
+            frame = sensor.transmit_sampled(
+                j, t_j, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), reason
+            )
+        except NoAllocation as exc:
+            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+            break
+        tx = sensor.transmissions[-1]
+        sent = node.now()
+        send(frame, tx.k)
+        late.append(
+            {
+                "k": tx.k,
+                "t_k": t_j,
+                "woke": woke,
+                "sampled": sampled,
+                "sent": sent,
+                "t_star": t_star,
+            }
+        )
+        if recovering:
+            if not await await_ack(tx.k):
+                ended = True
+                break
+        else:
+            if tx.r is not None and tx.r > spec.horizon:
+                break
+            await await_ack_lossless()
+        if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
+            break
+    for peer in ("plant", "channel"):
+        node.send(peer, "finish")
+    report: dict[str, Any] = {
+        "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+        "states": to_plain(states),
+        "out_of_box": [list(o) for o in enc.out_of_box],
+        "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+        "sensor_period": h,
+        "tick_bits": 8 * TICK_BYTES,
+        # the slot protocol's budget is the design's T_M (Theorem V.4); else L
+        "lateness_budget": spec.design.T_M if slot else budget,
+        "lookahead": budget,
+        "protocol": "slot" if slot else "model",
+        "ready_at": ready_at,
+        "samples": late,
+    }
+    if rec is not None:
+        report |= _sensor_recovery_report(node, sensor, rec, sends, ended)
+        report |= {
+            "injected": injected,
+            "requests_answered": requests,
+            "ended_real": await node.ended(injected, "channel"),
+        }
+    node.write_report(report)
+
+
+def _resync_sample(base: float, start: float, h: float, j_min: int) -> float:
+    """The sample time t_s of a RESYNC: the first point of the sensor's grid
+    t_j = base + j h (j ≥ j_min, base the encoder's last reception r_k) at or after
+    ``start`` (now, and the plant's last jump: the plant has no state before it, and the
+    encoder's x̂ is that of r_k from r_k on) — :func:`~bitrate_etc.kernel.firing_sample` of a
+    crossing at ``start``."""
+    return sample_time(base, firing_sample(base, start, h, 0.0, j_min=j_min, since=start), h)
+
+
+def _sensor_recovery_report(
+    node: Node, sensor: SensorNode, rec: Recovery, sends: dict[int, list[float]], ended: bool
+) -> dict[str, Any]:
+    """The recovery protocol's part of the wall-clock sensor's report: the protocol, the
+    outages (one still open at the end, and where it began), retransmissions, frames given
+    up on, RESYNCs whose post-condition was unmet, refusals, every send of every frame and
+    the retransmissions sent after t_k + T_M (the guarantee needed the jump by then)."""
+    T_M = node.spec.design.T_M
+    txs = {tx.k: tx for tx in sensor.transmissions}
+    late_retx = [
+        {"seq": k, "t_k": txs[k].t, "sent": after}
+        for k, v in sends.items()
+        if (after := [t for t in v[1:] if not within_T_M(txs[k].t, t, T_M)])
+    ]
+    return {
+        "recovery": rec.to_dict(),
+        "outages": [o.to_dict() for o in sensor.outages],
+        "open_outage": sensor._outage is not None or (sensor.pending is not None and ended),
+        # where the outage still open at the end began (t_k + T_M of the frame given up)
+        "open_outage_from": None if sensor._outage is None else sensor._outage[1],
+        "retransmissions": sensor.retransmissions,
+        "abandoned": sensor.abandoned,
+        "resync_unmet": sensor.unmet,
+        "refused": dict(sensor.refused),
+        "sends": {str(k): v for k, v in sends.items()},
+        "late_retransmissions": late_retx,
+    }
