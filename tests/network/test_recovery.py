@@ -12,8 +12,8 @@ from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.errors import FrameCRCError
 from bitrate_etc.network.frame import FrameKey, FrameKind, decode_frame
 from bitrate_etc.network.launcher import run_network
+from bitrate_etc.network.node import recovery_of
 from bitrate_etc.network.nodes import ControllerNode, SensorNode
-from bitrate_etc.network.processes import recovery_of
 from bitrate_etc.network.recovery import (
     BaseState,
     Recovery,
@@ -204,7 +204,7 @@ def test_restarted_controller_asks_and_accepts_only_its_nonce() -> None:
 
 def test_forged_frames_fail_the_tag() -> None:
     """With a key, a frame made without it is refused by both nodes, never decoded."""
-    from bitrate_etc.network.processes import forge_frame
+    from bitrate_etc.network.roles.injector import forge_frame
 
     spec = prepare(str(scenario_path("delayed-sim1")), tag_bits=64)
     rec = recovery_of(spec, 64)
