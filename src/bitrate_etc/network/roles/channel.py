@@ -162,13 +162,18 @@ async def run_channel_recovery(node: Node) -> None:
         t = max(t, emulator.log[-1].t_send) if emulator.log else t
         push(direction, emulator.submit(data, t))
 
+    def tap(d: Any) -> None:
+        """The eavesdropper on the path (the injector) hears a frame once its receiver has
+        taken it: on the virtual clock time is the channel's messages', so a replay that
+        overtook the delivery would reach the receiver with no time of its own."""
+        if "tap" in node.peers:
+            node.send_raw("tap", d.data)
+
     async def round_(deadline: float) -> None:
         limit = min(deadline, spec.horizon)
         while heap and heap[0][0] <= limit:
             t, _p, _o, direction, d = heapq.heappop(heap)
             now[0] = max(now[0], t)
-            if "tap" in node.peers:  # an eavesdropper on the path (the injector)
-                node.send_raw("tap", d.data)
             if direction == "data":
                 node.send(
                     "controller", "frame", t=t, data=d.data.hex(), corrupted=bool(d.flipped_bits)
@@ -179,6 +184,7 @@ async def run_channel_recovery(node: Node) -> None:
                         submit("ack", bytes.fromhex(reply["data"]), now[0])
                         continue
                     break
+                tap(d)
                 if reply["op"] == "silence":
                     lost_at_controller.append(t)
                     continue
@@ -188,6 +194,7 @@ async def run_channel_recovery(node: Node) -> None:
             else:
                 node.send("sensor", "frame", t=t, data=d.data.hex(), updates=updates[0])
                 took = await node.get("took")
+                tap(d)
                 if took["accepted"]:
                     return
         node.send("sensor", "quiet", t=deadline, updates=updates[0])
