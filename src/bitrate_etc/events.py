@@ -271,7 +271,17 @@ def _certify_batch(
     """:func:`_certify` on every step of a batch, all conditions at once.
 
     Returns (certified per step, max g per point, refused per condition and step).
-    The factors that depend on the steps' lengths only come from ``B.hc``."""
+    The factors that depend on the steps' lengths only come from ``B.hc``. A box beyond
+    binary64 (d_e = inf) makes some terms inf · 0 = NaN: every comparison below refuses a
+    NaN, so those steps are not certified and no warning is raised for them."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return _certify_batch_terms(flow, co, B, h, delta)
+
+
+def _certify_batch_terms(
+    flow: LinearFlow, co: _Coef, B: Batch, h: float | FloatArray, delta: float
+) -> tuple[NDArray[np.bool_], FloatArray, NDArray[np.bool_]]:
+    """The body of :func:`_certify_batch`."""
     d = flow.design
     V0 = d.V0
     hc = B.hc

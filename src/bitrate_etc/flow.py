@@ -505,7 +505,10 @@ class LinearFlow:
         Phi_inf[0], Vd[0] = a.Phi_inf, a.Vd
         grow: FloatArray | None = None
         if self.nu:
-            grow = self.nu * (np.expm1(self.normA * (t - t_ref)) / self.normA)
+            # beyond binary64 the growth is inf: the certificate refuses it and the loop
+            # stops at the box's range (a documented stop), so the overflow is no warning
+            with np.errstate(over="ignore"):
+                grow = self.nu * (np.expm1(self.normA * (t - t_ref)) / self.normA)
             de = Phi_inf * delta + grow
         else:
             de = Phi_inf * delta
