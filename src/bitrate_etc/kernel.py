@@ -264,14 +264,19 @@ class Stop(Exception):
 
 @dataclass
 class Worst:
-    """The largest value of a consistency measure so far, and where."""
+    """The largest value of a consistency measure so far, and where; with a ``limit``,
+    also where it first exceeded it (a monitor's ``first``)."""
 
     value: float = 0.0
     where: float | None = None
+    limit: float = math.inf
+    first: float | None = None
 
     def see(self, value: float, where: float) -> None:
         if value > self.value:
             self.value, self.where = value, where
+        if self.first is None and value > self.limit:
+            self.first = where
 
 
 @dataclass(kw_only=True)
@@ -327,8 +332,8 @@ class LoopState(ABC):
     txs: list[Transmission] = field(default_factory=list)
     jumps: list[Jump] = field(default_factory=list)
     steps: int = 0
-    sync: Worst = field(default_factory=Worst)
-    plant_gap: Worst = field(default_factory=Worst)
+    sync: Worst = field(default_factory=lambda: Worst(limit=TOL_SYNC))
+    plant_gap: Worst = field(default_factory=lambda: Worst(limit=TOL_CONTROLLER))
     plant_scale: float = 1.0
     sent: tuple[float, ...] = ()
 
@@ -633,6 +638,7 @@ def _sync(loop: LoopState, traj: Trajectory) -> Monitor:
         TOL_SYNC,
         s.where,
         f"encoder and decoder states differ by {s.value:.3g} (relative)",
+        s.first,
     )
 
 
@@ -648,6 +654,7 @@ def _controller_state(loop: LoopState, traj: Trajectory) -> Monitor:
         g.where,
         f"the plant's xhat = x - x_e and the decoder's xhat differ by {g.value:.3g} "
         f"(relative to max(1, |x|, |x_e|) so far = {loop.plant_scale:.6g})",
+        g.first,
     )
 
 

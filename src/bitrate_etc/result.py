@@ -94,8 +94,8 @@ class Transmission:
 @dataclass(frozen=True)
 class Monitor:
     """One guarantee checked on every run: ``worst`` is its largest measure, at ``where``;
-    ``first`` the time of its first violation (None when it held, or for a measure kept as
-    a running maximum only: then ``where`` is the latest it can have started)."""
+    ``first`` the time of its first violation (None when it held, or for a monitor that
+    does not date it: then ``where``, if any, is the latest it can have started)."""
 
     name: str
     rule: str
