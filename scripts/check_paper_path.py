@@ -112,7 +112,11 @@ def main() -> int:
         theirs = ref.get(name)
         same = mine[name] == theirs
         # an example file of a feature the reference does not have: nothing to compare
-        new = theirs is not None and theirs[:1] == ["InvalidExperiment"] != mine[name][:1]
+        new = (
+            theirs is not None
+            and theirs[:1] == ["InvalidExperiment"]
+            and not isinstance(mine[name][0], str)  # this tree ran it: [count, bits, ...]
+        )
         ok &= same or new
         verdict = f"== {rev}" if same else f"!= {rev} {theirs}"
         if new:
