@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bitrate_etc.network.emulator import Faults
 from bitrate_etc.network.errors import FrameCRCError
@@ -66,6 +68,22 @@ def _give_up_and_resync(
     enc = sensor.encoder
     ev = plant.sample(t, "resync", enc.delta, enc.t_ref)
     return t, sensor.resync(t, ev.x, ev.V, ev.Vd)
+
+
+@settings(max_examples=200, deadline=None)
+@given(t_k=st.floats(min_value=0.0, max_value=1e4, allow_nan=False))
+def test_the_sensor_gives_up_at_the_controllers_expiry(t_k: float) -> None:
+    """The sensor's last timer of a frame runs out at Recovery.expires_at(t_k), the value
+    the controller refuses slots after (the sum of the rto steps rounds an ulp below it for
+    about one t_k in five)."""
+    spec = prepare(str(scenario_path("delayed-sim1")))
+    rec = recovery_of(spec)
+    sensor = SensorNode(spec.design, bits=spec.bits, recovery=rec)
+    sensor._send(b"a frame", t_k)  # the timers only: no packet needed
+    sensor.pending = (1, t_k)
+    for _ in range(rec.retries):
+        assert sensor.timeout(sensor.deadline) is not None
+    assert sensor.deadline == rec.expires_at(t_k)
 
 
 def test_slot_and_resync_payload_round_trip() -> None:
@@ -306,3 +324,29 @@ def test_failures_are_judged_against_the_declared_outages() -> None:
     assert j["undeclared"] == ["performance"]  # it began before the outage: no fault explains it
     (cs,) = [f for f in j["failures"] if f["name"] == "controller_state"]
     assert cs["relation"] == "during" and cs["first"] == 2.1 and not cs["exact"]  # its where
+    # a failure with no time at all cannot be placed: it counts as undeclared
+    j = judged(failed("inter_transmission", None, None))
+    assert j["failures"][0]["relation"] == "undated" and j["undeclared"] == ["inter_transmission"]
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("clock", "wal"),
+        ("actuator", "late"),
+        ("slot_policy", "first"),
+        ("restart", "warm"),
+        ("speed", 0.0),
+        ("inject", -1),
+        ("kill_controller_after", 0),
+    ],
+)
+def test_run_network_refuses_options_out_of_range_before_any_process(
+    option: str, value: object
+) -> None:
+    """Each option out of its range is refused up front, naming it and its value."""
+    from bitrate_etc.network.errors import NetworkError
+
+    with pytest.raises(NetworkError, match=f"`{option}` = {value!r}") as exc:
+        run_network(str(scenario_path("inst-p12")), **{option: value})  # type: ignore[arg-type]
+    assert exc.value.parameter == option

@@ -171,7 +171,9 @@ class NetworkRun:
             "T_M": T_M,
             "max_delay": max(delays, default=None),
             "guarantee_suspended": suspended,
-            "theorem_premises_hold": honest and not suspended,
+            "theorem_premises_hold": honest
+            and not suspended
+            and not self.sensor.get("open_outage", False),
             "warning": warning,
             "frames": frames,
             "max_lateness": max(late, default=None),
@@ -439,19 +441,20 @@ class NetworkRun:
             if m.ok:
                 continue
             t = m.first if m.first is not None else m.where
-            before = [d for d in declared if t is None or float(d["start"]) <= t]
+            before = [] if t is None else [d for d in declared if float(d["start"]) <= t]
             last = before[-1] if before else None
-            during = last is not None and (last["end"] is None or t is None or t <= last["end"])
+            during = last is not None and (last["end"] is None or t <= last["end"])
+            relation = "during" if during else "after" if last else "none before"
             failures.append(
                 {
                     "name": m.name,
                     "first": t,
                     "exact": m.first is not None,
-                    "relation": "during" if during else "after" if last else "none before",
+                    "relation": "undated" if t is None else relation,
                     "interval": last,
                 }
             )
-            if last is None:
+            if last is None:  # undated, or nothing declared before it
                 undeclared.append(m.name)
         return {"declared": declared, "failures": failures, "undeclared": undeclared}
 
@@ -494,6 +497,41 @@ def node_command(role: str, args: list[str]) -> list[str]:
     ]
 
 
+def _check_options(
+    clock: str,
+    speed: float,
+    actuator: str,
+    slot_policy: str,
+    restart: str,
+    inject: int,
+    kill_controller_after: int | None,
+) -> None:
+    """The options of :func:`run_network` in their ranges, each refusal naming it."""
+    choices = {
+        "clock": (clock, ("virtual", "wall")),
+        "actuator": (actuator, ("arrival", "model")),
+        "slot_policy": (slot_policy, ("latest", "earliest")),
+        "restart": (restart, ("cold", "standby")),
+    }
+    for name, (value, allowed) in choices.items():
+        if value not in allowed:
+            raise NetworkError(
+                f"`{name}` = {value!r} must be one of {', '.join(allowed)}", parameter=name
+            )
+    if not (math.isfinite(speed) and speed > 0):
+        raise NetworkError(
+            f"`speed` = {speed!r} must be a positive number of simulated s per real s",
+            parameter="speed",
+        )
+    if inject < 0:
+        raise NetworkError(f"`inject` = {inject!r} must be >= 0 frames", parameter="inject")
+    if kill_controller_after is not None and kill_controller_after < 1:
+        raise NetworkError(
+            f"`kill_controller_after` = {kill_controller_after!r} must be >= 1 decoded frame",
+            parameter="kill_controller_after",
+        )
+
+
 def run_network(
     experiment: str,
     *,
@@ -534,8 +572,10 @@ def run_network(
     frame at, ``"latest"`` (the last slot r ≤ t_k + T_M still ahead of it) or ``"earliest"``
     (:func:`~bitrate_etc.network.recovery.choose_slot`).
 
-    Raises :class:`~bitrate_etc.network.errors.NetworkError` when a process fails or the
-    run exceeds ``timeout`` real seconds (its processes are then killed)."""
+    Raises :class:`~bitrate_etc.network.errors.NetworkError` when an option is out of its
+    range (before any process starts), a process fails or the run exceeds ``timeout`` real
+    seconds (its processes are then killed)."""
+    _check_options(clock, speed, actuator, slot_policy, restart, inject, kill_controller_after)
     key = FrameKey(Path(key_file).read_bytes().strip()) if key_file is not None else None
     tag_bits = 0 if key is None else key.tag_bits
     spec: RunSpec = prepare(experiment, seed=seed, horizon=horizon, tag_bits=tag_bits)
@@ -568,8 +608,6 @@ def run_network(
             "injected frames and a controller restart need the recovery protocol (recovery=True)",
             parameter="recovery",
         )
-    if restart not in ("cold", "standby"):
-        raise NetworkError(f"`restart` = {restart!r} must be cold or standby", parameter="restart")
     if recovery:
         if clock != "virtual" and not (actuator == "arrival" and spec.design.trigger == "delayed"):
             asked = [

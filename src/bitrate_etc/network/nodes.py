@@ -107,6 +107,7 @@ class SensorNode:
         self._frame = b""
         self._sends = 0
         self._delay = 0.0
+        self._sent_at = 0.0
         self._kind = FrameKind.DATA
         self._echo = 0
         #: when the pending frame's retransmission timer runs out (simulated s)
@@ -154,6 +155,7 @@ class SensorNode:
     ) -> bytes:
         assert self.recovery is not None
         self._frame, self._sends, self._kind, self._echo = frame, 1, kind, echo
+        self._sent_at = t
         self.deadline = t + self.recovery.rto
         return frame
 
@@ -169,10 +171,28 @@ class SensorNode:
         if self._sends <= rec.retries:
             self._sends += 1
             self.retransmissions += 1
-            self.deadline = now + rec.rto
+            # the last send's timer runs out at the controller's expiry, exactly
+            last = self._sends == rec.retries + 1
+            self.deadline = rec.expires_at(self._sent_at) if last else now + rec.rto
             return self._frame
         self.give_up()
         return None
+
+    @property
+    def outage_start(self) -> float | None:
+        """Where the outage still open began: the earliest slot of the frame given up on
+        (:meth:`give_up`); None when no outage is open."""
+        return None if self._outage is None else self._outage[1]
+
+    def earliest_slot_in_flight(self) -> float | None:
+        """The earliest slot the controller can pick for the frame in flight (its model
+        reception time, or :meth:`SlotRule.earliest` under the slot protocol); None
+        without a frame in flight."""
+        if self.pending is None:
+            return None
+        if self.slots is not None:
+            return self.slots.earliest(self.transmissions[-1].t, self._delay)
+        return self.pending[1]
 
     def give_up(self) -> None:
         """Abandon the frame in flight (:meth:`Encoder.abandon`): the encoder keeps the state
@@ -575,10 +595,10 @@ class ControllerNode:
             # decoded but never acknowledged is applied before the RESYNC's sample (on the
             # wall clock the sensor retransmits past t_k + T_M, so the latest slot is never
             # refused: node.wall_recovery_of)
-            if m > SLOT_MAX or r > t_k + rec.expiry or r > self.horizon:
+            if m > SLOT_MAX or r > rec.expires_at(t_k) or r > self.horizon:
                 raise FrameExpired(
                     f"{frame.kind.name} frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: "
-                    f"its slot r = {r!r} is after t_k + expiry = {t_k + rec.expiry!r} or the "
+                    f"its slot r = {r!r} is after t_k + expiry = {rec.expires_at(t_k)!r} or the "
                     f"horizon {self.horizon!r} (the sensor has given up on it)",
                     parameter="frame",
                 )

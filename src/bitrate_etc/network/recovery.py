@@ -115,6 +115,12 @@ class Recovery:
         timer of it runs out at t_k + (retries + 1) rto."""
         return (self.retries + 1) * self.rto
 
+    def expires_at(self, t_k: float) -> float:
+        """t_k + expiry, the one binary64 value both ends use: the controller refuses a slot
+        after it, the sensor's last timer of the frame runs out at it (not at the sum of
+        its rto steps, which can round an ulp below)."""
+        return t_k + self.expiry
+
     @classmethod
     def for_design(cls, design: Any, *, ack_delay: float = 0.0, retries: int = 3) -> Recovery:
         """The protocol for a design: slot h = 1 ms (the sampled sensor's period), and an rto
@@ -323,8 +329,9 @@ class Outage:
     RESYNC frames. Two kinds: the frame ``seq`` was acknowledged at a slot after its
     deadline t_k + T_M (Theorem V.4's premise, :func:`within_T_M`; T_M = 0 for the
     instantaneous Theorems IV.3 and IV.7), then ``start`` = t_k + T_M; or the sensor gave up
-    on it, then ``start`` = t_k + Δ(p_k), its earliest slot (the decoder may have applied
-    it while the encoder did not). A frame acknowledged at a later slot within T_M is no
+    on it, then ``start`` is its earliest slot (t_k + Δ(p_k), or :meth:`SlotRule.earliest`
+    under the slot protocol: the decoder may have applied it there while the encoder did
+    not). A frame acknowledged at a later slot within T_M is no
     outage: Theorem V.4 admits any delay up to T_M that both ends know."""
 
     seq: int

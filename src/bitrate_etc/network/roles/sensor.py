@@ -202,7 +202,8 @@ async def run_sensor_recovery(node: Node) -> None:
             "recovery": rec.to_dict(),
             "ref_bits": 8 * REF_BYTES,
             "outages": [o.to_dict() for o in sensor.outages],
-            "open_outage": sensor._outage is not None,
+            "open_outage": sensor.outage_start is not None,
+            "open_outage_from": sensor.outage_start,
             "retransmissions": sensor.retransmissions,
             "abandoned": sensor.abandoned,
             "resync_unmet": sensor.unmet,
@@ -515,6 +516,9 @@ def _sensor_recovery_report(
     the retransmissions sent after t_k + T_M (the guarantee needed the jump by then)."""
     T_M = node.spec.design.T_M
     txs = {tx.k: tx for tx in sensor.transmissions}
+    open_from = sensor.outage_start
+    if open_from is None and ended:  # a frame in flight never acknowledged: from its slot
+        open_from = sensor.earliest_slot_in_flight()
     late_retx = [
         {"seq": k, "t_k": txs[k].t, "sent": after}
         for k, v in sends.items()
@@ -523,9 +527,9 @@ def _sensor_recovery_report(
     return {
         "recovery": rec.to_dict(),
         "outages": [o.to_dict() for o in sensor.outages],
-        "open_outage": sensor._outage is not None or (sensor.pending is not None and ended),
-        # where the outage still open at the end began (t_k + T_M of the frame given up)
-        "open_outage_from": None if sensor._outage is None else sensor._outage[1],
+        "open_outage": open_from is not None,
+        # where the outage still open at the end began (SensorNode.open_outage_start)
+        "open_outage_from": open_from,
         "retransmissions": sensor.retransmissions,
         "abandoned": sensor.abandoned,
         "resync_unmet": sensor.unmet,
