@@ -324,6 +324,15 @@ def test_failures_are_judged_against_the_declared_outages() -> None:
     assert j["undeclared"] == ["performance"]  # it began before the outage: no fault explains it
     (cs,) = [f for f in j["failures"] if f["name"] == "controller_state"]
     assert cs["relation"] == "during" and cs["first"] == 2.1 and not cs["exact"]  # its where
+    # an outage open at the end without its start declares nothing (and writes no None)
+    run = NetworkRun(
+        result=SimpleNamespace(monitors=(failed("performance", 3.0, 3.0),)),  # type: ignore[arg-type]
+        channel={"data": [], "ack": []},
+        controller={},
+        sensor={"outages": [], "open_outage": True, "open_outage_from": None},
+        options={},
+    )
+    assert run.judged()["undeclared"] == ["performance"]
     # a failure with no time at all cannot be placed: it counts as undeclared
     j = judged(failed("inter_transmission", None, None))
     assert j["failures"][0]["relation"] == "undated" and j["undeclared"] == ["inter_transmission"]

@@ -412,8 +412,9 @@ class NetworkRun:
         for o in [] if rec is None else rec["outages"]:
             end = o.get("end")
             out.append({"kind": "outage", "seq": o.get("seq"), "start": o["start"], "end": end})
-        if rec is not None and rec["outage_open_at_end"] and "open_outage_from" in self.sensor:
-            start = self.sensor["open_outage_from"]
+        start = self.sensor.get("open_outage_from")
+        if rec is not None and rec["outage_open_at_end"] and start is not None:
+            # (a report without its start declares nothing: its failures stay undeclared)
             out.append({"kind": "outage open at the end", "seq": None, "start": start, "end": None})
         late = self.lateness()
         for f in [] if late is None else late["guarantee_suspended"]:
