@@ -29,7 +29,8 @@ from .budget import frame_budget
 from .emulator import Faults
 from .errors import NetworkError
 from .frame import FrameKey, FrameKind, frame_overhead_bits
-from .recovery import within_T_M
+from .node import ACTUATORS, CLOCKS
+from .recovery import SLOT_POLICIES, within_T_M
 from .runtime import RunSpec, assemble, encode_message, prepare
 
 __all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
@@ -498,6 +499,10 @@ def node_command(role: str, args: list[str]) -> list[str]:
     ]
 
 
+#: how a killed controller comes back: a new process, or one started and warmed up ahead
+RESTARTS = ("cold", "standby")
+
+
 def _check_options(
     clock: str,
     speed: float,
@@ -509,10 +514,10 @@ def _check_options(
 ) -> None:
     """The options of :func:`run_network` in their ranges, each refusal naming it."""
     choices = {
-        "clock": (clock, ("virtual", "wall")),
-        "actuator": (actuator, ("arrival", "model")),
-        "slot_policy": (slot_policy, ("latest", "earliest")),
-        "restart": (restart, ("cold", "standby")),
+        "clock": (clock, CLOCKS),
+        "actuator": (actuator, ACTUATORS),
+        "slot_policy": (slot_policy, SLOT_POLICIES),
+        "restart": (restart, RESTARTS),
     }
     for name, (value, allowed) in choices.items():
         if value not in allowed:

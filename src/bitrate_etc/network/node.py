@@ -29,12 +29,14 @@ from .clock import WallClock
 from .emulator import ChannelConfig, ConstantLatency, Faults
 from .errors import FrameError, NetworkUsageError, ReceiveTimeout
 from .frame import FrameKey, FrameKind, frame_overhead_bits
-from .recovery import Recovery
+from .recovery import SLOT_POLICIES, Recovery
 from .runtime import RunSpec, decode_message, encode_message
 from .udp import Address, UdpEndpoint
 
 __all__ = [
+    "ACTUATORS",
     "ACTUATOR_MARGIN_REAL",
+    "CLOCKS",
     "IDLE_TIMEOUT",
     "LATENESS_REAL_BOUND",
     "PEERS",
@@ -54,6 +56,10 @@ __all__ = [
 
 
 ROLES = ("plant", "sensor", "controller", "channel", "injector")
+#: the clocks of a networked run: time advanced by the messages, or real time scaled
+CLOCKS = ("virtual", "wall")
+#: the wall clock's plant: each x̂ at its real arrival, or at its model reception time
+ACTUATORS = ("arrival", "model")
 PEERS = {
     "injector": ("sensor", "controller"),
     "plant": ("sensor", "controller"),
@@ -160,14 +166,14 @@ class NodeOptions:
                 f"`--lookahead` = {self.lookahead!r} must be a finite time >= 0 (simulated s)",
                 parameter="--lookahead",
             )
-        if self.actuator not in ("arrival", "model"):
+        if self.actuator not in ACTUATORS:
             raise NetworkUsageError(
-                f"`--actuator` = {self.actuator!r} must be arrival or model",
+                f"`--actuator` = {self.actuator!r} must be {' or '.join(ACTUATORS)}",
                 parameter="--actuator",
             )
-        if self.slot_policy not in ("latest", "earliest"):
+        if self.slot_policy not in SLOT_POLICIES:
             raise NetworkUsageError(
-                f"`--slot-policy` = {self.slot_policy!r} must be latest or earliest",
+                f"`--slot-policy` = {self.slot_policy!r} must be {' or '.join(SLOT_POLICIES)}",
                 parameter="--slot-policy",
             )
         if self.standby and not (self.rejoin and self.role == "controller"):
@@ -176,9 +182,9 @@ class NodeOptions:
                 f"rejoin = {self.rejoin!r}",
                 parameter="--standby",
             )
-        if self.clock not in ("virtual", "wall"):
+        if self.clock not in CLOCKS:
             raise NetworkUsageError(
-                f"`--clock` = {self.clock!r} must be virtual or wall", parameter="--clock"
+                f"`--clock` = {self.clock!r} must be {' or '.join(CLOCKS)}", parameter="--clock"
             )
 
 

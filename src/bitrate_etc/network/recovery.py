@@ -55,6 +55,7 @@ from .errors import FrameMalformed, NetworkUsageError
 __all__ = [
     "REF_BYTES",
     "SLOT_MAX",
+    "SLOT_POLICIES",
     "TICK_BYTES",
     "TICK_MOD",
     "BaseState",
@@ -75,6 +76,8 @@ __all__ = [
 #: the reference t_k in a DATA or RESYNC payload: one binary64, big-endian
 REF_BYTES = 8
 _F64 = struct.Struct(">d")
+#: the slot protocol's choices of slot (:func:`choose_slot`)
+SLOT_POLICIES = ("latest", "earliest")
 #: the largest reception slot an ACK_AT carries (16 bits)
 SLOT_MAX = (1 << 16) - 1
 
@@ -219,9 +222,9 @@ class SlotRule:
     policy: str = "latest"
 
     def __post_init__(self) -> None:
-        if self.policy not in ("latest", "earliest"):
+        if self.policy not in SLOT_POLICIES:
             raise NetworkUsageError(
-                f"`slot_policy` = {self.policy!r} must be latest or earliest",
+                f"`slot_policy` = {self.policy!r} must be {' or '.join(SLOT_POLICIES)}",
                 parameter="slot_policy",
             )
 
