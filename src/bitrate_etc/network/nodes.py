@@ -197,22 +197,21 @@ class SensorNode:
     def give_up(self) -> None:
         """Abandon the frame in flight (:meth:`Encoder.abandon`): the encoder keeps the state
         of the last acknowledged transmission; an outage starts at the earliest slot the
-        controller could pick for the frame (its model reception time t_k + Δ(p_k), or
-        :meth:`SlotRule.earliest` under the slot protocol), unless one is open: the decoder
+        controller could pick for the frame (:meth:`earliest_slot_in_flight`), unless one is
+        open: the decoder
         may have applied it there while the encoder now does not (every ACK lost), so from
         then on the encoder's model is not certain until a RESYNC restores agreement."""
-        if self.pending is None:
+        start = self.earliest_slot_in_flight()
+        if self.pending is None or start is None:
             return
-        seq, r_model = self.pending
-        if self.slots is not None:
-            r_model = self.slots.earliest(self.transmissions[-1].t, self._delay)
+        seq, _ = self.pending
         self.encoder.abandon()
         self.pending = None
         self.deadline = math.inf
         self.abandoned.append(seq)
         resync = 1 if self._kind is FrameKind.RESYNC else 0
         if self._outage is None:
-            self._outage = (seq, r_model, self._sends, resync)
+            self._outage = (seq, start, self._sends, resync)
         else:
             s0, start, sends, resyncs = self._outage
             self._outage = (s0, start, sends + self._sends, resyncs + resync)
