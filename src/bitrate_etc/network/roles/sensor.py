@@ -45,16 +45,8 @@ async def run_sensor(node: Node) -> None:
         if msg["op"] == "end":
             break
         t_k = float(msg["t"])
-        try:
-            frame = sensor.transmit(
-                t_k,
-                np.asarray(msg["xe"], dtype=float),
-                float(msg["V"]),
-                float(msg["Vd"]),
-                msg["reason"],
-            )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        frame = _event_frame(node, sensor, t_k, msg)
+        if frame is None:
             break
         tx = sensor.transmissions[-1]
         node.send("channel", "frame", t=t_k, data=frame.hex())
@@ -81,6 +73,19 @@ async def run_sensor(node: Node) -> None:
             "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
         }
     )
+
+
+def _event_frame(node: Node, sensor: SensorNode, t_k: float, ev: dict[str, Any]) -> bytes | None:
+    """The sensor's DATA frame of the event t_k the plant found (``ev``: x_e, V, V_d, the
+    reason), or None when no allocation meets the scheme's rules: the plant is told to stop
+    there."""
+    try:
+        return sensor.transmit(
+            t_k, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), ev["reason"]
+        )
+    except NoAllocation as exc:
+        node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        return None
 
 
 def _resync_frame(
@@ -144,16 +149,8 @@ async def run_sensor_recovery(node: Node) -> None:
             ended = msg.get("stop") or []
             break
         t_k = float(msg["t"])
-        try:
-            frame = sensor.transmit(
-                t_k,
-                np.asarray(msg["xe"], dtype=float),
-                float(msg["V"]),
-                float(msg["Vd"]),
-                msg["reason"],
-            )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+        frame = _event_frame(node, sensor, t_k, msg)
+        if frame is None:
             break
         tx = sensor.transmissions[-1]
         if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
