@@ -310,12 +310,10 @@ class LoopState(ABC):
     sync : Worst
         The largest disagreement of the encoder's and the decoder's states at a reception
         (the ``encoder_decoder_sync`` monitor, Lemma V.1).
-    plant_gap : Worst
-        The largest gap between the plant's x − x_e and the decoder's x̂ at a reception
-        (the ``controller_state`` monitor), relative to ``plant_scale``.
-    plant_scale : float
-        max(1, the largest ‖x‖∞, ‖x_e‖∞ at the receptions so far): the scale of the two
-        roundings the gap compares (:meth:`see_plant_gap`).
+    plant_gaps : list of (float, float, float)
+        At each reception: its time, ‖x − x_e − x̂‖∞ of the plant's x − x_e against the
+        decoder's x̂, and max(1, ‖x‖∞, ‖x_e‖∞) there (:meth:`see_plant_gap`; the
+        ``controller_state`` monitor).
     sent : tuple of float
         The send time of every transmission, for loops whose packets can wait for the
         channel (the threshold loop: a packet formed while another is in flight is sent at
@@ -333,19 +331,22 @@ class LoopState(ABC):
     jumps: list[Jump] = field(default_factory=list)
     steps: int = 0
     sync: Worst = field(default_factory=lambda: Worst(limit=TOL_SYNC))
-    plant_gap: Worst = field(default_factory=lambda: Worst(limit=TOL_CONTROLLER))
-    plant_scale: float = 1.0
+    plant_gaps: list[tuple[float, float, float]] = field(default_factory=list)
     sent: tuple[float, ...] = ()
 
     def see_plant_gap(self, x: FloatArray, xe: FloatArray, xhat: FloatArray, t: float) -> None:
         """At a reception t: the plant's controller state x − x_e against the decoder's x̂,
-        relative to the largest state the loop has carried (``plant_scale``). The two are
-        roundings of one quantity along two paths (the augmented flow, the decoder's
-        e^{Ā τ}); an error made when the state was large decays with the modes of Ā, not
-        with the state, so after a transient of a non-normal Ā (‖x‖∞ from 2.6 up to 2.7e3
-        and back to 1.4 on a campaign plant) the current ‖x‖ is no scale for it."""
-        self.plant_scale = max(self.plant_scale, inf_norm(x), inf_norm(xe))
-        self.plant_gap.see(inf_norm(x - xe - xhat) / self.plant_scale, t)
+        two roundings of one quantity along two paths (the augmented flow, the decoder's
+        e^{Ā τ}), recorded with the state's size there (``plant_gaps``)."""
+        scale = max(1.0, inf_norm(x), inf_norm(xe))
+        self.plant_gaps.append((t, inf_norm(x - xe - xhat), scale))
+
+    @property
+    def plant_gap(self) -> Worst:
+        """The gaps relative to the largest state at the receptions so far (what the loop
+        knows before its dense output; the monitor's scale, :func:`_controller_state`, also
+        counts the trajectory between the receptions)."""
+        return _gap_worst(self.plant_gaps, [s for _, _, s in self.plant_gaps])
 
     @property
     @abstractmethod
@@ -642,8 +643,28 @@ def _sync(loop: LoopState, traj: Trajectory) -> Monitor:
     )
 
 
+def _gap_worst(gaps: list[tuple[float, float, float]], scales: list[float]) -> Worst:
+    """The controller-state gaps, each relative to the largest of ``scales`` up to it."""
+    worst, top = Worst(limit=TOL_CONTROLLER), 1.0
+    for (t, gap, _), scale in zip(gaps, scales, strict=True):
+        top = max(top, scale)
+        worst.see(gap / top, t)
+    return worst
+
+
 def _controller_state(loop: LoopState, traj: Trajectory) -> Monitor:
-    g = loop.plant_gap
+    # an error made when the state was large decays with the modes of Ā, not with the
+    # state: after a transient (a non-normal Ā took ‖x‖∞ from 2.6 to 2.7e3 and back to 1.4;
+    # an unstable A took it to 1438 between two receptions 12.8 s apart, 3.6 at both) the
+    # state at the reception is no scale for it, the largest the trajectory carried is
+    xe = traj.x - traj.xhat if traj.xe is None else traj.xe
+    carried = np.maximum.accumulate(np.maximum(row_max(np.abs(traj.x)), row_max(np.abs(xe))))
+    rows = np.searchsorted(traj.t, [t for t, _, _ in loop.plant_gaps], side="right") - 1
+    scales = [
+        max(s, float(carried[min(max(int(i), 0), carried.size - 1)])) if carried.size else s
+        for (_, _, s), i in zip(loop.plant_gaps, rows, strict=True)
+    ]
+    g = _gap_worst(loop.plant_gaps, scales)
     return Monitor(
         "controller_state",
         "u = K xhat with the decoder's xhat (Section II)",
@@ -653,7 +674,7 @@ def _controller_state(loop: LoopState, traj: Trajectory) -> Monitor:
         TOL_CONTROLLER,
         g.where,
         f"the plant's xhat = x - x_e and the decoder's xhat differ by {g.value:.3g} "
-        f"(relative to max(1, |x|, |x_e|) so far = {loop.plant_scale:.6g})",
+        "(relative to max(1, the largest |x|, |x_e| of the trajectory up to then))",
         g.first,
     )
 

@@ -54,7 +54,9 @@ def test_campaign_command_writes_the_table(
     assert (out / "campaign.toml").exists() and (out / "results" / "runs.parquet").exists()
 
 
-@pytest.mark.parametrize("name", ["finite-4state", "modal-3state", "timing-6state"])
+@pytest.mark.parametrize(
+    "name", ["finite-4state", "modal-3state", "timing-6state", "bounded-3state"]
+)
 def test_the_issue_plants_run_to_their_horizon(name: str) -> None:
     import bitrate_etc as be
 
@@ -63,5 +65,6 @@ def test_the_issue_plants_run_to_their_horizon(name: str) -> None:
     assert all(m.ok for m in r.monitors)
     assert r.trajectory.t[-1] == r.horizon == 30.0
     # the two roundings of x̂ agree to far below the check's 1e-6 (1.02e-6 of the current
-    # ||x|| on timing-6state before the scale was the largest state carried)
+    # ||x|| on timing-6state, 2.31e-6 on bounded-3state, before the scale was the largest
+    # state of the trajectory)
     assert next(m for m in r.monitors if m.name == "controller_state").worst < 1e-7

@@ -440,8 +440,7 @@ class PlantCore:
                     "track": track,
                     "jumps": self.loop.jumps,
                     "steps": self.loop.steps,
-                    "plant_gap": self.loop.plant_gap,
-                    "plant_scale": self.loop.plant_scale,
+                    "plant_gaps": self.loop.plant_gaps,
                     "stop": self.stop,
                     "events": self.events,
                     "seed": self.spec.seed,
@@ -520,8 +519,7 @@ def assemble(
     loop.track = track
     loop.jumps = list(rec["jumps"])
     loop.steps = int(rec["steps"])
-    loop.plant_gap = rec["plant_gap"]
-    loop.plant_scale = float(rec["plant_scale"])
+    loop.plant_gaps = list(rec["plant_gaps"])
     txs = [_transmission(t) for t in sensor_report["transmissions"]]
     txs = [
         dataclasses.replace(tx, r=None) if tx.r is not None and tx.r > spec.horizon else tx
