@@ -7,9 +7,11 @@ The pages are README.md and every Markdown file under docs/. In each page, in or
   the page (with ``examples/`` of the repository linked into it; the page's earlier blocks
   ran there before) and its output must match: line by line, trailing blanks aside. In an
   expected line ``[...]`` stands for any text (a time, a path of the machine); a line that is
-  only ``[...]`` stands for any number of lines. A command whose output shows
-  ``bitrate-etc: error:`` must exit 2, every other one 0. A command shown without output is
-  run and must exit 0.
+  only ``[...]`` stands for any number of lines; ``[X ± T]`` stands for a number within
+  ``T`` of ``X`` (a number that depends on the trajectory after its first events, which
+  rounding decides: the page states the spread it allows, see docs/numerics.md). A command
+  whose output shows ``bitrate-etc: error:`` must exit 2, every other one 0. A command shown
+  without output is run and must exit 0.
 * a ``python`` block is executed as a main script (the page's blocks share one namespace,
   in the page's folder); when a plain block (no language) follows it with only blank lines
   between, that block is what the snippet must print, compared as above.
@@ -47,6 +49,9 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 SKIP = re.compile(r"^<!--\s*docs-test:\s*skip\b.*-->\s*$")
 FENCE = re.compile(r"^```(\S*)\s*$")
 ANY = "[...]"
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+#: ``[X ± T]`` in an expected line: any number within T of X
+TOLERANCE = re.compile(rf"\[\s*({_NUMBER})\s*±\s*({_NUMBER})\s*\]")
 
 
 @dataclass
@@ -105,12 +110,37 @@ def commands(block: Block) -> list[Command]:
     return out
 
 
+@dataclass(frozen=True)
+class _Line:
+    """One expected line as a regular expression, with the tolerances of its numbers."""
+
+    pattern: re.Pattern[str]
+    tolerances: tuple[tuple[float, float], ...]  # (X, T) of each [X ± T], in order
+
+    @classmethod
+    def of(cls, expected: str) -> _Line:
+        parts, tolerances = [], []
+        for i, piece in enumerate(TOLERANCE.split(expected.rstrip())):
+            if i % 3 == 0:  # text between the markers, with its [...]
+                parts.append(".*?".join(map(re.escape, piece.split(ANY))))
+            elif i % 3 == 1:
+                parts.append(f"({_NUMBER})")
+                tolerances.append((float(piece), 0.0))
+            else:
+                tolerances[-1] = (tolerances[-1][0], float(piece))
+        return cls(re.compile("".join(parts)), tuple(tolerances))
+
+    def match(self, actual: str) -> bool:
+        m = self.pattern.fullmatch(actual)
+        if m is None:
+            return False
+        return all(abs(float(m.group(k + 1)) - x) <= t for k, (x, t) in enumerate(self.tolerances))
+
+
 def matches(expected: list[str], actual: list[str]) -> bool:
-    """``expected`` (with ``[...]`` placeholders) against ``actual``, line by line."""
-    pats = [
-        None if e.strip() == ANY else re.compile(".*?".join(map(re.escape, e.rstrip().split(ANY))))
-        for e in expected
-    ]
+    """``expected`` (with ``[...]`` and ``[X ± T]`` placeholders) against ``actual``, line by
+    line."""
+    pats = [None if e.strip() == ANY else _Line.of(e) for e in expected]
     memo: dict[tuple[int, int], bool] = {}
 
     def go(i: int, j: int) -> bool:
@@ -122,12 +152,7 @@ def matches(expected: list[str], actual: list[str]) -> bool:
             r = go(i + 1, j) or (j < len(actual) and go(i, j + 1))
         else:
             p = pats[i]
-            r = (
-                j < len(actual)
-                and p is not None
-                and bool(p.fullmatch(actual[j]))
-                and go(i + 1, j + 1)
-            )
+            r = j < len(actual) and p is not None and p.match(actual[j]) and go(i + 1, j + 1)
         memo[i, j] = r
         return r
 
@@ -290,6 +315,14 @@ def test_the_matcher() -> None:
     assert matches(["x", ANY, "y"], ["x", "y"])
     assert not matches(["x", "y"], ["x", "1", "y"])
     assert not matches(["x"], ["x", "extra"])
+    assert matches(["[18 ± 1] transmissions"], ["17 transmissions"])
+    assert matches(["[18 ± 1] transmissions"], ["19 transmissions"])
+    assert not matches(["[18 ± 1] transmissions"], ["20 transmissions"])
+    assert matches(["mean [2.3 ± 0.1] / [1.4 ± 0.6] s"], ["mean 2.2 / 0.8 s"])
+    assert not matches(["mean [2.3 ± 0.1] / [1.4 ± 0.6] s"], ["mean 2.2 / 2.01 s"])
+    assert matches(["margin [1e-12 ± 1e-12], [...]"], ["margin 8.00e-13, at t = 3"])
+    assert not matches(["[5 ± 1] bits"], ["5.x bits"])
+    assert not matches(["[5 ± 1] bits"], ["bits"])
 
 
 def test_reproduction_page_is_the_tools_report(reproduced) -> None:  # type: ignore[no-untyped-def]
