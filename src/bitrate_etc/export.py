@@ -441,6 +441,7 @@ def load_simulation(folder: str | Path) -> SimulationResult:
             title=data.get("title", ""),
             event_rtol=float(data.get("event_rtol", 1e-12)),
             sensor_period=data.get("sensor_period"),
+            environment=data.get("environment", {}),  # the machine that ran it
         )
     except InvalidExperiment:
         raise

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 
 from ._linalg import FloatArray
 from ._version import __version__
+from .environment import numerical_environment
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -227,6 +229,11 @@ class SimulationResult:
     #: channel (the timing scheme: a packet formed at its event t_k while another is in
     #: flight is sent at that one's reception); empty: every packet is sent at its t_k
     sent: tuple[float, ...] = ()
+    #: the numerical environment the run was computed in (Python, numpy, scipy, the BLAS
+    #: library and the kernel it ran, the CPU: :func:`bitrate_etc.environment.
+    #: numerical_environment`), which decides its rounding and so its trajectory after a
+    #: few events
+    environment: Mapping[str, Any] = field(default_factory=numerical_environment, repr=False)
 
     @property
     def success(self) -> bool:
@@ -272,6 +279,7 @@ class SimulationResult:
                 {k: _jsonable(v) for k, v in t.to_dict().items()} for t in self.transmissions
             ],
             **({"sent": list(self.sent)} if self.sent else {}),
+            "environment": dict(self.environment),
         }
 
     def to_json(self, path: str | Path | None = None, *, indent: int = 1) -> str:

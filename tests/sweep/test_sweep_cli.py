@@ -8,6 +8,7 @@ import pandas as pd
 from sweep_support import SMALL
 
 from bitrate_etc.cli import main
+from bitrate_etc.sweep.store import load_results
 
 
 def test_sweep_then_report(write_sweep, tmp_path: Path, capsys):
@@ -36,11 +37,17 @@ def test_sweep_then_report(write_sweep, tmp_path: Path, capsys):
     assert "necessary rate" in captured.out
     # no leftovers of the sweep itself; a rerun of the report keeps a user's file
     assert sorted(p.name for p in out.iterdir()) == [
+        "environments.json",
         "report",
         "runs.parquet",
         "sweep.json",
         "transmissions.parquet",
     ]
+    # every run names the numerical environment it ran in, kept in environments.json
+    runs, _, manifest = load_results(out)
+    (key,) = set(runs.loc[runs["status"] == "success", "environment"])
+    blas = manifest["environments"][key]["blas"]
+    assert blas and all(b["kernel"] and b["version"] for b in blas)
     (rep / "notes.txt").write_text("mine")
     assert main(["sweep-report", str(out), "-f", "svg"]) == 0
     assert (rep / "notes.txt").read_text() == "mine"

@@ -42,7 +42,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_columns_and_statuses(reference: Path):
     runs, tx = rows(reference)
     expected = ["run_id", "point", "replicate", "channel.pbar", "performance.beta_fraction"]
-    expected += ["initial.x0", "seed", "status", "message", "reason", *SUMMARY]
+    expected += ["initial.x0", "seed", "status", "message", "reason", "environment", *SUMMARY]
     assert list(runs.columns) == expected
     assert list(tx.columns) == ["run_id", "k", "t", "r", "p", "bits"]
     # pbar = 2 is infeasible (Theorem IV.7): a row with its status and message, no numbers.
@@ -176,6 +176,7 @@ def test_partial_results_orphans_and_duplicates(write_sweep, tmp_path):
     assert (o.resumed, o.ran, o.rows) == (4, 14, 18)
     # no leftovers: the lock file and the emptied parts/ are removed
     assert sorted(p.name for p in out.iterdir()) == [
+        "environments.json",
         "runs.parquet",
         "sweep.json",
         "transmissions.parquet",

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..environment import environment_id, numerical_environment
 from ..errors import BitrateEtcError, InfeasibleDesign, InvalidExperiment
 from ..experiment import Experiment
 from ..loop import simulate
@@ -92,6 +93,8 @@ class BatchResult:
     seconds: float  # wall time of the task
     pid: int = 0
     simulate_seconds: float = 0.0  # of which inside simulate()
+    #: the numerical environment the task ran in (each row names it by its key)
+    environment: dict[str, Any] | None = None
 
 
 _NAN = float("nan")
@@ -178,6 +181,8 @@ def execute_batch(
     """
     limit_blas_threads()
     t0 = time.perf_counter()
+    environment = numerical_environment()
+    environment_key = environment_id(environment)
     rows: list[dict[str, Any]] = []
     tx: dict[str, list[Any]] = {k: [] for k in ("run_id", "k", "t", "r", "p", "bits")}
     clock = [0.0]
@@ -187,8 +192,11 @@ def execute_batch(
             row[key] = column_value(kind, params[key])
         row["seed"] = seed
         row.update(_one_run(base, params, seed, settings, tx, run_id, clock))
+        row["environment"] = environment_key
         rows.append(row)
-    return BatchResult(rows, tx, time.perf_counter() - t0, os.getpid(), clock[0])
+    return BatchResult(
+        rows, tx, time.perf_counter() - t0, os.getpid(), clock[0], environment=environment
+    )
 
 
 # ============================================================================ executors
@@ -417,7 +425,7 @@ def run_sweep(
 
         def store_batch(res: BatchResult) -> None:
             nonlocal compute, in_simulate, tasks, ran
-            store.write_part(res.rows, res.tx)
+            store.write_part(res.rows, res.tx, res.environment)
             compute += res.seconds
             in_simulate += res.simulate_seconds
             tasks += 1

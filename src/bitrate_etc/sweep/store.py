@@ -31,6 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .._version import __version__
+from ..environment import environment_id
 from ..errors import InvalidExperiment
 from .spec import Kind, Sweep, canonical_json, column_kinds
 
@@ -38,9 +39,11 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "ENVIRONMENTS",
     "SUMMARY_COLUMNS",
     "SweepStore",
     "load_results",
+    "read_environments",
     "runs_schema",
     "transmissions_schema",
 ]
@@ -64,6 +67,9 @@ _ARROW: dict[Kind, pa.DataType] = {
 }
 
 MANIFEST = "sweep.json"
+#: the numerical environments the runs were computed in (Python, numpy, scipy, the BLAS and
+#: its kernel, the CPU), by the key in each run's ``environment`` column
+ENVIRONMENTS = "environments.json"
 LOCK = ".lock"  # exists while a sweep writes to the folder
 RUNS = "runs.parquet"
 TRANSMISSIONS = "transmissions.parquet"
@@ -82,6 +88,8 @@ def runs_schema(kinds: dict[str, Kind]) -> pa.Schema:
         pa.field("message", pa.string()),
         # infeasible: "parameter: rule"; a run: the monitors that failed (comma-separated)
         pa.field("reason", pa.string()),
+        # the numerical environment the run was computed in: its key in ENVIRONMENTS
+        pa.field("environment", pa.string()),
     ]
     fields += [pa.field(k, t) for k, t in SUMMARY_COLUMNS.items()]
     return pa.schema(fields)
@@ -285,8 +293,16 @@ class SweepStore:
         return done
 
     # ------------------------------------------------------------------ writing
-    def write_part(self, rows: list[dict[str, Any]], tx: dict[str, list[Any]]) -> str:
-        """Store one finished task: its transmissions first, then its rows (the commit)."""
+    def write_part(
+        self,
+        rows: list[dict[str, Any]],
+        tx: dict[str, list[Any]],
+        environment: dict[str, Any] | None = None,
+    ) -> str:
+        """Store one finished task: the environment it ran in (kept in
+        :data:`ENVIRONMENTS` under its key), its transmissions, then its rows (the commit)."""
+        if environment is not None:
+            self._keep_environment(environment)
         name = f"{os.getpid()}-{self._parts_written:06d}-{uuid.uuid4().hex[:8]}.parquet"
         self._parts_written += 1
         parts = self.root / "parts"
@@ -303,6 +319,14 @@ class SweepStore:
             pa.table(columns, schema=schema), parts / f"runs-{name}", fsync=self.fsync
         )
         return name
+
+    def _keep_environment(self, environment: dict[str, Any]) -> None:
+        path = self.root / ENVIRONMENTS
+        known = read_environments(self.root)
+        key = environment_id(environment)
+        if known.get(key) != environment:
+            known[key] = environment
+            atomic_write_text(json.dumps(known, indent=1, sort_keys=True) + "\n", path)
 
     def consolidate(self) -> tuple[int, int]:
         """Write ``runs.parquet`` and ``transmissions.parquet`` from everything stored.
@@ -362,11 +386,26 @@ def _load_tables(
     return runs, tx
 
 
+def read_environments(root: str | Path) -> dict[str, dict[str, Any]]:
+    """The numerical environments a sweep folder's runs ran in, by key (empty if none)."""
+    path = Path(root) / ENVIRONMENTS
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InvalidExperiment(
+            f"{path}: not a readable list of environments ({exc})", parameter="out"
+        ) from exc
+    return dict(data)
+
+
 def load_results(root: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
     """The rows, the transmissions and the manifest of a sweep folder (complete or not).
 
     Reads the consolidated files and any committed parts (a sweep still running or
-    interrupted), deduplicated by ``run_id``.
+    interrupted), deduplicated by ``run_id``. The manifest's ``"environments"`` are the
+    numerical environments of the runs, by the key of their ``environment`` column.
     """
     r = Path(root)
     path = r / MANIFEST
@@ -376,4 +415,5 @@ def load_results(root: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str
     kinds: dict[str, Kind] = manifest["columns"]
     keep_tx = bool(manifest["spec"].get("run", {}).get("keep_transmissions", True))
     runs, tx = _load_tables(r, kinds, keep_tx)
+    manifest["environments"] = read_environments(r)
     return runs.to_pandas(), tx.to_pandas(), manifest
