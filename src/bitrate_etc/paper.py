@@ -7,6 +7,7 @@ ourselves to, with the reason for that tolerance. Scenario files live in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -106,7 +107,12 @@ PLACEMENTS: tuple[float, ...] = (1e-12, 1e-10, 1e-11, 1e-13, 1e-14)
 #: amplifies such a difference at every transmission, so these runs sample the spread that
 #: rounding alone gives the trajectory.
 X0_PERTURBATION = 1e-6
-PERTURBED_RUNS = 95
+#: 295 perturbed runs and the 5 placements make 300 members: the size at which the
+#: verdicts on Section VI's numbers are the same on every machine but about 1 in 100 (with
+#: 100 members the least inter-transmission time for pbar = 20, near the distribution's
+#: 10 % quantile, fell on either side of the central range's edge in 1 sample of 8;
+#: docs/numerics.md, "What is reproducible where")
+PERTURBED_RUNS = 295
 ENSEMBLE_SEED = 2014
 
 
@@ -118,34 +124,61 @@ class Member:
     event_rtol: float
     #: x(t0) is multiplied coordinate by coordinate by these factors (all 1: unperturbed)
     x0_factors: tuple[float, ...]
+    #: then each coordinate is moved by this many units in the last place (0: not moved)
+    x0_ulps: int = 0
+
+    @property
+    def placed(self) -> bool:
+        """One of the event placements at the published x(t0) (not an x(t0) perturbation)."""
+        return all(f == 1.0 for f in self.x0_factors)
 
     @property
     def label(self) -> str:
-        if all(f == 1.0 for f in self.x0_factors):
-            return f"event_rtol {self.event_rtol:g}"
-        return f"x0 perturbed #{self.index - len(PLACEMENTS) + 1}"
+        moved = f", x0 moved {self.x0_ulps:+d} ulp" if self.x0_ulps else ""
+        if self.placed:
+            return f"event_rtol {self.event_rtol:g}{moved}"
+        return f"x0 perturbed #{self.index - len(PLACEMENTS) + 1}{moved}"
+
+    @property
+    def moves_x0(self) -> bool:
+        """Whether x(t0) differs from the scenario's."""
+        return not self.placed or self.x0_ulps != 0
 
     def x0(self, x0: Sequence[float]) -> list[float]:
         """The member's x(t0) from the scenario's."""
+        import numpy as np
+
         if len(x0) != len(self.x0_factors):
             raise ValueError(f"x0 has {len(x0)} coordinates; the member has {self.x0_factors}")
-        return [float(v) * f for v, f in zip(x0, self.x0_factors, strict=True)]
+        out = []
+        for v, f in zip(x0, self.x0_factors, strict=True):
+            y = float(v) * f
+            for _ in range(abs(self.x0_ulps)):
+                y = float(np.nextafter(y, math.copysign(math.inf, self.x0_ulps)))
+            out.append(y)
+        return out
 
 
-def ensemble(n: int = 2) -> tuple[Member, ...]:
+def ensemble(n: int = 2, *, x0_ulps: int = 0, placement_factor: float = 1.0) -> tuple[Member, ...]:
     """The ensemble `reproduce` judges trajectory-sensitive items over, fixed in advance:
     the five event placements of :data:`PLACEMENTS` at the published x(t0) (the default
     first), then :data:`PERTURBED_RUNS` runs at the default placement with x(t0) perturbed
     by :data:`X0_PERTURBATION` relative (seeded by :data:`ENSEMBLE_SEED`). ``n`` is the
-    dimension of x(t0) (2 for every Section VI scenario)."""
+    dimension of x(t0) (2 for every Section VI scenario).
+
+    ``x0_ulps`` and ``placement_factor`` draw another ensemble of the same distribution, as
+    another machine's rounding does: every member's x(t0) moved by that many ulp, every
+    event placement multiplied by that factor (the headline must not change).
+    """
     import numpy as np
 
     ones = (1.0,) * n
-    members = [Member(i, rtol, ones) for i, rtol in enumerate(PLACEMENTS)]
+    rtols = [r * placement_factor for r in PLACEMENTS]
+    members = [Member(i, rtol, ones, x0_ulps) for i, rtol in enumerate(rtols)]
     u = np.random.default_rng(ENSEMBLE_SEED).uniform(-1.0, 1.0, size=(PERTURBED_RUNS, n))
     for row in u:
         factors = tuple(float(1.0 + X0_PERTURBATION * v) for v in row)
-        members.append(Member(len(members), PLACEMENTS[0], factors))
+        members.append(Member(len(members), rtols[0], factors, x0_ulps))
     return tuple(members)
 
 

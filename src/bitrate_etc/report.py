@@ -12,8 +12,10 @@ Design constants are compared with the paper at the default run. What depends on
 trajectory (counts, inter-transmission times, the statements of the paper about its runs)
 is reported at the default run and over an ensemble fixed in advance
 (:func:`bitrate_etc.paper.ensemble`: event placements and perturbed x(t0)): its median,
-its 5-95 % range and where the paper's value falls. :class:`ReproductionResult.success`
-is true when every guarantee held on every run and every design constant matches.
+its central 95 % range and where the paper's value falls, judged with the ensemble's
+sampling error (:mod:`bitrate_etc.verdict`), so that the headline is the same on every
+machine. :class:`ReproductionResult.success` is true when every guarantee held on every
+run and every design constant matches.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 
 from . import plots
 from ._version import __version__
+from .environment import numerical_environment
 from .experiment import loads_experiment
 from .export import FIGURE_SUFFIXES, atomic_dir, simulation_owned, write_simulation
 from .loop import simulate
@@ -49,6 +52,18 @@ from .paper import (
     scenario_text,
 )
 from .result import SimulationResult
+from .verdict import (
+    CENTRAL,
+    CONFIDENCE,
+    FENCE,
+    RARE,
+    Placement,
+    Position,
+    Share,
+    place,
+    share,
+    share_interval,
+)
 
 __all__ = [
     "Ensemble",
@@ -62,6 +77,7 @@ __all__ = [
     "reproduce",
     "run_ensemble",
     "run_scenarios",
+    "summarize_members",
 ]
 
 #: ``progress(done, total, what)`` is called before each step and once at the end.
@@ -102,7 +118,8 @@ def _quantile(values: Sequence[float], q: float) -> float:
 @dataclass(frozen=True)
 class Spread:
     """One trajectory-sensitive quantity over the ensemble (one value per member, the
-    default run first) and where a published value falls in it."""
+    default run first) and where a published value falls in it (:mod:`bitrate_etc.verdict`:
+    each edge of the ensemble with its sampling error)."""
 
     values: tuple[float, ...]
 
@@ -115,12 +132,11 @@ class Spread:
         return _quantile(self.values, 0.5)
 
     @property
-    def q05(self) -> float:
-        return _quantile(self.values, 0.05)
-
-    @property
-    def q95(self) -> float:
-        return _quantile(self.values, 0.95)
+    def central(self) -> tuple[float, float]:
+        """The sample's central range (:data:`~bitrate_etc.verdict.CENTRAL`: 2.5 % to
+        97.5 %)."""
+        q = (1.0 - CENTRAL) / 2.0
+        return _quantile(self.values, q), _quantile(self.values, 1.0 - q)
 
     @property
     def lo(self) -> float:
@@ -130,17 +146,11 @@ class Spread:
     def hi(self) -> float:
         return _quantile(self.values, 1.0)
 
-    def position(self, value: float, resolution: float = 0.0) -> str:
-        """``"inside"`` the 5-95 % range, in the ``"tails"`` (outside it, inside the whole
-        ensemble) or ``"outside"`` the whole ensemble; ``value`` stands for
-        [value - resolution, value + resolution] (the paper's printed digits)."""
-        if not math.isfinite(self.lo):
-            return "outside"
-        if self.q05 - resolution <= value <= self.q95 + resolution:
-            return "inside"
-        if self.lo - resolution <= value <= self.hi + resolution:
-            return "tails"
-        return "outside"
+    def place(self, value: float, resolution: float = 0.0) -> Placement:
+        """Where ``value``, standing for [value - resolution, value + resolution] (the
+        paper's printed digits), falls: inside the central range, at the edge of the
+        ensemble, or outside it, each decided with the ensemble's sampling error."""
+        return place(self.values, value, resolution)
 
     def distance(self, value: float, resolution: float = 0.0) -> float:
         """How far ``value`` lies outside [min, max] of the ensemble (0 inside)."""
@@ -182,18 +192,24 @@ class NumberCheck:
         return self.ensemble is None
 
     @property
-    def position(self) -> str:
-        """Where the paper's value falls in the ensemble: inside / tails / outside
-        (``"n/a"`` for deterministic numbers)."""
+    def placement(self) -> Placement | None:
+        """Where the paper's value falls in the ensemble (None for deterministic numbers)."""
         if self.ensemble is None:
-            return "n/a"
-        return self.ensemble.position(self.published, self.resolution)
+            return None
+        return self.ensemble.place(self.published, self.resolution)
+
+    @property
+    def position(self) -> str:
+        """``"inside"``, ``"edge"`` or ``"outside"`` (:class:`~bitrate_etc.verdict.Position`;
+        ``"n/a"`` for deterministic numbers)."""
+        p = self.placement
+        return "n/a" if p is None else str(p.position)
 
     @property
     def reproduced(self) -> bool:
         """Deterministic: matched within the tolerance; trajectory-sensitive: the paper's
-        value lies within the ensemble (its 5-95 % range or its tails)."""
-        return self.ok if self.ensemble is None else self.position != "outside"
+        value is not outside the ensemble (inside its central range or at its edge)."""
+        return self.ok if self.ensemble is None else self.position != Position.OUTSIDE
 
 
 @dataclass(frozen=True)
@@ -213,9 +229,18 @@ class FactCheck:
         return sum(self.ensemble)
 
     @property
+    def share(self) -> Share:
+        """How often it holds over the ensemble, with the share's sampling error
+        (:func:`bitrate_etc.verdict.share`; the default run alone when there is no
+        ensemble)."""
+        runs = self.ensemble or (self.ok,)
+        return share(sum(runs), len(runs))
+
+    @property
     def reproduced(self) -> bool:
-        """Holds at the default run or at some member of the ensemble."""
-        return self.ok or any(self.ensemble)
+        """It holds on more than :data:`~bitrate_etc.verdict.RARE` of the runs, at the
+        confidence of the share's interval: the paper's run is not a rare sample."""
+        return self.share is Share.CLEAR
 
 
 @dataclass(frozen=True)
@@ -255,22 +280,35 @@ class ReproductionResult:
         )
 
     def headline(self) -> str:
-        """One line: what holds at the default run and what lies inside the ensemble."""
+        """One line of verdicts that do not depend on the machine: the design constants,
+        where the paper's trajectory-sensitive numbers fall in the ensemble and how often
+        its statements hold there (each judged with the ensemble's sampling error), and the
+        guarantees on every run. The default run's own values are in the report."""
         det = [c for c in self.numbers if c.deterministic]
         sens = [c for c in self.numbers if not c.deterministic]
         pos = [c.position for c in sens]
+        shares = [f.share for f in self.facts]
         checks = sum(g.runs for g in self.guarantees)
         held = sum(g.held for g in self.guarantees)
         runs = len(self.members) * len(self.results) if self.members else len(self.results)
+        numbers = [
+            f"{pos.count(Position.INSIDE)}/{len(sens)} inside the ensemble's central "
+            f"{100 * CENTRAL:g} % range"
+        ]
+        if Position.EDGE in pos:
+            numbers.append(f"{pos.count(Position.EDGE)} at its edge")
+        if Position.OUTSIDE in pos:
+            numbers.append(f"{pos.count(Position.OUTSIDE)} outside it")
+        rare = f"{100 * RARE:g} %"
+        facts = [f"{shares.count(Share.CLEAR)}/{len(shares)} hold on more than {rare} of the runs"]
+        if Share.EDGE in shares:
+            facts.append(f"{shares.count(Share.EDGE)} on about {rare} (at the edge)")
+        if Share.RARE in shares:
+            facts.append(f"{shares.count(Share.RARE)} on fewer")
         parts = [
             f"design constants {sum(c.ok for c in det)}/{len(det)}",
-            f"trajectory numbers {sum(c.ok for c in sens)}/{len(sens)} at the default run, "
-            f"{pos.count('inside')}/{len(sens)} inside the ensemble's 5-95 % range"
-            + (f", {pos.count('tails')} in its tails" if "tails" in pos else "")
-            + (f", {pos.count('outside')} outside it" if "outside" in pos else ""),
-            f"facts {sum(f.ok for f in self.facts)}/{len(self.facts)} at the default run, "
-            f"{sum(f.reproduced for f in self.facts)}/{len(self.facts)} on at least one of "
-            f"the {len(self.members) or 1} runs",
+            "trajectory numbers " + ", ".join(numbers),
+            "the paper's statements: " + ", ".join(facts),
             f"guarantees {held}/{checks} on {runs} runs",
         ]
         return "; ".join(parts)
@@ -293,21 +331,23 @@ class ReproductionResult:
         return out
 
     def not_reproduced(self) -> list[str]:
-        """One line per trajectory-sensitive number outside the whole ensemble and per
-        fact that holds on no member (reported, not gated)."""
+        """One line per trajectory-sensitive number outside the ensemble and per statement
+        that holds on a rare share of its runs (reported, not gated)."""
         out = []
         for c in self.numbers:
-            if c.ensemble is not None and not c.reproduced:
+            p = c.placement
+            if c.ensemble is not None and p is not None and p.position is Position.OUTSIDE:
                 e = c.ensemble
+                least, run = (e.lo, "least") if p.side == "below" else (e.hi, "greatest")
                 out.append(
                     f"{c.key} ({c.what}, {c.scenario}): paper {c.published:g} lies outside "
-                    f"the ensemble [{e.lo:.6g}, {e.hi:.6g}] by "
-                    f"{e.distance(c.published, c.resolution):.3g}"
+                    f"the ensemble: {e.distance(c.published, c.resolution):.3g} {p.side} its "
+                    f"{run} run ({least:.6g}), beyond its outer fence ({p.end_bound:.6g})"
                 )
         out += [
-            f"{f.key}: {f.statement}: holds on none of the {len(f.ensemble)} members"
+            f"{f.key}: {f.statement}: {f.share.phrase} ({f.held} of {len(f.ensemble)})"
             for f in self.facts
-            if not f.reproduced
+            if f.share is Share.RARE
         ]
         return out
 
@@ -318,14 +358,26 @@ class ReproductionResult:
         def spread(e: Spread | None) -> dict[str, Any] | None:
             if e is None:
                 return None
+            c_lo, c_hi = e.central
             return {
                 "default": num(e.default),
                 "median": num(e.median),
-                "q05": num(e.q05),
-                "q95": num(e.q95),
+                "central": [num(c_lo), num(c_hi)],
                 "min": num(e.lo),
                 "max": num(e.hi),
                 "values": [num(v) for v in e.values],
+            }
+
+        def placed(p: Placement | None) -> dict[str, Any] | None:
+            if p is None:
+                return None
+            return {
+                "position": str(p.position),
+                "detail": p.detail,
+                "side": p.side,
+                "beyond": p.beyond,
+                "range_edge": [num(v) for v in p.range_edge],
+                "end_bound": num(p.end_bound),
             }
 
         numbers = []
@@ -339,13 +391,23 @@ class ReproductionResult:
                 diff=num(c.diff),
                 deterministic=c.deterministic,
                 position=c.position,
+                placement=placed(c.placement),
                 reproduced=c.reproduced,
                 ensemble=spread(c.ensemble),
                 alternative_ensemble=spread(c.alternative_ensemble),
             )
             numbers.append(d)
         facts = [
-            {**asdict(f), "ensemble": list(f.ensemble), "held": f.held, "reproduced": f.reproduced}
+            {
+                **asdict(f),
+                "ensemble": list(f.ensemble),
+                "held": f.held,
+                "share": str(f.share),
+                "share_interval": list(share_interval(f.held, len(f.ensemble)))
+                if f.ensemble
+                else None,
+                "reproduced": f.reproduced,
+            }
             for f in self.facts
         ]
         return {
@@ -354,6 +416,13 @@ class ReproductionResult:
             "success": self.success,
             "headline": self.headline(),
             "elapsed_s": self.elapsed_s,
+            "environment": numerical_environment(),
+            "verdict": {
+                "central": CENTRAL,
+                "confidence": CONFIDENCE,
+                "fence": FENCE,
+                "rare": RARE,
+            },
             "ensemble": {
                 "x0_perturbation": X0_PERTURBATION,
                 "seed": ENSEMBLE_SEED,
@@ -363,6 +432,7 @@ class ReproductionResult:
                         "label": m.label,
                         "event_rtol": m.event_rtol,
                         "x0_factors": list(m.x0_factors),
+                        "x0_ulps": m.x0_ulps,
                     }
                     for m in self.members
                 ],
@@ -400,7 +470,7 @@ def run_scenarios(
         if progress is not None:
             progress(step + i, total, f"simulating {sc.name}{where}")
         exp = loads_experiment(scenario_text(sc.name), source=f"examples/paper/{sc.name}.toml")
-        if member is not None and any(f != 1.0 for f in member.x0_factors):
+        if member is not None and member.moves_x0:
             exp = exp.with_updates({"initial.x0": member.x0(exp.initial.x0)})
         out[sc.name] = simulate(exp, event_rtol=event_rtol)
     return out
@@ -446,23 +516,52 @@ class Ensemble:
         return cls(ensemble()[:1], results, (MemberSummary.of(results),))
 
 
+def summarize_members(members: Sequence[Member]) -> list[MemberSummary]:
+    """The summaries of every scenario's runs at each of ``members`` (importable by name:
+    the task :func:`run_ensemble` gives its workers)."""
+    return [MemberSummary.of(run_scenarios(member=m)) for m in members]
+
+
 def run_ensemble(
     progress: Progress | None = None,
     total: int | None = None,
     *,
     members: Sequence[Member] | None = None,
+    workers: int | None = None,
 ) -> Ensemble:
     """Every scenario at every member of the ensemble (default:
-    :func:`~bitrate_etc.paper.ensemble`)."""
+    :func:`~bitrate_etc.paper.ensemble`).
+
+    The default member runs in this process (its runs are kept whole); the others in
+    ``workers`` processes (default: the machine's cores; 1: all in this process), whose
+    summaries come back in the members' order. A member's runs do not depend on the
+    process that computes them.
+    """
+    from .sweep.runner import open_executor
+
     members = tuple(ensemble() if members is None else members)
-    total = len(SCENARIOS) * len(members) if total is None else total
-    default: Mapping[str, SimulationResult] = {}
-    summaries = []
-    for i, m in enumerate(members):
-        res = run_scenarios(progress, total, member=m, step=i * len(SCENARIOS))
-        if i == 0:
-            default = res
-        summaries.append(MemberSummary.of(res))
+    per = len(SCENARIOS)
+    total = per * len(members) if total is None else total
+    if not members:
+        return Ensemble(members, {}, ())
+    default = run_scenarios(progress, total, member=members[0])
+    summaries = [MemberSummary.of(default)]
+    rest = members[1:]
+    with open_executor(workers) as handle:
+        if handle.executor is None or len(rest) < 2:
+            for i, m in enumerate(rest, start=1):
+                res = run_scenarios(progress, total, member=m, step=i * per)
+                summaries.append(MemberSummary.of(res))
+        else:
+            size = max(1, math.ceil(len(rest) / (4 * handle.slots)))  # 4 tasks per worker
+            chunks = [rest[i : i + size] for i in range(0, len(rest), size)]
+            futures = [handle.executor.submit(summarize_members, c) for c in chunks]
+            done = 1
+            for chunk, fut in zip(chunks, futures, strict=True):
+                summaries += fut.result()
+                done += len(chunk)
+                if progress is not None:
+                    progress(done * per, total, f"simulating the ensemble ({done} runs)")
     return Ensemble(members, default, tuple(summaries))
 
 
@@ -606,9 +705,9 @@ def check_against_paper(
     ``ensemble_runs``: the same scenarios at every member of the ensemble
     (:func:`run_ensemble`; its first member stands for ``results``). What depends on the
     trajectory (counts, inter-transmission times, the paper's statements about its runs) is
-    reported at the default run and over the ensemble: its median, 5-95 % range and where
-    the paper's value falls. Design constants are judged on ``results`` alone; guarantees
-    must hold on every run.
+    reported at the default run and over the ensemble: its median, central 95 % range and
+    where the paper's value falls (:mod:`bitrate_etc.verdict`). Design constants are judged
+    on ``results`` alone; guarantees must hold on every run.
     """
     ens = Ensemble.of(results) if ensemble_runs is None else ensemble_runs
     others = ens.summaries[1:]
@@ -803,26 +902,26 @@ def _range(lo: float, hi: float, digits: int = 5) -> str:
 
 def _where(c: NumberCheck) -> str:
     """Where the paper's value falls in the ensemble, in words."""
-    e = c.ensemble
-    if e is None:
+    p, e = c.placement, c.ensemble
+    if p is None or e is None:
         return "n/a"
-    pos = c.position
-    if pos == "inside":
-        return "inside the 5–95 % range"
-    if pos == "tails":
-        side = "below" if c.published < e.q05 else "above"
-        return f"in the tails ({side} the 5–95 % range, within min – max)"
-    side = "below" if c.published < e.lo else "above"
-    return f"**outside** the ensemble, {_fmt(e.distance(c.published, c.resolution), 3)} {side} it"
+    if p.position is Position.OUTSIDE:
+        return (
+            f"**outside** the ensemble, {_fmt(e.distance(c.published, c.resolution), 3)} "
+            f"{p.side} it and beyond its outer fence {_fmt(p.end_bound)}"
+        )
+    return p.detail
 
 
 def _reason(c: NumberCheck) -> str:
     """The likely reason why a trajectory-sensitive number lies outside the whole ensemble."""
     e, alt = c.ensemble, c.alternative_ensemble
-    if e is None or c.position != "outside":
+    if e is None or c.position != Position.OUTSIDE:
         return ""
     if c.key.startswith("mean"):
-        if alt is not None and alt.position(c.published, c.resolution) != "outside":
+        if alt is not None and alt.place(c.published, c.resolution).position is not (
+            Position.OUTSIDE
+        ):
             return (
                 "the paper does not say how it averages; its value lies within the ensemble of "
                 f"the other reading, horizon / count ({_range(alt.lo, alt.hi)}, median "
@@ -852,7 +951,7 @@ def _cell(x: object) -> str:
 
 def _ensemble_text(rep: ReproductionResult) -> str:
     n = len(rep.members)
-    placed = [m for m in rep.members if all(f == 1.0 for f in m.x0_factors)]
+    placed = [m for m in rep.members if m.placed]
     return (
         f"**The ensemble.** Quantization amplifies a small perturbation at every "
         "transmission (a 1e-12 shift of one event moves the next ones by orders of magnitude "
@@ -873,7 +972,20 @@ def _ensemble_text(rep: ReproductionResult) -> str:
         "stands for the interval of its printed digits. Items are reported at the default run "
         "(within the tolerance of `bitrate_etc.paper.PUBLISHED`) and over the ensemble; they "
         "do not decide the exit code, which needs every guarantee on every run and every "
-        "design constant."
+        "design constant.\n\n"
+        "**The verdicts.** Another machine rounds differently and so draws another sample of "
+        "the same distribution: each verdict is decided with the ensemble's sampling error "
+        "(`bitrate_etc.verdict`), so that it is the same on every machine. The paper's value "
+        f"is *inside* the central {100 * CENTRAL:g} % range when it lies within that range "
+        "wherever the range's edge falls in its order-statistic (binomial) "
+        f"{100 * CONFIDENCE:g} % confidence interval; *outside* the ensemble when it lies "
+        f"beyond every run and beyond Tukey's outer fence ({FENCE:g} interquartile ranges "
+        "beyond the quartile); *at the edge* of the ensemble in between (in its tails, or "
+        "beyond its least run but within the fence). A statement of the paper holds on a "
+        "share of the runs "
+        f"whose {100 * CONFIDENCE:g} % (Clopper–Pearson) interval lies above "
+        f"{100 * RARE:g} %, or contains it (at the edge), or lies below it. The headline "
+        "carries these verdicts only; the default run's values are in the tables."
     )
 
 
@@ -949,7 +1061,8 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         "is shown beside it.",
         "",
         "| key | scenario | quantity | paper | default | match (tolerance) | ensemble median "
-        "| 5–95 % | min – max | the paper's value | horizon / count: default, median, 5–95 % |",
+        "| central 95 % | min – max | the paper's value "
+        "| horizon / count: default, median, central 95 % |",
         "|---|---|---|---:|---:|:---:|---:|---|---|---|---|",
     ]
     for c in rep.numbers:
@@ -958,14 +1071,14 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
             continue
         alt = c.alternative_ensemble
         other = (
-            f"{_fmt(c.alternative)}, {_fmt(alt.median)}, {_range(alt.q05, alt.q95)}"
+            f"{_fmt(c.alternative)}, {_fmt(alt.median)}, {_range(*alt.central)}"
             if alt is not None
             else ""
         )
         L.append(
             f"| `{c.key}` | {c.scenario} | {_cell(c.what)} | {_fmt(c.published)} | "
             f"{_fmt(c.ours, 5)} | {'yes' if c.ok else '**no**'} (±{c.abs_tol:g}) | "
-            f"{_fmt(e.median)} | {_range(e.q05, e.q95)} | {_range(e.lo, e.hi)} | "
+            f"{_fmt(e.median)} | {_range(*e.central)} | {_range(e.lo, e.hi)} | "
             f"{_where(c)} | {other} |"
         )
     n = len(rep.members) or 1
@@ -973,15 +1086,20 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         "",
         "## Statements of the paper",
         "",
-        "| key | the paper says | our test | at the default run | holds on "
-        "| what we found at the default run |",
-        "|---|---|---|:---:|---:|---|",
+        "| key | the paper says | our test | at the default run | holds on | share, 95 % "
+        "| verdict | what we found at the default run |",
+        "|---|---|---|:---:|---:|---|---|---|",
     ]
     for f in rep.facts:
-        held = f"{f.held} of {len(f.ensemble)} runs" if f.ensemble else ""
+        held = share_of = ""
+        if f.ensemble:
+            lo, hi = share_interval(f.held, len(f.ensemble))
+            held = f"{f.held} of {len(f.ensemble)} runs"
+            share_of = f"{100 * lo:.0f} – {100 * hi:.0f} %"
         L.append(
             f"| `{f.key}` | {_cell(f.statement)} ({f.source}) | {_cell(f.check)} | "
-            f"{'holds' if f.ok else '**does not hold**'} | {held} | {_cell(f.detail)} |"
+            f"{'holds' if f.ok else '**does not hold**'} | {held} | {share_of} | "
+            f"{f.share.phrase} | {_cell(f.detail)} |"
         )
     L += [
         "",
@@ -1039,7 +1157,7 @@ def _explanations(rep: ReproductionResult) -> list[str]:
     by = {c.key: c for c in rep.numbers}
     out: list[str] = []
     for c in rep.numbers:
-        if c.ensemble is not None and c.position == "outside":
+        if c.ensemble is not None and c.position == Position.OUTSIDE:
             out.append(
                 f"- **`{c.key}`** ({c.scenario}, {c.what}): paper {_fmt(c.published)}, ensemble "
                 f"{_range(c.ensemble.lo, c.ensemble.hi)}. Likely reason: {_reason(c)}."
@@ -1048,7 +1166,7 @@ def _explanations(rep: ReproductionResult) -> list[str]:
     parts = [
         f"{c.scenario}: paper {c.published:g}; mean of T_k median {_fmt(c.ensemble.median)} "
         f"({_where(c)}); horizon / count median {_fmt(c.alternative_ensemble.median)} "
-        f"({_range(c.alternative_ensemble.q05, c.alternative_ensemble.q95)} at 5–95 %)"
+        f"({_range(*c.alternative_ensemble.central)} central 95 %)"
         for c in means
         if c.ensemble is not None and c.alternative_ensemble is not None
     ]
@@ -1086,12 +1204,11 @@ def _explanations(rep: ReproductionResult) -> list[str]:
             + "."
         )
     for f in rep.facts:
-        if f.ensemble and not all(f.ensemble):
+        if f.ensemble:
             out.append(
                 f"- **`{f.key}`** holds on {f.held} of the {len(f.ensemble)} runs "
-                f"({'including' if f.ok else 'not'} the default run): a statement about one "
-                "trajectory, true of some samples of the distribution that rounding gives and "
-                "not of others."
+                f"({f.share.phrase}): a statement about one trajectory, judged over the "
+                "distribution that rounding gives the trajectories."
             )
     out.append(
         "- **Bounds in Fig. 2b and 5b.** The sufficient bound drawn is Corollary V.7's, "
@@ -1138,20 +1255,25 @@ def reproduce(
     progress: Progress | None = None,
     formats: tuple[str, ...] = ("png", "pdf"),
     write_runs: bool = True,
+    workers: int | None = None,
+    members: Sequence[Member] | None = None,
 ) -> ReproductionResult:
     """Run Section VI from nothing and write the report, figures and runs to ``out_dir``.
 
     The folder appears whole or not at all (it replaces an existing ``out_dir`` only when
     everything was written). Returns the comparison; ``.success`` is the verdict.
+    ``workers``: the processes the ensemble runs in (default: the cores; see
+    :func:`run_ensemble`); ``members``: the ensemble (default:
+    :func:`bitrate_etc.paper.ensemble`).
     """
     start = time.perf_counter()
-    members = ensemble()
+    members = tuple(ensemble() if members is None else members)
     n_sc = len(SCENARIOS) * len(members)
     total = n_sc + len(FIGURES) + 1
     out = Path(out_dir)
     # enter first: an --out that is not ours is refused before any work is done
     with atomic_dir(out, owned=_owned, replaces=lambda p: (p / "report.md").is_file()) as tmp:
-        runs = run_ensemble(progress, total, members=members)
+        runs = run_ensemble(progress, total, members=members, workers=workers)
         results = dict(runs.default)
         rep = check_against_paper(results, runs)
         figs = draw_paper_figures(

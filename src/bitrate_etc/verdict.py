@@ -14,21 +14,22 @@ On each side of the median (the low side shown; the high side is its mirror imag
   (2.5 %), has on this side the edge ξ_q, whose distribution-free confidence interval
   (:data:`CONFIDENCE`) is ``[x_(l), x_(u)]`` (:func:`quantile_ranks`: binomial order
   statistics);
-* the **end** of the distribution lies, at level :data:`ALPHA`, at or above
-  ``x_(1) - c (x_(j) - x_(1))`` (:func:`endpoint_bound`: near an end where the density is
-  positive, the distance of ``x_(1)`` to the end and the spacings up to ``x_(j)`` are
-  asymptotically independent exponentials; ``j = 2`` is Robson and Whitlock's interval).
-  ``j`` is :func:`extreme_rank`: another sample of ``n`` has its least value above
-  ``x_(j)`` with probability at most :data:`ALPHA`.
+* the **ensemble** reaches, on this side, its least run ``x_(1)`` and Tukey's outer fence
+  ``Q1 - 3 IQR`` (:func:`outer_fence`: beyond it a value is "far out" of the distribution
+  the quartiles describe, Tukey 1977), whichever is farther. The quartiles have a small
+  sampling error (a few percent of the IQR at n = 200), where the least run or a bound
+  extrapolated from the few least runs has a large one: the least inter-transmission
+  times are set by rare close pairs of events, a tail heavier than an exponential model
+  of the spacings assumes (measured on a 600-run ensemble of Section VI, docs/numerics.md).
 
 A value ``v`` is then (:class:`Position`):
 
 * ``inside`` the central range when ``v >= x_(u)``: every sample of this size is likely to
   put it there;
-* ``outside`` the ensemble when ``v`` lies below the end's bound: no sample is likely to
-  reach it;
-* ``at the edge`` of the ensemble in between: in the tails, or beyond the least run by
-  less than the sampling error of the ensemble's end. :class:`Placement` says which.
+* ``outside`` the ensemble when ``v`` lies beyond both the least run and the outer
+  fence: no run of the loop is likely to give it;
+* ``at the edge`` of the ensemble in between: in its tails, or beyond its least run but
+  within the fence. :class:`Placement` says which.
 
 A published value that stands for an interval (its printed digits) is placed at the point
 of that interval nearest the median. Every threshold is a rank or a spacing, so the verdict
@@ -43,15 +44,14 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 __all__ = [
-    "ALPHA",
     "CENTRAL",
     "CONFIDENCE",
+    "FENCE",
     "RARE",
     "Placement",
     "Position",
     "Share",
-    "endpoint_bound",
-    "extreme_rank",
+    "outer_fence",
     "place",
     "quantile_ranks",
     "share",
@@ -60,10 +60,15 @@ __all__ = [
 
 #: The central range whose edges are judged: 95 %, from the 2.5 % to the 97.5 % quantile.
 CENTRAL = 0.95
-#: The confidence of the order-statistic interval of each edge of the central range.
-CONFIDENCE = 0.95
-#: The level of the bound of the distribution's end (:func:`endpoint_bound`).
-ALPHA = 0.05
+#: The confidence of the order-statistic interval of each edge of the central range, and of
+#: the interval of a share (:func:`share_interval`).
+CONFIDENCE = 0.99
+#: Tukey's outer fence, in interquartile ranges beyond the quartile (:func:`outer_fence`).
+FENCE = 3.0
+
+
+def _pct(share: float) -> str:
+    return f"{100 * share:g} %"
 
 
 class Position(StrEnum):
@@ -77,19 +82,30 @@ class Position(StrEnum):
     def phrase(self) -> str:
         """The report's words for it."""
         return {
-            Position.INSIDE: f"inside the central {CENTRAL:.0%} range",
+            Position.INSIDE: f"inside the central {_pct(CENTRAL)} range",
             Position.EDGE: "at the edge of the ensemble",
             Position.OUTSIDE: "outside the ensemble",
         }[self]
 
 
+def _binom_pmf(n: int, p: float) -> list[float]:
+    """P(B = i), i = 0..n, for B ~ Binomial(n, p), from logarithms (no overflow for any n)."""
+    if p <= 0.0 or p >= 1.0:
+        return [float(i == (0 if p <= 0.0 else n)) for i in range(n + 1)]
+    lp, lq, ln = math.log(p), math.log1p(-p), math.lgamma(n + 1)
+    return [
+        math.exp(ln - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * lp + (n - i) * lq)
+        for i in range(n + 1)
+    ]
+
+
 def _binom_cdf(k: int, n: int, p: float) -> float:
-    """P(B <= k) for B ~ Binomial(n, p) (exact sum; n is an ensemble size)."""
+    """P(B <= k) for B ~ Binomial(n, p)."""
     if k < 0:
         return 0.0
     if k >= n:
         return 1.0
-    return math.fsum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i) for i in range(k + 1))
+    return min(1.0, math.fsum(_binom_pmf(n, p)[: k + 1]))
 
 
 def quantile_ranks(n: int, q: float, confidence: float = CONFIDENCE) -> tuple[int, int]:
@@ -106,39 +122,22 @@ def quantile_ranks(n: int, q: float, confidence: float = CONFIDENCE) -> tuple[in
     if not 0.0 < q < 1.0 or not 0.0 < confidence < 1.0:
         raise ValueError(f"q and confidence must lie in (0, 1); got {q}, {confidence}")
     a = (1.0 - confidence) / 2.0
-    lower = [r for r in range(1, n + 1) if _binom_cdf(r - 1, n, q) <= a]
-    upper = [r for r in range(1, n + 1) if 1.0 - _binom_cdf(r - 1, n, q) <= a]
+    below = [0.0]  # below[r] = P(B <= r - 1), r = 0..n
+    for x in _binom_pmf(n, q)[:n]:
+        below.append(min(1.0, below[-1] + x))
+    lower = [r for r in range(1, n + 1) if below[r] <= a]
+    upper = [r for r in range(1, n + 1) if 1.0 - below[r] <= a]
     return (max(lower) if lower else 1), (min(upper) if upper else n)
 
 
-def extreme_rank(n: int, alpha: float = ALPHA) -> int:
-    """The least rank ``j`` such that another sample of ``n`` from the same distribution
-    has its least value above ``x_(j)`` with probability at most ``alpha``.
-
-    That event is "the ``j`` least of the ``2n`` pooled values all come from this sample",
-    of probability ``C(n, j) / C(2n, j)`` (about ``2^-j``) for any continuous distribution.
-    """
-    for j in range(1, n + 1):
-        if math.comb(n, j) / math.comb(2 * n, j) <= alpha:
-            return j
-    return n
-
-
-def endpoint_bound(x: Sequence[float], alpha: float = ALPHA) -> float:
-    """A lower bound, at level ``alpha``, of the end of the distribution that the sorted
-    sample ``x`` comes from: ``x_(1) - c (x_(j) - x_(1))`` with ``j`` =
-    :func:`extreme_rank` and ``c = alpha^(-1/(j-1)) - 1``.
-
-    Near an end where the density is positive, ``x_(1) - end`` and the ``j - 1`` spacings up
-    to ``x_(j)`` are asymptotically independent exponentials of one scale, so
-    ``P(x_(1) - end > c (x_(j) - x_(1))) = (1 + c)^-(j-1) = alpha``.
-    """
+def outer_fence(x: Sequence[float], fence: float = FENCE) -> float:
+    """Tukey's outer fence below the sorted sample ``x``: ``Q1 - fence (Q3 - Q1)``, the
+    quartiles being values of the sample (inverted CDF)."""
     n = len(x)
-    if n < 2:
-        return x[0] if n else math.nan
-    j = min(n, max(2, extreme_rank(n, alpha)))
-    c = alpha ** (-1.0 / (j - 1)) - 1.0
-    return float(x[0] - c * (x[j - 1] - x[0]))
+    if n == 0:
+        return math.nan
+    q1, q3 = x[math.ceil(0.25 * n) - 1], x[math.ceil(0.75 * n) - 1]
+    return float(q1 - fence * (q3 - q1))
 
 
 def share_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -171,10 +170,11 @@ class Share(StrEnum):
 
     @property
     def phrase(self) -> str:
+        """The report's words for it."""
         return {
-            Share.CLEAR: f"holds on more than {RARE:.0%} of the runs",
-            Share.EDGE: f"holds on about {RARE:.0%} of the runs (at the edge)",
-            Share.RARE: f"holds on fewer than {RARE:.0%} of the runs",
+            Share.CLEAR: f"holds on more than {_pct(RARE)} of the runs",
+            Share.EDGE: f"holds on about {_pct(RARE)} of the runs (at the edge)",
+            Share.RARE: f"holds on fewer than {_pct(RARE)} of the runs",
         }[self]
 
 
@@ -204,22 +204,27 @@ class Placement:
     beyond: int
     #: the confidence interval of the central range's edge on this side (low, high)
     range_edge: tuple[float, float]
-    #: the bound of the distribution's end on this side (:func:`endpoint_bound`)
+    #: how far the ensemble reaches on this side: its least run or its outer fence
+    #: (:func:`outer_fence`), whichever is farther
     end_bound: float
 
     @property
     def detail(self) -> str:
-        """Where within its class, in words (``"in the tails: 3 of 200 runs beyond it"``)."""
+        """Where within its class, in words."""
         if self.position is Position.INSIDE:
             return self.position.phrase
-        where = f"{self.side} the central {CENTRAL:.0%} range"
+        where = f"{self.side} the central {_pct(CENTRAL)} range"
         if self.position is Position.OUTSIDE:
-            return f"outside the ensemble ({self.side} the bound {self.end_bound:.5g} of its end)"
+            return (
+                f"outside the ensemble ({self.side} every run and its outer fence, "
+                f"{self.end_bound:.5g})"
+            )
         if self.beyond > 0:
-            return f"at the edge: in the tails, {where} ({self.beyond} runs beyond it)"
+            runs = "run" if self.beyond == 1 else "runs"
+            return f"at the edge: in the tails, {where} ({self.beyond} {runs} beyond it)"
         return (
-            f"at the edge: {self.side} every run, within the sampling error of the "
-            f"ensemble's end ({self.end_bound:.5g})"
+            f"at the edge: {self.side} every run, within the ensemble's outer fence "
+            f"({self.end_bound:.5g})"
         )
 
 
@@ -239,7 +244,7 @@ def place(values: Sequence[float], value: float, resolution: float = 0.0) -> Pla
         x = [-t for t in reversed(x)]
         v = -v
     l, u = quantile_ranks(n, (1.0 - CENTRAL) / 2.0)
-    end = endpoint_bound(x)
+    end = min(x[0], outer_fence(x))
     if v >= x[u - 1]:
         pos = Position.INSIDE
     elif v >= end:

@@ -10,12 +10,12 @@ from pathlib import Path
 from bitrate_etc.paper import FACTS, PUBLISHED, SCENARIOS, Published
 
 
-def test_reproduce_succeeds_quickly(reproduced):
-    rc, out, err, _folder, elapsed = reproduced
+def test_reproduce_succeeds(reproduced):
+    """Its time is measured by benchmarks/bench_reproduce.py, not here."""
+    rc, out, err, _folder, _elapsed = reproduced
     assert rc == 0, err
     assert "Section VI reproduced" in out
     assert err == ""  # quiet when not on a terminal: no progress bar
-    assert elapsed < 120.0
 
 
 def test_reproduce_writes_every_figure(reproduced):
@@ -32,18 +32,18 @@ def test_report_lists_every_published_number_and_fact(reproduced):
     *_, folder, _ = reproduced
     md = (folder / "report.md").read_text()
     assert "**REPRODUCED**" in md
-    tails = []
+    edges = []
     for pub in PUBLISHED:
         (row,) = [line for line in md.splitlines() if line.startswith(f"| `{pub.key}` ")]
-        if pub.trajectory_sensitive:  # default value, median, 5-95 %, min-max, position
+        if pub.trajectory_sensitive:  # default value, median, central 95 %, min-max, position
             assert row.count(" – ") >= 2, row
-            assert "inside the 5–95 %" in row or "in the tails" in row or "outside" in row, row
-            if "in the tails" in row:
-                tails.append(pub.key)
-                assert "in the tails (below the 5–95 % range, within min – max)" in row
+            phrases = ("inside the central 95 % range", "at the edge:", "**outside**")
+            assert sum(p in row for p in phrases) == 1, row
+            if "at the edge:" in row:
+                edges.append(pub.key)
         else:
             assert "| yes |" in row, row
-    assert tails == ["min_p12"]
+    assert edges == ["min_p12", "min_delayed"]
     for fact in FACTS:
         assert f"| `{fact.key}` " in md
     for i in range(1, 6):
@@ -57,43 +57,53 @@ def test_report_lists_every_published_number_and_fact(reproduced):
     data = json.loads((folder / "report.json").read_text())
     assert data["success"] is True
     assert data["failures"] == []
-    assert len(data["ensemble"]["members"]) == 100
+    assert len(data["ensemble"]["members"]) == 300
     by = {c["key"]: c for c in data["numbers"]}
     assert by["count_p12"]["ensemble"]["median"] == 18
-    assert len(by["count_p12"]["ensemble"]["values"]) == 100
+    assert len(by["count_p12"]["ensemble"]["values"]) == 300
     assert by["P11"]["ensemble"] is None and by["P11"]["deterministic"] is True
+    assert by["min_p12"]["placement"]["position"] == "edge"
+    # the machine that computed it: the BLAS library and the kernel it ran
+    env = data["environment"]
+    assert env["blas"] and all(b["kernel"] and b["version"] for b in env["blas"])
+    assert env["numpy"] and env["scipy"] and env["python"] and env["cpu"]
+    assert data["verdict"] == {"central": 0.95, "confidence": 0.99, "fence": 3.0, "rare": 0.05}
 
 
-def test_headline_counts_default_and_ensemble_apart(reproduced):
+def test_the_headline_holds_verdicts_only(reproduced):
+    """The headline says what every machine finds (the verdicts over the ensemble, with its
+    sampling error); the default run's own values are in the report, not in it."""
     rc, out, *_ = reproduced
     assert rc == 0
     line = out.splitlines()[0]
-    assert "at the default run" in line and "inside the ensemble's 5-95 % range" in line
-    assert "6/9 inside the ensemble's 5-95 % range, 1 in its tails, 2 outside it" in line
-    assert "facts 4/4 at the default run" in line
-    assert "guarantees 3400/3400 on 500 runs" in line
-    # items outside the whole ensemble are listed, with the distance (reported, not gated)
+    assert line.startswith(
+        "Section VI reproduced: design constants 7/7; trajectory numbers 6/9 inside the "
+        "ensemble's central 95 % range, 2 at its edge, 1 outside it; the paper's statements: "
+        "4/4 hold on more than 5 % of the runs; guarantees 10200/10200 on 1500 runs; "
+    ), line
+    assert "default run" not in line
+    # items outside the ensemble are listed, with the distance (reported, not gated)
     listed = [x for x in out.splitlines() if x.startswith("  not reproduced (reported, not")]
-    assert [x.split(": ", 1)[1].split(" ", 1)[0] for x in listed] == ["mean_delayed", "min_delayed"]
-    assert all("lies outside the ensemble" in x for x in listed)
-    assert listed[0].endswith(" by 0.0501") and listed[1].endswith(" by 0.00703")
+    assert [x.split(": ", 1)[1].split(" ", 1)[0] for x in listed] == ["mean_delayed"]
+    assert "paper 1.8182 lies outside the ensemble: 0.0" in listed[0]
+    assert " below its least run (1.8" in listed[0] and ", beyond its outer fence (1.8" in listed[0]
 
 
 def test_the_numbers_we_know(reproduced):
     *_, folder, _ = reproduced
     data = json.loads((folder / "report.json").read_text())
     ours = {c["key"]: c["ours"] for c in data["numbers"]}
-    # counts are trajectory-sensitive (docs/numerics.md): the paper's +-2, and exactly what
-    # simulate() gives for the shipped file
+    # counts are trajectory-sensitive (docs/numerics.md): judged over the ensemble, and at
+    # the default run exactly what simulate() gives for the shipped file on this machine
     import bitrate_etc as be
     from bitrate_etc.paper import scenario_path
 
-    for key, name, published in (
-        ("count_p12", "inst-p12", 18),
-        ("count_p20", "inst-p20", 16),
-        ("count_delayed", "delayed-disturbed", 22),
+    for key, name in (
+        ("count_p12", "inst-p12"),
+        ("count_p20", "inst-p20"),
+        ("count_delayed", "delayed-disturbed"),
     ):
-        assert abs(ours[key] - published) <= 2
+        # one machine, one kernel: the default run is simulate()'s, bit for bit
         assert ours[key] == be.simulate(be.load_experiment(scenario_path(name))).summary.count
     assert abs(ours["gamma1_nodist"] - 0.5699) < 5e-5
 
@@ -131,9 +141,12 @@ def test_a_count_outside_the_ensemble_is_reported_not_gated(monkeypatch, tmp_pat
     with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
         rc = main(["reproduce", "--out", str(tmp_path / "p"), "--no-runs"])
     assert rc == 0, se.getvalue()
-    assert "paper 30 lies outside the ensemble [18, 18] by 12" in so.getvalue()
+    n = results["inst-p12"].summary.count
+    assert f"paper 30 lies outside the ensemble: {30 - n} above its greatest run ({n})" in (
+        so.getvalue()
+    )
     md = (tmp_path / "p" / "report.md").read_text()
-    assert "**outside** the ensemble, 12 above it" in md
+    assert f"**outside** the ensemble, {30 - n} above it" in md
 
 
 def test_compare_checks_facts_and_guarantees(scenario_results, ensemble_runs):
@@ -147,15 +160,28 @@ def test_compare_checks_facts_and_guarantees(scenario_results, ensemble_runs):
     assert rep.success
     # every trajectory-sensitive number and fact carries its value at every member
     sens = [c for c in rep.numbers if c.key.startswith(("count", "mean", "min"))]
-    assert sens and all(len(c.ensemble.values) == 100 for c in sens)
+    assert sens and all(len(c.ensemble.values) == 300 for c in sens)
     assert all(c.ensemble is None for c in rep.numbers if c not in sens)
-    assert all(len(f.ensemble) == 100 for f in rep.facts)
+    assert all(len(f.ensemble) == 300 for f in rep.facts)
     # Sim2 sending what Sim1 sends breaks the Fig. 5b fact: reported as not reproduced,
     # and not gated
     swapped = dict(results, **{"delayed-sim2": results["delayed-sim1"]})
     one = compare(swapped, Ensemble.of(swapped))
     assert one.success
-    assert any(line.startswith("sim2_vs_sim1") for line in one.not_reproduced())
+    (fact,) = [f for f in one.facts if f.key == "sim2_vs_sim1"]
+    assert fact.share == "edge"  # one run that fails says little: at the edge of 5 %
+    failing = dataclasses.replace(
+        ensemble_runs,
+        default=swapped,
+        summaries=tuple(
+            dataclasses.replace(s, facts={**s.facts, "sim2_vs_sim1": (False, "")})
+            for s in ensemble_runs.summaries
+        ),
+    )
+    rare = compare(swapped, failing)
+    assert rare.success
+    (line,) = [x for x in rare.not_reproduced() if x.startswith("sim2_vs_sim1")]
+    assert line.endswith("holds on fewer than 5 % of the runs (0 of 300)")
     # a failed monitor is a failed guarantee, at the default run or at another member
     bad = dataclasses.replace(
         results["inst-p12"],
@@ -175,10 +201,11 @@ def test_compare_checks_facts_and_guarantees(scenario_results, ensemble_runs):
     rep4 = compare(results, broken)
     assert not rep4.success
     (line,) = [f for f in rep4.failures() if f.startswith("guarantee performance")]
-    assert "(1 of 100 runs: x0 perturbed #3)" in line
+    assert "(1 of 300 runs: x0 perturbed #3)" in line
 
 
 def test_reproduce_library_call(tmp_path):
+    from bitrate_etc.paper import ensemble
     from bitrate_etc.report import reproduce
 
     calls = []
@@ -187,6 +214,8 @@ def test_reproduce_library_call(tmp_path):
         progress=lambda d, t, w: calls.append((d, t, w)),
         write_runs=False,
         formats=("png",),
+        members=ensemble()[:6],  # the progress and the files, not the verdicts
+        workers=2,
     )
     assert rep.success
     assert calls[-1][0] == calls[-1][1]  # finished
@@ -203,7 +232,7 @@ def test_progress_bar_on_a_terminal(cli, monkeypatch, tmp_path):
 
     seen = []
 
-    def fake(out_dir, *, progress=None, write_runs=True):
+    def fake(out_dir, *, progress=None, write_runs=True, workers=None):
         for i, what in enumerate(["simulating inst-p12", "drawing Fig. 1", "done"]):
             progress(i, 2, what)
             seen.append(what)

@@ -327,7 +327,10 @@ def test_the_matcher() -> None:
 
 def test_reproduction_page_is_the_tools_report(reproduced) -> None:  # type: ignore[no-untyped-def]
     """docs/reproduction.md is what scripts/make_reproduction_doc.py writes from the report of
-    `bitrate-etc reproduce` today (the versions and the time it took aside)."""
+    `bitrate-etc reproduce` today: word for word, with the design constants, the headline and
+    every verdict, but for the versions, the time it took and the numbers that depend on the
+    trajectory after its first events (another machine rounds otherwise); of those, each
+    ensemble median the page shows lies within the central 95 % range the tool finds here."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -343,3 +346,9 @@ def test_reproduction_page_is_the_tools_report(reproduced) -> None:  # type: ign
     assert page == ours, (
         "docs/reproduction.md is stale: run python scripts/make_reproduction_doc.py"
     )
+    shown = mod.sensitive_rows((ROOT / "docs" / "reproduction.md").read_text(encoding="utf-8"))
+    found = mod.sensitive_rows((folder / "report.md").read_text(encoding="utf-8"))
+    assert shown.keys() == found.keys() and shown
+    for key, cells in found.items():
+        median, central = float(shown[key][6]), cells[7].split(" – ")
+        assert float(central[0]) <= median <= float(central[1]), (key, median, central)

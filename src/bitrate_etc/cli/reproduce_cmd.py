@@ -17,6 +17,12 @@ def reproduce_command(
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
     no_runs: bool = typer.Option(False, "--no-runs", help="Do not write each run's files."),
+    workers: int | None = typer.Option(
+        None,
+        "--workers",
+        "-w",
+        help="Processes for the ensemble (default: the cores; 1: in this process).",
+    ),
 ) -> None:
     """Reproduce the paper's Section VI: its runs, its figures and every published number.
 
@@ -52,7 +58,7 @@ def reproduce_command(
 
         bar.start()
     try:
-        rep = reproduce(out, progress=progress_cb, write_runs=not no_runs)
+        rep = reproduce(out, progress=progress_cb, write_runs=not no_runs, workers=workers)
     finally:
         if bar is not None:
             bar.stop()
