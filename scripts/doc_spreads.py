@@ -9,7 +9,9 @@ from 1e-10 to 1e-14: every one a correct simulation) and with x(t0) perturbed by
 ``numpy.random.default_rng(--seed)``), and prints, for every field a page shows, the
 default run's value, the ensemble's min / median / max and a tolerance for the docs test's
 ``[X ± T]`` (tests/docs/test_docs.py): X the middle of the range, T about 1.75 times its
-half-range rounded up to 1, 2 or 5 times a power of ten ("exact" when every member agrees).
+half-range rounded up to a readable value ("exact" when every member agrees); a margin
+1 − max V/V_d at an event (below 1e-8) as the range from 0, the guarantee, to a round bound
+above 1.2 times the largest.
 
 Three kinds of file:
 
@@ -46,6 +48,9 @@ import bitrate_etc as be
 RTOLS = (1e-10, 3e-11, 1e-11, 3e-12, 3e-13, 1e-13, 3e-14, 1e-14)
 
 
+#: the fields that are a performance margin 1 − max V/V_d
+MARGINS = ("margin", "1 - max V/V_d")
+
 #: the readable tolerances: these times a power of ten
 STEPS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 
@@ -72,6 +77,15 @@ def tolerance(values: Sequence[float], integer: bool = False) -> str:
     if max(abs(X), T) < 1e-3:
         return f"[{X:.2g} ± {T:.2g}]"
     return f"[{X:.{max(0, -e)}f} ± {T:g}]"
+
+
+def margin_tolerance(values: Sequence[float]) -> str:
+    """``[m ± m]`` for a performance margin 1 − max V/V_d at an event: from 0 (the guarantee)
+    to the least 1, 2 or 5 times a power of ten above 1.2 times the largest."""
+    top = min(
+        m * 10.0**e for e in range(-16, 3) for m in (1, 2, 5) if m * 10.0**e >= 1.2 * max(values)
+    )
+    return f"[{top / 2:.2g} ± {top / 2:.2g}]"
 
 
 def perturbations(n: int, runs: int, seed: int, rel: float) -> list[tuple[float, ...]]:
@@ -104,9 +118,10 @@ def report(rows: list[dict[str, Any]], title: str) -> None:
                 continue
             med = statistics.median(fv)
             integer = all(isinstance(v, int) for v in vals)
+            event_margin = key in MARGINS and min(fv) > 0.0 and max(fv) < 1e-8
+            docs = margin_tolerance(fv) if event_margin else tolerance(fv, integer)
             print(
-                f"{key:<26} {vals[0]:>12.6g} {min(fv):>12.6g} {med:>12.6g} {max(fv):>12.6g}"
-                f"  {tolerance(fv, integer)}"
+                f"{key:<26} {vals[0]:>12.6g} {min(fv):>12.6g} {med:>12.6g} {max(fv):>12.6g}  {docs}"
             )
         else:
             counts = Counter(map(str, vals))
