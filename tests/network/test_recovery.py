@@ -263,6 +263,7 @@ def test_injected_frames_and_a_killed_controller(tmp_path: Path) -> None:
     broke a guarantee, which is then reported after the outage's start."""
     key = tmp_path / "key"
     key.write_bytes(b"0123456789abcdef0123456789abcdef")
+    key.chmod(0o600)
     run = run_network(
         str(scenario_path("delayed-sim1")),
         key_file=str(key),

@@ -32,6 +32,7 @@ KEY = b"0123456789abcdef0123456789abcdef"
 def key_file(tmp_path: Path) -> str:
     path = tmp_path / "key"
     path.write_bytes(KEY)
+    path.chmod(0o600)  # a key readable by others is refused
     return str(path)
 
 
@@ -68,6 +69,7 @@ def test_restarted_controller_on_slots_asks_and_decodes_the_resync_at_a_slot() -
         clock="wall",
         speed=8.0,
         key=FrameKey(KEY),
+        session=b"a test session",
     )
     rec = wall_recovery_of(spec, opts)
     key = FrameKey(KEY)
@@ -197,6 +199,7 @@ def test_request_to_an_idle_sensor_is_answered_at_its_next_sample() -> None:
         clock="wall",
         speed=8.0,
         key=key,
+        session=b"a test session",
     )
     rule = SlotRule(h, d.T_M)
     sensor = SensorNode(

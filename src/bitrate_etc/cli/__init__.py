@@ -27,6 +27,7 @@ from . import (  # noqa: F401
     compare_cmd,
     design_cmd,
     example_cmd,
+    key_cmd,
     network_cmd,
     node_cmd,
     plot_cmd,

@@ -37,7 +37,8 @@ def network_command(
 ) -> None:
     """Run the plant, sensor, channel and controller as four processes on localhost.
 
-    Exits 1 if a guarantee was violated (the files are written all the same).
+    Exits 1 if a guarantee was violated, 2 if a process failed or the run timed out (the
+    files are written all the same, with the data up to the failure).
 
     Example: bitrate-etc network examples/paper/inst-p12.toml --out runs/p12-net
     """
@@ -45,6 +46,13 @@ def network_command(
     from ..network.launcher import run_network, write_network
 
     exp = load_checked(experiment)
+    if net.key_file is None:
+        print(
+            "bitrate-etc: warning: this run is UNAUTHENTICATED (no --key-file): its frames and "
+            "messages carry no tag, so a process that can send from a peer's address can forge "
+            "them; make a key with `bitrate-etc key new FILE`",
+            file=sys.stderr,
+        )
     run = run_network(
         experiment,
         clock=net.clock,
@@ -87,11 +95,14 @@ def network_command(
     late = run.lateness()
     if late is not None and not as_json:
         md = late["max_delay"]
+        sent = len(run.sensor.get("transmissions", []))
         typer.echo(
             f"wall clock ({late['protocol']} decoding, actuator {run.options['actuator']}): "
             f"max a_k - t_k = {'-' if md is None else f'{md:.4g}'} s, T_M = {late['T_M']:.4g} s; "
-            f"{len(late['guarantee_suspended'])} of {len(late['frames'])} frames with the "
-            "guarantee suspended"
+            f"the guarantee suspended for {len(late['guarantee_suspended'])} frames (of "
+            f"{sent} sent: {len(late['frames'])} decoded, "
+            f"{len(run.sensor.get('abandoned', []))} given up)"
+            + ("" if late["theorem_premises_hold"] else "; the theorem's premises failed")
         )
     rec = run.recovery()
     if rec is not None and not as_json:
@@ -123,8 +134,21 @@ def network_command(
                 f"first, {first['name']} at t = {first['first']:.6g}, {first['relation']} the "
                 f"{iv['kind']} of seq {iv['seq']} from t = {float(iv['start']):.6g})"
             )
+    refused = {
+        r: (x or {}).get("refused_datagrams", 0) + (x or {}).get("dropped_queue_full", 0)
+        for r, x in run.options.get("links", {}).items()
+    }
+    if any(refused.values()) and not as_json:
+        typer.echo(
+            "links: datagrams refused or dropped, by process: "
+            + ", ".join(f"{r} {n}" for r, n in refused.items() if n)
+            + " (network.json links)"
+        )
     if late is not None and late["warning"]:
         print(f"bitrate-etc: warning: {late['warning']}", file=sys.stderr)
-    if not result.success:
+    if run.failure is not None:
+        print(f"bitrate-etc: error: {result.message}", file=sys.stderr)
+        state.exit_code = 2
+    elif not result.success:
         print(f"bitrate-etc: {result.message}", file=sys.stderr)
         state.exit_code = 1

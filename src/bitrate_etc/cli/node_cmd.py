@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+import sys
 
 import typer
 
@@ -40,6 +40,12 @@ def node_command(
     standby: bool = typer.Option(
         False, "--standby", help="Controller, with --rejoin: warm up, take over on 'go' (stdin)."
     ),
+    session: str = typer.Option(
+        None,
+        "--session",
+        help="The run's session id (hex; the same for every process; `bitrate-etc key "
+        "session`). Required with --key-file.",
+    ),
 ) -> None:
     """Run one part of the loop as its own process.
 
@@ -47,7 +53,7 @@ def node_command(
     bitrate-etc node controller p12.toml --listen 0.0.0.0:7003 --peer channel=hostA:7004
     --peer plant=hostA:7001
     """
-    from ..network.frame import FrameKey
+    from ..network.keys import load_key, parse_session
     from ..network.node import NodeOptions, parse_address
     from ..network.processes import run_node
 
@@ -57,7 +63,14 @@ def node_command(
         if not sep:
             raise typer.BadParameter(f"{p!r} is not ROLE=HOST:PORT", param_hint="--peer")
         peers[name] = parse_address(addr, parameter="--peer")
-    key = FrameKey(Path(net.key_file).read_bytes().strip()) if net.key_file else None
+    key = load_key(net.key_file) if net.key_file else None
+    if key is None and role != "injector":
+        print(
+            f"bitrate-etc: warning: the {role} runs UNAUTHENTICATED (no --key-file): anyone "
+            "who can send from a peer's address can forge its frames and messages; make a "
+            "key with `bitrate-etc key new FILE`",
+            file=sys.stderr,
+        )
     opts = NodeOptions(
         role=role,
         experiment=experiment,
@@ -67,6 +80,7 @@ def node_command(
         speed=net.speed,
         epoch=epoch,
         key=key,
+        session=parse_session(session) if session else b"",
         faults=net.faults,
         channel_seed=net.channel_seed,
         seed=seed,

@@ -30,8 +30,11 @@ __all__ = [
     "FrameStale",
     "FrameTruncated",
     "FrameVersionError",
+    "KeyFileError",
+    "MessageRefused",
     "NetworkError",
     "NetworkUsageError",
+    "PeerSilent",
     "ReceiveTimeout",
 ]
 
@@ -85,3 +88,22 @@ class NetworkUsageError(NetworkError, ValueError):
 
 class ReceiveTimeout(NetworkError, TimeoutError):
     """No datagram arrived within the timeout."""
+
+
+class KeyFileError(NetworkError, ValueError):
+    """A key file that is missing, readable by others, or too short; a bad session id."""
+
+
+class MessageRefused(NetworkError, ValueError):
+    """A process's message (:mod:`bitrate_etc.network.link`) refused: its tag, its session,
+    its sender or receiver, its sequence number or its encoding is wrong. ``reason`` is the
+    short name the reports count it under."""
+
+    def __init__(self, message: str, *, reason: str, parameter: str = "message") -> None:
+        super().__init__(message, parameter=parameter)
+        self.reason = reason
+
+
+class PeerSilent(NetworkError, TimeoutError):
+    """A process waited longer than its timeout for a peer's message (a peer died, or the
+    link is flooded): the run ends and the report names it."""

@@ -79,7 +79,9 @@ from bitrate_etc.network.errors import (
 __all__ = [
     "CRC_BITS",
     "DEFAULT_TAG_BITS",
+    "DIRECTIONS",
     "FRAME_VERSION",
+    "MAX_SESSION_BYTES",
     "MAX_TAG_BITS",
     "MIN_KEY_BYTES",
     "MIN_TAG_BITS",
@@ -275,6 +277,7 @@ class FrameKey:
 
     key: bytes = field(repr=False)
     tag_bits: int = DEFAULT_TAG_BITS
+    session: bytes = b""
 
     def __post_init__(self) -> None:
         if not isinstance(self.key, bytes | bytearray):
@@ -290,15 +293,52 @@ class FrameKey:
                 parameter="key",
             )
         _check_tag_bits(self.tag_bits)
+        if not isinstance(self.session, bytes | bytearray) or len(self.session) > MAX_SESSION_BYTES:
+            raise InvalidExperiment(
+                f"`session` must be bytes of at most {MAX_SESSION_BYTES}: the run's random id "
+                "(`secrets.token_bytes(16)`)",
+                parameter="session",
+            )
+        object.__setattr__(self, "session", bytes(self.session))
 
     @property
     def tag_bytes(self) -> int:
         """The tag's length in bytes."""
         return self.tag_bits // 8
 
+    def with_session(self, session: bytes) -> FrameKey:
+        """This key bound to the run ``session`` (its tags verify in that run only)."""
+        return FrameKey(self.key, self.tag_bits, session)
+
     def tag(self, message: bytes) -> bytes:
-        """HMAC-SHA256(key, message) truncated to its first ``tag_bytes`` bytes."""
-        return hmac.new(self.key, message, hashlib.sha256).digest()[: self.tag_bytes]
+        """HMAC-SHA256(key, context || message) truncated to its first ``tag_bytes`` bytes.
+
+        The context, never sent, is the run's session id and the direction of the frame's
+        kind (:data:`DIRECTIONS`, read from ``message[1]``): a frame recorded in another run,
+        or one of the other direction, does not verify."""
+        return hmac.new(
+            self.key, _tag_context(self.session, message) + message, hashlib.sha256
+        ).digest()[: self.tag_bytes]
+
+
+#: The direction of each kind, bound into its tag (:meth:`FrameKey.tag`).
+DIRECTIONS = {
+    FrameKind.DATA: b"sensor>controller",
+    FrameKind.RESYNC: b"sensor>controller",
+    FrameKind.ACK: b"controller>sensor",
+    FrameKind.ACK_AT: b"controller>sensor",
+    FrameKind.RESYNC_REQUEST: b"controller>sensor",
+}
+#: A session id has at most this many bytes (the runtime draws 16).
+MAX_SESSION_BYTES = 64
+
+
+def _tag_context(session: bytes, message: bytes) -> bytes:
+    code = message[1] & _KIND_MASK if len(message) > 1 else 0
+    direction = (
+        DIRECTIONS.get(FrameKind(code), b"") if code in FrameKind._value2member_map_ else b""
+    )
+    return b"bitrate-etc frame 1\x00" + bytes([len(session)]) + session + direction + b"\x00"
 
 
 def _check_tag_bits(tag_bits: object) -> int:

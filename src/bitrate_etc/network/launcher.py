@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import math
 import pickle
+import select
 import shutil
 import signal
 import socket
@@ -24,27 +26,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..result import SimulationResult
+from ..result import SimulationResult, Status
 from .budget import frame_budget
 from .emulator import Faults
-from .errors import NetworkError
+from .errors import MessageRefused, NetworkError
 from .frame import FrameKey, FrameKind, frame_overhead_bits
+from .keys import load_key, new_session
+from .link import Link
 from .node import ACTUATORS, CLOCKS
 from .recovery import SLOT_POLICIES, within_T_M
-from .runtime import RunSpec, assemble, encode_message, prepare
+from .runtime import PlantCore, RunSpec, assemble, prepare
 
 __all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
 
 #: real seconds a whole run may take before its processes are killed
 RUN_TIMEOUT = 120.0
-#: real seconds between the launch and t0 on the wall clock: four processes start (imports,
-#: the design, a warm-up frame) on two cores in 2-4 s; a run whose sensor is ready after t0
-#: says so (``sensor.ready_at`` > t0 in the lateness record)
-STARTUP = 5.0
-#: real seconds more per process beyond the four (the injector, a standby controller): one
-#: more import of numpy and scipy and a warm-up on the two cores (measured: with a standby
-#: and an injector in 5 s the sensor was ready 0.8 s real after t0)
-STARTUP_EXTRA = 1.5
+#: how a frame from the injector's address is refused: by the endpoint, unread
+NOT_A_PEER = "not from a configured peer (dropped by the endpoint)"
 #: the channel log's columns (one row per frame and direction)
 LOG_COLUMNS = (
     "direction",
@@ -68,6 +66,60 @@ class NetworkRun:
     controller: dict[str, Any]
     sensor: dict[str, Any]
     options: dict[str, Any] = field(default_factory=dict)
+    #: how the run failed (None: every process finished): ``status`` (``crashed``, ``timed
+    #: out``), ``first`` (the process that failed first), ``error``, each process's end
+    failure: dict[str, Any] | None = None
+
+    @property
+    def status(self) -> str:
+        """``completed`` (every process finished; the result's status says the rest),
+        ``crashed`` or ``timed out``."""
+        return "completed" if self.failure is None else str(self.failure["status"])
+
+    def headline(self) -> SimulationResult:
+        """The result with a message that says how the run ended: a failed run is STOPPED
+        (VIOLATION when a monitor failed before), naming the process that failed first;
+        a run whose monitors held while the theorem's premises failed (wall clock:
+        ``lateness.theorem_premises_hold`` false; a declared outage) says so instead of
+        "all guarantees held"."""
+        res = self.result
+        if self.failure is not None:
+            f = self.failure
+            who = "no process failed" if f["first"] is None else f"the {f['first']} failed first"
+            status = Status.VIOLATION if res.status == Status.VIOLATION else Status.STOPPED
+            message = (
+                f"NETWORK RUN {str(f['status']).upper()} ({who}: {f['error']}); the data "
+                f"up to the failure (t = {float(res.trajectory.t[-1]):.6g}) says: {res.message}"
+            )
+            return dataclasses.replace(
+                res,
+                status=status,
+                message=message,
+                summary=dataclasses.replace(res.summary, status=status),
+            )
+        if not res.success:
+            return res
+        late, rec = self.lateness(), self.recovery()
+        why = []
+        if late is not None and not late["theorem_premises_hold"]:
+            why.append(
+                f"the theorem's premises failed for {len(late['guarantee_suspended'])} frames "
+                "(network.json lateness.guarantee_suspended)"
+                if late["guarantee_suspended"]
+                else "the theorem's premises failed (network.json lateness)"
+            )
+        if rec is not None and (rec["outages"] or rec["outage_open_at_end"]):
+            why.append(
+                f"the guarantee was suspended in {len(rec['outages'])} outages"
+                + (" (one open at the end)" if rec["outage_open_at_end"] else "")
+                + " (network.json recovery.outages)"
+            )
+        if not why:
+            return res
+        held = res.message.removeprefix("all guarantees held: ")
+        return dataclasses.replace(
+            res, message=f"every monitor held ({held}), but " + "; ".join(why)
+        )
 
     def bits(self) -> dict[str, Any]:
         """The bits of the run (every bit on the wire counted): the scheme's payload
@@ -97,6 +149,8 @@ class NetworkRun:
         (``guarantee_suspended``: a_k − t_k > T_M, an update that reached the plant after
         the slot the decoder used, a sample after the certified crossing). None on the
         virtual clock (every frame arrives at its model time)."""
+        if self.options.get("clock") == "virtual":
+            return None
         frames = [dict(f) for f in self.controller.get("frames", []) if "lateness" in f]
         if not frames and not self.sensor.get("abandoned"):  # a wall clock run reports
             return None  # its frames given up on even when none was decoded
@@ -344,9 +398,15 @@ class NetworkRun:
             for r, x in zip(self.options.get("restarts", []), self._restarts(), strict=True)
             if x.get("bound_real") is not None and "killed_real" in r
         ]
+        port = self.options.get("ports", {}).get("injector")
         for target, got in (("controller", self.controller), ("sensor", self.sensor)):
             sent = [x for x in log if x["target"] == target]
             counts = dict(got.get("injected", {}))
+            # the endpoint drops a datagram from an address that is not a peer's unread
+            link = self.options.get("links", {}).get(target) or {}
+            by_address = int(link.get("refused_sources", {}).get(f"127.0.0.1:{port}", 0))
+            if by_address:
+                counts[NOT_A_PEER] = by_address
             read = sum(counts.values())
             ended = got.get("ended_real")
             after = sum(1 for x in sent if ended is not None and x["real"] >= float(ended))
@@ -462,6 +522,8 @@ class NetworkRun:
 
     def summary(self) -> dict[str, Any]:
         return {
+            "run": {"status": self.status, "failure": self.failure},
+            "links": self.options.get("links", {}),
             "judged": self.judged(),
             "recovery": self.recovery(),
             "rates": self.rates(),
@@ -582,24 +644,22 @@ def run_network(
     range (before any process starts), a process fails or the run exceeds ``timeout`` real
     seconds (its processes are then killed)."""
     _check_options(clock, speed, actuator, slot_policy, restart, inject, kill_controller_after)
-    key = FrameKey(Path(key_file).read_bytes().strip()) if key_file is not None else None
+    key = load_key(key_file) if key_file is not None else None
+    session = new_session()
     tag_bits = 0 if key is None else key.tag_bits
     spec: RunSpec = prepare(experiment, seed=seed, horizon=horizon, tag_bits=tag_bits)
     faults = Faults() if faults is None else faults
     ports = dict(zip(("plant", "sensor", "controller", "channel"), free_ports(4), strict=True))
     host = "127.0.0.1"
     work = Path(tempfile.mkdtemp(prefix="bitrate-etc-network-"))
-    peers = {
+    peers: dict[str, tuple[str, ...]] = {
         "plant": ("sensor", "controller"),
         "sensor": ("plant", "channel"),
         "channel": ("sensor", "controller"),
         "controller": ("channel", "plant"),
     }
-    # the wall clock's t0: after the processes have started (about 1 s each on 2 cores)
-    extra = (inject > 0) + (kill_controller_after is not None and restart == "standby")
-    epoch = time.time() + (STARTUP + STARTUP_EXTRA * extra if clock == "wall" else 0.0)
-    common = ["--clock", clock, "--speed", repr(float(speed)), "--epoch", repr(epoch)]
-    common += ["--tag-bits", str(tag_bits)]
+    common = ["--clock", clock, "--speed", repr(float(speed))]
+    common += ["--tag-bits", str(tag_bits), "--session", session.hex()]
     if spec.seed is not None:
         common += ["--seed", str(spec.seed)]
     if horizon is not None:
@@ -615,41 +675,28 @@ def run_network(
             parameter="recovery",
         )
     if recovery:
-        if clock != "virtual" and not (actuator == "arrival" and spec.design.trigger == "delayed"):
-            asked = [
-                f"faults {faults.to_dict()}" if faults.any else "",
-                f"inject = {inject}" if inject else "",
-                f"kill_controller_after = {kill_controller_after}"
-                if kill_controller_after is not None
-                else "",
-            ]
-            raise NetworkError(
-                "on the wall clock the recovery protocol (for "
-                f"{', '.join(w for w in asked if w) or 'recovery = True'}) runs over the slot "
-                "protocol, which needs a delayed design (Theorem V.4: a late frame is decoded "
-                "at a slot r_k <= t_k + T_M, and an instantaneous design has T_M = 0, no room "
-                "for a retransmission or a RESYNC) with the honest actuator; `clock` = "
-                f"{clock!r}, trigger = {spec.design.trigger!r}, T_M = {spec.design.T_M!r}, "
-                f"actuator = {actuator!r} (use clock = 'virtual', or a delayed design with "
-                "actuator = 'arrival')",
-                parameter="clock",
-            )
+        _check_wall_recovery(clock, actuator, spec, faults, inject, kill_controller_after)
         common += ["--recovery"]
     roles = ["plant", "controller", "channel", "sensor"]
     if inject > 0:
         ports["injector"] = free_ports(1)[0]
-        peers["injector"] = ("sensor", "controller")
+        peers["injector"] = ("sensor", "controller", "channel")  # it hears the channel's tap
         roles.append("injector")
     procs: dict[str, subprocess.Popen[bytes]] = {}
     restarts: list[dict[str, Any]] = []
     standby: subprocess.Popen[bytes] | None = None
+    sup = _Supervisor(host, session, key, {r: (host, ports[r]) for r in roles})
+    epoch: float | None = None
 
-    def start(role: str, *extra: str, stdin: Any = None) -> subprocess.Popen[bytes]:
+    def start(role: str, *extra: str, stdin: Any = None, stdout: Any = None) -> Any:
         args = [experiment, "--listen", f"{host}:{ports[role]}"]
         for p in peers[role]:
             args += ["--peer", f"{p}={host}:{ports[p]}"]
+        args += ["--peer", f"launcher={host}:{sup.port}"]
         args += ["--report", str(work / f"{role}.report"), *common, *extra]
-        if role in ("sensor", "controller") and key_file is not None:
+        if epoch is not None:  # a process started after the start (a cold restart)
+            args += ["--epoch", repr(epoch)]
+        if role != "injector" and key_file is not None:
             args += ["--key-file", key_file]
         if role == "channel":
             args += [*_fault_args(faults), "--channel-seed", str(channel_seed)]
@@ -660,19 +707,38 @@ def run_network(
         return subprocess.Popen(
             node_command(role, args),
             stdin=stdin,
-            stdout=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL if stdout is None else stdout,
             stderr=open(work / f"{role}.stderr", "ab"),
         )
 
     journal = work / "controller.report.journal"
+    deaths: dict[str, tuple[float, int]] = {}
+    stopped_by: str | None = None
+    t_launch = time.monotonic()
+    deadline = t_launch + timeout
+
+    def poll() -> list[str]:
+        """Poll every process (each one: a dead one behind a live one is seen too); the
+        roles that exited with a non-zero code, first seen now or before."""
+        for r, p in procs.items():
+            code = p.poll()
+            if code is not None and r not in deaths:
+                deaths[r] = (time.time(), code)
+        return [r for r, (_t, c) in deaths.items() if c != 0]
+
     try:
         for role in roles:
             procs[role] = start(role)
         if kill_controller_after is not None and restart == "standby":
-            standby = start("controller", "--rejoin", "--standby", stdin=subprocess.PIPE)
-        deadline = time.monotonic() + timeout
-        t_start = told = time.monotonic()
-        while any(p.poll() is None for p in procs.values()):  # the first failure ends the run
+            standby = start(
+                "controller", "--rejoin", "--standby", stdin=subprocess.PIPE, stdout=subprocess.PIPE
+            )
+        if clock == "wall":  # the readiness handshake: t0 once every process is ready
+            epoch, why = sup.handshake(roles, standby, poll, deadline)
+            if why is not None:
+                stopped_by = why
+        told = 0.0
+        while stopped_by is None and any([p.poll() is None for p in procs.values()]):
             if kill_controller_after is not None and not restarts and journal.exists():
                 decoded = journal.read_text().count("\n")
                 if decoded >= kill_controller_after:
@@ -680,14 +746,15 @@ def run_network(
                     procs["controller"].wait()
                     killed, killed_real = time.monotonic(), time.time()
                     if standby is not None:
-                        procs["controller"], standby = _take_over(standby, work), None
+                        procs["controller"] = _take_over(standby, work, epoch)
+                        standby = None
                     else:
                         procs["controller"] = start("controller", "--rejoin")
                     restarts.append(
                         {
                             "mode": restart,
                             "decoded_before": decoded,
-                            "killed_at_real_s": killed - t_start,
+                            "killed_at_real_s": killed - t_launch,
                             "killed_real": killed_real,
                             "resumed_real": time.time(),
                         }
@@ -699,88 +766,278 @@ def run_network(
                 and time.monotonic() > told + 0.5
             ):  # the run ended while the controller was down: it missed the channel's finish
                 told = time.monotonic()
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.sendto(
-                        encode_message("finish", sender="launcher"), (host, ports["controller"])
-                    )
-            failed = [r for r, p in procs.items() if p.returncode not in (None, 0)]
-            if failed or time.monotonic() > deadline:
-                errs = "; ".join(
-                    f"{r}: {tail}"
-                    for r in procs
-                    if (tail := (work / f"{r}.stderr").read_text(errors="replace").strip()[-1500:])
-                )
-                what = (
-                    f"the {failed[0]} process exited with code {procs[failed[0]].returncode}"
-                    if failed
-                    else f"the run did not finish within {timeout} s"
-                )
-                raise NetworkError(f"{what}; stderr: {errs or '(empty)'}", parameter="network")
-            time.sleep(0.02)
+                sup.tell("controller", "finish")
+            if poll():
+                stopped_by = "crashed"
+            elif time.monotonic() > deadline:
+                stopped_by = "timed out"
+            else:
+                time.sleep(0.02)
+        poll()
+        if stopped_by is not None:  # the others write what they have, then stop
+            _stop_all([*procs.values(), *([] if standby is None else [standby])])
+            poll()
         if standby is not None:  # never needed (the run ended before the kill): it exits
             _dismiss(standby)
             standby = None
-        failed = [r for r, p in procs.items() if p.returncode != 0]
-        if failed:
-            err = (work / f"{failed[0]}.stderr").read_text(errors="replace").strip()[-1500:]
-            raise NetworkError(
-                f"the {failed[0]} process exited with code {procs[failed[0]].returncode}: {err}",
-                parameter="network",
-            )
-        injector = (
-            json.loads((work / "injector.report").read_text())
-            if (work / "injector.report").exists()
-            else {}
+        failure = _first_failure(work, procs, deaths, stopped_by, timeout)
+        return _collect(
+            spec,
+            work,
+            failure,
+            options={
+                "clock": clock,
+                "speed": speed,
+                "channel_seed": channel_seed,
+                "faults": faults.to_dict(),
+                "authenticated": key is not None,
+                "tag_bits": tag_bits,
+                "frame_budget": frame_budget(spec.design, tag_bits=tag_bits).to_dict(),
+                "frame_budget_untagged": frame_budget(spec.design, tag_bits=0).to_dict(),
+                "ports": ports,
+                "recovery": recovery,
+                "inject": inject,
+                "inject_seed": inject_seed,
+                "restarts": restarts,
+                "restart": restart,
+                "epoch": epoch,
+                "horizon": spec.horizon,
+                "t0": spec.design.t0,
+                "actuator": actuator if clock == "wall" else "model",
+                "trigger": spec.design.trigger,
+                "slot_policy": slot_policy,
+                "T_M": spec.design.T_M,
+                "lookahead": lookahead,
+            },
+            roles=[*roles],
         )
-        plant = (work / "plant.report").read_bytes()
-        sensor = json.loads((work / "sensor.report").read_text())
-        controller = json.loads((work / "controller.report").read_text())
-        channel = json.loads((work / "channel.report").read_text())
-        result = assemble(spec, plant, sensor, controller)
-        plant_rec = pickle.loads(plant)
-        sensor["resync_gaps"] = plant_rec.get("resync_gaps", [])
-        sensor["late_jumps"] = plant_rec.get("late_jumps", [])
-        sensor["plant_applied"] = plant_rec.get("applied", [])
-        budget = frame_budget(spec.design, tag_bits=tag_bits)
-        options = {
-            "clock": clock,
-            "speed": speed,
-            "channel_seed": channel_seed,
-            "faults": faults.to_dict(),
-            "authenticated": key_file is not None,
-            "tag_bits": tag_bits,
-            "frame_budget": budget.to_dict(),
-            "frame_budget_untagged": frame_budget(spec.design, tag_bits=0).to_dict(),
-            "ports": ports,
-            "recovery": recovery,
-            "inject": inject,
-            "inject_seed": inject_seed,
-            "restarts": restarts,
-            "restart": restart,
-            "epoch": epoch,
-            "injector": injector,
-            "horizon": spec.horizon,
-            "t0": spec.design.t0,
-            "actuator": actuator if clock == "wall" else "model",
-            "trigger": spec.design.trigger,
-            "slot_policy": slot_policy,
-            "T_M": spec.design.T_M,
-            "lookahead": lookahead,
-        }
-        return NetworkRun(result, channel, controller, sensor, options)
     finally:
         for proc in [*procs.values(), *([] if standby is None else [standby])]:
             if proc.poll() is None:  # only the processes this run started
                 proc.send_signal(signal.SIGKILL)
                 proc.wait()
+        sup.close()
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _take_over(standby: subprocess.Popen[bytes], work: Path) -> subprocess.Popen[bytes]:
-    """Tell the standby controller to bind the killed one's port and rejoin."""
+#: real seconds the processes of a failed run have to write what they have (SIGTERM)
+TERM_GRACE = 5.0
+#: real seconds between the launcher's ``start`` and t0: every process is ready by then
+START_LEAD = 0.5
+
+
+def _stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
+    """SIGTERM every live process (each writes its report and status), SIGKILL after
+    :data:`TERM_GRACE` s."""
+    live = [p for p in procs if p.poll() is None]
+    for p in live:
+        p.send_signal(signal.SIGTERM)
+    end = time.monotonic() + TERM_GRACE
+    for p in live:
+        try:
+            p.wait(timeout=max(0.0, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+
+
+class _Supervisor:
+    """The launcher's own endpoint: the readiness handshake (``ready`` from every process,
+    then ``start`` with the epoch of t0) and the commands it sends (``finish``), sealed like
+    every message of the run (:class:`~bitrate_etc.network.link.Link`)."""
+
+    def __init__(
+        self, host: str, session: bytes, key: FrameKey | None, peers: dict[str, Any]
+    ) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, 0))
+        self.port = int(self.sock.getsockname()[1])
+        self.peers = peers
+        self.link = Link("launcher", peers, session, key)
+
+    def tell(self, role: str, op: str, **fields: Any) -> None:
+        self.sock.sendto(self.link.seal(role, op, fields), self.peers[role])
+
+    def handshake(
+        self, roles: list[str], standby: Any, poll: Any, deadline: float
+    ) -> tuple[float | None, str | None]:
+        """Wait until every process said ``ready`` (the standby: a line on its standard
+        output), then send ``start`` with epoch = now + :data:`START_LEAD`; (epoch, None),
+        or (None, why) when a process died or the deadline passed first."""
+        ready: set[str] = set()
+        standby_ready = standby is None
+        self.sock.settimeout(0.02)
+        while len(ready) < len(roles) or not standby_ready:
+            if poll():
+                return None, "crashed"
+            if time.monotonic() > deadline:
+                return None, "timed out"
+            if not standby_ready and select.select([standby.stdout], [], [], 0)[0]:
+                standby_ready = standby.stdout.readline().strip() == b"ready"
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            try:
+                msg = self.link.open(data, (str(addr[0]), int(addr[1])))
+            except MessageRefused:
+                continue
+            if msg["op"] == "ready":
+                ready.add(str(msg["sender"]))
+        epoch = time.time() + START_LEAD
+        for _ in range(3):  # loopback does not lose them; the copies are ignored
+            for role in roles:
+                self.tell(role, "start", epoch=epoch)
+            time.sleep(0.005)
+        return epoch, None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _check_wall_recovery(
+    clock: str,
+    actuator: str,
+    spec: RunSpec,
+    faults: Faults,
+    inject: int,
+    kill_controller_after: int | None,
+) -> None:
+    """The recovery protocol on the wall clock runs over the slot protocol only."""
+    if clock == "virtual" or (actuator == "arrival" and spec.design.trigger == "delayed"):
+        return
+    asked = [
+        f"faults {faults.to_dict()}" if faults.any else "",
+        f"inject = {inject}" if inject else "",
+        f"kill_controller_after = {kill_controller_after}"
+        if kill_controller_after is not None
+        else "",
+    ]
+    raise NetworkError(
+        "on the wall clock the recovery protocol (for "
+        f"{', '.join(w for w in asked if w) or 'recovery = True'}) runs over the slot "
+        "protocol, which needs a delayed design (Theorem V.4: a late frame is decoded "
+        "at a slot r_k <= t_k + T_M, and an instantaneous design has T_M = 0, no room "
+        "for a retransmission or a RESYNC) with the honest actuator; `clock` = "
+        f"{clock!r}, trigger = {spec.design.trigger!r}, T_M = {spec.design.T_M!r}, "
+        f"actuator = {actuator!r} (use clock = 'virtual', or a delayed design with "
+        "actuator = 'arrival')",
+        parameter="clock",
+    )
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        out: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return out
+
+
+def _first_failure(
+    work: Path,
+    procs: dict[str, subprocess.Popen[bytes]],
+    deaths: dict[str, tuple[float, int]],
+    stopped_by: str | None,
+    timeout: float,
+) -> dict[str, Any] | None:
+    """How the run failed (None: every process finished): ``crashed`` or ``timed out``,
+    the process that failed first (the earliest of the failures the processes recorded,
+    ``REPORT.status``, and the deaths the launcher saw without such a record: a process
+    killed by a signal writes none), its error, and every process's end."""
+    ends: dict[str, dict[str, Any]] = {}
+    failures: list[tuple[float, str, str]] = []
+    for role in procs:
+        st = _read_json(work / f"{role}.report.status") or {}
+        t_dead, code = deaths.get(role, (math.nan, procs[role].returncode))
+        ends[role] = {
+            "exit_code": code,
+            "status": st.get("status", "killed" if code is not None and code < 0 else "unknown"),
+            "error": st.get("error"),
+            "link": st.get("link"),
+        }
+        if st.get("status") == "failed":
+            failures.append((float(st["ended"]), role, str(st.get("error"))))
+        elif code not in (None, 0) and st.get("status") != "aborted":
+            sig = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
+            failures.append((t_dead, role, f"the {role} process {sig} without a report"))
+    if stopped_by is None and not failures:
+        return None
+    failures.sort(key=lambda f: (math.isnan(f[0]), f[0]))
+    first = failures[0] if failures else None
+    return {
+        "status": "crashed" if first is not None else "timed out",
+        "first": None if first is None else first[1],
+        "error": (f"the run did not finish within {timeout} s" if first is None else first[2]),
+        "at_real": None if first is None else first[0],
+        "processes": ends,
+        "stderr": {r: tail for r in procs if (tail := _tail(work / f"{r}.stderr"))},
+    }
+
+
+def _tail(path: Path) -> str:
+    try:
+        return path.read_text(errors="replace").strip()[-1500:]
+    except OSError:
+        return ""
+
+
+def _collect(
+    spec: RunSpec,
+    work: Path,
+    failure: dict[str, Any] | None,
+    *,
+    options: dict[str, Any],
+    roles: list[str],
+) -> NetworkRun:
+    """The run from the processes' reports; a failed run's from what they wrote (a report
+    missing: the controller's journals, else nothing), so that its data up to the failure
+    is kept and its result says how it failed."""
+    from .roles.controller import _controller_wall_report
+
+    injector = _read_json(work / "injector.report") or {}
+    options = {**options, "injector": injector}
+    sensor = _read_json(work / "sensor.report") or {
+        "transmissions": [],
+        "states": [],
+        "out_of_box": [],
+    }
+    journal, events = work / "controller.report.journal", work / "controller.report.events"
+    controller = _read_json(work / "controller.report")
+    if controller is None:
+        controller = _controller_wall_report(journal, events, math.nan, False)
+    channel = _read_json(work / "channel.report") or {"data": [], "ack": []}
+    plant_path = work / "plant.report"
+    plant = plant_path.read_bytes() if plant_path.exists() else PlantCore(spec).report()
+    try:
+        result = assemble(spec, plant, sensor, controller)
+    except Exception as exc:  # a failed run's partial reports need not fit together
+        if failure is None:
+            raise
+        failure["assemble_error"] = f"{type(exc).__name__}: {exc}"
+        empty: dict[str, Any] = {"transmissions": [], "states": [], "out_of_box": []}
+        result = assemble(spec, PlantCore(spec).report(), empty, {"states": [], "received": []})
+    plant_rec = pickle.loads(plant)
+    sensor["resync_gaps"] = plant_rec.get("resync_gaps", [])
+    sensor["late_jumps"] = plant_rec.get("late_jumps", [])
+    sensor["plant_applied"] = plant_rec.get("applied", [])
+    links = {
+        r: st.get("link")
+        for r in roles
+        if (st := _read_json(work / f"{r}.report.status")) is not None
+    }
+    run = NetworkRun(result, channel, controller, sensor, {**options, "links": links}, failure)
+    return dataclasses.replace(run, result=run.headline())
+
+
+def _take_over(
+    standby: subprocess.Popen[bytes], work: Path, epoch: float | None
+) -> subprocess.Popen[bytes]:
+    """Tell the standby controller to bind the killed one's port and rejoin (on the wall
+    clock with the epoch of t0, which the handshake fixed after it started)."""
     assert standby.stdin is not None
     try:
-        standby.stdin.write(b"go\n")
+        standby.stdin.write(b"go\n" if epoch is None else f"go {epoch!r}\n".encode())
         standby.stdin.flush()
     except BrokenPipeError:
         err = (work / "controller.stderr").read_text(errors="replace").strip()[-1500:]

@@ -17,9 +17,12 @@ process then writes its report (``--report``) and exits.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
+import socket
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,10 +30,11 @@ from typing import Any
 from .budget import FramedRateLimited
 from .clock import WallClock
 from .emulator import ChannelConfig, ConstantLatency, Faults
-from .errors import FrameError, NetworkUsageError, ReceiveTimeout
+from .errors import FrameError, MessageRefused, NetworkUsageError, PeerSilent
 from .frame import FrameKey, FrameKind, frame_overhead_bits
+from .link import Link
 from .recovery import SLOT_POLICIES, Recovery
-from .runtime import RunSpec, decode_message, encode_message
+from .runtime import RunSpec
 from .udp import Address, UdpEndpoint
 
 __all__ = [
@@ -43,6 +47,7 @@ __all__ = [
     "ROLES",
     "RTO_REAL",
     "SENSOR_PERIOD",
+    "START_TIMEOUT",
     "Node",
     "NodeOptions",
     "channel_configs",
@@ -50,6 +55,7 @@ __all__ = [
     "parse_address",
     "raw_counter",
     "recovery_of",
+    "resolve",
     "slot_protocol",
     "wall_recovery_of",
 ]
@@ -67,8 +73,11 @@ PEERS = {
     "channel": ("sensor", "controller"),
     "controller": ("channel", "plant"),
 }
-#: real seconds a process waits for a message before it gives up (a peer died)
+#: real seconds a process waits for a peer's message before it gives up (a peer died, or
+#: its link is flooded): every wait of a process has this bound unless it has its own
 IDLE_TIMEOUT = 30.0
+#: real seconds a process says ``ready`` to the launcher before it gives up on ``start``
+START_TIMEOUT = 60.0
 PING_EVERY = 0.05
 #: real seconds a process still reads its socket after its run ended (frames on their way)
 END_DRAIN = 0.005
@@ -85,6 +94,18 @@ def parse_address(text: str, *, parameter: str) -> Address:
     return host, int(port)
 
 
+def resolve(addr: Address) -> Address:
+    """The (IP, port) a peer's datagrams come from: a host name resolved once."""
+    host, port = addr
+    try:
+        info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except OSError as exc:
+        raise NetworkUsageError(
+            f"the peer address {host}:{port} does not resolve: {exc}", parameter="--peer"
+        ) from None
+    return str(info[0][4][0]), int(port)
+
+
 @dataclass(frozen=True)
 class NodeOptions:
     """One process of a networked run.
@@ -98,7 +119,9 @@ class NodeOptions:
     clock : ``"virtual"`` or ``"wall"``.
     speed : simulated seconds per real second (wall clock).
     epoch : the real time (``time.time()``) at simulated t0 (wall clock; shared).
-    key : the pre-shared frame key (sensor and controller), or None.
+    key : the pre-shared key (every process: the frames' tags and the messages'), or None.
+    session : the run's random id, the same in every process (:mod:`.keys`); every tag
+        covers it.
     faults : the channel's faults (channel).
     channel_seed : the channel's seed (channel).
     seed : the disturbance's seed (None: the file's).
@@ -133,6 +156,7 @@ class NodeOptions:
     speed: float = 1.0
     epoch: float | None = None
     key: FrameKey | None = None
+    session: bytes = b""
     faults: Faults = field(default_factory=Faults)
     channel_seed: int = 0
     seed: int | None = None
@@ -182,6 +206,15 @@ class NodeOptions:
                 f"rejoin = {self.rejoin!r}",
                 parameter="--standby",
             )
+        if self.key is not None and self.role != "injector":
+            if len(self.session) < 8:
+                raise NetworkUsageError(
+                    "an authenticated process needs the run's session id: `--session HEX`, "
+                    "the same for every process of the run (draw one per run with "
+                    "`bitrate-etc key session`)",
+                    parameter="--session",
+                )
+            object.__setattr__(self, "key", self.key.with_session(self.session))
         if self.clock not in CLOCKS:
             raise NetworkUsageError(
                 f"`--clock` = {self.clock!r} must be {' or '.join(CLOCKS)}", parameter="--clock"
@@ -189,21 +222,45 @@ class NodeOptions:
 
 
 class Node:
-    """A process's endpoint, its peers, the ping/pong start and the message loop."""
+    """A process's endpoint, its peers, its sealed message links (:class:`Link`), the
+    ping/pong and start handshakes, and the message loop.
+
+    Only the configured peers are heard: the endpoint drops datagrams from any other
+    address before they are queued (counted), every message is opened by the
+    :class:`Link` (tag, session, sender, receiver, replay; refusals counted by reason) and
+    every wait has a timeout (:meth:`get`). :meth:`link_report` gives the counts."""
 
     def __init__(self, opts: NodeOptions, spec: RunSpec, ep: UdpEndpoint) -> None:
         self.opts, self.spec, self.ep = opts, spec, ep
         self.role = opts.role
-        self.peers = dict(opts.peers)
+        self.peers = {role: resolve(addr) for role, addr in opts.peers.items()}
+        self.link = Link(self.role, self.peers, opts.session, opts.key)
+        ep.allow = set(self.peers.values())
         self.ready_peers: set[str] = set()
         self.peer_ready: dict[str, bool] = {}
         self.inbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
         self.done = False
         self.on_raw: Any = None
+        #: messages refused by the link, by reason; messages of an op nobody waited for
+        self.refused: Counter[str] = Counter()
+        self.unexpected: Counter[str] = Counter()
+        self.started = asyncio.Event()
         self.clock: WallClock | None = None
-        if opts.clock == "wall":
+        if opts.clock == "wall" and not self.handshake:
             epoch = time.time() if opts.epoch is None else opts.epoch
-            self.clock = WallClock(opts.speed, t0=spec.design.t0, epoch=epoch, time_fn=time.time)
+            self._set_epoch(epoch)
+
+    @property
+    def handshake(self) -> bool:
+        """The wall clock's epoch comes from the launcher's ``start`` (after every process
+        said ``ready``), not from ``--epoch``."""
+        return self.opts.clock == "wall" and self.opts.epoch is None and "launcher" in self.peers
+
+    def _set_epoch(self, epoch: float) -> None:
+        self.clock = WallClock(
+            self.opts.speed, t0=self.spec.design.t0, epoch=epoch, time_fn=time.time
+        )
+        self.started.set()
 
     def now(self) -> float:
         """Simulated time on the wall clock (``nan`` on the virtual clock: messages carry it)."""
@@ -213,45 +270,67 @@ class Node:
         self.ep.send(data, self.peers[role])
 
     def send(self, role: str, op: str, **fields: Any) -> None:
-        self.ep.send(encode_message(op, sender=self.role, **fields), self.peers[role])
+        self.ep.send(self.link.seal(role, op, fields), self.peers[role])
 
     @property
     def ready(self) -> bool:
         return all(p in self.ready_peers for p in PEERS[self.role] if p != "sensor")
 
     async def pump(self) -> None:
-        """Receive datagrams; answer pings here, queue everything else."""
+        """Receive datagrams; answer pings and take the start here, queue everything else.
+        A message the link refuses is counted (:attr:`refused`) and dropped."""
         while not self.done:
             try:
-                dg = await self.ep.recv(timeout=IDLE_TIMEOUT)
-            except ReceiveTimeout:
-                await self.inbox.put({"op": "timeout"})
+                dg = await self.ep.recv()
+            except NetworkUsageError:  # the endpoint was closed
                 return
-            if dg.data[:1] != b"{":  # a frame (version byte 1), not a local-link message
-                # the sender's address: a report tells the run's frames from a third
-                # process's (the protocol does not: an address proves nothing)
+            if dg.data[:1] != b"{":  # a frame (version byte 1), not a message
                 await self.inbox.put(
                     {"op": "raw", "data": dg.data, "at": self.now(), "from": dg.addr}
                 )
                 continue
             try:
-                msg = decode_message(dg.data)
-            except NetworkUsageError:
-                continue  # not ours: dropped
-            sender = str(msg.get("sender"))
+                msg = self.link.open(dg.data, dg.addr)
+            except MessageRefused as exc:
+                self.refused[exc.reason] += 1
+                continue
+            sender = str(msg["sender"])
             if msg["op"] == "ping":
-                if sender in self.peers:
-                    self.send(sender, "pong", ready=self.ready)
+                self.send(sender, "pong", ready=self.ready)
                 continue
             if msg["op"] == "pong":
                 self.ready_peers.add(sender)
                 self.peer_ready[sender] = bool(msg.get("ready"))
                 continue
+            if msg["op"] == "start" and sender == "launcher" and self.handshake:
+                epoch = msg.get("epoch")
+                if not self.started.is_set() and isinstance(epoch, float) and math.isfinite(epoch):
+                    self._set_epoch(epoch)
+                continue
             msg["_at"] = self.now()  # when it arrived (simulated; nan on the virtual clock)
             await self.inbox.put(msg)
 
+    async def wait_start(self) -> None:
+        """The readiness handshake (:attr:`handshake`): ``ready`` to the launcher until its
+        ``start`` names the epoch of t0 (at most :data:`START_TIMEOUT` real s)."""
+        if not self.handshake:
+            return
+        deadline = time.monotonic() + START_TIMEOUT
+        while not self.started.is_set():
+            if time.monotonic() > deadline:
+                raise PeerSilent(
+                    f"the {self.role} said `ready` for {START_TIMEOUT} s and the launcher "
+                    f"never sent `start` ({self.link_summary()})",
+                    parameter="--peer",
+                )
+            self.send("launcher", "ready")
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.started.wait(), PING_EVERY)
+
     async def ping_peers(self, need_ready: tuple[str, ...] = ()) -> None:
-        """Ping every peer until it answered (and, for ``need_ready``, is ready)."""
+        """Ping every peer until it answered (and, for ``need_ready``, is ready), for at most
+        :data:`IDLE_TIMEOUT` real s."""
+        deadline = time.monotonic() + IDLE_TIMEOUT
         while True:
             waiting = [
                 p
@@ -260,33 +339,70 @@ class Node:
             ]
             if not waiting:
                 return
+            if time.monotonic() > deadline:
+                raise PeerSilent(
+                    f"the {self.role} pinged {', '.join(waiting)} for {IDLE_TIMEOUT} s without "
+                    f"an answer ({self.link_summary()})",
+                    parameter="--peer",
+                )
             for p in waiting:
                 self.send(p, "ping")
             await asyncio.sleep(PING_EVERY)
 
     async def get(self, *ops: str, timeout: float | None = None) -> dict[str, Any]:
-        """The next message (``ops``: one of these). A raw frame that is not asked for goes
-        to :attr:`on_raw` (a frame injected by a third process). With ``timeout`` (real s),
-        ``{"op": "silence"}`` when nothing came."""
+        """The next message (``ops``: one of these; a message of another op is counted in
+        :attr:`unexpected` and dropped). A raw frame that is not asked for goes to
+        :attr:`on_raw` (a frame injected by a third process). With ``timeout`` (real s),
+        ``{"op": "silence"}`` when nothing came; without, :class:`PeerSilent` after
+        :data:`IDLE_TIMEOUT` real s."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + (IDLE_TIMEOUT if timeout is None else timeout)
         while True:
             try:
-                msg = await asyncio.wait_for(self.inbox.get(), timeout)
+                msg = await asyncio.wait_for(self.inbox.get(), max(0.0, deadline - loop.time()))
             except TimeoutError:
-                return {"op": "silence"}
+                if timeout is not None:
+                    return {"op": "silence"}
+                raise PeerSilent(
+                    f"the {self.role} waited {IDLE_TIMEOUT} s for {'/'.join(ops) or 'a message'}"
+                    f" from its peers ({', '.join(PEERS[self.role])}) and heard none: a peer is "
+                    f"gone or its link is flooded ({self.link_summary()})",
+                    parameter="--peer",
+                ) from None
             if msg["op"] == "raw" and "raw" not in ops and self.on_raw is not None:
                 self.on_raw(msg)
                 continue
-            break
-        if msg["op"] == "timeout":
-            raise NetworkUsageError(
-                f"the {self.role} heard nothing for {IDLE_TIMEOUT} s: a peer is gone",
-                parameter="--peer",
-            )
-        if ops and msg["op"] not in ops:
-            raise NetworkUsageError(
-                f"the {self.role} expected {'/'.join(ops)}, got {msg['op']}", parameter="message"
-            )
-        return msg
+            if ops and msg["op"] not in ops:
+                self.unexpected[str(msg["op"])[:40]] += 1
+                continue
+            return msg
+
+    def link_report(self) -> dict[str, Any]:
+        """What the endpoint and the link refused or lost: messages refused by reason,
+        datagrams from addresses that are not peers, datagrams dropped because the receive
+        queue was full, socket errors, messages of an unexpected op."""
+        ep = self.ep
+        return {
+            "authenticated": self.link.authenticated,
+            "refused_messages": dict(self.refused),
+            "unexpected_messages": dict(self.unexpected),
+            "refused_sources": dict(ep.refused_sources),
+            "refused_from_other_sources": ep.refused_other,
+            "refused_datagrams": sum(self.refused.values())
+            + sum(ep.refused_sources.values())
+            + ep.refused_other,
+            "dropped_queue_full": ep.dropped,
+            "socket_errors": ep.errors,
+            "socket_error_samples": list(ep.error_samples),
+        }
+
+    def link_summary(self) -> str:
+        r = self.link_report()
+        return (
+            f"{r['refused_datagrams']} datagrams refused, {r['dropped_queue_full']} dropped "
+            f"with the receive queue full, {sum(r['unexpected_messages'].values())} "
+            "unexpected messages"
+        )
 
     async def ended(self, counts: dict[str, int], source: str) -> float:
         """The run's loop has ended: the real time of it (``time.time()``), after which the

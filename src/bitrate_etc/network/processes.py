@@ -9,7 +9,13 @@ clock and the protocol of the run; the wall-clock processes keep awake meanwhile
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
+import signal
 import sys
+import time
+from pathlib import Path
+from typing import Any
 
 from ..coding.base import NoAllocation
 from .errors import NetworkUsageError
@@ -97,14 +103,21 @@ async def _main(opts: NodeOptions) -> None:
     if opts.clock == "wall" and opts.role in ("plant", "sensor", "controller", "channel"):
         warm_up(spec)
     if opts.standby:  # imported and warmed up: take over when told (the port is free then)
-        line = await asyncio.to_thread(sys.stdin.readline)
-        if line.strip() != "go":
+        print("ready", flush=True)
+        line = (await asyncio.to_thread(sys.stdin.readline)).split()
+        if not line or line[0] != "go":
             return
+        if len(line) > 1:  # the epoch of the run's t0, known once the run started
+            opts = dataclasses.replace(opts, epoch=float(line[1]))
     ep = await open_endpoint(opts.listen[0], opts.listen[1])
     node = Node(opts, spec, ep)
+    status: dict[str, Any] = {"role": opts.role, "status": "running", "started": time.time()}
     pump = asyncio.create_task(node.pump())
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
+    loop = asyncio.get_running_loop()
+    task: asyncio.Task[None] | None = None
     try:
+        await node.wait_start()
         main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
         if opts.recovery and opts.clock == "virtual":
             main = _RECOVERY_MAIN.get(opts.role, main)
@@ -118,13 +131,39 @@ async def _main(opts: NodeOptions) -> None:
             main = _WALL_RECOVERY_MAIN[opts.role]
         if opts.role == "injector":
             main = run_injector
-        await (main or _ROLE_MAIN[opts.role])(node)
+        task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))
+        # the launcher's SIGTERM (another process failed): the role writes what it has
+        loop.add_signal_handler(signal.SIGTERM, task.cancel)
+        await task
+        status["status"] = "finished"
+    except asyncio.CancelledError:
+        status |= {"status": "aborted", "error": "stopped by SIGTERM (the launcher)"}
+        raise NetworkUsageError(
+            f"the {opts.role} was stopped (SIGTERM) before its run ended", parameter="network"
+        ) from None
+    except BaseException as exc:
+        status |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+        raise
     finally:
+        status |= {"ended": time.time(), "link": node.link_report()}
+        _write_status(opts, status)
         node.done = True
         pump.cancel()
         if awake is not None:
             awake.cancel()
         ep.close()
+
+
+def _write_status(opts: NodeOptions, status: dict[str, Any]) -> None:
+    """``REPORT.status``: how the process ended (finished, failed with its error, aborted),
+    when (real s), and its link's counts; the launcher names the process that failed first
+    by it."""
+    if opts.report is None:
+        return
+    path = Path(opts.report + ".status")
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(status, allow_nan=True), encoding="utf-8")
+    tmp.replace(path)
 
 
 def run_node(opts: NodeOptions) -> None:

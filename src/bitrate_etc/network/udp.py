@@ -23,6 +23,7 @@ from bitrate_etc.network.errors import NetworkUsageError, ReceiveTimeout
 
 __all__ = [
     "MAX_DATAGRAM_BYTES",
+    "MAX_SOURCES_KEPT",
     "Datagram",
     "UdpEndpoint",
     "ipv6_loopback_available",
@@ -34,6 +35,13 @@ __all__ = [
 MAX_DATAGRAM_BYTES = {socket.AF_INET: 65507, socket.AF_INET6: 65527}
 
 Address = tuple[str, int]
+
+#: the receive buffer an endpoint asks the kernel for: datagrams that arrive while it is
+#: full are dropped by the kernel, before the endpoint can count them
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+#: an endpoint keeps the counts of this many refused source addresses (and one total)
+MAX_SOURCES_KEPT = 16
 
 
 @dataclass(frozen=True)
@@ -58,7 +66,9 @@ class _Protocol(asyncio.DatagramProtocol):
         self._endpoint._received(data, _addr(addr))
 
     def error_received(self, exc: Exception) -> None:
-        self._endpoint.errors.append(exc)
+        self._endpoint.errors += 1
+        if len(self._endpoint.error_samples) < MAX_SOURCES_KEPT:
+            self._endpoint.error_samples.append(f"{type(exc).__name__}: {exc}")
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._endpoint._lost()
@@ -70,7 +80,11 @@ class UdpEndpoint:
     Received datagrams wait in a queue of at most ``max_queue``; when it is full, an arriving
     datagram is dropped and counted in :attr:`dropped` (as a full socket buffer would drop
     it). Errors the system reports on the socket (an ICMP port unreachable after a send, for
-    instance) are collected in :attr:`errors`, not raised.
+    instance) are counted in :attr:`errors` (the first few kept in :attr:`error_samples`),
+    not raised. With :attr:`allow` set, a datagram from any other address is dropped before
+    it is queued and counted in :attr:`refused_sources` (by address, the first
+    :data:`MAX_SOURCES_KEPT`; the rest in :attr:`refused_other`): a flood from a third party
+    costs the receiver a callback, never a place in the queue.
     """
 
     def __init__(self, max_queue: int) -> None:
@@ -80,11 +94,23 @@ class UdpEndpoint:
         self._loop = asyncio.get_running_loop()
         self.family = socket.AF_INET
         self.dropped = 0
-        self.errors: list[Exception] = []
+        self.errors = 0
+        self.error_samples: list[str] = []
+        #: the addresses heard (None: every address)
+        self.allow: set[Address] | None = None
+        self.refused_sources: dict[str, int] = {}
+        self.refused_other = 0
         self._closed = False
 
     # callbacks of _Protocol
     def _received(self, data: bytes, addr: Address) -> None:
+        if self.allow is not None and addr not in self.allow:
+            name = f"{addr[0]}:{addr[1]}"
+            if name in self.refused_sources or len(self.refused_sources) < MAX_SOURCES_KEPT:
+                self.refused_sources[name] = self.refused_sources.get(name, 0) + 1
+            else:
+                self.refused_other += 1
+            return
         if self._queue.qsize() >= self._max_queue:
             self.dropped += 1
             return
@@ -213,6 +239,9 @@ async def open_endpoint(
     )
     endpoint._transport = transport
     sock = transport.get_extra_info("socket")
+    if sock is not None:  # room for bursts (the kernel caps it at net.core.rmem_max)
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
     endpoint.family = sock.family if sock is not None else socket.AF_INET
     return endpoint
 

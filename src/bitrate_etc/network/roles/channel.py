@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import zlib
+from collections import Counter
 from typing import Any
 
 from ..emulator import ChannelEmulator
-from ..frame import FrameKind
+from ..errors import FrameError
+from ..frame import FrameKind, decode_frame
 from ..node import Node, channel_configs
 
 __all__ = ["run_channel", "run_channel_recovery", "run_channel_wall"]
@@ -27,35 +29,37 @@ async def run_channel(node: Node) -> None:
     rev = ChannelEmulator(rev_cfg, seed=opts.channel_seed + 1)
     pinger = asyncio.create_task(node.ping_peers())
     undelivered: list[tuple[str, int, int, float]] = []
-    while True:
-        msg = await node.get()
-        op = msg["op"]
-        if op == "finish":
-            node.send("controller", "finish")
-            break
-        if op != "frame":
-            continue
-        data = bytes.fromhex(msg["data"])
-        t = float(msg["t"])
-        if msg["sender"] == "sensor":
-            emulator, to, direction = fwd, "controller", "data"
-        else:
-            emulator, to, direction = rev, "sensor", "ack"
-        for d in emulator.submit(data, t):
-            if d.time > spec.horizon:  # in flight at the horizon
-                undelivered.append((direction, d.index, d.copy, d.time))
+    try:
+        while True:
+            msg = await node.get()
+            op = msg["op"]
+            if op == "finish":
+                node.send("controller", "finish")
+                break
+            if op != "frame":
                 continue
-            node.send(to, "frame", t=d.time, data=d.data.hex())
-    pinger.cancel()
-    node.write_report(
-        {
-            "data": [r.to_dict() for r in fwd.log],
-            "ack": [r.to_dict() for r in rev.log],
-            "seed": opts.channel_seed,
-            "after_horizon": undelivered,
-            "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-        }
-    )
+            data = bytes.fromhex(msg["data"])
+            t = float(msg["t"])
+            if msg["sender"] == "sensor":
+                emulator, to, direction = fwd, "controller", "data"
+            else:
+                emulator, to, direction = rev, "sensor", "ack"
+            for d in emulator.submit(data, t):
+                if d.time > spec.horizon:  # in flight at the horizon
+                    undelivered.append((direction, d.index, d.copy, d.time))
+                    continue
+                node.send(to, "frame", t=d.time, data=d.data.hex())
+    finally:
+        pinger.cancel()
+        node.write_report(
+            {
+                "data": [r.to_dict() for r in fwd.log],
+                "ack": [r.to_dict() for r in rev.log],
+                "seed": opts.channel_seed,
+                "after_horizon": undelivered,
+                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
+            }
+        )
 
 
 async def run_channel_wall(node: Node) -> None:
@@ -71,6 +75,9 @@ async def run_channel_wall(node: Node) -> None:
     pinger = asyncio.create_task(node.ping_peers())
     sent: list[dict[str, Any]] = []
     tasks: set[asyncio.Task[None]] = set()
+    ends = {node.peers["sensor"], node.peers["controller"]}
+    #: datagrams not submitted to the emulator, by reason (their bits are not the loop's)
+    refused: Counter[str] = Counter()
 
     def deliver_now(d: Any, to: str, direction: str) -> None:
         node.send_raw(to, d.data)
@@ -94,39 +101,51 @@ async def run_channel_wall(node: Node) -> None:
         await clock.wait_until(d.time)  # spins the last stretch: no 1 ms timer slack
         deliver_now(d, to, direction)
 
-    while True:
-        msg = await node.get()
-        if msg["op"] == "finish":
-            node.send("controller", "finish")
-            break
-        if msg["op"] != "raw":
-            continue
-        t = float(msg["at"])
-        data = msg["data"]
-        kind = data[1] & 0x0F if len(data) > 1 else 0
-        if kind in (FrameKind.ACK, FrameKind.ACK_AT, FrameKind.RESYNC_REQUEST):
-            emulator, to, direction = rev, "sensor", "ack"
-        else:
-            emulator, to, direction = fwd, "controller", "data"
-        if emulator.log:  # arrivals on one clock are ordered; equal stamps stay in order
-            t = max(t, emulator.log[-1].t_send)
-        for d in emulator.submit(data, t):
-            if d.time <= clock.now():  # due (an instantaneous channel): on at once
-                deliver_now(d, to, direction)
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                node.send("controller", "finish")
+                break
+            if msg["op"] != "raw":
+                continue
+            t = float(msg["at"])
+            data = msg["data"]
+            if msg.get("from") not in ends:  # the tap's address: not the loop's traffic
+                refused["not from the sensor or the controller"] += 1
+                continue
+            if opts.key is not None:  # only the loop's frames are the loop's bits
+                try:
+                    decode_frame(data, key=opts.key)
+                except FrameError as exc:
+                    refused[type(exc).__name__] += 1
+                    continue
+            kind = data[1] & 0x0F if len(data) > 1 else 0
+            if kind in (FrameKind.ACK, FrameKind.ACK_AT, FrameKind.RESYNC_REQUEST):
+                emulator, to, direction = rev, "sensor", "ack"
             else:
-                tasks.add(loop.create_task(deliver(d, to, direction)))
-                tasks = {x for x in tasks if not x.done()}
-    pinger.cancel()
-    node.write_report(
-        {
-            "data": [r.to_dict() for r in fwd.log],
-            "ack": [r.to_dict() for r in rev.log],
-            "seed": opts.channel_seed,
-            "after_horizon": [],
-            "sent": sent,
-            "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-        }
-    )
+                emulator, to, direction = fwd, "controller", "data"
+            if emulator.log:  # arrivals on one clock are ordered; equal stamps stay in order
+                t = max(t, emulator.log[-1].t_send)
+            for d in emulator.submit(data, t):
+                if d.time <= clock.now():  # due (an instantaneous channel): on at once
+                    deliver_now(d, to, direction)
+                else:
+                    tasks.add(loop.create_task(deliver(d, to, direction)))
+                    tasks = {x for x in tasks if not x.done()}
+    finally:
+        pinger.cancel()
+        node.write_report(
+            {
+                "data": [r.to_dict() for r in fwd.log],
+                "ack": [r.to_dict() for r in rev.log],
+                "seed": opts.channel_seed,
+                "after_horizon": [],
+                "sent": sent,
+                "refused": dict(refused),
+                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
+            }
+        )
 
 
 #: frame as lost at the controller (a controller that was killed)
@@ -199,30 +218,32 @@ async def run_channel_recovery(node: Node) -> None:
                     return
         node.send("sensor", "quiet", t=deadline, updates=updates[0])
 
-    while True:
-        msg = await node.get()
-        op = msg["op"]
-        if op == "finish":
-            node.send("controller", "finish")
-            break
-        if op != "frame":
-            continue
-        data = bytes.fromhex(msg["data"])
-        if msg["sender"] == "sensor":
-            t = float(msg["t"])
-            now[0] = max(now[0], t)
-            submit("data", data, t)
-            await round_(float(msg["timer"]))
-        else:  # a restarted controller's request, stamped with the channel's time
-            submit("ack", data, now[0])
-    pinger.cancel()
-    node.write_report(
-        {
-            "data": [r.to_dict() for r in fwd.log],
-            "ack": [r.to_dict() for r in rev.log],
-            "seed": opts.channel_seed,
-            "after_horizon": [(dirn, d.index, d.copy, t) for t, _p, _o, dirn, d in heap],
-            "lost_at_controller": lost_at_controller,
-            "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-        }
-    )
+    try:
+        while True:
+            msg = await node.get()
+            op = msg["op"]
+            if op == "finish":
+                node.send("controller", "finish")
+                break
+            if op != "frame":
+                continue
+            data = bytes.fromhex(msg["data"])
+            if msg["sender"] == "sensor":
+                t = float(msg["t"])
+                now[0] = max(now[0], t)
+                submit("data", data, t)
+                await round_(float(msg["timer"]))
+            else:  # a restarted controller's request, stamped with the channel's time
+                submit("ack", data, now[0])
+    finally:
+        pinger.cancel()
+        node.write_report(
+            {
+                "data": [r.to_dict() for r in fwd.log],
+                "ack": [r.to_dict() for r in rev.log],
+                "seed": opts.channel_seed,
+                "after_horizon": [(dirn, d.index, d.copy, t) for t, _p, _o, dirn, d in heap],
+                "lost_at_controller": lost_at_controller,
+                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
+            }
+        )

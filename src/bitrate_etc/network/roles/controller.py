@@ -45,31 +45,33 @@ async def run_controller(node: Node) -> None:
     dec = controller.decoder
     pinger = asyncio.create_task(node.ping_peers())
     states: list[dict[str, Any]] = []
-    while True:
-        msg = await node.get()
-        if msg["op"] == "finish":
-            break
-        if msg["op"] != "frame":
-            continue
-        r = float(msg["t"])
-        data = bytes.fromhex(msg["data"])
-        rec = controller.on_frame(data, r)
-        if rec.xhat is None or rec.ack is None:
-            continue
-        seq = decode_frame(rec.ack, key=node.opts.key).seq
-        node.send("plant", "update", r=r, xhat=rec.xhat, packet=dec.received[-1].hex())
-        states.append(
-            EndpointState(seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                break
+            if msg["op"] != "frame":
+                continue
+            r = float(msg["t"])
+            data = bytes.fromhex(msg["data"])
+            rec = controller.on_frame(data, r)
+            if rec.xhat is None or rec.ack is None:
+                continue
+            seq = decode_frame(rec.ack, key=node.opts.key).seq
+            node.send("plant", "update", r=r, xhat=rec.xhat, packet=dec.received[-1].hex())
+            states.append(
+                EndpointState(seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
+            )
+            node.send("channel", "frame", t=r, data=rec.ack.hex())
+    finally:
+        pinger.cancel()
+        node.write_report(
+            {
+                "states": to_plain(states),
+                "received": [p.hex() for p in dec.received],
+                "refused": list(controller.refused),
+            }
         )
-        node.send("channel", "frame", t=r, data=rec.ack.hex())
-    pinger.cancel()
-    node.write_report(
-        {
-            "states": to_plain(states),
-            "received": [p.hex() for p in dec.received],
-            "refused": list(controller.refused),
-        }
-    )
 
 
 def _lateness_record(
@@ -108,62 +110,66 @@ async def run_controller_wall(node: Node) -> None:
     T_M = spec.design.T_M
     slot = slot_protocol(opts, spec)
     margin = ACTUATOR_MARGIN_REAL * opts.speed
-    while True:
-        msg = await node.get()
-        if msg["op"] == "finish":
-            break
-        if msg["op"] != "raw":
-            continue
-        a = float(msg["at"])
-        try:
-            frame = decode_frame(msg["data"], key=opts.key)
-            if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
-                raise FrameError(f"a {frame.kind.name} frame reached the controller")
-            controller.window.accept(frame.seq)
-        except FrameError as exc:
-            controller.refused.append(str(exc))
-            frames.append({"arrival": a, "refused": str(exc)})
-            continue
-        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
-        packet = frame.payload[TICK_BYTES:]
-        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
-        t_k = sample_time(dec.r, tick_index(tick, dec.r, h, a, j_min), h)
-        alloc, _ = scheme.unpack(packet)
-        delay = spec.design.channel.delay(scheme.delay_argument(alloc))
-        r_model = t_k + delay
-        record: dict[str, Any] = {}
-        if slot:
-            decided = node.now()
-            m, r_k = choose_slot(t_k, delay, T_M, max(a, decided) + margin, h, opts.slot_policy)
-            if m > SLOT_MAX:
-                raise NetworkUsageError(
-                    f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
-                    f"{m} does not fit the ACK_AT's 16 bits",
-                    parameter="frame",
-                )
-            xhat = dec.receive_at(packet, t_k, r_k)
-            ack = Frame.ack_at(frame.seq, m)
-            record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
-        else:
-            r_k = r_model
-            xhat = controller.receive_packet(packet, r_k)
-            ack = Frame.ack(frame.seq)
-        if not (slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
-            node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
-        states.append(
-            EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                break
+            if msg["op"] != "raw":
+                continue
+            a = float(msg["at"])
+            try:
+                frame = decode_frame(msg["data"], key=opts.key)
+                if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
+                    raise FrameError(f"a {frame.kind.name} frame reached the controller")
+                controller.window.accept(frame.seq)
+            except FrameError as exc:
+                controller.refused.append(str(exc))
+                frames.append({"arrival": a, "refused": str(exc)})
+                continue
+            tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+            packet = frame.payload[TICK_BYTES:]
+            j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+            t_k = sample_time(dec.r, tick_index(tick, dec.r, h, a, j_min), h)
+            alloc, _ = scheme.unpack(packet)
+            delay = spec.design.channel.delay(scheme.delay_argument(alloc))
+            r_model = t_k + delay
+            record: dict[str, Any] = {}
+            if slot:
+                decided = node.now()
+                m, r_k = choose_slot(t_k, delay, T_M, max(a, decided) + margin, h, opts.slot_policy)
+                if m > SLOT_MAX:
+                    raise NetworkUsageError(
+                        f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
+                        f"{m} does not fit the ACK_AT's 16 bits",
+                        parameter="frame",
+                    )
+                xhat = dec.receive_at(packet, t_k, r_k)
+                ack = Frame.ack_at(frame.seq, m)
+                record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
+            else:
+                r_k = r_model
+                xhat = controller.receive_packet(packet, r_k)
+                ack = Frame.ack(frame.seq)
+            if not (slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
+                node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
+            states.append(
+                EndpointState(
+                    frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                ).to_message()
+            )
+            node.send_raw("channel", encode_frame(ack, key=opts.key))
+            frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
+    finally:
+        pinger.cancel()
+        node.write_report(
+            {
+                "states": to_plain(states),
+                "received": [p.hex() for p in dec.received],
+                "refused": list(controller.refused),
+                "frames": frames,
+            }
         )
-        node.send_raw("channel", encode_frame(ack, key=opts.key))
-        frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
-    pinger.cancel()
-    node.write_report(
-        {
-            "states": to_plain(states),
-            "received": [p.hex() for p in dec.received],
-            "refused": list(controller.refused),
-            "frames": frames,
-        }
-    )
 
 
 async def run_controller_recovery(node: Node) -> None:
@@ -200,59 +206,61 @@ async def run_controller_recovery(node: Node) -> None:
     decoded_corrupted = 0
     if opts.rejoin:
         node.send("channel", "frame", t=None, data=controller.request().hex())
-    while True:
-        msg = await node.get()
-        if msg["op"] == "finish":
-            break
-        if msg["op"] != "frame":
-            continue
-        a = float(msg["t"])
-        last_time[0] = a
-        got = controller.on_frame(bytes.fromhex(msg["data"]), a)
-        if got.xhat is not None:
-            assert got.r is not None and got.seq is not None
-            updates += 1
-            decoded_corrupted += bool(msg.get("corrupted"))
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                break
+            if msg["op"] != "frame":
+                continue
+            a = float(msg["t"])
+            last_time[0] = a
+            got = controller.on_frame(bytes.fromhex(msg["data"]), a)
+            if got.xhat is not None:
+                assert got.r is not None and got.seq is not None
+                updates += 1
+                decoded_corrupted += bool(msg.get("corrupted"))
+                node.send(
+                    "plant",
+                    "update",
+                    r=got.r,
+                    xhat=got.xhat,
+                    packet=dec.received[-1].hex(),
+                    base=None if got.base is None else got.base.to_message(),
+                )
+                line = {
+                    "state": EndpointState(
+                        got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                    ).to_message(),
+                    "packet": dec.received[-1].hex(),
+                }
+                if journal is not None:
+                    with open(journal, "a", encoding="utf-8") as f:
+                        f.write(json.dumps(to_plain(line)) + "\n")
             node.send(
-                "plant",
-                "update",
-                r=got.r,
-                xhat=got.xhat,
-                packet=dec.received[-1].hex(),
-                base=None if got.base is None else got.base.to_message(),
+                "channel",
+                "done",
+                t=a if got.r is None else got.r,
+                reply=None if got.ack is None else got.ack.hex(),
+                updates=updates,
             )
-            line = {
-                "state": EndpointState(
-                    got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
-                ).to_message(),
-                "packet": dec.received[-1].hex(),
+    finally:
+        pinger.cancel()
+        lines = []
+        if journal is not None and journal.exists():
+            lines = [json.loads(x) for x in journal.read_text().splitlines() if x.strip()]
+        node.write_report(
+            {
+                "states": [x["state"] for x in lines],
+                "received": [x["packet"] for x in lines],
+                "refused": list(controller.refused),
+                "refusals": dict(controller.refusals),
+                "duplicates": controller.duplicates,
+                "decoded_corrupted": decoded_corrupted,
+                "injected": injected,
+                "rejoined": opts.rejoin,
             }
-            if journal is not None:
-                with open(journal, "a", encoding="utf-8") as f:
-                    f.write(json.dumps(to_plain(line)) + "\n")
-        node.send(
-            "channel",
-            "done",
-            t=a if got.r is None else got.r,
-            reply=None if got.ack is None else got.ack.hex(),
-            updates=updates,
         )
-    pinger.cancel()
-    lines = []
-    if journal is not None and journal.exists():
-        lines = [json.loads(x) for x in journal.read_text().splitlines() if x.strip()]
-    node.write_report(
-        {
-            "states": [x["state"] for x in lines],
-            "received": [x["packet"] for x in lines],
-            "refused": list(controller.refused),
-            "refusals": dict(controller.refusals),
-            "duplicates": controller.duplicates,
-            "decoded_corrupted": decoded_corrupted,
-            "injected": injected,
-            "rejoined": opts.rejoin,
-        }
-    )
 
 
 async def run_controller_wall_recovery(node: Node) -> None:
@@ -285,10 +293,19 @@ async def run_controller_wall_recovery(node: Node) -> None:
     journal = None if opts.report is None else Path(opts.report + ".journal")
     events = None if opts.report is None else Path(opts.report + ".events")
 
+    logged = [0]
+
     def log(path: Path | None, line: dict[str, Any]) -> None:
-        if path is not None:
-            with open(path, "a", encoding="utf-8") as f:
-                f.write(json.dumps(to_plain(line)) + "\n")
+        """A line of the journal or of the event log; past :data:`MAX_EVENT_LINES` refused
+        frames only their count is kept (a flood must not fill the disk)."""
+        if path is None:
+            return
+        if "outcome" in line:
+            logged[0] += 1
+            if logged[0] > MAX_EVENT_LINES:
+                return
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(json.dumps(to_plain(line)) + "\n")
 
     channel = node.peers["channel"]
     log(events, {"started": time.time(), "at": node.now(), "rejoin": opts.rejoin})
@@ -297,69 +314,75 @@ async def run_controller_wall_recovery(node: Node) -> None:
     if opts.rejoin:
         log(events, {"request": controller.nonce, "at": node.now()})
         node.send_raw("channel", controller.request())
-    while True:
-        msg = await node.get()
-        if msg["op"] == "finish":
-            break
-        if msg["op"] != "raw":
-            continue
-        a = float(msg["at"])
-        data = bytes(msg["data"])
-        third = msg.get("from") != channel
-        decided = node.now()
-        got = controller.on_frame(data, a, ready=max(a, decided) + margin)
-        if got.xhat is None:
-            outcome = DUPLICATE if got.duplicate else got.refusal
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                break
+            if msg["op"] != "raw":
+                continue
+            a = float(msg["at"])
+            data = bytes(msg["data"])
+            third = msg.get("from") != channel
+            decided = node.now()
+            got = controller.on_frame(data, a, ready=max(a, decided) + margin)
+            if got.xhat is None:
+                outcome = DUPLICATE if got.duplicate else got.refusal
+                log(
+                    events,
+                    {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
+                    | ({"request": controller.nonce} if controller.nonce is not None else {}),
+                )
+                if got.ack is not None:  # the same ACK_AT again, or a RESYNC_REQUEST
+                    node.send_raw("channel", got.ack)
+                continue
+            assert got.r is not None and got.t_k is not None and got.ack is not None
+            assert got.seq is not None  # a decoded frame has its sequence number
+            r_k, t_k = got.r, got.t_k
+            if r_k <= spec.horizon:  # a slot after the horizon: the record ends
+                node.send(
+                    "plant",
+                    "update",
+                    r=r_k,
+                    xhat=got.xhat,
+                    packet=got.packet.hex(),
+                    seq=got.seq,
+                    base=None if got.base is None else got.base.to_message(),
+                )
+            node.send_raw("channel", got.ack)
+            assert got.delay is not None and got.kind is not None
+            r_model = t_k + got.delay
             log(
-                events,
-                {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
-                | ({"request": controller.nonce} if controller.nonce is not None else {}),
-            )
-            if got.ack is not None:  # the same ACK_AT again, or a RESYNC_REQUEST
-                node.send_raw("channel", got.ack)
-            continue
-        assert got.r is not None and got.t_k is not None and got.ack is not None
-        assert got.seq is not None  # a decoded frame has its sequence number
-        r_k, t_k = got.r, got.t_k
-        if r_k <= spec.horizon:  # a slot after the horizon: the record ends
-            node.send(
-                "plant",
-                "update",
-                r=r_k,
-                xhat=got.xhat,
-                packet=got.packet.hex(),
-                seq=got.seq,
-                base=None if got.base is None else got.base.to_message(),
-            )
-        node.send_raw("channel", got.ack)
-        assert got.delay is not None and got.kind is not None
-        r_model = t_k + got.delay
-        log(
-            journal,
-            {
-                "state": EndpointState(
-                    got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
-                ).to_message(),
-                "packet": got.packet.hex(),
-                "digest": zlib.crc32(data),
-                "third": third,
-                "frame": {
-                    **_lateness_record(got.seq, t_k, r_k, r_model, a, T_M),
-                    "kind": got.kind.name,
-                    "slot": got.slot,
-                    "decided": decided,
-                    "delay": r_k - t_k,
-                    "T_M": T_M,
-                    "rejoined": opts.rejoin,
+                journal,
+                {
+                    "state": EndpointState(
+                        got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
+                    ).to_message(),
+                    "packet": got.packet.hex(),
+                    "digest": zlib.crc32(data),
+                    "third": third,
+                    "frame": {
+                        **_lateness_record(got.seq, t_k, r_k, r_model, a, T_M),
+                        "kind": got.kind.name,
+                        "slot": got.slot,
+                        "decided": decided,
+                        "delay": r_k - t_k,
+                        "T_M": T_M,
+                        "rejoined": opts.rejoin,
+                    },
                 },
-            },
-        )
-    pinger.cancel()
-    after: dict[str, int] = {}
-    ended = await node.ended(after, "channel")
-    log(events, {"after_end": after.get("after the end", 0)})
-    node.write_report(_controller_wall_report(journal, events, ended, opts.rejoin))
+            )
+    finally:
+        pinger.cancel()
+        after: dict[str, int] = {}
+        ended = await node.ended(after, "channel")
+        log(events, {"after_end": after.get("after the end", 0)})
+        log(events, {"not_logged": max(0, logged[0] - MAX_EVENT_LINES)})
+        node.write_report(_controller_wall_report(journal, events, ended, opts.rejoin))
 
+
+#: refused frames logged one line each in a run; the rest are counted (``not_logged``)
+MAX_EVENT_LINES = 10_000
 
 #: the outcome of a copy of the frame accepted last: answered with the same ACK_AT bytes
 DUPLICATE = "duplicate (its ACK_AT again, not decoded)"
@@ -388,6 +411,9 @@ def _controller_wall_report(
             refusals[e["outcome"]] = refusals.get(e["outcome"], 0) + 1
         if e["third"]:
             injected[e["outcome"]] = injected.get(e["outcome"], 0) + 1
+    unlogged = sum(int(e["not_logged"]) for e in other if "not_logged" in e)
+    if unlogged:
+        refusals["not logged (over the event log's bound)"] = unlogged
     late = sum(int(e["after_end"]) for e in other if "after_end" in e)
     if late:
         injected["after the end"] = late

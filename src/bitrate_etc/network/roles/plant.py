@@ -80,47 +80,49 @@ async def run_plant(node: Node) -> None:
         need = int(msg.get("k", 0))
         return (last_seq[0] if by_seq else core.updates) < need
 
-    while True:
-        msg = await node.get()
-        op = msg["op"]
-        if op == "advance":
-            if core.updates < int(msg["k"]):
-                waiting = msg  # the controller's x̂ of transmission k is still on its way
-            else:
-                serve(msg)
-        elif op == "update":
-            base = msg.get("base")
-            core.update(
-                float(msg["r"]),
-                np.asarray(msg["xhat"], dtype=float),
-                bytes.fromhex(msg["packet"]),
-                None if base is None else BaseState.from_message(base),
-                # the wall clock: the actuator applies x̂ when the update really arrived
-                arrival=(
-                    float(msg["_at"])
-                    if node.clock is not None and node.opts.actuator == "arrival"
-                    else None
-                ),
-            )
-            if msg.get("seq") is not None:
-                last_seq[0] = max(last_seq[0], int(msg["seq"]))
-                core.applied[-1]["seq"] = int(msg["seq"])
-            if waiting is not None and not behind(waiting):
-                serving[waiting["op"]](waiting)
-                waiting = None
-        elif op == "predict":
-            if behind(msg):
-                waiting = msg
-            else:
-                predict(msg)
-        elif op == "sample":
-            if behind(msg):
-                waiting = msg
-            else:
-                sample(msg)
-        elif op == "stop":
-            core.stop_at_event(msg["name"], msg["rule"], msg["message"])
-        elif op == "finish":
-            break
-    pinger.cancel()
-    node.write_report(core.report())
+    try:
+        while True:
+            msg = await node.get()
+            op = msg["op"]
+            if op == "advance":
+                if core.updates < int(msg["k"]):
+                    waiting = msg  # the controller's x̂ of transmission k is still on its way
+                else:
+                    serve(msg)
+            elif op == "update":
+                base = msg.get("base")
+                core.update(
+                    float(msg["r"]),
+                    np.asarray(msg["xhat"], dtype=float),
+                    bytes.fromhex(msg["packet"]),
+                    None if base is None else BaseState.from_message(base),
+                    # the wall clock: the actuator applies x̂ when the update really arrived
+                    arrival=(
+                        float(msg["_at"])
+                        if node.clock is not None and node.opts.actuator == "arrival"
+                        else None
+                    ),
+                )
+                if msg.get("seq") is not None:
+                    last_seq[0] = max(last_seq[0], int(msg["seq"]))
+                    core.applied[-1]["seq"] = int(msg["seq"])
+                if waiting is not None and not behind(waiting):
+                    serving[waiting["op"]](waiting)
+                    waiting = None
+            elif op == "predict":
+                if behind(msg):
+                    waiting = msg
+                else:
+                    predict(msg)
+            elif op == "sample":
+                if behind(msg):
+                    waiting = msg
+                else:
+                    sample(msg)
+            elif op == "stop":
+                core.stop_at_event(msg["name"], msg["rule"], msg["message"])
+            elif op == "finish":
+                break
+    finally:
+        pinger.cancel()
+        node.write_report(core.report())

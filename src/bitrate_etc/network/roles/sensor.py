@@ -39,40 +39,42 @@ async def run_sensor(node: Node) -> None:
     await node.ping_peers(need_ready=("plant", "channel"))
     states: list[dict[str, Any]] = []
     acked = 0
-    while True:
-        node.send("plant", "advance", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-        msg = await node.get("event", "end")
-        if msg["op"] == "end":
-            break
-        t_k = float(msg["t"])
-        frame = _event_frame(node, sensor, t_k, msg)
-        if frame is None:
-            break
-        tx = sensor.transmissions[-1]
-        node.send("channel", "frame", t=t_k, data=frame.hex())
-        if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
-            break
-        while True:  # the ACK of this frame
-            ack = await node.get("frame")
-            try:
-                seq = sensor.on_ack(bytes.fromhex(ack["data"]))
-            except FrameError:
-                continue
-            acked = seq
-            states.append(
-                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-            )
-            break
-    for peer in ("plant", "channel"):
-        node.send(peer, "finish")
-    node.write_report(
-        {
-            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-            "states": to_plain(states),
-            "out_of_box": [list(o) for o in enc.out_of_box],
-            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-        }
-    )
+    try:
+        while True:
+            node.send("plant", "advance", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+            msg = await node.get("event", "end")
+            if msg["op"] == "end":
+                break
+            t_k = float(msg["t"])
+            frame = _event_frame(node, sensor, t_k, msg)
+            if frame is None:
+                break
+            tx = sensor.transmissions[-1]
+            node.send("channel", "frame", t=t_k, data=frame.hex())
+            if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
+                break
+            while True:  # the ACK of this frame
+                ack = await node.get("frame")
+                try:
+                    seq = sensor.on_ack(bytes.fromhex(ack["data"]))
+                except FrameError:
+                    continue
+                acked = seq
+                states.append(
+                    EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+                )
+                break
+    finally:
+        for peer in ("plant", "channel"):
+            node.send(peer, "finish")
+        node.write_report(
+            {
+                "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+                "states": to_plain(states),
+                "out_of_box": [list(o) for o in enc.out_of_box],
+                "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+            }
+        )
 
 
 def _event_frame(node: Node, sensor: SensorNode, t_k: float, ev: dict[str, Any]) -> bytes | None:
@@ -141,74 +143,79 @@ async def run_sensor_recovery(node: Node) -> None:
         send(frame, t)
         return True
 
-    running = True
-    while running:
-        node.send("plant", "advance", k=updates, delta=enc.delta, t_ref=enc.t_ref)
-        msg = await node.get("event", "end")
-        if msg["op"] == "end":
-            ended = msg.get("stop") or []
-            break
-        t_k = float(msg["t"])
-        frame = _event_frame(node, sensor, t_k, msg)
-        if frame is None:
-            break
-        tx = sensor.transmissions[-1]
-        if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
-            break
-        send(frame, t_k)
-        while True:  # until an ACK_AT of the frame in flight
-            got = await node.get("frame", "quiet")
-            updates = int(got["updates"])
-            t = float(got["t"])
-            if got["op"] == "quiet":  # the deadline passed without an ACK
-                if t > spec.horizon:
-                    running = False
-                    break
-                again = sensor.timeout(t)
-                if again is not None:
-                    send(again, t)
-                elif not await resync(t, 0):
-                    running = False
-                    break
-                continue
-            try:
-                kind, seq = sensor.on_frame(bytes.fromhex(got["data"]))
-            except FrameError:
-                node.send("channel", "took", accepted=False)
-                continue
-            node.send("channel", "took", accepted=True)
-            if kind == "request":
-                if sensor.answering(seq):
-                    continue  # its RESYNC is in flight
-                if not await resync(t, seq):
-                    running = False
-                    break
-                continue
-            states.append(
-                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-            )
-            break
-    for peer in ("plant", "channel"):
-        node.send(peer, "finish")
-    node.write_report(
-        {
-            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-            "states": to_plain(states),
-            "out_of_box": [list(o) for o in enc.out_of_box],
-            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-            "recovery": rec.to_dict(),
-            "ref_bits": 8 * REF_BYTES,
-            "outages": [o.to_dict() for o in sensor.outages],
-            "open_outage": sensor.outage_start is not None,
-            "open_outage_from": sensor.outage_start,
-            "retransmissions": sensor.retransmissions,
-            "abandoned": sensor.abandoned,
-            "resync_unmet": sensor.unmet,
-            "refused": dict(sensor.refused),
-            "injected": injected,
-            "stop": ended,
-        }
-    )
+    try:
+        running = True
+        while running:
+            node.send("plant", "advance", k=updates, delta=enc.delta, t_ref=enc.t_ref)
+            msg = await node.get("event", "end")
+            if msg["op"] == "end":
+                ended = msg.get("stop") or []
+                break
+            t_k = float(msg["t"])
+            frame = _event_frame(node, sensor, t_k, msg)
+            if frame is None:
+                break
+            tx = sensor.transmissions[-1]
+            if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
+                break
+            send(frame, t_k)
+            while True:  # until an ACK_AT of the frame in flight
+                got = await node.get("frame", "quiet")
+                updates = int(got["updates"])
+                t = float(got["t"])
+                if got["op"] == "quiet":  # the deadline passed without an ACK
+                    if t > spec.horizon:
+                        running = False
+                        break
+                    again = sensor.timeout(t)
+                    if again is not None:
+                        send(again, t)
+                    elif not await resync(t, 0):
+                        running = False
+                        break
+                    continue
+                try:
+                    kind, seq = sensor.on_frame(bytes.fromhex(got["data"]))
+                except FrameError:
+                    node.send("channel", "took", accepted=False)
+                    continue
+                if kind == "request" and sensor.answering(seq):
+                    # its RESYNC is in flight: not taken, so the channel's round goes on (a
+                    # request taken here ended the round while this loop waited for its quiet)
+                    node.send("channel", "took", accepted=False)
+                    continue
+                node.send("channel", "took", accepted=True)
+                if kind == "request":
+                    if not await resync(t, seq):
+                        running = False
+                        break
+                    continue
+                states.append(
+                    EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+                )
+                break
+    finally:
+        for peer in ("plant", "channel"):
+            node.send(peer, "finish")
+        node.write_report(
+            {
+                "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+                "states": to_plain(states),
+                "out_of_box": [list(o) for o in enc.out_of_box],
+                "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+                "recovery": rec.to_dict(),
+                "ref_bits": 8 * REF_BYTES,
+                "outages": [o.to_dict() for o in sensor.outages],
+                "open_outage": sensor.outage_start is not None,
+                "open_outage_from": sensor.outage_start,
+                "retransmissions": sensor.retransmissions,
+                "abandoned": sensor.abandoned,
+                "resync_unmet": sensor.unmet,
+                "refused": dict(sensor.refused),
+                "injected": injected,
+                "stop": ended,
+            }
+        )
 
 
 async def run_sensor_wall(node: Node) -> None:
@@ -409,90 +416,97 @@ async def run_sensor_wall(node: Node) -> None:
             acknowledged(seq)
             return
 
-    while True:
-        if sensor.asked is not None:  # a restarted controller's request: answered first
-            k = await resync()
-            if k is None or not await await_ack(k):
-                ended = k is not None
+    try:
+        while True:
+            if sensor.asked is not None:  # a restarted controller's request: answered first
+                k = await resync()
+                if k is None or not await await_ack(k):
+                    ended = k is not None
+                    break
+                if enc.r > spec.horizon:
+                    break
+                continue
+            node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
+            msg = await wait_for("prediction")
+            assert msg is not None
+            if msg["t"] is None:
                 break
-            if enc.r > spec.horizon:
+            t_star, reason = float(msg["t"]), str(msg["reason"])
+            base = enc.r
+            j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
+            # the plant serves no sample before its last jump (a late update's arrival)
+            since = float(msg.get("since", base))
+            if sensor.asked is not None:
+                continue
+            j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
+            t_j = sample_time(base, j, h)
+            if t_j > spec.horizon:
                 break
-            continue
-        node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-        msg = await wait_for("prediction")
-        assert msg is not None
-        if msg["t"] is None:
-            break
-        t_star, reason = float(msg["t"]), str(msg["reason"])
-        base = enc.r
-        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
-        # the plant serves no sample before its last jump (a late update's arrival)
-        since = float(msg.get("since", base))
-        if sensor.asked is not None:
-            continue
-        j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
-        t_j = sample_time(base, j, h)
-        if t_j > spec.horizon:
-            break
-        ev = await wait_for("event", sid=ask_sample(t_j, reason), interrupt=recovering)
-        if ev is None:  # a request came first: its RESYNC replaces this sample
-            continue
-        sampled = node.now()
-        woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
-        try:
-            frame = sensor.transmit_sampled(
-                j, t_j, np.asarray(ev["xe"], dtype=float), float(ev["V"]), float(ev["Vd"]), reason
+            ev = await wait_for("event", sid=ask_sample(t_j, reason), interrupt=recovering)
+            if ev is None:  # a request came first: its RESYNC replaces this sample
+                continue
+            sampled = node.now()
+            woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
+            try:
+                frame = sensor.transmit_sampled(
+                    j,
+                    t_j,
+                    np.asarray(ev["xe"], dtype=float),
+                    float(ev["V"]),
+                    float(ev["Vd"]),
+                    reason,
+                )
+            except NoAllocation as exc:
+                node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+                break
+            tx = sensor.transmissions[-1]
+            sent = node.now()
+            send(frame, tx.k)
+            late.append(
+                {
+                    "k": tx.k,
+                    "t_k": t_j,
+                    "woke": woke,
+                    "sampled": sampled,
+                    "sent": sent,
+                    "t_star": t_star,
+                }
             )
-        except NoAllocation as exc:
-            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
-            break
-        tx = sensor.transmissions[-1]
-        sent = node.now()
-        send(frame, tx.k)
-        late.append(
-            {
-                "k": tx.k,
-                "t_k": t_j,
-                "woke": woke,
-                "sampled": sampled,
-                "sent": sent,
-                "t_star": t_star,
-            }
-        )
-        if recovering:
-            if not await await_ack(tx.k):
-                ended = True
+            if recovering:
+                if not await await_ack(tx.k):
+                    ended = True
+                    break
+            else:
+                if tx.r is not None and tx.r > spec.horizon:
+                    break
+                await await_ack_lossless()
+            if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
                 break
-        else:
-            if tx.r is not None and tx.r > spec.horizon:
-                break
-            await await_ack_lossless()
-        if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
-            break
-    for peer in ("plant", "channel"):
-        node.send(peer, "finish")
-    report: dict[str, Any] = {
-        "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-        "states": to_plain(states),
-        "out_of_box": [list(o) for o in enc.out_of_box],
-        "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-        "sensor_period": h,
-        "tick_bits": 8 * TICK_BYTES,
-        # the slot protocol's budget is the design's T_M (Theorem V.4); else L
-        "lateness_budget": spec.design.T_M if slot else budget,
-        "lookahead": budget,
-        "protocol": "slot" if slot else "model",
-        "ready_at": ready_at,
-        "samples": late,
-    }
-    if rec is not None:
-        report |= _sensor_recovery_report(node, sensor, rec, sends, ended)
-        report |= {
-            "injected": injected,
-            "requests_answered": requests,
-            "ended_real": await node.ended(injected, "channel"),
+    finally:
+        for peer in ("plant", "channel"):
+            node.send(peer, "finish")
+        report: dict[str, Any] = {
+            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+            "states": to_plain(states),
+            "out_of_box": [list(o) for o in enc.out_of_box],
+            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+            "sensor_period": h,
+            "tick_bits": 8 * TICK_BYTES,
+            # the slot protocol's budget is the design's T_M (Theorem V.4); else L
+            "lateness_budget": spec.design.T_M if slot else budget,
+            "lookahead": budget,
+            "protocol": "slot" if slot else "model",
+            "ready_at": ready_at,
+            "samples": late,
         }
-    node.write_report(report)
+        if rec is not None:
+            report |= _sensor_recovery_report(node, sensor, rec, sends, ended)
+            report |= {
+                "injected": injected,
+                "requests_answered": requests,
+                "ended_real": await node.ended(injected, "channel"),
+            }
+        node.write_report(report)
 
 
 def _resync_sample(base: float, start: float, h: float, j_min: int) -> float:
