@@ -16,8 +16,10 @@ Layout of version 1, all integers unsigned big-endian::
     2       4      seq: the sequence number (meaning depends on the kind, below)
     6       4      echo: RESYNC frames only, the nonce of the RESYNC_REQUEST answered
     ...     L      payload: DATA and RESYNC frames only (L >= 0), the scheme's bytes
-    ...     t      tag: present iff bit 7 of kind; HMAC-SHA256(key, every byte before the
-                   tag) truncated to its first t = tag_bits / 8 bytes
+    ...     t      tag: present iff bit 7 of kind; HMAC-SHA256(key, context || every byte
+                   before the tag) truncated to its first t = tag_bits / 8 bytes; the
+                   context, never sent, is the run's session id and the kind's direction
+                   (FrameKey.tag)
     end-4   4      CRC-32 (zlib.crc32) of every byte before it, tag included
 
 The kinds (:class:`FrameKind`) and the meaning of ``seq``:

@@ -734,7 +734,8 @@ def run_network(
                 "controller", "--rejoin", "--standby", stdin=subprocess.PIPE, stdout=subprocess.PIPE
             )
         if clock == "wall":  # the readiness handshake: t0 once every process is ready
-            epoch, why = sup.handshake(roles, standby, poll, deadline)
+            loop_roles = [r for r in roles if r != "injector"]
+            epoch, why = sup.handshake(loop_roles, standby, poll, deadline)
             if why is not None:
                 stopped_by = why
         told = 0.0
@@ -774,13 +775,15 @@ def run_network(
             else:
                 time.sleep(0.02)
         poll()
+        terminated: set[str] = set()
         if stopped_by is not None:  # the others write what they have, then stop
+            terminated = {r for r, p in procs.items() if p.poll() is None}
             _stop_all([*procs.values(), *([] if standby is None else [standby])])
             poll()
         if standby is not None:  # never needed (the run ended before the kill): it exits
             _dismiss(standby)
             standby = None
-        failure = _first_failure(work, procs, deaths, stopped_by, timeout)
+        failure = _first_failure(work, procs, deaths, stopped_by, timeout, terminated)
         return _collect(
             spec,
             work,
@@ -940,25 +943,30 @@ def _first_failure(
     deaths: dict[str, tuple[float, int]],
     stopped_by: str | None,
     timeout: float,
+    terminated: set[str],
 ) -> dict[str, Any] | None:
     """How the run failed (None: every process finished): ``crashed`` or ``timed out``,
     the process that failed first (the earliest of the failures the processes recorded,
     ``REPORT.status``, and the deaths the launcher saw without such a record: a process
-    killed by a signal writes none), its error, and every process's end."""
+    killed by a signal writes none; those the launcher stopped, ``terminated``, are not
+    failures), its error, and every process's end."""
     ends: dict[str, dict[str, Any]] = {}
     failures: list[tuple[float, str, str]] = []
     for role in procs:
         st = _read_json(work / f"{role}.report.status") or {}
         t_dead, code = deaths.get(role, (math.nan, procs[role].returncode))
+        stopped = role in terminated and st.get("status") in (None, "aborted", "running")
         ends[role] = {
             "exit_code": code,
-            "status": st.get("status", "killed" if code is not None and code < 0 else "unknown"),
+            "status": "stopped by the launcher"
+            if stopped
+            else st.get("status", "killed" if code is not None and code < 0 else "unknown"),
             "error": st.get("error"),
             "link": st.get("link"),
         }
         if st.get("status") == "failed":
             failures.append((float(st["ended"]), role, str(st.get("error"))))
-        elif code not in (None, 0) and st.get("status") != "aborted":
+        elif code not in (None, 0) and not stopped and st.get("status") != "aborted":
             sig = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
             failures.append((t_dead, role, f"the {role} process {sig} without a report"))
     if stopped_by is None and not failures:

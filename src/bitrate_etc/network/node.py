@@ -8,10 +8,17 @@ the roles' mains share: the wall clock's sensor period, lateness budget and marg
 of a design (:func:`channel_configs`) and the recovery protocol both ends derive from it
 (:func:`recovery_of`, :func:`wall_recovery_of`).
 
-**Start and end.** A process answers ``ping`` with ``pong`` (``ready`` once its own peers
-other than the sensor answered); the sensor starts when the plant and the channel are
-ready and ends the run with ``finish``, which the channel passes to the controller. Each
-process then writes its report (``--report``) and exits.
+**Start and end.** On the wall clock with a launcher peer, a process says ``ready`` to the
+launcher and waits for its ``start`` (the epoch of t0: the readiness handshake). A process
+answers ``ping`` with ``pong`` (``ready`` once its own peers other than the sensor
+answered); the sensor starts when the plant and the channel are ready and ends the run with
+``finish``, which the channel passes to the controller. Each process then writes its
+report (``--report``) and exits.
+
+**What it hears.** Only its peers: the endpoint drops datagrams from other addresses, the
+:class:`~bitrate_etc.network.link.Link` opens every message (tag, session, sender,
+receiver, sequence number), refusals are counted, and every wait has a timeout
+(:data:`IDLE_TIMEOUT`).
 """
 
 from __future__ import annotations
@@ -254,7 +261,12 @@ class Node:
     def handshake(self) -> bool:
         """The wall clock's epoch comes from the launcher's ``start`` (after every process
         said ``ready``), not from ``--epoch``."""
-        return self.opts.clock == "wall" and self.opts.epoch is None and "launcher" in self.peers
+        return (
+            self.opts.clock == "wall"
+            and self.opts.epoch is None
+            and "launcher" in self.peers
+            and self.role != "injector"  # a third party: no clock, no key
+        )
 
     def _set_epoch(self, epoch: float) -> None:
         self.clock = WallClock(
