@@ -388,3 +388,61 @@ def test_a_killed_sensor_is_named_and_the_result_written(
     net = json.loads((out / "network.json").read_text())
     assert net["run"]["status"] == "crashed" and net["run"]["failure"]["first"] == "sensor"
     assert time.monotonic() - t0 < 60
+
+
+# ---------------------------------------------------------------- what the result says
+
+
+@pytest.fixture(scope="module")
+def held() -> object:
+    import bitrate_etc as be
+
+    res = be.simulate(be.load_experiment(scenario_path("inst-p12")), horizon=2.0)
+    assert res.success and res.message.startswith("all guarantees held")
+    return res
+
+
+def _wall_run(result: object, applied_at: float, failure: dict | None = None):  # type: ignore[no-untyped-def]
+    t_k, tm = 1.0, 0.25
+    frame = {"seq": 1, "t_k": t_k, "lateness": 0.02, "lateness_vs_T_M": 0.02 - tm}
+    applied = {"seq": 1, "k": 1, "a": applied_at, "r": applied_at, "arrival": None}
+    return launcher.NetworkRun(
+        result=result,  # type: ignore[arg-type]
+        channel={"data": [], "ack": []},
+        controller={"frames": [frame]},
+        sensor={"protocol": "slot", "plant_applied": [applied], "transmissions": []},
+        options={"actuator": "arrival", "T_M": tm, "clock": "wall"},
+        failure=failure,
+    )
+
+
+def test_a_run_whose_premises_failed_does_not_say_all_guarantees_held(held: object) -> None:
+    """One frame 255 ms late against T_M = 0.25 s: every monitor held, but the headline
+    says the theorem's premises failed; in time, the message is the simulator's."""
+    late = _wall_run(held, 1.0 + 0.255)
+    assert late.lateness()["theorem_premises_hold"] is False  # type: ignore[index]
+    msg = late.headline().message
+    assert "all guarantees held" not in msg and "premises failed for 1 frames" in msg
+    assert late.headline().status == "success"
+    in_time = _wall_run(held, 1.0 + 0.25)
+    assert in_time.headline().message == held.message  # type: ignore[attr-defined]
+
+
+def test_a_failed_run_says_how_and_who(held: object) -> None:
+    failure = {"status": "crashed", "first": "sensor", "error": "killed by signal 9"}
+    res = _wall_run(held, 1.25, failure).headline()
+    assert res.status == "stopped" and res.summary.status == "stopped"
+    assert res.message.startswith("NETWORK RUN CRASHED (the sensor failed first: killed by")
+
+
+def test_the_virtual_clock_has_no_lateness_line(held: object) -> None:
+    """The "2 of 0 frames with the guarantee suspended" line came from a virtual-clock run
+    with frames given up on: the virtual clock has no lateness record."""
+    run = launcher.NetworkRun(
+        result=held,  # type: ignore[arg-type]
+        channel={"data": [], "ack": []},
+        controller={},
+        sensor={"abandoned": [3, 4]},
+        options={"clock": "virtual"},
+    )
+    assert run.lateness() is None
