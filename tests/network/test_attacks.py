@@ -446,3 +446,55 @@ def test_the_virtual_clock_has_no_lateness_line(held: object) -> None:
         options={"clock": "virtual"},
     )
     assert run.lateness() is None
+
+
+def test_every_wait_ends(monkeypatch: pytest.MonkeyPatch) -> None:
+    """D6: a wait for a peer's message that never comes (a flood of refused datagrams does
+    not extend it) raises PeerSilent naming the wait and the link's counts."""
+    from bitrate_etc.network import node as node_mod
+    from bitrate_etc.network.errors import PeerSilent
+
+    monkeypatch.setattr(node_mod, "IDLE_TIMEOUT", 0.3)
+    spec = prepare(str(scenario_path("delayed-sim1")))
+
+    async def scenario() -> str:
+        ep = await open_endpoint("127.0.0.1", 0)
+        opts = NodeOptions(
+            role="sensor",
+            experiment="x",
+            listen=ep.local_address,
+            peers={"plant": ("127.0.0.1", 9), "channel": ("127.0.0.1", 10)},
+        )
+        node = Node(opts, spec, ep)
+        pump = asyncio.create_task(node.pump())
+        attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+        async def flood() -> None:
+            for _ in range(100):
+                attacker.sendto(b'{"op": "event"}', ep.local_address)
+                await asyncio.sleep(0.005)
+
+        flooding = asyncio.create_task(flood())
+        t0 = time.monotonic()
+        try:
+            await node.get("event")
+        except PeerSilent as exc:
+            waited = time.monotonic() - t0
+            assert 0.25 < waited < 2.0
+            return str(exc)
+        finally:
+            flooding.cancel()
+            node.done = True
+            pump.cancel()
+            ep.close()
+            attacker.close()
+        return "no timeout"
+
+    msg = asyncio.run(scenario())
+    assert "waited 0.3 s for event" in msg and "datagrams refused" in msg, msg
+
+
+def test_an_unauthenticated_run_warns(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["network", str(scenario_path("delayed-sim1")), "--horizon", "0.3"])
+    err = capsys.readouterr().err
+    assert rc in (0, 1) and "UNAUTHENTICATED" in err and "bitrate-etc key new" in err
