@@ -7,7 +7,9 @@ The layers, from the wire up:
 * :mod:`~bitrate_etc.network.emulator` — the seeded channel between sensor and controller
   (rate limit, latency, loss, duplication, reordering, bit flips) and its log; pure.
 * :mod:`~bitrate_etc.network.clock` — the virtual and the wall clock.
-* :mod:`~bitrate_etc.network.udp` — asyncio UDP endpoints.
+* :mod:`~bitrate_etc.network.udp` — asyncio UDP endpoints (only configured peers heard).
+* :mod:`~bitrate_etc.network.keys` — the key file and the run's session id.
+* :mod:`~bitrate_etc.network.link` — the processes' own messages, sealed and checked.
 * :mod:`~bitrate_etc.network.errors` — the exceptions.
 
 The frame format and the emulator are documented in docs/network.md.
@@ -33,8 +35,11 @@ from .errors import FrameMalformed as FrameMalformed
 from .errors import FrameReplayed as FrameReplayed
 from .errors import FrameTruncated as FrameTruncated
 from .errors import FrameVersionError as FrameVersionError
+from .errors import KeyFileError as KeyFileError
+from .errors import MessageRefused as MessageRefused
 from .errors import NetworkError as NetworkError
 from .errors import NetworkUsageError as NetworkUsageError
+from .errors import PeerSilent as PeerSilent
 from .errors import ReceiveTimeout as ReceiveTimeout
 from .frame import CRC_BITS as CRC_BITS
 from .frame import DEFAULT_TAG_BITS as DEFAULT_TAG_BITS
@@ -88,8 +93,11 @@ __all__ = [
     "FrameReplayed",
     "FrameTruncated",
     "FrameVersionError",
+    "KeyFileError",
+    "MessageRefused",
     "NetworkError",
     "NetworkUsageError",
+    "PeerSilent",
     "ReceiveTimeout",
     "ReplayWindow",
     "UdpEndpoint",

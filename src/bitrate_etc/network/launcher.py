@@ -784,6 +784,12 @@ def run_network(
             _dismiss(standby)
             standby = None
         failure = _first_failure(work, procs, deaths, stopped_by, timeout, terminated)
+        if failure is not None and sup.not_ready:
+            failure["not_ready"] = sup.not_ready
+            if failure["first"] is None:
+                failure["error"] += (
+                    f": the run never started ({', '.join(sup.not_ready)} never said ready)"
+                )
         return _collect(
             spec,
             work,
@@ -857,6 +863,8 @@ class _Supervisor:
         self.port = int(self.sock.getsockname()[1])
         self.peers = peers
         self.link = Link("launcher", peers, session, key)
+        #: the processes that had not said ``ready`` when the handshake gave up
+        self.not_ready: list[str] = []
 
     def tell(self, role: str, op: str, **fields: Any) -> None:
         self.sock.sendto(self.link.seal(role, op, fields), self.peers[role])
@@ -874,6 +882,9 @@ class _Supervisor:
             if poll():
                 return None, "crashed"
             if time.monotonic() > deadline:
+                self.not_ready = [r for r in roles if r not in ready]
+                if not standby_ready:
+                    self.not_ready.append("standby controller")
                 return None, "timed out"
             if not standby_ready and select.select([standby.stdout], [], [], 0)[0]:
                 standby_ready = standby.stdout.readline().strip() == b"ready"

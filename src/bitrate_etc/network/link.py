@@ -1,6 +1,7 @@
 """The processes' own messages (plant <-> sensor, controller -> plant, the commands), sealed.
 
-A message is a JSON object (:func:`~bitrate_etc.network.runtime.encode_message`) that names
+A message is a JSON object (numpy arrays as :func:`~bitrate_etc.network.runtime.to_plain`
+writes them; floats round-trip exactly) that names
 its ``op``, its ``sender`` and receiver (``to``) roles, its sequence number ``n`` on that
 link (one counter per receiver) and, without a key, the run's session id (``s``).
 With a key the datagram is the JSON text, a zero byte and a 32-byte tag::

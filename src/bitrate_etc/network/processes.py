@@ -20,6 +20,7 @@ from typing import Any
 from ..coding.base import NoAllocation
 from .errors import NetworkUsageError
 from .frame import Frame, encode_frame
+from .link import Link
 from .node import SENSOR_PERIOD, Node, NodeOptions, slot_protocol
 from .nodes import ControllerNode, SensorNode
 from .roles.channel import run_channel, run_channel_recovery, run_channel_wall
@@ -32,7 +33,7 @@ from .roles.controller import (
 from .roles.injector import run_injector
 from .roles.plant import run_plant
 from .roles.sensor import run_sensor, run_sensor_recovery, run_sensor_wall
-from .runtime import PlantCore, RunSpec, decode_message, encode_message, prepare
+from .runtime import PlantCore, RunSpec, prepare
 from .udp import open_endpoint
 
 __all__ = ["run_node", "warm_up"]
@@ -83,7 +84,10 @@ def warm_up(spec: RunSpec) -> None:
         return
     t = max(spec.design.t0, got[0] - SENSOR_PERIOD)
     ev = plant.sample(t, got[1])
-    decode_message(encode_message("event", t=ev.t, x=ev.x, xe=ev.xe, V=ev.V, Vd=ev.Vd))
+    here = ("127.0.0.1", 0)
+    link = Link("sensor", {"plant": here}, b"warm-up", None)
+    Link("plant", {}, b"warm-up", None).seal("sensor", "event", {"t": ev.t, "x": ev.x, "xe": ev.xe})
+    link.open(Link("plant", {}, b"warm-up", None).seal("sensor", "event", {"x": ev.x}), here)
     try:
         _k, packet = sensor.transmit_packet(ev.t, ev.xe, ev.V, ev.Vd, ev.reason)
     except NoAllocation:

@@ -13,7 +13,9 @@ module holds what is not I/O:
 * :func:`assemble` — the :class:`~bitrate_etc.result.SimulationResult` of a networked run
   from the reports of the plant, the sensor and the controller, judged by the loop's own
   monitors (:data:`bitrate_etc.kernel.MONITORS`);
-* the messages of the local links (JSON; floats round-trip exactly through ``repr``).
+* the plain form of the local links' messages (:func:`to_plain`, :func:`from_plain`: numpy
+  arrays as ``{"array", "shape"}``; floats round-trip exactly through JSON), which
+  :mod:`bitrate_etc.network.link` seals.
 
 The plant, like the simulator, carries the augmented state z = (x, x_e, w) with
 x_e = x − x̂ (u = K x̂ = K (x − x_e)). At a reception r_k the actuator's x̂ jumps to the
@@ -28,7 +30,6 @@ clock) or samples (wall clock); the controller gets frame bytes only.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pickle
 from dataclasses import dataclass
@@ -57,8 +58,6 @@ __all__ = [
     "PlantEvent",
     "RunSpec",
     "assemble",
-    "decode_message",
-    "encode_message",
     "from_plain",
     "prepare",
     "to_plain",
@@ -152,26 +151,6 @@ def from_plain(value: Any) -> Any:
     if isinstance(value, list):
         return [from_plain(v) for v in value]
     return value
-
-
-def encode_message(op: str, **fields: Any) -> bytes:
-    """A local-link message: JSON, numpy arrays as ``{"array", "shape"}``, floats exact
-    (``repr`` round-trips binary64)."""
-    return json.dumps({"op": op, **to_plain(fields)}, allow_nan=True).encode()
-
-
-def decode_message(data: bytes) -> dict[str, Any]:
-    """The message of :func:`encode_message`; raises NetworkUsageError on anything else."""
-    try:
-        msg = json.loads(data.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise NetworkUsageError(f"not a local-link message: {exc}", parameter="message") from None
-    if not isinstance(msg, dict) or not isinstance(msg.get("op"), str):
-        raise NetworkUsageError(
-            "a local-link message is a JSON object with an `op`", parameter="message"
-        )
-    out: dict[str, Any] = from_plain(msg)
-    return out
 
 
 # ============================================================================ the plant

@@ -19,9 +19,10 @@ injector    sensor, controller a third party (``--inject``): forged frames and r
 =========== ================== =================================================
 
 The plant–sensor and controller–plant links are local and not rate-limited (the paper's
-sensor reads x; its actuator applies u = K x̂); they carry JSON messages
-(:func:`~bitrate_etc.network.runtime.encode_message`). The sensor–channel–controller path
-carries frames (:mod:`bitrate_etc.network.frame`).
+sensor reads x; its actuator applies u = K x̂); they carry JSON messages sealed by
+:class:`~bitrate_etc.network.link.Link` (tag, session, sender, receiver, sequence
+number). The sensor–channel–controller path carries frames
+(:mod:`bitrate_etc.network.frame`).
 
 **The virtual clock.** Time advances by messages: every message on the frame path carries
 its virtual time (the send time t_k of a DATA frame, the arrival time the channel's model
