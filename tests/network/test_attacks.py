@@ -354,11 +354,21 @@ def test_a_killed_sensor_is_named_and_the_result_written(
     new_key(key)
     spawned = _Spawned(monkeypatch)
     killed: list[float] = []
+    started: list[float] = []
+    handshake = launcher._Supervisor.handshake
+
+    def started_at(self, *args):  # type: ignore[no-untyped-def]
+        got = handshake(self, *args)
+        started.append(time.monotonic())
+        return got
+
+    monkeypatch.setattr(launcher._Supervisor, "handshake", started_at)
 
     def killer() -> None:
-        while "sensor" not in spawned.procs:
+        deadline = time.monotonic() + 60
+        while not started and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(4.0)  # the start (2-3 s on two cores) and part of the run (5 s real)
+        time.sleep(2.5)  # into the run (5 s real), after its first frames
         spawned.procs["sensor"].kill()
         killed.append(time.monotonic())
 
@@ -381,6 +391,10 @@ def test_a_killed_sensor_is_named_and_the_result_written(
     assert run.status == "crashed"
     assert "NETWORK RUN CRASHED" in run.result.message and "sensor" in run.result.message
     assert run.result.status in ("stopped", "violation")
+    # the record up to the failure: the plant's trajectory to its last point, then nothing
+    end = float(run.result.trajectory.t[-1])
+    assert 0.0 < end < 40.0
+    assert any(m.name == "network_failure" and not m.ok for m in run.result.monitors)
     out = tmp_path / "out"
     launcher.write_network(run, out, "")
     result = json.loads((out / "result.json").read_text())

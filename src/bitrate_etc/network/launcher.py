@@ -35,7 +35,7 @@ from .keys import load_key, new_session
 from .link import Link
 from .node import ACTUATORS, CLOCKS
 from .recovery import SLOT_POLICIES, within_T_M
-from .runtime import PlantCore, RunSpec, assemble, prepare
+from .runtime import NETWORK_FAILURE, PlantCore, RunSpec, assemble, prepare
 
 __all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
 
@@ -86,10 +86,22 @@ class NetworkRun:
         if self.failure is not None:
             f = self.failure
             who = "no process failed" if f["first"] is None else f"the {f['first']} failed first"
-            status = Status.VIOLATION if res.status == Status.VIOLATION else Status.STOPPED
+            broken = [m for m in res.monitors if not m.ok and m.name != NETWORK_FAILURE]
+            status = Status.VIOLATION if broken else Status.STOPPED
+            end = float(res.trajectory.t[-1])
+            missing = f.get("missing_reports") or []
             message = (
-                f"NETWORK RUN {str(f['status']).upper()} ({who}: {f['error']}); the data "
-                f"up to the failure (t = {float(res.trajectory.t[-1]):.6g}) says: {res.message}"
+                f"NETWORK RUN {str(f['status']).upper()} ({who}: {f['error']}); "
+                + (f"no report from the {', '.join(missing)}; " if missing else "")
+            ) + (
+                "no record of the plant: nothing after t0 is known"
+                if f.get("no_data")
+                else f"the record up to the failure (t = {end:.6g}): "
+                + (
+                    "GUARANTEE VIOLATED: " + "; ".join(m.message for m in broken)
+                    if broken
+                    else "every monitor held until then"
+                )
             )
             return dataclasses.replace(
                 res,
@@ -1001,6 +1013,16 @@ def _tail(path: Path) -> str:
         return ""
 
 
+def _no_plant(spec: RunSpec, failure: dict[str, Any] | None) -> bytes:
+    """The record of a run whose plant wrote none (or whose reports do not fit together):
+    t0 alone, stopped there."""
+    core = PlantCore(spec)
+    core.abort("no usable record of the plant")
+    if failure is not None:
+        failure["no_data"] = True
+    return core.report()
+
+
 def _collect(
     spec: RunSpec,
     work: Path,
@@ -1014,6 +1036,10 @@ def _collect(
     is kept and its result says how it failed."""
     from .roles.controller import _controller_wall_report
 
+    if failure is not None:
+        failure["missing_reports"] = [
+            r for r in roles if r != "injector" and not (work / f"{r}.report").exists()
+        ]
     injector = _read_json(work / "injector.report") or {}
     options = {**options, "injector": injector}
     sensor = _read_json(work / "sensor.report") or {
@@ -1027,7 +1053,7 @@ def _collect(
         controller = _controller_wall_report(journal, events, math.nan, False)
     channel = _read_json(work / "channel.report") or {"data": [], "ack": []}
     plant_path = work / "plant.report"
-    plant = plant_path.read_bytes() if plant_path.exists() else PlantCore(spec).report()
+    plant = plant_path.read_bytes() if plant_path.exists() else _no_plant(spec, failure)
     try:
         result = assemble(spec, plant, sensor, controller)
     except Exception as exc:  # a failed run's partial reports need not fit together
@@ -1035,7 +1061,8 @@ def _collect(
             raise
         failure["assemble_error"] = f"{type(exc).__name__}: {exc}"
         empty: dict[str, Any] = {"transmissions": [], "states": [], "out_of_box": []}
-        result = assemble(spec, PlantCore(spec).report(), empty, {"states": [], "received": []})
+        plant = _no_plant(spec, failure)
+        result = assemble(spec, plant, empty, {"states": [], "received": []})
     plant_rec = pickle.loads(plant)
     sensor["resync_gaps"] = plant_rec.get("resync_gaps", [])
     sensor["late_jumps"] = plant_rec.get("late_jumps", [])

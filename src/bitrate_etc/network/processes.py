@@ -102,6 +102,37 @@ def warm_up(spec: RunSpec) -> None:
 
 
 async def _main(opts: NodeOptions) -> None:
+    status: dict[str, Any] = {"role": opts.role, "status": "starting", "started": time.time()}
+    loop = asyncio.get_running_loop()
+    # the launcher's SIGTERM (another process failed) cancels whatever runs, from the first
+    # instant (a warm-up in progress: at its end); the role writes what it has, and the
+    # status says so
+    running: list[asyncio.Task[Any]] = []
+    me = asyncio.current_task()
+    assert me is not None
+    loop.add_signal_handler(signal.SIGTERM, lambda: (running[-1] if running else me).cancel())
+    nodes: list[Node] = []
+    try:
+        await _run(opts, running, nodes)
+        status["status"] = "finished"
+    except asyncio.CancelledError:
+        status |= {"status": "aborted", "error": "stopped by SIGTERM (the launcher)"}
+        raise NetworkUsageError(
+            f"the {opts.role} was stopped (SIGTERM) before its run ended", parameter="network"
+        ) from None
+    except BaseException as exc:
+        status |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+        raise
+    finally:
+        status["ended"] = time.time()
+        if nodes:
+            status["link"] = nodes[0].link_report()
+        _write_status(opts, status)
+
+
+async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[Node]) -> None:
+    """Load, warm up, bind, wait for the start, run the role's main (``running``: its task,
+    for the SIGTERM handler; ``nodes``: the node, for the status)."""
     tag_bits = opts.key.tag_bits if opts.key is not None else opts.tag_bits
     spec = prepare(opts.experiment, seed=opts.seed, horizon=opts.horizon, tag_bits=tag_bits)
     if opts.clock == "wall" and opts.role in ("plant", "sensor", "controller", "channel"):
@@ -115,11 +146,9 @@ async def _main(opts: NodeOptions) -> None:
             opts = dataclasses.replace(opts, epoch=float(line[1]))
     ep = await open_endpoint(opts.listen[0], opts.listen[1])
     node = Node(opts, spec, ep)
-    status: dict[str, Any] = {"role": opts.role, "status": "running", "started": time.time()}
+    nodes.append(node)
     pump = asyncio.create_task(node.pump())
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
-    loop = asyncio.get_running_loop()
-    task: asyncio.Task[None] | None = None
     try:
         await node.wait_start()
         main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
@@ -136,21 +165,9 @@ async def _main(opts: NodeOptions) -> None:
         if opts.role == "injector":
             main = run_injector
         task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))
-        # the launcher's SIGTERM (another process failed): the role writes what it has
-        loop.add_signal_handler(signal.SIGTERM, task.cancel)
+        running.append(task)
         await task
-        status["status"] = "finished"
-    except asyncio.CancelledError:
-        status |= {"status": "aborted", "error": "stopped by SIGTERM (the launcher)"}
-        raise NetworkUsageError(
-            f"the {opts.role} was stopped (SIGTERM) before its run ended", parameter="network"
-        ) from None
-    except BaseException as exc:
-        status |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
-        raise
     finally:
-        status |= {"ended": time.time(), "link": node.link_report()}
-        _write_status(opts, status)
         node.done = True
         pump.cancel()
         if awake is not None:

@@ -53,6 +53,7 @@ from .errors import NetworkUsageError
 from .recovery import BaseState
 
 __all__ = [
+    "NETWORK_FAILURE",
     "EndpointState",
     "PlantCore",
     "PlantEvent",
@@ -166,6 +167,10 @@ class _Bound(Encoder):
         self.delta, self.t_ref = delta, float(t_ref)
         if xhat_r is not None and r is not None:
             self.xhat_r, self.r = np.asarray(xhat_r, dtype=float), float(r)
+
+
+#: the name of the stop at which a failed networked run's record ends (:meth:`PlantCore.abort`)
+NETWORK_FAILURE = "network_failure"
 
 
 @dataclass(frozen=True)
@@ -304,6 +309,30 @@ class PlantCore:
         self._state_at_event = None
         self.events -= 1
         self.loop.txs.pop()
+
+    def abort(self, message: str) -> None:
+        """The run failed (a process died, a timeout): the record ends at the loop's last
+        point (its last event, sample or jump), a stop named :data:`NETWORK_FAILURE`, so
+        that nothing after it is made up (the loop is not flowed on to the horizon). A stop
+        already recorded stays."""
+        if self.stop is not None:
+            return
+        track, point = self.loop.track, self.loop.point
+        # the loop's point (its last event, sample or jump) is on the running segment
+        if point is not None and point.t >= track.t:
+            t, last = float(point.t), (point.z.copy(), point.Phi.copy())
+        else:
+            t, last = float(track.t), (track.z.copy(), track.Phi.copy())
+        # a run that failed before anything happened ends one ulp after t0 (the record's
+        # rates divide by its length): the state there is x(t0)
+        t = max(t, math.nextafter(self.spec.design.t0, math.inf))
+        self.stop = (
+            NETWORK_FAILURE,
+            "the networked run's record ends where it failed",
+            f"NETWORK FAILURE at t = {t:.9g}: {message}",
+            t,
+            last,
+        )
 
     def stop_at_event(self, name: str, rule: str, message: str) -> None:
         """The sensor could not transmit at the event (no allocation): the run stops there."""

@@ -80,6 +80,7 @@ async def run_plant(node: Node) -> None:
         need = int(msg.get("k", 0))
         return (last_seq[0] if by_seq else core.updates) < need
 
+    finished = False
     try:
         while True:
             msg = await node.get()
@@ -123,6 +124,9 @@ async def run_plant(node: Node) -> None:
                 core.stop_at_event(msg["name"], msg["rule"], msg["message"])
             elif op == "finish":
                 break
+        finished = True
     finally:
+        if not finished:  # failed or stopped: the record ends where the plant got to
+            core.abort(f"the {node.role} stopped before the run's end")
         pinger.cancel()
         node.write_report(core.report())
