@@ -1036,10 +1036,18 @@ def _collect(
     is kept and its result says how it failed."""
     from .roles.controller import _controller_wall_report
 
+    missing = [r for r in roles if r != "injector" and not (work / f"{r}.report").exists()]
+    if failure is None and missing:  # every process finished, yet a report is not there
+        failure = {
+            "status": "crashed",
+            "first": missing[0],
+            "error": f"the {missing[0]} finished without its report",
+            "at_real": None,
+            "processes": {},
+            "stderr": {},
+        }
     if failure is not None:
-        failure["missing_reports"] = [
-            r for r in roles if r != "injector" and not (work / f"{r}.report").exists()
-        ]
+        failure["missing_reports"] = missing
     injector = _read_json(work / "injector.report") or {}
     options = {**options, "injector": injector}
     sensor = _read_json(work / "sensor.report") or {
@@ -1049,8 +1057,12 @@ def _collect(
     }
     journal, events = work / "controller.report.journal", work / "controller.report.events"
     controller = _read_json(work / "controller.report")
-    if controller is None:
-        controller = _controller_wall_report(journal, events, math.nan, False)
+    if controller is None:  # the journals of every process that ran as the controller
+        try:
+            controller = _controller_wall_report(journal, events, math.nan, False)
+        except (OSError, ValueError, KeyError, TypeError):
+            controller = {"states": [], "received": []}
+
     channel = _read_json(work / "channel.report") or {"data": [], "ack": []}
     plant_path = work / "plant.report"
     plant = plant_path.read_bytes() if plant_path.exists() else _no_plant(spec, failure)

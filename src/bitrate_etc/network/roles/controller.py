@@ -409,7 +409,7 @@ def _controller_wall_report(
             continue
         if e["outcome"] != DUPLICATE:
             refusals[e["outcome"]] = refusals.get(e["outcome"], 0) + 1
-        if e["third"]:
+        if e.get("third"):
             injected[e["outcome"]] = injected.get(e["outcome"], 0) + 1
     unlogged = sum(int(e["not_logged"]) for e in other if "not_logged" in e)
     if unlogged:
@@ -418,7 +418,7 @@ def _controller_wall_report(
     if late:
         injected["after the end"] = late
     for x in decoded:
-        if x["third"]:  # an injected frame decoded: the run must say so
+        if x.get("third"):  # an injected frame decoded: the run must say so
             injected["decoded"] = injected.get("decoded", 0) + 1
     return {
         "states": [x["state"] for x in decoded],
@@ -426,8 +426,8 @@ def _controller_wall_report(
         "refused": [e["error"] for e in other if e.get("outcome") not in (None, DUPLICATE)],
         "refusals": refusals,
         "duplicates": sum(1 for e in other if e.get("outcome") == DUPLICATE),
-        "decoded_digests": [x["digest"] for x in decoded],
-        "frames": [x["frame"] for x in decoded]
+        "decoded_digests": [x["digest"] for x in decoded if "digest" in x],
+        "frames": [x["frame"] for x in decoded if "frame" in x]
         + [
             {"arrival": e["arrival"], "refused": e["error"], "error": e["outcome"]}
             for e in other
