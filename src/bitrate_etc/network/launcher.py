@@ -1,9 +1,12 @@
 """``bitrate-etc network``: the four processes on localhost, one run, its files.
 
 :func:`run_network` starts the plant, the sensor, the channel and the controller as
-subprocesses (``bitrate-etc node ROLE ...``) on 127.0.0.1, waits for them, and assembles
-their reports into the :class:`~bitrate_etc.result.SimulationResult` of the run
-(:func:`bitrate_etc.network.runtime.assemble`) and the channel's log.
+subprocesses (``bitrate-etc node ROLE ...``) on 127.0.0.1 with a fresh session id and the
+key, starts the wall clock when every one is ready (the readiness handshake, its own
+sealed endpoint), supervises them (every process polled; the first failure stops the
+others), and assembles their reports, whatever happened, into the
+:class:`~bitrate_etc.result.SimulationResult` of the run
+(:func:`bitrate_etc.network.runtime.assemble`), the channel's log and how the run ended.
 """
 
 from __future__ import annotations
@@ -653,8 +656,11 @@ def run_network(
     (:func:`~bitrate_etc.network.recovery.choose_slot`).
 
     Raises :class:`~bitrate_etc.network.errors.NetworkError` when an option is out of its
-    range (before any process starts), a process fails or the run exceeds ``timeout`` real
-    seconds (its processes are then killed)."""
+    range, :class:`~bitrate_etc.network.errors.KeyFileError` for a bad key file (before any
+    process starts). A run in which a process fails or that exceeds ``timeout`` real
+    seconds is returned all the same, with :attr:`NetworkRun.failure` (how, the process that
+    failed first) and the record up to the failure; its processes are stopped (SIGTERM,
+    then SIGKILL)."""
     _check_options(clock, speed, actuator, slot_policy, restart, inject, kill_controller_after)
     key = load_key(key_file) if key_file is not None else None
     session = new_session()
@@ -759,8 +765,10 @@ def run_network(
                     procs["controller"].wait()
                     killed, killed_real = time.monotonic(), time.time()
                     if standby is not None:
-                        procs["controller"] = _take_over(standby, work, epoch)
-                        standby = None
+                        # a standby that died before it was needed: its exit is the failure
+                        with contextlib.suppress(NetworkError):
+                            _take_over(standby, work, epoch)
+                        procs["controller"], standby = standby, None
                     else:
                         procs["controller"] = start("controller", "--rejoin")
                     restarts.append(
@@ -1088,9 +1096,7 @@ def _collect(
     return dataclasses.replace(run, result=run.headline())
 
 
-def _take_over(
-    standby: subprocess.Popen[bytes], work: Path, epoch: float | None
-) -> subprocess.Popen[bytes]:
+def _take_over(standby: subprocess.Popen[bytes], work: Path, epoch: float | None) -> None:
     """Tell the standby controller to bind the killed one's port and rejoin (on the wall
     clock with the epoch of t0, which the handshake fixed after it started)."""
     assert standby.stdin is not None
@@ -1103,7 +1109,6 @@ def _take_over(
             f"the standby controller exited (code {standby.poll()}) before it was needed: {err}",
             parameter="restart",
         ) from None
-    return standby
 
 
 def _dismiss(standby: subprocess.Popen[bytes]) -> None:
