@@ -144,10 +144,6 @@ def test_forged_messages_are_refused_by_reason() -> None:
         with pytest.raises(MessageRefused) as exc:
             bare.open(data, PEERS["sensor"])
         assert exc.value.reason == reason, data
-    good = Link("sensor", {}, A, None).seal("plant", "x", {"a": {"array": 5, "shape": 3}})
-    with pytest.raises(MessageRefused) as exc:  # a peer's malformed array: caught too
-        bare.open(good, PEERS["sensor"])
-    assert exc.value.reason == "malformed"
 
 
 def test_a_node_hears_its_peers_only_under_a_flood() -> None:
@@ -186,6 +182,8 @@ def test_a_node_hears_its_peers_only_under_a_flood() -> None:
         sensor = Link("sensor", {"plant": ep.local_address}, A, KEY)
         peer_sock.sendto(sensor.seal("plant", "advance", {"k": 0}), ep.local_address)
         peer_sock.sendto(b'{"op": "hello"}', ep.local_address)  # from the peer, no tag
+        bad_array = sensor.seal("plant", "x", {"a": {"array": 5, "shape": 3}})
+        peer_sock.sendto(bad_array, ep.local_address)  # the peer's, a malformed array
         got = await node.get("advance", timeout=5.0)
         silence = await node.get("advance", timeout=0.05)
         await asyncio.sleep(0.05)
@@ -200,7 +198,7 @@ def test_a_node_hears_its_peers_only_under_a_flood() -> None:
     got, silence, report = asyncio.run(scenario())
     assert got["op"] == "advance" and got["sender"] == "sensor"
     assert silence == ["silence"]
-    assert report["refused_messages"] == {"tag": 1}
+    assert report["refused_messages"] == {"tag": 1, "malformed": 1}
     assert 0 < sum(report["refused_sources"].values()) <= 2000
     assert report["dropped_queue_full"] == 0
 

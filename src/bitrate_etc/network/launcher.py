@@ -1042,7 +1042,7 @@ def _collect(
     """The run from the processes' reports; a failed run's from what they wrote (a report
     missing: the controller's journals, else nothing), so that its data up to the failure
     is kept and its result says how it failed."""
-    from .roles.controller import _controller_wall_report
+    from .roles.controller import controller_wall_report
 
     missing = [r for r in roles if r != "injector" and not (work / f"{r}.report").exists()]
     if failure is None and missing:  # every process finished, yet a report is not there
@@ -1067,7 +1067,7 @@ def _collect(
     controller = _read_json(work / "controller.report")
     if controller is None:  # the journals of every process that ran as the controller
         try:
-            controller = _controller_wall_report(journal, events, math.nan, False)
+            controller = controller_wall_report(journal, events, math.nan, False)
         except (OSError, ValueError, KeyError, TypeError):
             controller = {"states": [], "received": []}
 

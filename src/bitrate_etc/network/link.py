@@ -1,7 +1,7 @@
 """The processes' own messages (plant <-> sensor, controller -> plant, the commands), sealed.
 
-A message is a JSON object (numpy arrays as :func:`~bitrate_etc.network.runtime.to_plain`
-writes them; floats round-trip exactly) that names
+A message is a JSON object of plain values (the node converts numpy arrays with
+:func:`~bitrate_etc.network.runtime.to_plain`; floats round-trip exactly) that names
 its ``op``, its ``sender`` and receiver (``to``) roles, its sequence number ``n`` on that
 link (one counter per receiver) and, without a key, the run's session id (``s``).
 With a key the datagram is the JSON text, a zero byte and a 32-byte tag::
@@ -33,7 +33,6 @@ from typing import Any
 
 from .errors import MessageRefused
 from .frame import FrameKey
-from .runtime import from_plain, to_plain
 from .udp import Address
 
 __all__ = ["LINK_TAG_BYTES", "WINDOW", "Link"]
@@ -103,13 +102,14 @@ class Link:
         return hmac.new(self._key, msg, hashlib.sha256).digest()
 
     def seal(self, to: str, op: str, fields: dict[str, Any]) -> bytes:
-        """The datagram of message ``op`` with ``fields`` to the peer ``to``."""
+        """The datagram of message ``op`` with ``fields`` (plain JSON values) to the peer
+        ``to``."""
         n = self._sent.get(to, self._first) + 1
         self._sent[to] = n
         head: dict[str, Any] = {"op": op, "sender": self.role, "to": to, "n": n}
         if self._key is None:
             head["s"] = self.session.hex()
-        body = json.dumps({**head, **to_plain(fields)}, allow_nan=True).encode()
+        body = json.dumps({**head, **fields}, allow_nan=True).encode()
         return body if self._key is None else body + b"\x00" + self._tag(body)
 
     def open(self, data: bytes, addr: Address) -> dict[str, Any]:
@@ -168,8 +168,5 @@ class Link:
                 f"last {WINDOW} (a replay)",
                 reason="replayed",
             )
-        try:
-            out: dict[str, Any] = from_plain(msg)
-        except (ValueError, TypeError):
-            raise MessageRefused("a message with a malformed array", reason="malformed") from None
+        out: dict[str, Any] = msg
         return out

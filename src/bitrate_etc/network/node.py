@@ -41,7 +41,7 @@ from .errors import FrameError, MessageRefused, NetworkUsageError, PeerSilent
 from .frame import FrameKey, FrameKind, frame_overhead_bits
 from .link import Link
 from .recovery import SLOT_POLICIES, Recovery
-from .runtime import RunSpec
+from .runtime import RunSpec, from_plain, to_plain
 from .udp import Address, UdpEndpoint
 
 __all__ = [
@@ -282,7 +282,7 @@ class Node:
         self.ep.send(data, self.peers[role])
 
     def send(self, role: str, op: str, **fields: Any) -> None:
-        self.ep.send(self.link.seal(role, op, fields), self.peers[role])
+        self.ep.send(self.link.seal(role, op, to_plain(fields)), self.peers[role])
 
     @property
     def ready(self) -> bool:
@@ -303,8 +303,12 @@ class Node:
                 continue
             try:
                 msg = self.link.open(dg.data, dg.addr)
+                msg = from_plain(msg)
             except MessageRefused as exc:
                 self.refused[exc.reason] += 1
+                continue
+            except (ValueError, TypeError):  # a malformed array
+                self.refused["malformed"] += 1
                 continue
             sender = str(msg["sender"])
             if msg["op"] == "ping":

@@ -33,7 +33,7 @@ from .roles.controller import (
 from .roles.injector import run_injector
 from .roles.plant import run_plant
 from .roles.sensor import run_sensor, run_sensor_recovery, run_sensor_wall
-from .runtime import PlantCore, RunSpec, prepare
+from .runtime import PlantCore, RunSpec, from_plain, prepare, to_plain
 from .udp import open_endpoint
 
 __all__ = ["run_node", "warm_up"]
@@ -85,9 +85,10 @@ def warm_up(spec: RunSpec) -> None:
     t = max(spec.design.t0, got[0] - SENSOR_PERIOD)
     ev = plant.sample(t, got[1])
     here = ("127.0.0.1", 0)
-    link = Link("sensor", {"plant": here}, b"warm-up", None)
-    Link("plant", {}, b"warm-up", None).seal("sensor", "event", {"t": ev.t, "x": ev.x, "xe": ev.xe})
-    link.open(Link("plant", {}, b"warm-up", None).seal("sensor", "event", {"x": ev.x}), here)
+    wire = Link("plant", {}, b"warm-up", None).seal(
+        "sensor", "event", to_plain({"t": ev.t, "x": ev.x, "xe": ev.xe})
+    )
+    from_plain(Link("sensor", {"plant": here}, b"warm-up", None).open(wire, here))
     try:
         _k, packet = sensor.transmit_packet(ev.t, ev.xe, ev.V, ev.Vd, ev.reason)
     except NoAllocation:

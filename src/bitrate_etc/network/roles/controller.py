@@ -32,6 +32,7 @@ from ..recovery import SLOT_MAX, TICK_BYTES, SlotRule, choose_slot, tick_index
 from ..runtime import EndpointState, to_plain
 
 __all__ = [
+    "controller_wall_report",
     "run_controller",
     "run_controller_recovery",
     "run_controller_wall",
@@ -378,7 +379,7 @@ async def run_controller_wall_recovery(node: Node) -> None:
         ended = await node.ended(after, "channel")
         log(events, {"after_end": after.get("after the end", 0)})
         log(events, {"not_logged": max(0, logged[0] - MAX_EVENT_LINES)})
-        node.write_report(_controller_wall_report(journal, events, ended, opts.rejoin))
+        node.write_report(controller_wall_report(journal, events, ended, opts.rejoin))
 
 
 #: refused frames logged one line each in a run; the rest are counted (``not_logged``)
@@ -388,7 +389,7 @@ MAX_EVENT_LINES = 10_000
 DUPLICATE = "duplicate (its ACK_AT again, not decoded)"
 
 
-def _controller_wall_report(
+def controller_wall_report(
     journal: Path | None, events: Path | None, ended: float, rejoined: bool
 ) -> dict[str, Any]:
     """The wall-clock controller's report from its journals (those of every process that
