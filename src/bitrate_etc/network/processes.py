@@ -9,11 +9,18 @@ clock and the protocol of the run; the wall-clock processes keep awake meanwhile
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
+import signal
 import sys
+import time
+from pathlib import Path
+from typing import Any
 
 from ..coding.base import NoAllocation
 from .errors import NetworkUsageError
 from .frame import Frame, encode_frame
+from .link import Link
 from .node import SENSOR_PERIOD, Node, NodeOptions, slot_protocol
 from .nodes import ControllerNode, SensorNode
 from .roles.channel import run_channel, run_channel_recovery, run_channel_wall
@@ -26,7 +33,7 @@ from .roles.controller import (
 from .roles.injector import run_injector
 from .roles.plant import run_plant
 from .roles.sensor import run_sensor, run_sensor_recovery, run_sensor_wall
-from .runtime import PlantCore, RunSpec, decode_message, encode_message, prepare
+from .runtime import PlantCore, RunSpec, from_plain, prepare, to_plain
 from .udp import open_endpoint
 
 __all__ = ["run_node", "warm_up"]
@@ -77,7 +84,11 @@ def warm_up(spec: RunSpec) -> None:
         return
     t = max(spec.design.t0, got[0] - SENSOR_PERIOD)
     ev = plant.sample(t, got[1])
-    decode_message(encode_message("event", t=ev.t, x=ev.x, xe=ev.xe, V=ev.V, Vd=ev.Vd))
+    here = ("127.0.0.1", 0)
+    wire = Link("plant", {}, b"warm-up", None).seal(
+        "sensor", "event", to_plain({"t": ev.t, "x": ev.x, "xe": ev.xe})
+    )
+    from_plain(Link("sensor", {"plant": here}, b"warm-up", None).open(wire, here))
     try:
         _k, packet = sensor.transmit_packet(ev.t, ev.xe, ev.V, ev.Vd, ev.reason)
     except NoAllocation:
@@ -92,19 +103,55 @@ def warm_up(spec: RunSpec) -> None:
 
 
 async def _main(opts: NodeOptions) -> None:
+    status: dict[str, Any] = {"role": opts.role, "status": "starting", "started": time.time()}
+    loop = asyncio.get_running_loop()
+    # the launcher's SIGTERM (another process failed) cancels whatever runs, from the first
+    # instant (a warm-up in progress: at its end); the role writes what it has, and the
+    # status says so
+    running: list[asyncio.Task[Any]] = []
+    me = asyncio.current_task()
+    assert me is not None
+    loop.add_signal_handler(signal.SIGTERM, lambda: (running[-1] if running else me).cancel())
+    nodes: list[Node] = []
+    try:
+        await _run(opts, running, nodes)
+        status["status"] = "finished"
+    except asyncio.CancelledError:
+        status |= {"status": "aborted", "error": "stopped by SIGTERM (the launcher)"}
+        raise NetworkUsageError(
+            f"the {opts.role} was stopped (SIGTERM) before its run ended", parameter="network"
+        ) from None
+    except BaseException as exc:
+        status |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+        raise
+    finally:
+        status["ended"] = time.time()
+        if nodes:
+            status["link"] = nodes[0].link_report()
+        _write_status(opts, status)
+
+
+async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[Node]) -> None:
+    """Load, warm up, bind, wait for the start, run the role's main (``running``: its task,
+    for the SIGTERM handler; ``nodes``: the node, for the status)."""
     tag_bits = opts.key.tag_bits if opts.key is not None else opts.tag_bits
     spec = prepare(opts.experiment, seed=opts.seed, horizon=opts.horizon, tag_bits=tag_bits)
     if opts.clock == "wall" and opts.role in ("plant", "sensor", "controller", "channel"):
         warm_up(spec)
     if opts.standby:  # imported and warmed up: take over when told (the port is free then)
-        line = await asyncio.to_thread(sys.stdin.readline)
-        if line.strip() != "go":
+        print("ready", flush=True)
+        line = (await asyncio.to_thread(sys.stdin.readline)).split()
+        if not line or line[0] != "go":
             return
+        if len(line) > 1:  # the epoch of the run's t0, known once the run started
+            opts = dataclasses.replace(opts, epoch=float(line[1]))
     ep = await open_endpoint(opts.listen[0], opts.listen[1])
     node = Node(opts, spec, ep)
+    nodes.append(node)
     pump = asyncio.create_task(node.pump())
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
     try:
+        await node.wait_start()
         main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
         if opts.recovery and opts.clock == "virtual":
             main = _RECOVERY_MAIN.get(opts.role, main)
@@ -118,13 +165,27 @@ async def _main(opts: NodeOptions) -> None:
             main = _WALL_RECOVERY_MAIN[opts.role]
         if opts.role == "injector":
             main = run_injector
-        await (main or _ROLE_MAIN[opts.role])(node)
+        task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))
+        running.append(task)
+        await task
     finally:
         node.done = True
         pump.cancel()
         if awake is not None:
             awake.cancel()
         ep.close()
+
+
+def _write_status(opts: NodeOptions, status: dict[str, Any]) -> None:
+    """``REPORT.status``: how the process ended (finished, failed with its error, aborted),
+    when (real s), and its link's counts; the launcher names the process that failed first
+    by it."""
+    if opts.report is None:
+        return
+    path = Path(opts.report + ".status")
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(status, allow_nan=True), encoding="utf-8")
+    tmp.replace(path)
 
 
 def run_node(opts: NodeOptions) -> None:

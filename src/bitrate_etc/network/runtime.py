@@ -13,7 +13,9 @@ module holds what is not I/O:
 * :func:`assemble` — the :class:`~bitrate_etc.result.SimulationResult` of a networked run
   from the reports of the plant, the sensor and the controller, judged by the loop's own
   monitors (:data:`bitrate_etc.kernel.MONITORS`);
-* the messages of the local links (JSON; floats round-trip exactly through ``repr``).
+* the plain form of the local links' messages (:func:`to_plain`, :func:`from_plain`: numpy
+  arrays as ``{"array", "shape"}``; floats round-trip exactly through JSON), which
+  :mod:`bitrate_etc.network.link` seals.
 
 The plant, like the simulator, carries the augmented state z = (x, x_e, w) with
 x_e = x − x̂ (u = K x̂ = K (x − x_e)). At a reception r_k the actuator's x̂ jumps to the
@@ -28,7 +30,6 @@ clock) or samples (wall clock); the controller gets frame bytes only.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pickle
 from dataclasses import dataclass
@@ -52,13 +53,12 @@ from .errors import NetworkUsageError
 from .recovery import BaseState
 
 __all__ = [
+    "NETWORK_FAILURE",
     "EndpointState",
     "PlantCore",
     "PlantEvent",
     "RunSpec",
     "assemble",
-    "decode_message",
-    "encode_message",
     "from_plain",
     "prepare",
     "to_plain",
@@ -154,26 +154,6 @@ def from_plain(value: Any) -> Any:
     return value
 
 
-def encode_message(op: str, **fields: Any) -> bytes:
-    """A local-link message: JSON, numpy arrays as ``{"array", "shape"}``, floats exact
-    (``repr`` round-trips binary64)."""
-    return json.dumps({"op": op, **to_plain(fields)}, allow_nan=True).encode()
-
-
-def decode_message(data: bytes) -> dict[str, Any]:
-    """The message of :func:`encode_message`; raises NetworkUsageError on anything else."""
-    try:
-        msg = json.loads(data.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise NetworkUsageError(f"not a local-link message: {exc}", parameter="message") from None
-    if not isinstance(msg, dict) or not isinstance(msg.get("op"), str):
-        raise NetworkUsageError(
-            "a local-link message is a JSON object with an `op`", parameter="message"
-        )
-    out: dict[str, Any] = from_plain(msg)
-    return out
-
-
 # ============================================================================ the plant
 
 
@@ -187,6 +167,10 @@ class _Bound(Encoder):
         self.delta, self.t_ref = delta, float(t_ref)
         if xhat_r is not None and r is not None:
             self.xhat_r, self.r = np.asarray(xhat_r, dtype=float), float(r)
+
+
+#: the name of the stop at which a failed networked run's record ends (:meth:`PlantCore.abort`)
+NETWORK_FAILURE = "network_failure"
 
 
 @dataclass(frozen=True)
@@ -325,6 +309,30 @@ class PlantCore:
         self._state_at_event = None
         self.events -= 1
         self.loop.txs.pop()
+
+    def abort(self, message: str) -> None:
+        """The run failed (a process died, a timeout): the record ends at the loop's last
+        point (its last event, sample or jump), a stop named :data:`NETWORK_FAILURE`, so
+        that nothing after it is made up (the loop is not flowed on to the horizon). A stop
+        already recorded stays."""
+        if self.stop is not None:
+            return
+        track, point = self.loop.track, self.loop.point
+        # the loop's point (its last event, sample or jump) is on the running segment
+        if point is not None and point.t >= track.t:
+            t, last = float(point.t), (point.z.copy(), point.Phi.copy())
+        else:
+            t, last = float(track.t), (track.z.copy(), track.Phi.copy())
+        # a run that failed before anything happened ends one ulp after t0 (the record's
+        # rates divide by its length): the state there is x(t0)
+        t = max(t, math.nextafter(self.spec.design.t0, math.inf))
+        self.stop = (
+            NETWORK_FAILURE,
+            "the networked run's record ends where it failed",
+            f"NETWORK FAILURE at t = {t:.9g}: {message}",
+            t,
+            last,
+        )
 
     def stop_at_event(self, name: str, rule: str, message: str) -> None:
         """The sensor could not transmit at the event (no allocation): the run stops there."""
