@@ -896,6 +896,14 @@ def _fmt(x: float | None, digits: int = 5) -> str:
     return f"{x:.{digits}g}"
 
 
+def _diff(c: NumberCheck) -> str:
+    """The difference of a design constant from the paper's, or "< 1e-12" when it is below
+    rounding (the last ulps of a constant differ from one BLAS kernel to another)."""
+    if c.diff < 1e-12 * max(1.0, abs(c.published)):
+        return "< 1e-12"
+    return _fmt(c.diff, 3)
+
+
 def _range(lo: float, hi: float, digits: int = 5) -> str:
     return f"{_fmt(lo, digits)} – {_fmt(hi, digits)}"
 
@@ -1048,7 +1056,7 @@ def _markdown(rep: ReproductionResult, files: list[tuple[str, str]]) -> str:
         if c.deterministic:
             L.append(
                 f"| `{c.key}` | {c.scenario or 'all'} | {_cell(c.what)} | {_fmt(c.published)} "
-                f"| {_fmt(c.ours, 6)} | {_fmt(c.diff, 3)} | ±{c.abs_tol:g} "
+                f"| {_fmt(c.ours, 6)} | {_diff(c)} | ±{c.abs_tol:g} "
                 f"| {'yes' if c.ok else '**NO**'} | {_cell(c.why)} |"
             )
     L += [
