@@ -87,6 +87,11 @@ class Design:
     #: how T_M was chosen: ``"given"`` (a number in the file), ``"paper"`` or ``"auto: ..."``
     #: with the reason (see :func:`choose_T_M`); ``"none"`` for instantaneous triggers
     T_M_rule: str = "none"
+    #: the experiment the design was built from (:meth:`from_experiment`; ``None`` from
+    #: :func:`build_design`): :func:`bitrate_etc.simulate` runs a design that has one with
+    #: its ``[simulation]`` and ``[disturbance]`` tables, so that the design and the
+    #: experiment give the same run
+    experiment: Experiment | None = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ the constants
     @property
@@ -283,15 +288,21 @@ class Design:
 
     @classmethod
     def from_experiment(cls, exp: Experiment, *, strict: bool = True) -> Design:
-        """Build the design an experiment file describes (``[quantizer] kind`` included)."""
+        """Build the design an experiment file describes (``[quantizer] kind`` included).
+
+        The design keeps ``exp`` (:attr:`experiment`): ``simulate(design)`` is then
+        ``simulate(exp)``, the same disturbance, horizon, grid, seed and bit policy.
+        """
         kind = exp.quantizer.kind
         if exp.channel.delay in UNKNOWN_DELAYS or exp.simulation.trigger == "threshold":
-            return _threshold_design(exp, strict)
-        if kind == "hypercube":
-            return design_from_experiment(exp, strict=strict)
-        if exp.simulation.trigger == "delayed" and exp.channel.T_M == "auto":
-            return _scheme_auto_T_M(exp, strict)
-        return adapt(kind, design_from_experiment(exp, strict=strict), strict=strict)
+            design = _threshold_design(exp, strict)
+        elif kind == "hypercube":
+            design = design_from_experiment(exp, strict=strict)
+        elif exp.simulation.trigger == "delayed" and exp.channel.T_M == "auto":
+            design = _scheme_auto_T_M(exp, strict)
+        else:
+            design = adapt(kind, design_from_experiment(exp, strict=strict), strict=strict)
+        return dataclasses.replace(design, experiment=exp)
 
 
 # ============================================================================ building

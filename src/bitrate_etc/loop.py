@@ -67,10 +67,16 @@ def simulate(
     Parameters
     ----------
     experiment : an :class:`~bitrate_etc.experiment.Experiment` (its design, disturbance,
-        bit policy, horizon and grid are used) or a :class:`~bitrate_etc.design.Design`.
+        bit policy, horizon, grid and every other ``[simulation]`` key are used) or a
+        :class:`~bitrate_etc.design.Design`. A design built by
+        :meth:`~bitrate_etc.design.Design.from_experiment` keeps its experiment and runs
+        with that experiment's settings: ``simulate(Design.from_experiment(exp))`` is
+        ``simulate(exp)``. A design of :func:`~bitrate_etc.design.build_design` runs
+        with the defaults below.
     bits : bit policy: ``"minimum"``, ``"max"``, a list (then minimum), or a callable
         ``f(BitContext) -> int``; overrides the experiment's.
-    disturbance : overrides the experiment's (default with a Design: zero).
+    disturbance : overrides the experiment's (default with a design of
+        :func:`~bitrate_etc.design.build_design`: zero).
     horizon, grid : the time horizon (s) and the number of uniform output intervals.
     seed : for random disturbances without their own seed; recorded in the result.
     throw : raise :class:`~bitrate_etc.errors.GuaranteeViolated` if a monitor fires.
@@ -93,13 +99,22 @@ def simulate(
     if isinstance(experiment, Experiment):
         with single_threaded_blas():  # the design's expm calls are tiny too
             design = Design.from_experiment(experiment)
-        sim = experiment.simulation
+    elif isinstance(experiment, Design):
+        design = experiment
+    else:
+        raise InvalidExperiment(
+            f"simulate() takes an Experiment or a Design; got {type(experiment).__name__}",
+            parameter="experiment",
+        )
+    source = design.experiment  # the experiment of Design.from_experiment, else None
+    if source is not None:
+        sim = source.simulation
         horizon = sim.horizon if horizon is None else horizon
         grid = sim.grid if grid is None else grid
         seed = sim.seed if seed is None else seed
         if disturbance is None:
             disturbance, seed_used = disturbance_from_spec(
-                experiment.disturbance, design.n, float(horizon) - design.t0, design.t0, seed
+                source.disturbance, design.n, float(horizon) - design.t0, design.t0, seed
             )
             seed = seed_used if seed_used is not None else seed
         bits = sim.bits if bits is None else bits
@@ -111,19 +126,13 @@ def simulate(
             sensor_period = sim.sensor_period
         if sensor_lookahead is None:
             sensor_lookahead = sim.sensor_lookahead
-        title = experiment.title
-    elif isinstance(experiment, Design):
-        design = experiment
+        title = source.title
+    else:
         horizon = 40.0 if horizon is None else horizon
         grid = 4000 if grid is None else grid
         title = design.title
         if disturbance is None:
             disturbance = ZeroDisturbance(design.n)
-    else:
-        raise InvalidExperiment(
-            f"simulate() takes an Experiment or a Design; got {type(experiment).__name__}",
-            parameter="experiment",
-        )
     if not (isinstance(horizon, int | float) and math.isfinite(horizon) and horizon > design.t0):
         raise InvalidExperiment(
             f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
