@@ -1,7 +1,7 @@
 """Writing results to files: atomically, in formats a user opens where they work.
 
 * ``result.json`` — design, transmissions (with payload hex), summary, monitors, version, seed;
-* ``trajectory.csv`` — ``t, phase, x1..xn, xhat1..xhatn, V, Vd, b, de, xe_inf``;
+* ``trajectory.csv`` — ``t, phase, x1..xn, xhat1..xhatn, V, Vd, b, de, xe_inf, N``;
 * ``transmissions.csv`` — one row per transmission;
 * ``trajectory.nc`` (``netcdf``, xarray + h5netcdf) and ``result.mat`` (``mat``, scipy.io).
 
@@ -204,6 +204,7 @@ def write_netcdf(result: SimulationResult, path: str | Path) -> None:
             "b": ("row", tr.b),
             "de": ("row", tr.de),
             "xe_inf": ("row", tr.xe_inf),
+            **({} if tr.N is None else {"N": ("row", tr.N)}),
             "phase": ("row", np.array(tr.phase, dtype="U4")),
             "tx_t": ("k", np.array([t.t for t in txs], dtype=float)),
             "tx_r": ("k", np.array([np.nan if t.r is None else t.r for t in txs], dtype=float)),
@@ -239,6 +240,7 @@ def write_mat(result: SimulationResult, path: str | Path) -> None:
             "b": tr.b,
             "de": tr.de,
             "xe_inf": tr.xe_inf,
+            **({} if tr.N is None else {"N": tr.N}),
             "tx_k": np.array([t.k for t in txs], dtype=float),
             "tx_t": np.array([t.t for t in txs], dtype=float),
             "tx_r": np.array([np.nan if t.r is None else t.r for t in txs], dtype=float),
@@ -377,6 +379,7 @@ def _read_trajectory(path: Path) -> Trajectory:
         b=column("b"),
         de=column("de"),
         xe_inf=column("xe_inf"),
+        N=column("N") if "N" in col else None,
     )
 
 

@@ -10,6 +10,7 @@ a loop's state extends :class:`LoopState`.
 
 from __future__ import annotations
 
+import bisect
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -509,14 +510,20 @@ def dense(
         Zf[-1], Phf[-1] = last
     Z_parts: list[FloatArray] = [Zf]
     tau = np.concatenate([ts[lo:hi] - seg.t_ref for seg, lo, hi in spans]) if spans else ts[:0]
-    # the scheme's ε-numerator N(t) on every row
-    D_parts = [design.coding.rows_numerator(Phf, [seg.delta for seg, _, _ in spans], counts, tau)]
+    # the scheme's ε-numerator N(t) on every row, and its bound on ‖x_e‖∞ (the d_e column)
+    coding = design.coding
+    deltas = [seg.delta for seg, _, _ in spans]
+    N_flow = coding.rows_numerator(Phf, deltas, counts, tau)
+    D_parts = [N_flow]
+    E_parts = [coding.inf_bound_rows(N_flow, Phf, deltas, counts, tau)]
     nflow = sum(len(p) for p in T_parts)
     rank = np.full(nflow + 2 * len(jumps), _PHASE_ORDER["flow"])
     if jumps:
         T_parts.append(np.array([j.r for j in jumps for _ in (0, 1)]))
         Z_parts.append(np.array([z for j in jumps for z in (j.z_pre, j.z_post)]))
-        D_parts.append(np.array([d for j in jumps for d in (j.de_pre, j.de_post)]))
+        N_jumps = np.array([d for j in jumps for d in (j.de_pre, j.de_post)])
+        D_parts.append(N_jumps)
+        E_parts.append(coding.inf_bound_rows(N_jumps, *_jump_boxes(design, flow, segments, jumps)))
         rank[nflow::2] = _PHASE_ORDER["pre"]
         rank[nflow + 1 :: 2] = _PHASE_ORDER["post"]
     t_all = np.concatenate(T_parts)
@@ -528,8 +535,9 @@ def dense(
     xhat = x - xe
     V = row_sums((x @ design.P) * x)
     Vd = (design.Vd0 - design.V0) * np.exp(-design.beta * (t_arr - t0)) + design.V0
-    de = np.concatenate(D_parts)[order]
-    for arr in (t_arr, xe, x, xhat, V, Vd, de):
+    N = np.concatenate(D_parts)[order]
+    de = np.concatenate(E_parts)[order]
+    for arr in (t_arr, xe, x, xhat, V, Vd, de, N):
         arr.setflags(write=False)
     b = V / Vd
     xe_inf = row_max(np.abs(xe))
@@ -545,8 +553,33 @@ def dense(
         b=b,
         de=de,
         xe_inf=xe_inf,
+        N=N,
         xe=xe,
     )
+
+
+def _jump_boxes(
+    design: Design, flow: Flow, segments: list[Segment], jumps: list[Jump]
+) -> tuple[FloatArray, list[Any], list[int], FloatArray]:
+    """The boxes just before and just after every reception r (the ``pre`` and ``post``
+    rows), for :meth:`~bitrate_etc.coding.base.CodingScheme.inf_bound_rows`: δ and
+    τ = r − t_ref of the segment that ends at r and of the one in force from r on, and
+    their Φ when the scheme declares ``inf_needs_boxes`` (else zeros)."""
+    m = 2 * len(jumps)
+    n = design.n
+    boxes = design.coding.inf_needs_boxes
+    starts = [s.t0 for s in segments]
+    Phis, deltas, taus = [], [], []
+    for j in jumps:
+        before = segments[max(bisect.bisect_left(starts, j.r) - 1, 0)]
+        after = segments[max(bisect.bisect_right(starts, j.r) - 1, 0)]
+        for seg in (before, after):
+            if boxes:
+                Phis.append(flow.eA(j.r - seg.t0) @ seg.Phi if j.r > seg.t0 else seg.Phi)
+            deltas.append(seg.delta)
+            taus.append(j.r - seg.t_ref)
+    Phi_rows = np.array(Phis) if boxes else np.zeros((m, n, n))
+    return Phi_rows, deltas, [1] * m, np.array(taus)
 
 
 def _first_time(t: FloatArray, over: np.ndarray, *others: float) -> float | None:
@@ -581,8 +614,9 @@ def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
 
 
 def _encoding_error(loop: LoopState, traj: Trajectory) -> Monitor:
-    xe = traj.x - traj.xhat if traj.xe is None else traj.xe
-    measured, bound, claim = loop.design.coding.error_bound(xe, traj.de)
+    measured, bound = traj.xe_inf, traj.de
+    how = loop.design.coding.inf_bound_text
+    claim = "||x_e||_inf / d_e" + (f" (d_e = {how})" if how else "")
     ratio = np.where(bound > 0, measured / np.where(bound > 0, bound, 1.0), 0.0)
     j = int(np.argmax(ratio))
     out = loop.out_of_box

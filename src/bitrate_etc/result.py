@@ -113,7 +113,13 @@ class Monitor:
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """The dense trajectory: a uniform ``flow`` grid plus ``pre``/``post`` rows at each r_k."""
+    """The dense trajectory: a uniform ``flow`` grid plus ``pre``/``post`` rows at each r_k.
+
+    ``de`` is a bound on ‖x_e(t)‖∞ for every coding scheme (the ``encoding_error``
+    monitor checks ``xe_inf <= de``); ``N`` is the scheme's ε-numerator,
+    ε(t) = N(t) / (c √V_d(t)) of (16): d_e itself for the paper's hypercube, a
+    2-norm quantity for the modal and the timing schemes (docs/cli.md, trajectory.csv).
+    """
 
     t: FloatArray
     phase: tuple[str, ...]
@@ -124,6 +130,8 @@ class Trajectory:
     b: FloatArray
     de: FloatArray
     xe_inf: FloatArray
+    #: the scheme's ε-numerator N(t) (``None``: read from a file written without it)
+    N: FloatArray | None = None
     #: the encoding error x − x̂ as the flow carried it (to its own relative precision);
     #: ``xe_inf`` is its row maximum. Not written to files (``None`` when read back).
     xe: FloatArray | None = field(default=None, repr=False, compare=False)
@@ -136,6 +144,7 @@ class Trajectory:
             + [f"x{i + 1}" for i in range(n)]
             + [f"xhat{i + 1}" for i in range(n)]
             + ["V", "Vd", "b", "de", "xe_inf"]
+            + ([] if self.N is None else ["N"])
         )
 
     def to_csv(self, path: str | Path) -> None:
@@ -153,6 +162,8 @@ class Trajectory:
                     repr(float(self.de[i])),
                     repr(float(self.xe_inf[i])),
                 ]
+                if self.N is not None:
+                    row.append(repr(float(self.N[i])))
                 fh.write(",".join(row) + "\n")
         del n
 
@@ -165,6 +176,8 @@ class Trajectory:
         for i in range(self.xhat.shape[1]):
             data[f"xhat{i + 1}"] = self.xhat[:, i]
         data.update(V=self.V, Vd=self.Vd, b=self.b, de=self.de, xe_inf=self.xe_inf)
+        if self.N is not None:
+            data["N"] = self.N
         return pd.DataFrame(data)
 
 

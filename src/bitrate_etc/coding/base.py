@@ -138,7 +138,9 @@ class CodingScheme(ABC):
        (δ after the transmission).
     6. **Wire.** :meth:`pack` / :meth:`unpack`: a packet is bytes, header included; the
        header is :attr:`header_bytes` long; :meth:`payload_bits` counts the payload.
-    7. **Monitors.** :meth:`error_bound` is the bound the ``encoding_error`` monitor checks.
+    7. **Monitors.** :meth:`inf_bound_rows` bounds ‖x_e‖∞ on the output rows: the
+       trajectory's ``de`` column, which the ``encoding_error`` monitor checks against
+       ``xe_inf`` (with :attr:`inf_needs_boxes`, the loop passes every row's box data).
     8. **Baseline.** :meth:`periodic_alloc` and :meth:`initial_alloc` size the
        time-triggered loop of :mod:`bitrate_etc.timetriggered`.
     9. **Own thresholds** (the :attr:`threshold_trigger` capability, :class:`ThresholdCoding`):
@@ -159,6 +161,8 @@ class CodingScheme(ABC):
     #: capability: the scheme triggers on the true error against its own thresholds over a
     #: channel of unknown delay (item 9: it is a :class:`ThresholdCoding` too)
     threshold_trigger: ClassVar[bool] = False
+    #: capability: :meth:`inf_bound_rows` reads the rows' boxes (Φ, δ, τ), not only N
+    inf_needs_boxes: ClassVar[bool] = False
     #: bytes of the packet header
     header_bytes: int
 
@@ -251,10 +255,22 @@ class CodingScheme(ABC):
         return self.payload_bits(alloc) / self.n
 
     # 7. monitors -------------------------------------------------------------------
+    #: how :meth:`inf_bound_rows` bounds ‖x_e‖∞, for the ``encoding_error`` monitor's
+    #: message (empty: d_e(t) of (12), (26a), the monitor's rule itself)
+    inf_bound_text: ClassVar[str]
+
     @abstractmethod
-    def error_bound(self, xe: FloatArray, N: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-        """(measured error per row, its bound per row, the claim's text) for the
-        ``encoding_error`` monitor, from x_e and N on the output rows."""
+    def inf_bound_rows(
+        self,
+        N: FloatArray,
+        Phis: FloatArray,
+        deltas: Sequence[Bound],
+        counts: Sequence[int],
+        taus: FloatArray,
+    ) -> FloatArray:
+        """A bound on ‖x_e‖∞ on output rows (the trajectory's d_e(t)), from the rows'
+        ε-numerator N and, as for :meth:`rows_numerator`, their Φ, δ per segment and τ
+        (filled only when the scheme declares :attr:`inf_needs_boxes`)."""
 
     # 8. baseline -------------------------------------------------------------------
     @abstractmethod

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .. import bounds as bd
-from .._linalg import FloatArray, inf_norm, inf_norms, row_max, two_norm
+from .._linalg import FloatArray, inf_norm, inf_norms, two_norm
 from ..conditions import Condition, affine_channel_condition
 from ..policies import BitContext, checked_bits
 from .base import Allocation, BestSpec, BitRequest, CodingScheme, Encoded, NoAllocation, wire_stop
@@ -178,9 +178,18 @@ class HypercubeScheme(CodingScheme):
         return int(sum(alloc))
 
     # 7. monitors
-    def error_bound(self, xe: FloatArray, N: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-        """‖x_e‖∞ ≤ d_e, (12)."""
-        return row_max(np.abs(xe)), N, "||x_e||_inf / d_e"
+    inf_bound_text = ""  # d_e(t) of (12), (26a): the monitor's own rule
+
+    def inf_bound_rows(
+        self,
+        N: FloatArray,
+        Phis: FloatArray,
+        deltas: Sequence[Any],
+        counts: Sequence[int],
+        taus: FloatArray,
+    ) -> FloatArray:
+        """‖x_e‖∞ ≤ d_e (12): the ε-numerator is d_e itself."""
+        return N
 
     # 8. baseline
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:

@@ -109,6 +109,7 @@ class ModalScheme(CodingScheme):
     name = "modal"
     uses_best = True
     needs_exact_flow = True
+    inf_needs_boxes = True
 
     def __init__(self, form: ModalForm, nu: float, n: int) -> None:
         self.form = form
@@ -127,6 +128,10 @@ class ModalScheme(CodingScheme):
             ]
         )
         self.scale = form.normT / math.sqrt(n)
+        #: ‖T_(i,g)‖₂, row i of T on block g's columns: ‖x_e‖∞ ≤ max_i (T_rows d)_i
+        self.T_rows = np.array(
+            [[float(np.linalg.norm(form.T[i, a:b])) for a, b in form.blocks] for i in range(n)]
+        )
         self.has_nu = nu > 0
         self._m_int = [int(v) for v in self.sizes]
         self._sqrt_m_list = [math.sqrt(v) for v in self.sizes]
@@ -395,9 +400,29 @@ class ModalScheme(CodingScheme):
     def payload_bits(self, alloc: Sequence[int]) -> int:
         return sum(p * m for p, m in zip(alloc, self.sizes, strict=True))
 
-    def error_bound(self, xe: FloatArray, N: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-        """‖x_e‖₂ ≤ ‖T‖₂ ‖d‖₂ = √n N(t)."""
-        return np.linalg.norm(xe, axis=1), math.sqrt(self.n) * N, "||x_e||_2 / (||T||_2 ||d||_2)"
+    inf_bound_text = (
+        "max_i sum_g ||T_(i,g)||_2 d_g(t): the per-block bounds ||(T^-1 x_e)_g||_2 <= d_g(t) "
+        "in the state coordinates"
+    )
+
+    def inf_bound_rows(
+        self,
+        N: FloatArray,
+        Phis: FloatArray,
+        deltas: Sequence[Any],
+        counts: Sequence[int],
+        taus: FloatArray,
+    ) -> FloatArray:
+        """‖x_e‖∞ ≤ max_i Σ_g ‖T_(i,g)‖₂ d_g(t): x_e = T ξ with ‖ξ_g‖₂ ≤ d_g, and
+        |x_e,i| ≤ Σ_g ‖T_(i,g)‖₂ ‖ξ_g‖₂ (Cauchy-Schwarz on row i of T, block g's columns)."""
+        out = np.empty(len(taus))
+        i = 0
+        for delta, c in zip(deltas, counts, strict=True):
+            for r in range(i, i + c):
+                d = self.bounds(self.form.block_norms(Phis[r]), delta, float(taus[r]))
+                out[r] = float(np.max(self.T_rows @ d))
+            i += c
+        return out
 
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:
         """Per block: 0 bits where ‖e^{J_g h}‖₂ e^{βh/2} ≤ 1, else

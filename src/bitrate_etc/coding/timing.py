@@ -329,14 +329,23 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         raise NotImplementedError("the timing scheme's packets: parse_event (item 9)")
 
     # 7. monitors
-    def error_bound(self, xe: FloatArray, N: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-        measured = np.sqrt(np.sum(xe * xe, axis=1)) / math.sqrt(self.n)
-        return (
-            measured,
-            N,
-            "||x_e(t)||_2 / (sqrt(n) N(t)), N = c eps_bar sqrt(V_d(t)) after the zoom packet "
-            "(eps <= eps_bar, timing-scheme.md §1) and d_e(t) of (26a) before it,",
-        )
+    inf_bound_text = (
+        "sqrt(n) N(t) >= ||x_e(t)||_2 after the zoom packet, N = c eps_bar sqrt(V_d(t)) "
+        "(eps <= eps_bar, timing-scheme.md §1); d_e(t) of (26a) before it"
+    )
+
+    def inf_bound_rows(
+        self,
+        N: FloatArray,
+        Phis: FloatArray,
+        deltas: Sequence[Any],
+        counts: Sequence[int],
+        taus: FloatArray,
+    ) -> FloatArray:
+        """‖x_e‖∞ ≤ ‖x_e‖₂ ≤ √n N(t) after the zoom packet; before it N is d_e of (26a),
+        a bound on ‖x_e‖∞ itself."""
+        zoomed = np.repeat([bool(d.zoomed) for d in deltas], counts)
+        return np.where(zoomed, math.sqrt(self.n) * N, N)
 
     # 8. baseline: a time-triggered loop has no event times to carry information
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:
