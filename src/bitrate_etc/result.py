@@ -20,6 +20,7 @@ from ._linalg import FloatArray
 from ._version import __version__
 
 if TYPE_CHECKING:
+    import control
     import pandas as pd
 
     from .design import Design
@@ -263,6 +264,52 @@ class SimulationResult:
             [t.to_dict() for t in self.transmissions],
             columns=list(Transmission.__dataclass_fields__),
         )
+
+    def to_control(self) -> control.TimeResponseData:
+        """The run as python-control's :class:`control.TimeResponseData`.
+
+        Returns
+        -------
+        control.TimeResponseData
+            ``time`` the trajectory's rows (the uniform grid and the ``pre``/``post`` rows
+            at each reception, so a jump of x̂ shows as two rows at one time); ``states``
+            x and x̂ (2n of them, labelled ``x1..xn``, ``xhat1..xhatn``); ``outputs`` the
+            plant state x (labelled ``x1..xn``); ``inputs`` u = K x̂ (``u1..um``).
+            ``sysname`` and ``title`` are the run's title; ``params`` holds the run's
+            scalars (status, seed, horizon, quantizer, trigger, transmission count, bits)
+            and ``transmissions`` the :class:`Transmission` records, as attributes of the
+            response. ``control.time_response_plot(resp)`` draws it and
+            ``resp.to_pandas()`` tabulates it.
+        """
+        import control
+
+        tr = self.trajectory
+        n = tr.x.shape[1]
+        K = np.asarray(self.design.K, dtype=float)
+        u = tr.xhat @ K.T
+        x_labels = [f"x{i + 1}" for i in range(n)]
+        resp = control.TimeResponseData(
+            np.asarray(tr.t, dtype=float),
+            np.asarray(tr.x, dtype=float).T,
+            states=np.vstack([tr.x.T, tr.xhat.T]),
+            inputs=u.T,
+            output_labels=x_labels,
+            state_labels=x_labels + [f"xhat{i + 1}" for i in range(n)],
+            input_labels=[f"u{j + 1}" for j in range(K.shape[0])],
+            title=self.title or None,
+            sysname=self.title or "bitrate-etc",
+            params={
+                "status": str(self.status),
+                "seed": self.seed,
+                "horizon": self.horizon,
+                "quantizer": self.design.quantizer,
+                "trigger": self.design.trigger,
+                "transmissions": self.summary.count,
+                "total_bits": self.summary.total_bits,
+            },
+        )
+        resp.transmissions = self.transmissions
+        return resp
 
     def to_dict(self) -> dict[str, Any]:
         return {
