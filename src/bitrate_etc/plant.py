@@ -17,13 +17,15 @@ __all__ = ["Plant", "design_gain"]
 class Plant:
     """A linear time-invariant plant ``dx/dt = A x + B u + v`` (eq. (2)).
 
+    The pair (A, B) must be stabilizable (Section II); this is checked with the
+    Popov-Belevitch-Hautus test on every eigenvalue of ``A`` with a non-negative real part.
+
     Parameters
     ----------
     A : (n, n) array
+        The plant's state matrix.
     B : (n, m) array
-
-    The pair (A, B) must be stabilizable (Section II); this is checked with the
-    Popov-Belevitch-Hautus test on every eigenvalue of ``A`` with a non-negative real part.
+        The plant's input matrix.
     """
 
     A: FloatArray

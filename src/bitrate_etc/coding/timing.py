@@ -14,8 +14,8 @@ controller does.
   ‖z_g(t_x)‖ = J_g(t_x) = j_g √V_d(t_x) (the ratio r_g = ‖z_g‖/J_g reaches 1). One packet
   is in flight at a time; a packet formed while the channel is busy waits in a FIFO queue
   and is sent at the acknowledgement of the one ahead.
-* **Packet** (§2, §9): [prefix codeword of the block][sign, or q phase bits for a pair]
-  [t timing bits: the index of t_x's cell modulo 2^t]; no header, no timestamp (§0):
+* **Packet** (§2, §9): ``[prefix codeword of the block][sign, or q phase bits for a pair]``
+  ``[t timing bits: the index of t_x's cell modulo 2^t]``; no header, no timestamp (§0):
   the bytes are the bits MSB first, zero padded to a byte; the payload bits are counted.
 * **Decoder** (§2-§4): at the reception time t_c, the window [a, t_c] ∋ t_x from its own
   reception history (:func:`~._timing_math.window_start`), the cell
@@ -211,7 +211,7 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         return centres
 
     def event_packet(self, g: int, t_x: float, zg: FloatArray) -> bytes:
-        """[codeword][sign or phase][cell index mod 2^t] of block g's crossing at t_x."""
+        """``[codeword][sign or phase][cell index mod 2^t]`` of block g's crossing at t_x."""
         m = self.active[g]
         bits = self.codewords[g]
         if m.kind == "real":
