@@ -120,7 +120,7 @@ class RateLimited(Channel):
 
 
 #: the delay models of :class:`UnknownDelay` (``[channel] delay``)
-UNKNOWN_DELAYS = ("uniform", "worst")
+UNKNOWN_DELAYS = ("uniform", "worst", "zero")
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,8 @@ class UnknownDelay(Channel):
 
     ``pattern`` ``"uniform"``: Δ_k drawn uniformly in [0, bound], seeded by the run's seed
     (:meth:`sampler`); ``"worst"``: Δ_k = bound for every packet, the pattern that lets the
-    error grow longest before each jump (the derivation's worst case for the guarantee).
+    error grow longest before each jump (the derivation's worst case for the guarantee);
+    ``"zero"``: Δ_k = 0 for every packet, the other end of the interval.
     Neither end reads Δ_k: the decoder knows only the reception times and the bound, the
     sensor the reception times from the acknowledgements. Only a coding scheme with the
     ``threshold_trigger`` capability can run over it; :meth:`delay` refuses.
@@ -150,6 +151,8 @@ class UnknownDelay(Channel):
         bound = float(self.bound)
         if self.pattern == "worst":
             return lambda k: bound
+        if self.pattern == "zero":
+            return lambda k: 0.0
         base = 0 if seed is None else int(seed)
 
         def draw(k: int) -> float:

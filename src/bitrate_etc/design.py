@@ -525,7 +525,7 @@ def _threshold_design(exp: Experiment, strict: bool) -> Design:
         which = [n for n, e in SCHEMES.items() if e.threshold]
         raise InvalidExperiment(
             f'`quantizer.kind` = "{kind}" has no thresholds of its own: `simulation.trigger '
-            f'= "threshold"` and `channel.delay = "uniform" | "worst"` need '
+            f'= "threshold"` and `channel.delay = "uniform" | "worst" | "zero"` need '
             + " or ".join(f'"{w}"' for w in which),
             parameter="quantizer.kind",
         )
@@ -538,7 +538,7 @@ def _threshold_design(exp: Experiment, strict: bool) -> Design:
     if ch.delay not in UNKNOWN_DELAYS or ch.delay_bound is None:
         raise InvalidExperiment(
             f'`quantizer.kind` = "{kind}" needs a channel of unknown bounded delay: '
-            '`channel.delay = "uniform"` or `"worst"` with `delay_bound` (s)',
+            '`channel.delay = "uniform"`, `"worst"` or `"zero"` with `delay_bound` (s)',
             parameter="channel.delay",
         )
     base = exp.with_updates(

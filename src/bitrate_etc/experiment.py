@@ -134,7 +134,8 @@ class ChannelSpec(_Spec):
     Delay models: ``delay`` (a constant Delta_k in seconds, or ``"T_M"``), a
     rate-limited channel ``Delta(p) = latency + n p / rate_bps``, or a delay unknown to
     both ends, ``delay = "uniform"`` (Delta_k uniform in [0, delay_bound], seeded by
-    ``simulation.seed``) or ``"worst"`` (Delta_k = delay_bound), for the timing scheme.
+    ``simulation.seed``), ``"worst"`` (Delta_k = delay_bound) or ``"zero"`` (Delta_k = 0),
+    for the timing scheme.
     """
 
     pbar: int = Field(default=12, ge=1, le=52)
@@ -143,7 +144,7 @@ class ChannelSpec(_Spec):
     #: "auto": a feasible T_M (the paper's rule when it is feasible); "paper": Section VI's
     #: 0.8 min{Gamma1(1,1), T, T*}; or seconds (see bitrate_etc.design.choose_T_M)
     T_M: Literal["auto", "paper"] | Annotated[float, Field(ge=0.0)] = "auto"
-    delay: Literal["T_M", "uniform", "worst"] | Annotated[float, Field(ge=0.0)] = 0.0
+    delay: Literal["T_M", "uniform", "worst", "zero"] | Annotated[float, Field(ge=0.0)] = 0.0
     rate_bps: PositiveFloat | None = None
     latency: Annotated[float, Field(ge=0.0)] = 0.0
     #: bits every packet carries beside its payload on a rate-limited channel (headers)
@@ -165,11 +166,11 @@ class ChannelSpec(_Spec):
                 "`overhead_bits` needs `rate_bps` (Delta(p) = latency + (n p + overhead_bits) / "
                 "rate_bps)"
             )
-        unknown = self.delay in ("uniform", "worst")
+        unknown = self.delay in ("uniform", "worst", "zero")
         if unknown and self.delay_bound is None:
             raise ValueError(f'`delay = "{self.delay}"` needs `delay_bound` (seconds)')
         if not unknown and self.delay_bound is not None:
-            raise ValueError('`delay_bound` needs `delay = "uniform"` or `"worst"`')
+            raise ValueError('`delay_bound` needs `delay = "uniform"`, `"worst"` or `"zero"`')
         return self
 
 
