@@ -216,7 +216,7 @@ def bits_per_transmission(
                 color=C_BOUND_S,
                 markersize=10,
                 markeredgewidth=1.6,
-                label=r"minimum, $n\,\underline{p}_k$",
+                label=r"minimum, $n\,p_{\mathrm{lower}}$",
             )
     ax.axhline(
         d.n * d.pbar,
