@@ -141,11 +141,13 @@ def test_simulate_writes_csv_json_netcdf_mat(cli, example, tmp_path):
 
     import pandas as pd
 
-    txs = pd.read_csv(out / "transmissions.csv")
+    # the files hold shortest round-trip floats: read them back exactly (pandas < 3 parses
+    # with a faster, inexact float parser by default)
+    txs = pd.read_csv(out / "transmissions.csv", float_precision="round_trip")
     assert len(txs) == count
     assert {"k", "t", "r", "p", "p_lower", "bits", "payload"} <= set(txs.columns)
     np.testing.assert_allclose(txs["t"], [t["t"] for t in res["transmissions"]], rtol=0, atol=0)
-    traj = pd.read_csv(out / "trajectory.csv")
+    traj = pd.read_csv(out / "trajectory.csv", float_precision="round_trip")
     assert list(traj.columns[:2]) == ["t", "phase"]
 
     import xarray as xr
