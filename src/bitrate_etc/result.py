@@ -22,6 +22,7 @@ from ._version import __version__
 from .environment import numerical_environment
 
 if TYPE_CHECKING:
+    import control
     import pandas as pd
 
     from .design import Design
@@ -115,7 +116,13 @@ class Monitor:
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """The dense trajectory: a uniform ``flow`` grid plus ``pre``/``post`` rows at each r_k."""
+    """The dense trajectory: a uniform ``flow`` grid plus ``pre``/``post`` rows at each r_k.
+
+    ``de`` is a bound on ‖x_e(t)‖∞ for every coding scheme (the ``encoding_error``
+    monitor checks ``xe_inf <= de``); ``N`` is the scheme's ε-numerator,
+    ε(t) = N(t) / (c √V_d(t)) of (16): d_e itself for the paper's hypercube, a
+    2-norm quantity for the modal and the timing schemes (docs/cli.md, trajectory.csv).
+    """
 
     t: FloatArray
     phase: tuple[str, ...]
@@ -126,6 +133,8 @@ class Trajectory:
     b: FloatArray
     de: FloatArray
     xe_inf: FloatArray
+    #: the scheme's ε-numerator N(t) (``None``: read from a file written without it)
+    N: FloatArray | None = None
     #: the encoding error x − x̂ as the flow carried it (to its own relative precision);
     #: ``xe_inf`` is its row maximum. Not written to files (``None`` when read back).
     xe: FloatArray | None = field(default=None, repr=False, compare=False)
@@ -138,6 +147,7 @@ class Trajectory:
             + [f"x{i + 1}" for i in range(n)]
             + [f"xhat{i + 1}" for i in range(n)]
             + ["V", "Vd", "b", "de", "xe_inf"]
+            + ([] if self.N is None else ["N"])
         )
 
     def to_csv(self, path: str | Path) -> None:
@@ -155,6 +165,8 @@ class Trajectory:
                     repr(float(self.de[i])),
                     repr(float(self.xe_inf[i])),
                 ]
+                if self.N is not None:
+                    row.append(repr(float(self.N[i])))
                 fh.write(",".join(row) + "\n")
         del n
 
@@ -167,6 +179,8 @@ class Trajectory:
         for i in range(self.xhat.shape[1]):
             data[f"xhat{i + 1}"] = self.xhat[:, i]
         data.update(V=self.V, Vd=self.Vd, b=self.b, de=self.de, xe_inf=self.xe_inf)
+        if self.N is not None:
+            data["N"] = self.N
         return pd.DataFrame(data)
 
 
@@ -257,6 +271,52 @@ class SimulationResult:
             [t.to_dict() for t in self.transmissions],
             columns=list(Transmission.__dataclass_fields__),
         )
+
+    def to_control(self) -> control.TimeResponseData:
+        """The run as python-control's :class:`control.TimeResponseData`.
+
+        Returns
+        -------
+        control.TimeResponseData
+            ``time`` the trajectory's rows (the uniform grid and the ``pre``/``post`` rows
+            at each reception, so a jump of x̂ shows as two rows at one time); ``states``
+            x and x̂ (2n of them, labelled ``x1..xn``, ``xhat1..xhatn``); ``outputs`` the
+            plant state x (labelled ``x1..xn``); ``inputs`` u = K x̂ (``u1..um``).
+            ``sysname`` and ``title`` are the run's title; ``params`` holds the run's
+            scalars (status, seed, horizon, quantizer, trigger, transmission count, bits)
+            and ``transmissions`` the :class:`Transmission` records, as attributes of the
+            response. ``control.time_response_plot(resp)`` draws it and
+            ``resp.to_pandas()`` tabulates it.
+        """
+        import control
+
+        tr = self.trajectory
+        n = tr.x.shape[1]
+        K = np.asarray(self.design.K, dtype=float)
+        u = tr.xhat @ K.T
+        x_labels = [f"x{i + 1}" for i in range(n)]
+        resp = control.TimeResponseData(
+            np.asarray(tr.t, dtype=float),
+            np.asarray(tr.x, dtype=float).T,
+            states=np.vstack([tr.x.T, tr.xhat.T]),
+            inputs=u.T,
+            output_labels=x_labels,
+            state_labels=x_labels + [f"xhat{i + 1}" for i in range(n)],
+            input_labels=[f"u{j + 1}" for j in range(K.shape[0])],
+            title=self.title or None,
+            sysname=self.title or "bitrate-etc",
+            params={
+                "status": str(self.status),
+                "seed": self.seed,
+                "horizon": self.horizon,
+                "quantizer": self.design.quantizer,
+                "trigger": self.design.trigger,
+                "transmissions": self.summary.count,
+                "total_bits": self.summary.total_bits,
+            },
+        )
+        resp.transmissions = self.transmissions
+        return resp
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -14,8 +14,8 @@ controller does.
   ‖z_g(t_x)‖ = J_g(t_x) = j_g √V_d(t_x) (the ratio r_g = ‖z_g‖/J_g reaches 1). One packet
   is in flight at a time; a packet formed while the channel is busy waits in a FIFO queue
   and is sent at the acknowledgement of the one ahead.
-* **Packet** (§2, §9): [prefix codeword of the block][sign, or q phase bits for a pair]
-  [t timing bits: the index of t_x's cell modulo 2^t]; no header, no timestamp (§0):
+* **Packet** (§2, §9): ``[prefix codeword of the block][sign, or q phase bits for a pair]``
+  ``[t timing bits: the index of t_x's cell modulo 2^t]``; no header, no timestamp (§0):
   the bytes are the bits MSB first, zero padded to a byte; the payload bits are counted.
 * **Decoder** (§2-§4): at the reception time t_c, the window [a, t_c] ∋ t_x from its own
   reception history (:func:`~._timing_math.window_start`), the cell
@@ -211,7 +211,7 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         return centres
 
     def event_packet(self, g: int, t_x: float, zg: FloatArray) -> bytes:
-        """[codeword][sign or phase][cell index mod 2^t] of block g's crossing at t_x."""
+        """``[codeword][sign or phase][cell index mod 2^t]`` of block g's crossing at t_x."""
         m = self.active[g]
         bits = self.codewords[g]
         if m.kind == "real":
@@ -329,14 +329,23 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         raise NotImplementedError("the timing scheme's packets: parse_event (item 9)")
 
     # 7. monitors
-    def error_bound(self, xe: FloatArray, N: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-        measured = np.sqrt(np.sum(xe * xe, axis=1)) / math.sqrt(self.n)
-        return (
-            measured,
-            N,
-            "||x_e(t)||_2 / (sqrt(n) N(t)), N = c eps_bar sqrt(V_d(t)) after the zoom packet "
-            "(eps <= eps_bar, timing-scheme.md §1) and d_e(t) of (26a) before it,",
-        )
+    inf_bound_text = (
+        "sqrt(n) N(t) >= ||x_e(t)||_2 after the zoom packet, N = c eps_bar sqrt(V_d(t)) "
+        "(eps <= eps_bar, timing-scheme.md §1); d_e(t) of (26a) before it"
+    )
+
+    def inf_bound_rows(
+        self,
+        N: FloatArray,
+        Phis: FloatArray,
+        deltas: Sequence[Any],
+        counts: Sequence[int],
+        taus: FloatArray,
+    ) -> FloatArray:
+        """‖x_e‖∞ ≤ ‖x_e‖₂ ≤ √n N(t) after the zoom packet; before it N is d_e of (26a),
+        a bound on ‖x_e‖∞ itself."""
+        zoomed = np.repeat([bool(d.zoomed) for d in deltas], counts)
+        return np.where(zoomed, math.sqrt(self.n) * N, N)
 
     # 8. baseline: a time-triggered loop has no event times to carry information
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:
