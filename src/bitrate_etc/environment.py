@@ -61,6 +61,8 @@ def _environment_json() -> str:
         for d in threadpool_info()
         if d.get("user_api") == "blas"
     ]
+    # in a fixed order: the order the libraries were loaded in differs between processes
+    blas.sort(key=lambda b: (b["library"], b["file"], b["version"]))
     env = {
         "python": platform.python_version(),
         "implementation": sys.implementation.name,

@@ -26,6 +26,9 @@ def test_the_environment_names_the_blas_kernel_and_the_versions() -> None:
     assert numerical_environment()["numpy"] == np.__version__
     assert environment_id() == environment_id(numerical_environment())
     assert environment_id({"other": 1}) != environment_id()
+    # one order whatever the order the process loaded its libraries in
+    keys = [(b["library"], b["file"], b["version"]) for b in env["blas"]]
+    assert keys == sorted(keys)
 
 
 def test_result_json_records_the_environment_and_reading_keeps_the_writers(
