@@ -104,7 +104,10 @@ def _expm1_over(rate: float, tau: float) -> float:
     """(e^{rate τ} − 1) / rate, with its limit τ at rate = 0."""
     if rate == 0.0:
         return tau
-    return math.expm1(rate * tau) / rate
+    try:
+        return math.expm1(rate * tau) / rate
+    except OverflowError:  # only for rate τ > 709: the quotient is beyond binary64
+        return math.inf
 
 
 def expA_inf(k: LemmaConstants, tau: float) -> float:
@@ -206,19 +209,32 @@ def phi(k: LemmaConstants, tau: float, phi0: float) -> float:
     + (c1 − c2) τ]; φ2(τ) = ν (e^{‖A‖τ} − 1) / (c ‖A‖ ρ_T(b̃(τ, 1, 1)) √V0) (+inf where
     ρ_T(b̃(τ,1,1)) ≤ 0). Upper bound (25) on h̄_ch.
     """
+    try:
+        return _phi(k, tau, phi0)
+    except OverflowError:  # e^{θτ}, e^{βτ/2} beyond binary64: far past the crossing
+        return math.inf
+
+
+def _phi(k: LemmaConstants, tau: float, phi0: float) -> float:
     r0 = rho_T(k, 0.0)
     bracket = (
         k.W * r0 * _expm1_over(k.theta, tau)
-        + k.c2 * _expm1_over(k.normA, tau)
+        + (k.c2 * _expm1_over(k.normA, tau) if k.c2 else 0.0)
         + (k.c1 - k.c2) * tau
     )
     phi1 = phi0 + phi0 * r0 * k.c3 * bracket
+    if not math.isfinite(phi1):  # e^{θτ} beyond binary64, and e^{Aτ} grows no slower
+        return math.inf
     if k.nu == 0.0:
         phi2 = 0.0
     else:
         r = rho_T(k, btilde(k, tau, 1.0, 1.0))
         phi2 = alpha(k, tau) / r if r > 0 else math.inf
-    return expA_inf(k, tau) * math.exp(k.beta * tau / 2.0) * phi1 + phi2
+    with np.errstate(over="ignore", invalid="ignore"):
+        growth = expA_inf(k, tau)
+    if not math.isfinite(growth):
+        return math.inf
+    return growth * math.exp(k.beta * tau / 2.0) * phi1 + phi2
 
 
 # --------------------------------------------------------------------------- crossings

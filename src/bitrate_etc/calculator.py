@@ -664,7 +664,7 @@ PAPER_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(abar_hurwitz, "controller.K", gate=True),
     CheckEntry(q_positive_definite, "performance.Q", gate=True),
     CheckEntry(p_conditioning, "controller"),
-    CheckEntry(w_positive, "performance.beta"),
+    CheckEntry(w_positive, "performance.beta", gate=True),
     CheckEntry(prop_III2_hypothesis, "plant.A"),
     CheckEntry(v0_condition, "performance.V0"),
     CheckEntry(lemma_IV2_derivative, "performance.V0"),

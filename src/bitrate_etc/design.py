@@ -542,10 +542,15 @@ def _scheme_auto_T_M(exp: Experiment, strict: bool) -> Design:
     """``T_M = "auto"`` for a coding scheme with its own constants: :func:`choose_T_M` with
     the scheme's constants and its ε(t0) (the modal bound of the initial box is larger than
     the hypercube's by up to κ(T)), so that the scheme's own checks on T_M hold; then the
-    design with that T_M (and Δ_k = T_M where the channel says so)."""
+    design with that T_M (and Δ_k = T_M where the channel says so). The probe at T_M = 0
+    is built with ``strict``, so that a refusal that no T_M can lift (W ≤ 0, κ(P), p̄ at
+    t0) is the one reported."""
     kind = exp.quantizer.kind
     at_zero = exp.with_updates({"channel.T_M": 0.0, "channel.delay": 0.0})
-    probe = adapt(kind, design_from_experiment(at_zero, strict=False), strict=False)
+    # the checks that do not depend on T_M speak first (a strict probe refuses with them);
+    # at T_M = 0 the conditions on T_M are the easiest to meet, and "auto" chooses 0
+    # itself where they fail there (Gamma2~ = 0)
+    probe = adapt(kind, design_from_experiment(at_zero, strict=strict), strict=strict)
     k = probe.constants
     eps0 = probe.coding.numerator(probe.coding.initial(probe.de0)) / (
         probe.c * math.sqrt(probe.Vd0)

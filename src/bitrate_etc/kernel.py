@@ -431,7 +431,7 @@ def result_of(
 
 
 #: stops with a documented reason (status "stopped"): a limit of this tool, not of a theorem
-DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range")
+DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range", "sensor_period")
 RANGE_RULE = "the loop's quantities stay within binary64's range"
 #: The least V_d the run follows: below 2^-900 the state (√V ~ 2^-450) and its box approach
 #: the subnormals, where doubles lose relative precision.
@@ -731,7 +731,7 @@ def summary(
         total_bits=total,
         header_bits=int(sum(tx.header_bits for tx in txs)),
         max_bits=int(max((tx.bits for tx in txs), default=0)),
-        rate_bps=total / span,
+        rate_bps=total / span if span > 0 else math.nan,  # a stop at t0: no rate
         max_performance_ratio=float(
             max(float(np.max(traj.b)), max((tx.b for tx in txs), default=0.0))
         ),

@@ -341,6 +341,19 @@ class _Sampling:
         track, p, h = loop.track, found.point, self.period
         r = track.t  # the last reception (ν = 0: no disturbance breakpoints)
         t_s = sample_time(r, firing_sample(r, p.t, h, self.lookahead), h)
+        last = loop.txs[-1].t if loop.txs else None
+        if last is not None and min(t_s, p.t) <= last:
+            raise Stop(
+                "sensor_period",
+                "the sensor samples x often enough to fire before each crossing",
+                f"the trigger crosses again at t = {p.t:.9g}, within `simulation.sensor_period` "
+                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of the transmission at "
+                f"t = {last:.9g}: the sampled sensor would fire again at the instant it just "
+                "sent, and no later sample is certified; lower `simulation.sensor_period` "
+                "below the loop's inter-transmission times",
+                r,
+                (track.z, track.Phi),
+            )
         if t_s >= p.t:
             return found
         z, Phi = loop.flow.propagate(r, track.z, track.Phi, t_s - r)

@@ -1,0 +1,70 @@
+"""The failures a held-out campaign found on plants the project's generator did not draw
+(fast modes, n up to 8, many inputs, sampled sensing): each refused, stopped or run as the
+paper says, never an internal error (docs/reliability.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import bitrate_etc as be
+from bitrate_etc import bounds as bd
+from bitrate_etc.errors import InfeasibleDesign
+from bitrate_etc.paper import scenario_path
+
+
+def _w_negative(kind: str) -> be.Experiment:
+    """a = 2 with beta_fraction = 0.6: W = (1 - a beta_fraction) lambda_m(Q)/lambda_M(P) < 0."""
+    return be.load_experiment(scenario_path("delayed-sim1")).with_updates(
+        {
+            "performance.a": 2.0,
+            "performance.beta_fraction": 0.6,
+            "channel.T_M": "auto",
+            "channel.delay": "T_M",
+            "quantizer.kind": kind,
+        }
+    )
+
+
+@pytest.mark.parametrize("kind", ["hypercube", "modal"])
+@pytest.mark.parametrize("strict", [True, False])
+def test_w_not_positive_is_refused_before_T_M_is_chosen(kind: str, strict: bool) -> None:
+    # the modal scheme's T_M = "auto" probed Gamma1 with eps(t0) < 0 (c < 0 from W < 0)
+    with pytest.raises(InfeasibleDesign, match=r"W = .* is not positive") as info:
+        be.Design.from_experiment(_w_negative(kind), strict=strict)
+    assert info.value.parameter == "performance.beta"
+    assert info.value.rule == "(15a)"
+
+
+def test_phi_and_T_star_beyond_binary64_are_infinite() -> None:
+    # theta tau past 709: expm1 overflowed inside T*'s bracket search
+    k = be.Design.from_experiment(be.load_experiment(scenario_path("inst-p12"))).constants
+    assert bd.phi(k, 200.0, 2.0**-12) == math.inf  # was nan: 0 * inf with c2 = 0
+    assert bd.phi(k, 1e4, 2.0**-12) == math.inf
+    assert bd._expm1_over(k.theta, 1e4) == math.inf
+    assert 0.0 < bd.T_star(k) < math.inf
+
+
+def test_sampled_sensor_never_fires_twice_at_one_instant() -> None:
+    # a sensor that samples once (h = 1e308) fired 175 times at t = 0, then violated
+    exp = be.load_experiment(scenario_path("inst-p12")).with_updates(
+        {"simulation.sensor_period": 1e308}
+    )
+    r = be.simulate(exp)
+    assert r.status == "stopped"
+    assert [m.name for m in r.monitors if not m.ok] == ["sensor_period"]
+    assert r.summary.count == 1
+    assert "simulation.sensor_period" in r.message
+
+
+@pytest.mark.parametrize("kind", ["hypercube", "modal"])
+def test_sampled_bounded_trigger_progresses_or_stops(kind: str) -> None:
+    exp = be.load_experiment(scenario_path("inst-p12")).with_updates(
+        {"simulation.sensor_period": 0.6, "simulation.horizon": 20.0, "quantizer.kind": kind}
+    )
+    r = be.simulate(exp)
+    times = np.array([t.t for t in r.transmissions])
+    assert r.status in ("success", "stopped")
+    assert np.all(np.diff(times) > 0)
