@@ -23,7 +23,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from . import bounds as bd
 from ._linalg import FloatArray, as_matrix, inf_norm, is_hurwitz, two_norm
 from .channel import Channel, Instantaneous
-from .checks import Check, CheckEntry
+from .checks import Check, CheckEntry, t_m_cap_fix
 from .coding.quantizer import GUARD
 from .errors import InfeasibleDesign, InvalidExperiment
 from .plant import Plant
@@ -278,20 +278,38 @@ class Quantities:
     @cached_property
     def V_x0(self) -> float:
         x0 = self.inp.x0
-        return float(x0 @ self.P @ x0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            V = float(x0 @ self.P @ x0)
+        if not math.isfinite(V):
+            raise InfeasibleDesign(
+                f"V(x(t0)) = x0' P x0 = {V:.6g} overflows binary64 (||x0||_inf = "
+                f"{inf_norm(x0):.6g}, lambda_max(P) = {self.lamP[1]:.6g}): scale `initial.x0` "
+                "(or the plant's units) down",
+                parameter="initial.x0",
+                rule="(6)",
+            )
+        return V
 
     @cached_property
     def Vd0(self) -> float:
         inp = self.inp
         if inp.Vd0 is not None:
-            Vd0 = float(inp.Vd0)
+            Vd0, key = float(inp.Vd0), "performance.Vd0"
         else:
-            Vd0 = (1.1 if inp.Vd0_factor is None else float(inp.Vd0_factor)) * self.V_x0
+            factor = 1.1 if inp.Vd0_factor is None else float(inp.Vd0_factor)
+            Vd0, key = factor * self.V_x0, "performance.Vd0_factor"
+            if self.V_x0 == 0.0:
+                raise InfeasibleDesign(
+                    "V_d(t0) = 0 (Vd0_factor V(x(t0))) must be positive (x0 = 0): give "
+                    "`performance.Vd0`",
+                    parameter="performance.Vd0",
+                    rule="(7)",
+                )
         if not (Vd0 > 0 and math.isfinite(Vd0)):
             raise InfeasibleDesign(
-                f"V_d(t0) = {Vd0:.6g} must be positive (x0 = 0 with Vd0_factor gives 0: "
-                "give `performance.Vd0`)",
-                parameter="performance.Vd0",
+                f"V_d(t0) = {Vd0:.6g} must be positive and finite (`{key}` gives it; "
+                f"V(x(t0)) = {self.V_x0:.6g}): lower `{key}`",
+                parameter=key,
                 rule="(7)",
             )
         return Vd0
@@ -307,10 +325,23 @@ class Quantities:
             de0 = float(inp.de0)
         else:
             de0 = (2.0 if inp.de0_factor is None else float(inp.de0_factor)) * self.err0
+            if self.err0 == 0.0:
+                raise InfeasibleDesign(
+                    "d_e(t0) = 0 (de0_factor ||x0 - xhat0||_inf) must be positive "
+                    "(x0 = xhat0): give `initial.de0`",
+                    parameter="initial.de0",
+                    rule="Section IV-A",
+                )
+            if not math.isfinite(de0):
+                raise InfeasibleDesign(
+                    f"d_e(t0) = de0_factor ||x0 - xhat0||_inf = {de0:.6g} is beyond binary64 "
+                    f"(||x0 - xhat0||_inf = {self.err0:.6g}): lower `initial.de0_factor`",
+                    parameter="initial.de0_factor",
+                    rule="Section IV-A",
+                )
         if not (de0 > 0 and math.isfinite(de0)):
             raise InfeasibleDesign(
-                f"d_e(t0) = {de0:.6g} must be positive (x0 = xhat0 with de0_factor gives 0: "
-                "give `initial.de0`)",
+                f"d_e(t0) = {de0:.6g} must be positive and finite: give `initial.de0`",
                 parameter="initial.de0",
                 rule="Section IV-A",
             )
@@ -462,6 +493,18 @@ def prop_III2_hypothesis(q: Quantities) -> Check:
 def v0_condition(q: Quantities) -> Check:
     nu, V0, lo = q.inp.nu, q.V0, q.sqrtV0_min
     q.c  # noqa: B018 (‖PBK‖ = 0 is refused before (15b) is judged)
+    if not math.isfinite(V0):
+        return Check(
+            name="V0_condition",
+            rule="(15b)",
+            value=V0,
+            limit=lo,
+            relation=">=",
+            ok=False,
+            detail=f"V0 of (15b) is beyond binary64 for `disturbance.nu` = {nu:.6g} "
+            f"(sqrt(V0) >= 2 ||P|| nu / (sigma (a-1) beta sqrt(lambda_min(P))) = {lo:.6g}): "
+            "lower `disturbance.nu` (or scale the plant's units)",
+        )
     ok = math.sqrt(V0) >= lo * (1.0 - 1e-12) and (nu == 0 or V0 > 0)
     return Check(
         name="V0_condition",
@@ -529,7 +572,9 @@ def vd0_ge_V0(q: Quantities) -> Check | None:
         relation=">=",
         ok=False,
         detail=f"V_d(t0) = {q.Vd0:.6g} is below V0 = {q.V0:.6g}: V_d of (7) would grow, "
-        "and the proofs use V_d(t) >= V0",
+        "and the proofs use V_d(t) >= V0; give `performance.Vd0` >= "
+        f"{q.V0:.6g} (or a `Vd0_factor` of at least {q.V0 / q.V_x0 if q.V_x0 > 0 else math.inf:.6g}"
+        "), or lower `disturbance.nu` (V0 grows as nu^2)",
     )
 
 
@@ -558,7 +603,8 @@ def t_m_bound(q: Quantities) -> Check:
         relation="<",
         ok=0 <= T_M < cap,
         detail=f"T_M = {T_M:.6g} breaks Assumption (A): T_M < min{{Gamma1(1,1), T, T*}} "
-        f"= min{{{q.g1:.6g}, {q.T:.6g}, {q.T_star:.6g}}} = {cap:.6g}",
+        f"= min{{{q.g1:.6g}, {q.T:.6g}, {q.T_star:.6g}}} = {cap:.6g}; "
+        + t_m_cap_fix(q.g1, q.T, q.T_star, T_M, q.inp.T_M),
     )
 
 

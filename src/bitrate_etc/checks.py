@@ -9,7 +9,7 @@ from typing import Any
 
 from .errors import InfeasibleDesign
 
-__all__ = ["Check", "CheckEntry", "json_float", "run_checks"]
+__all__ = ["Check", "CheckEntry", "json_float", "run_checks", "t_m_cap_fix", "t_m_cap_lift"]
 
 
 @dataclass(frozen=True)
@@ -77,3 +77,28 @@ def run_checks(entries: Sequence[CheckEntry], q: Any, trigger: str, strict: bool
         if not check.ok and (e.gate or (strict and check.binding)):
             raise check.failure(e.parameter)
     return out
+
+
+def t_m_cap_fix(g1: float, T: float, t_star: float, T_M: float, rule: Any) -> str:
+    """What lifts the cap min{Γ1(1,1), T, T*} of Assumption (A) above T_M: the bound that
+    binds and the key that moves it (``rule``: ``channel.T_M``, a number when given)."""
+    if not isinstance(rule, str):
+        given = "lower `channel.T_M` below it, or "
+    else:
+        given = f"T_M = {T_M:.3g} s is chosen by rule (the channel's delay must fit below it): "
+    return given + t_m_cap_lift(g1, T, t_star)
+
+
+def t_m_cap_lift(g1: float, T: float, t_star: float) -> str:
+    """The key that raises min{Γ1(1,1), T, T*} of Assumption (A): the bound that binds."""
+    if t_star <= min(g1, T):
+        return (
+            f"raise `channel.pbar` (T* = {t_star:.3g} s, where phi(tau, 2^-pbar) reaches 1, "
+            "grows with pbar)"
+        )
+    if g1 >= T:
+        return f"raise `channel.T_fraction` or `channel.T` (T = {T:.3g} s binds)"
+    return (
+        f"lower `performance.beta_fraction` (Gamma1(1,1) = {g1:.3g} s binds: it grows as "
+        "beta falls)"
+    )

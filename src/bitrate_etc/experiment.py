@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -48,7 +49,21 @@ __all__ = [
 
 SCHEMA_VERSION = 1
 
-Matrix = list[list[float]]
+
+def _rectangular(rows: list[list[float]]) -> list[list[float]]:
+    """A matrix is a non-empty list of rows of one length."""
+    if not rows or not rows[0]:
+        raise ValueError("a matrix needs at least one row and one column")
+    widths = sorted({len(r) for r in rows})
+    if len(widths) > 1:
+        raise ValueError(
+            f"the rows of a matrix must have one length; got rows of {widths} entries "
+            f"({len(rows)} rows)"
+        )
+    return rows
+
+
+Matrix = Annotated[list[list[float]], AfterValidator(_rectangular)]
 Vector = list[float]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 
@@ -261,6 +276,16 @@ class Experiment(_Spec):
     initial: InitialSpec
     simulation: SimulationSpec = SimulationSpec()
     quantizer: QuantizerSpec = QuantizerSpec()
+
+    @field_validator("schema_version")
+    @classmethod
+    def _known_version(cls, v: int) -> int:
+        if v != SCHEMA_VERSION:
+            raise ValueError(
+                f"this bitrate-etc reads experiment files of version {SCHEMA_VERSION}; "
+                f"got {v} (write `schema_version = {SCHEMA_VERSION}`, or upgrade bitrate-etc)"
+            )
+        return v
 
     def with_updates(self, updates: dict[str, Any]) -> Experiment:
         """A copy with dotted keys replaced, validated again (``{"channel.pbar": 20}``)."""

@@ -19,9 +19,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._linalg import FloatArray, inf_norm, row_max, row_sums
+from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
-from .errors import GuaranteeViolated, InvalidExperiment
+from .errors import GuaranteeViolated, InfeasibleDesign, InvalidExperiment
 from .events import RTOL, Flow
 from .flow import LinearFlow, Point
 from .policies import policy_name
@@ -42,6 +43,7 @@ __all__ = [
     "Stop",
     "Track",
     "Worst",
+    "check_T_M_resolution",
     "checked_event_rtol",
     "dense",
     "disagreement",
@@ -87,6 +89,31 @@ def firing_sample(
     while j > j_first and sample_time(base, j - 1, h) + h + lookahead >= t_event:
         j -= 1
     return j
+
+
+def check_T_M_resolution(design: Design, horizon: float, rtol: float) -> None:
+    """The delayed trigger's T_M > 0 must exceed the run's time resolution,
+    ``rtol`` max(1, |t|) at the horizon: a smaller T_M (Section VI's rule gives 1e-15 s
+    where T* is that small) cannot be told from a reception at the transmission itself.
+
+    Raises
+    ------
+    InfeasibleDesign
+        0 < T_M ≤ rtol max(1, |t0|, |horizon|), naming ``channel.T_M``.
+    """
+    if design.trigger != "delayed" or not design.T_M > 0:
+        return
+    res = rtol * max(1.0, abs(design.t0), abs(horizon))
+    if res >= design.T_M:
+        raise InfeasibleDesign(
+            f"`channel.T_M` = {design.T_M:.6g} s ({design.T_M_rule}) is below the run's time "
+            f"resolution event_rtol max(1, |t|) = {res:.3g} s at t = {horizon:.6g}: a "
+            "reception T_M after its transmission cannot be told from it; give `channel.T_M` "
+            f"above {res:.3g} s if the cap min{{Gamma1(1,1), T, T*}} allows, or "
+            + t_m_cap_lift(design.gamma1, design.T, design.T_star),
+            parameter="channel.T_M",
+            rule="Assumption (A)",
+        )
 
 
 def checked_event_rtol(value: float | None) -> float:

@@ -31,6 +31,7 @@ from .kernel import (
     LoopState,
     Stop,
     Track,
+    check_T_M_resolution,
     checked_event_rtol,
     disagreement,
     firing_sample,
@@ -129,6 +130,12 @@ def simulate(
             f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
             parameter="simulation.horizon",
         )
+    if isinstance(grid, bool) or not (isinstance(grid, int | np.integer) and grid >= 1):
+        raise InvalidExperiment(
+            f"`simulation.grid` (--grid) = {grid!r} must be an integer >= 1 (the number of "
+            "uniform output intervals)",
+            parameter="simulation.grid",
+        )
     cap = 100_000 if max_transmissions is None else int(max_transmissions)
     run = (design, disturbance, bits, float(horizon), int(grid), seed, throw, title, cap)
     if design.coding.threshold_trigger:  # the scheme's own thresholds (contract item 9)
@@ -139,6 +146,7 @@ def simulate(
             )
         with single_threaded_blas():
             return run_threshold(*run, checked_event_rtol(event_rtol))
+    check_T_M_resolution(design, float(horizon), checked_event_rtol(event_rtol))
     sampling = _Sampling.of(sensor_period, sensor_lookahead, design, disturbance)
     with single_threaded_blas():
         return _run(*run, checked_event_rtol(event_rtol), sampling)

@@ -129,6 +129,8 @@ def design_gain(
     if lqr is None:  # unreachable: exactly one of the two was checked above
         raise InvalidExperiment("`controller.lqr` is missing", parameter="controller.lqr")
     Qc, Rc = lqr
+    _check_lqr_weight(Qc, "controller.lqr.Q", definite=False)
+    _check_lqr_weight(Rc, "controller.lqr.R", definite=True)
     try:
         Kl, _, _ = control.lqr(plant.A, plant.B, Qc, Rc)
     except Exception as exc:
@@ -136,6 +138,26 @@ def design_gain(
             f"`controller.lqr` has no solution: {exc}", parameter="controller.lqr", rule="LQR"
         ) from exc
     return -np.asarray(Kl, dtype=float).reshape(plant.m, plant.n)
+
+
+def _check_lqr_weight(M: FloatArray, key: str, *, definite: bool) -> None:
+    """An LQR weight of the cost ∫ xᵀQx + uᵀRu: symmetric, Q ⪰ 0 and R ≻ 0 (else the
+    Riccati solution need not stabilize, or not exist)."""
+    M = np.asarray(M, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(M)))) if M.size else 1.0
+    if not np.allclose(M, M.T, rtol=0.0, atol=1e-12 * scale):
+        raise InvalidExperiment(
+            f"`{key}` is not symmetric (the LQR cost x'Qx + u'Ru needs symmetric weights)",
+            parameter=key,
+        )
+    lo = float(np.min(np.linalg.eigvalsh(0.5 * (M + M.T))))
+    if lo < 0.0 or (definite and lo <= 0.0):
+        need = "positive definite" if definite else "positive semidefinite"
+        raise InvalidExperiment(
+            f"`{key}` is not {need}: its least eigenvalue is {lo:.6g} (the LQR cost "
+            "x'Qx + u'Ru needs Q >= 0 and R > 0); use e.g. a diagonal with positive entries",
+            parameter=key,
+        )
 
 
 def _check_placed(plant: Plant, K: FloatArray, poles: list[complex]) -> None:

@@ -60,7 +60,12 @@ class MaxBits:
 
     def __call__(self, ctx: BitContext) -> int:
         if ctx.pbar is None:
-            raise InvalidPolicy('bits = "max" needs `channel.pbar`', parameter="simulation.bits")
+            raise InvalidPolicy(
+                'bits = "max" (p_k = pbar) needs a trigger that bounds p_k by `channel.pbar`: '
+                "the finite trigger (Theorem IV.3) bounds none; use `simulation.trigger = "
+                '"bounded"` or `"delayed"`, or `bits = "minimum"`',
+                parameter="simulation.bits",
+            )
         return ctx.pbar
 
 

@@ -56,6 +56,22 @@ CASES = [
     ("zero-horizon", P12, "horizon", "horizon = 0.0", ["simulation.horizon", "t0"]),
     ("beta-not-positive", P12, "beta_fraction", "beta_fraction = -0.8", ["beta_fraction", "-0.8"]),
     ("sigma-out-of-range", P12, "sigma", "sigma = 1.5", ["performance.sigma", "1.5"]),
+    # issue 20: a held-out campaign's hostile files
+    ("ragged-A", P12, "A", "A = [[1.0, -2.0], [1.0]]", ["plant.A", "one length", "[1, 2]"]),
+    ("empty-A", P12, "A", "A = [[]]", ["plant.A", "one row and one column"]),
+    ("schema-version-2", P12, "title", 'title = "x"\nschema_version = 2', ["schema_version", "2"]),
+    (
+        "lqr-Q-indefinite",
+        P12,
+        "K",
+        "lqr = { Q = [[-1.0, 0.0], [0.0, 1.0]], R = [[1.0]] }",
+        ["controller.lqr.Q", "positive semidefinite", "-1"],
+    ),
+    ("x0-huge", P12, "x0", "x0 = [1e308, -1e308]", ["initial.x0", "overflows binary64"]),
+    ("Vd0-factor-huge", P12, "Vd0_factor", "Vd0_factor = 1e308", ["performance.Vd0_factor"]),
+    ("de0-factor-huge", P12, "de0_factor", "de0_factor = 1e308", ["initial.de0_factor"]),
+    ("nu-huge", DELAYED, "nu", "nu = 1e308", ["disturbance.nu", "(15b)"]),
+    ("Vd0-below-V0", DELAYED, "nu", "nu = 1e150", ["V0", "performance.Vd0", "disturbance.nu"]),
 ]
 
 
@@ -113,6 +129,13 @@ def test_debug_shows_the_traceback(cli, example, tmp_path):
     assert r.rc == 2
     assert "Traceback" in r.err
     assert r.err.strip().splitlines()[-1].startswith("bitrate-etc: error: `pbar` = 3")
+
+
+@pytest.mark.parametrize("grid", ["0", "-5"])
+def test_grid_below_one_exits_2(cli, example, grid):
+    r = cli("simulate", example(P12), "--grid", grid)
+    assert r.rc == 2, r.err
+    _check_one_line(r.err, ["simulation.grid", "--grid", grid])
 
 
 def test_usage_errors_exit_2(cli):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import sys
 import traceback
+import warnings
 
 import typer
 
@@ -64,6 +65,16 @@ _EXIT: tuple[type[BaseException], ...] = (*_click_classes("Exit"), typer.Exit)
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bitrate-etc`` command."""
     args = list(sys.argv[1:] if argv is None else argv)
+    with warnings.catch_warnings():
+        if "--debug" not in args:
+            # numpy's floating-point RuntimeWarnings (an overflow inside a check) would
+            # precede the one line that refuses the input; the library checks the results
+            # it uses, and --debug shows them
+            warnings.simplefilter("ignore", RuntimeWarning)
+        return _main(args)
+
+
+def _main(args: list[str]) -> int:
     state.debug = "--debug" in args
     state.exit_code = 0
     state.interrupt_reported = False

@@ -39,7 +39,7 @@ import numpy as np
 
 from .. import bounds as bd
 from .._linalg import FloatArray
-from ..checks import Check, CheckEntry, run_checks
+from ..checks import Check, CheckEntry, run_checks, t_m_cap_fix
 from ..conditions import Condition, best_channel_condition
 from ..errors import InvalidExperiment
 from ..modal import ModalForm, modal_constants, modal_form, modal_growth_rate
@@ -475,7 +475,10 @@ def _modal_T_M_bound(q: _ModalQuantities) -> Check:
         relation="<",
         ok=cap > d.T_M,
         detail=f"T_M = {d.T_M:.6g} is not below min(Gamma1(1,1), T, T*) = {cap:.6g} with "
-        "the modal constants",
+        "the modal constants; "
+        + t_m_cap_fix(
+            q.g1, d.T, bd.T_star(q.k), d.T_M, d.T_M if d.T_M_rule.startswith("given") else "auto"
+        ),
     )
 
 
