@@ -24,7 +24,7 @@ from .channel import UnknownDelay
 from .coding.base import ThresholdCoding, ThresholdDecoder, ThresholdSensor
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
-from .errors import InvalidExperiment
+from .errors import InfeasibleDesign, InvalidExperiment
 from .events import scan_thresholds
 from .flow import LinearFlow, Point
 from .kernel import TOL_XE, LoopState, Stop, Track, Worst, result_of
@@ -100,6 +100,17 @@ def run_threshold(
             parameter="channel.delay",
         )
     scheme.check_policy(bits)
+    most = scheme.max_transmissions(horizon - design.t0)
+    if most is not None and most > max_transmissions:
+        raise InfeasibleDesign(
+            f"the {scheme.name} scheme may send up to {most:.6g} packets over the "
+            f"{horizon - design.t0:.6g} s of the run (its inter-event lower bounds allow "
+            f"{(most - 1) / (horizon - design.t0):.4g} per second), above "
+            f"`simulation.max_transmissions` = {max_transmissions}: raise it, shorten "
+            "`simulation.horizon`, or lower `channel.delay_bound`",
+            parameter="simulation.max_transmissions",
+            rule="the run reaches its horizon",
+        )
     if isinstance(dist, CallableDisturbance):
         raise InvalidExperiment(
             f"the {scheme.name} quantizer needs an exosystem disturbance (zero, rotating, "

@@ -5,6 +5,7 @@ paper says, never an internal error (docs/reliability.md)."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,8 @@ import bitrate_etc as be
 from bitrate_etc import bounds as bd
 from bitrate_etc.errors import InfeasibleDesign
 from bitrate_etc.paper import scenario_path
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _w_negative(kind: str) -> be.Experiment:
@@ -68,3 +71,30 @@ def test_sampled_bounded_trigger_progresses_or_stops(kind: str) -> None:
     times = np.array([t.t for t in r.transmissions])
     assert r.status in ("success", "stopped")
     assert np.all(np.diff(times) > 0)
+
+
+def _timing(**updates: object) -> be.Experiment:
+    return be.load_experiment(ROOT / "examples/timing/paper-uniform-1ms.toml").with_updates(
+        dict(updates)
+    )
+
+
+def test_timing_beyond_its_limit_is_refused_not_strict_too() -> None:
+    # gamma = 3 s leaves no zoom allocation: the block code had lengths (0, 0) (Kraft)
+    exp = _timing(**{"channel.delay_bound": 3.0, "initial.x0": [1e-3, -1e-3]})
+    for strict in (True, False):
+        with pytest.raises(InfeasibleDesign) as info:
+            be.Design.from_experiment(exp, strict=strict)
+        assert info.value.parameter is not None
+
+
+def test_timing_run_past_max_transmissions_is_refused_before_it_starts() -> None:
+    exp = _timing(**{"simulation.horizon": 40.0})
+    d = be.Design.from_experiment(exp)
+    most = d.coding.max_transmissions(40.0)
+    r = be.simulate(exp)
+    assert r.status == "success"
+    assert r.summary.count <= most  # the bound holds on the run
+    with pytest.raises(InfeasibleDesign, match="simulation.max_transmissions") as info:
+        be.simulate(exp.with_updates({"simulation.max_transmissions": int(most) - 1}))
+    assert info.value.parameter == "simulation.max_transmissions"

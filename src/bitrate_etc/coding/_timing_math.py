@@ -1071,7 +1071,9 @@ def _choose_bits(
     if not act:
         return modes
     lengths = huffman_lengths([1.0] * len(act))
-    best: tuple[float, list[TimingMode]] = (math.inf, modes)
+    # the first code's bits even where no rate is finite (γ beyond the steady-state
+    # limit: the checks say so), so that the modes always carry a prefix code
+    best: tuple[float, list[TimingMode]] | None = None
     seen: set[tuple[int, ...]] = set()
     for _ in range(10):
         if lengths in seen:
@@ -1119,12 +1121,12 @@ def _choose_bits(
             )
             rates.append(1.0 / tau if tau > 0 else math.inf)
             total += rate
-        if total < best[0]:
+        if best is None or total < best[0]:
             best = (total, out)
         if not all(math.isfinite(r) for r in rates):
             break
         lengths = huffman_lengths(rates)
-    return best[1]
+    return modes if best is None else best[1]
 
 
 # ============================================================================ §8 checks
@@ -1200,9 +1202,14 @@ def check_envelope(td: TimingDesign) -> TimingCheck:
         "<=",
         td.budget > 0.0 and td.envelope <= td.budget,
         f"Phi(m) = {td.envelope:.6g} exceeds sqrt(n) c eps_bar = {td.budget:.6g}: no zoom "
-        "allocation "
-        "within 52 bits per coordinate keeps the error envelope inside the budget (the "
-        "disturbance terms nu_g (e^(lam L) - 1)/(lam sqrt(V0)) alone are too large: raise V0)",
+        "allocation within 52 bits per coordinate keeps the error envelope inside the "
+        f"budget over the window L_max = {td.L_max:.6g} s (G gamma): "
+        + (
+            "the disturbance terms nu_g (e^(lam L) - 1)/(lam sqrt(V0)) alone are too large: "
+            "raise V0 or lower `channel.delay_bound`"
+            if td.nu > 0
+            else "lower `channel.delay_bound`"
+        ),
     )
 
 

@@ -353,6 +353,13 @@ class ThresholdCoding(ABC):
     def threshold_decoder(self) -> ThresholdDecoder:
         """A fresh decoder: it gets bytes and reception times only."""
 
+    def max_transmissions(self, span: float) -> float | None:
+        """An upper bound of the packets the scheme sends over ``span`` seconds (its zoom
+        packet and every threshold crossing), from its inter-event lower bounds; ``None``
+        where the scheme has none. The loop refuses a run whose bound exceeds
+        ``simulation.max_transmissions`` before it starts."""
+        return None
+
     @abstractmethod
     def received_bound(self, t_c: float) -> Any:
         """δ after a reception at t_c: what both ends know of the error from then on (its

@@ -178,6 +178,18 @@ class TimingScheme(CodingScheme, ThresholdCoding):
     def received_bound(self, t_c: float) -> _Bound:
         return _Bound(True, self.envelope_scale, t_c)
 
+    def max_transmissions(self, span: float) -> float | None:
+        """1 (the zoom packet) + Σ_g (⌊span/τ_g⌋ + 1): block g crosses at most once per
+        τ_g, its inter-event lower bound with the longest window's ρ_max (any delay
+        pattern, queues included; §5)."""
+        total = 1.0
+        for m in self.active:
+            if not m.rho_max < 1.0:
+                return math.inf
+            tau = tm.min_inter_event_time(m.rho_max, m.lam, m.theta, tm._nu_rel(m, self.V0))
+            total += math.floor(span / tau) + 1.0 if tau > 0 else math.inf
+        return total
+
     def residual_bound(self, g: int) -> float:
         return float(self.active[g].rho_max)
 
@@ -457,6 +469,11 @@ class TimingSensor(ThresholdSensor):
 
 
 # ============================================================================ design
+#: the checks whose failure stops the design even when it is not strict: without a zoom
+#: allocation (``timing_envelope``) there are no thresholds and no block code to build
+_GATES = frozenset({"timing_envelope"})
+
+
 def timing_scheme_design(design: Design, *, strict: bool = True) -> Design:
     """The paper's design with the timing scheme for the channel's delay bound γ
     (:func:`~._timing_math.timing_design`): its checks (§8) join the paper's (the paper's
@@ -475,7 +492,7 @@ def timing_scheme_design(design: Design, *, strict: bool = True) -> Design:
     for tc in td.checks:
         chk = tc
         checks.append(chk)
-        if strict and chk.binding and not chk.ok:
+        if chk.binding and not chk.ok and (strict or tc.name in _GATES):
             raise chk.failure(_parameter(tc.name))
     paper = tuple(c for c in design.checks if c.name != "instantaneous")
     return dataclasses.replace(
