@@ -95,6 +95,6 @@ def test_timing_run_past_max_transmissions_is_refused_before_it_starts() -> None
     r = be.simulate(exp)
     assert r.status == "success"
     assert r.summary.count <= most  # the bound holds on the run
-    with pytest.raises(InfeasibleDesign, match="simulation.max_transmissions") as info:
+    with pytest.raises(InfeasibleDesign, match=r"simulation\.max_transmissions") as info:
         be.simulate(exp.with_updates({"simulation.max_transmissions": int(most) - 1}))
     assert info.value.parameter == "simulation.max_transmissions"
