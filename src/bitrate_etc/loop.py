@@ -42,6 +42,7 @@ from .kernel import (
 )
 from .network.nodes import ControllerNode, SensorNode
 from .numerical import NumericalFlow
+from .policies import check_spec
 from .result import Jump, SimulationResult, Transmission
 from .threshold_loop import run_threshold
 from .triggers import conditions_for
@@ -268,6 +269,7 @@ def start_loop(
         A bit policy that is none of those :func:`bitrate_etc.simulate` takes.
     """
     scheme = design.coding
+    check_spec(bits, None if design.trigger == "finite" else design.pbar)
     sensor = SensorNode(design, bits=bits)  # refuses a policy the scheme does not support
     controller = ControllerNode(design)
     flow: Flow

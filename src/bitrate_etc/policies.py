@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .errors import InvalidPolicy
+from .errors import BitrateEtcError, InvalidExperiment, InvalidPolicy
 
 __all__ = [
     "BitContext",
@@ -20,6 +20,7 @@ __all__ = [
     "MinimumBits",
     "Schedule",
     "as_policy",
+    "check_spec",
     "checked_bits",
     "policy_name",
 ]
@@ -60,12 +61,7 @@ class MaxBits:
 
     def __call__(self, ctx: BitContext) -> int:
         if ctx.pbar is None:
-            raise InvalidPolicy(
-                'bits = "max" (p_k = pbar) needs a trigger that bounds p_k by `channel.pbar`: '
-                "the finite trigger (Theorem IV.3) bounds none; use `simulation.trigger = "
-                '"bounded"` or `"delayed"`, or `bits = "minimum"`',
-                parameter="simulation.bits",
-            )
+            raise _unbounded("max")
         return ctx.pbar
 
 
@@ -81,6 +77,32 @@ class Schedule:
         if ctx.k <= len(self.values):
             return self.values[ctx.k - 1]
         return max(1, ctx.p_lower)
+
+
+def _unbounded(spec: Any, error: type[BitrateEtcError] = InvalidPolicy) -> BitrateEtcError:
+    return error(
+        f"bits = {spec!r} (p_k = pbar) needs a trigger that bounds p_k by `channel.pbar`: the "
+        'finite trigger (Theorem IV.3) bounds none; use `simulation.trigger = "bounded"` or '
+        '`"delayed"`, or `bits = "minimum"`',
+        parameter="simulation.bits",
+    )
+
+
+def check_spec(spec: Any, pbar: int | None) -> None:
+    """Refuse, before a run, a bit policy spec that asks for more than the trigger bounds:
+    ``"max"`` where no p̄ bounds p_k (``pbar`` None: the finite trigger), a schedule
+    entry above p̄."""
+    if isinstance(spec, str) and spec == "max" and pbar is None:
+        raise _unbounded(spec, InvalidExperiment)
+    if isinstance(spec, list | tuple) and pbar is not None:
+        high = [int(v) for v in spec if int(v) > pbar]
+        if high:
+            raise InvalidExperiment(
+                f"`simulation.bits` = {list(spec)!r} asks for {high[0]} bits per coordinate, "
+                f"above `channel.pbar` = {pbar} (the channel carries at most n*pbar bits): "
+                "keep every entry <= pbar",
+                parameter="simulation.bits",
+            )
 
 
 def as_policy(spec: Any) -> BitPolicy:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -18,7 +19,19 @@ def campaign_command(
     plants: int = typer.Option(200, "--plants", help="Random plants to draw."),
     seed: int = typer.Option(2026, "--seed", help="Seed of the plant generator."),
     horizon: float = typer.Option(30.0, "--horizon", help="Horizon of every run (s)."),
-    n_max: int = typer.Option(6, "--n-max", help="Largest state dimension drawn (1..6)."),
+    n_max: int = typer.Option(
+        None,
+        "--n-max",
+        help="Largest state dimension drawn (classic 1..6, default 6; wide 1..8, default 8).",
+    ),
+    families: str = typer.Option(
+        "classic",
+        "--families",
+        help="Plant generator: classic (the seeds of earlier campaigns) or wide (n up to 8, "
+        "m up to n, fast, defective and marginal modes, bad units, random SPD weights, every "
+        "disturbance signal, sampled sensing, every T_M rule and bit policy; "
+        "docs/reliability.md).",
+    ),
     workers: int = typer.Option(
         None, "--workers", "-w", help="Worker processes (default: the cores; 1: in-process)."
     ),
@@ -43,13 +56,36 @@ def campaign_command(
     """
     from ..errors import InvalidExperiment
     from ..sweep import load_results, load_sweep, open_executor, run_sweep
-    from ..sweep.campaign import CampaignSpec, outcome_markdown, outcome_table, write_campaign
+    from ..sweep.campaign import (
+        FAMILIES,
+        CampaignSpec,
+        outcome_markdown,
+        outcome_table,
+        write_campaign,
+    )
 
-    if not 1 <= n_max <= 6:
-        raise InvalidExperiment(f"`--n-max` = {n_max} must lie in 1..6", parameter="--n-max")
+    if families not in FAMILIES:
+        raise InvalidExperiment(
+            f"`--families` = {families!r} must be one of {', '.join(FAMILIES)}",
+            parameter="--families",
+        )
+    top = 8 if families == "wide" else 6
+    n_max = top if n_max is None else n_max
+    if not 1 <= n_max <= top:
+        raise InvalidExperiment(
+            f"`--n-max` = {n_max} must lie in 1..{top} ({families} families)", parameter="--n-max"
+        )
     if plants < 1:
         raise InvalidExperiment(f"`--plants` = {plants} must be at least 1", parameter="--plants")
-    spec = CampaignSpec(seed=seed, plants=plants, horizon=horizon, n_max=n_max, timing=timing)
+    if seed < 0:
+        raise InvalidExperiment(f"`--seed` = {seed} must be >= 0", parameter="--seed")
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise InvalidExperiment(
+            f"`--horizon` = {horizon!r} must be a positive time (s)", parameter="--horizon"
+        )
+    spec = CampaignSpec(
+        seed=seed, plants=plants, horizon=horizon, n_max=n_max, timing=timing, families=families
+    )
     folder = Path(out)
     sweep = load_sweep(write_campaign(spec, folder))
     with open_executor(workers, scheduler) as handle:

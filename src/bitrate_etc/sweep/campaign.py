@@ -41,12 +41,14 @@ from ..experiment import dump_experiment, parse_experiment, toml_value
 from .spec import canonical_json
 
 __all__ = [
+    "FAMILIES",
     "QUANTIZERS",
     "TRIGGERS",
     "CampaignSpec",
     "Outcome",
     "outcome_table",
     "random_experiment",
+    "wide_experiment",
     "write_campaign",
 ]
 
@@ -56,6 +58,8 @@ QUANTIZERS = ("hypercube", "modal")
 #: trigger, a channel of unknown delay uniform in [0, γ], γ a seeded fraction in
 #: [0.05, 0.95] of the design's admissible delay bound (timing-scheme.md §8)
 TIMING = ("threshold", "timing")
+#: the plant generators (``CampaignSpec.families``, ``campaign --families``)
+FAMILIES = ("classic", "wide")
 
 #: the sections of an experiment file that a campaign run replaces (zip-swept keys)
 _SECTIONS = (
@@ -83,6 +87,9 @@ class CampaignSpec:
     n_max: int = 6
     #: also run every plant with the timing scheme (:data:`TIMING`)
     timing: bool = False
+    #: the plant generator: ``"classic"`` (:func:`random_experiment`, the meaning of the
+    #: seeds of earlier campaigns) or ``"wide"`` (:func:`wide_experiment`)
+    families: str = "classic"
 
 
 def _eigenvalues(rng: np.random.Generator, n: int) -> list[complex]:
@@ -183,6 +190,180 @@ def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, 
     return data
 
 
+#: the ``"wide"`` generator's mode families, with their weights (:func:`wide_experiment`)
+WIDE_MODES = {
+    "real": 0.2,
+    "pair": 0.12,
+    "fast": 0.14,
+    "jordan": 0.12,
+    "jordan_pair": 0.08,
+    "marginal": 0.1,
+    "double_integrator": 0.1,
+    "oscillator": 0.14,
+}
+#: the disturbance signals the ``"wide"`` generator draws (``rotating`` needs n >= 2)
+WIDE_SIGNALS = ("zero", "rotating", "constant", "exosystem", "random")
+
+
+def _wide_block(rng: np.random.Generator, kind: str, room: int) -> np.ndarray:
+    """One block of the real Jordan form: its size fits in ``room``."""
+
+    def real_rate() -> float:
+        return float(rng.uniform(0.05, 1.5) if rng.random() < 0.6 else -rng.uniform(0.05, 2.0))
+
+    def pair(re: float, im: float) -> np.ndarray:
+        return np.array([[re, im], [-im, re]])
+
+    if kind == "fast":
+        return np.array([[float(rng.uniform(5.0, 20.0))]])
+    if kind == "pair" and room >= 2:
+        return pair(real_rate(), float(rng.uniform(0.2, 3.0)))
+    if kind == "oscillator" and room >= 2:  # unstable, with a large imaginary part
+        return pair(float(rng.uniform(0.05, 1.5)), float(rng.uniform(3.0, 20.0)))
+    if kind == "jordan" and room >= 2:  # a defective real block of size 2 or 3
+        size = int(rng.integers(2, min(3, room) + 1))
+        return real_rate() * np.eye(size) + np.eye(size, k=1)
+    if kind == "jordan_pair" and room >= 4:  # a defective complex block [[C, I], [0, C]]
+        C = pair(real_rate(), float(rng.uniform(0.2, 5.0)))
+        return np.block([[C, np.eye(2)], [np.zeros((2, 2)), C]])
+    if kind == "double_integrator" and room >= 2:
+        return np.array([[0.0, 1.0], [0.0, 0.0]])
+    if kind == "marginal":  # on or near the imaginary axis
+        re = float(rng.choice([0.0, 1e-3, -1e-3]))
+        if room >= 2 and rng.random() < 0.5:
+            return pair(re, float(rng.uniform(0.5, 3.0)))
+        return np.array([[re]])
+    return np.array([[real_rate()]])
+
+
+def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    """A random symmetric positive definite matrix (condition up to ~1e3)."""
+    M = rng.normal(size=(n, n))
+    S = M @ M.T / n + 1e-3 * np.eye(n)
+    S = 0.5 * (S + S.T) * float(10.0 ** rng.uniform(-1.0, 1.0))
+    return S
+
+
+def wide_experiment(rng: np.random.Generator, *, n_max: int = 8) -> dict[str, Any]:
+    """One random experiment of the ``"wide"`` families: what users bring beyond
+    :func:`random_experiment`'s plants.
+
+    Per plant: n in 1..n_max, m in 1..n; the real Jordan form drawn from
+    :data:`WIDE_MODES` (slow real modes and pairs, fast real modes +5..+20, defective real
+    and complex blocks, modes on or near the imaginary axis, double integrators, unstable
+    pairs with imaginary parts 3..20), at least one mode with Re ≥ 0; A = S J S⁻¹ (κ(S) 3
+    or 100), then for a quarter of the plants a diagonal change of units spanning
+    1e-3..1e3 (A = D A D⁻¹, B = D B); an LQR gain with random SPD weights, scalar weights,
+    or a pole placement (complex poles too); performance Q = I or random SPD; a in
+    {1.05, 1.2, 2}, β fraction 0.3, 0.6 or 0.8 (a·β fraction ≥ 1, W ≤ 0 of (15a), for a
+    few), p̄ in 4..52, T fraction 0.5 or in [0.1, 0.9]; ν > 0 for 30 % with every signal
+    of :data:`WIDE_SIGNALS`; for a quarter of the undisturbed plants sampled sensing
+    (period 1 ms, 10 ms or 0.1 s, lookahead 0 or half a period); the bit policy
+    ``"minimum"``, ``"max"`` or a list; the delayed trigger's T_M ``"auto"``,
+    ``"paper"`` or a number, with Δ_k = T_M or 0. The run settings (``simulation``,
+    ``channel.T_M``) ride in the mapping's ``"campaign"`` key, which :func:`campaign_runs`
+    reads and removes.
+    """
+    n = int(rng.integers(1, n_max + 1))
+    m = int(rng.integers(1, n + 1))
+    kinds, weights = list(WIDE_MODES), np.array(list(WIDE_MODES.values()))
+    blocks: list[np.ndarray] = []
+    room = n
+    while room > 0:
+        blk = _wide_block(rng, str(rng.choice(kinds, p=weights / weights.sum())), room)
+        blocks.append(blk)
+        room -= blk.shape[0]
+    J = np.zeros((n, n))
+    i = 0
+    for blk in blocks:
+        k = blk.shape[0]
+        J[i : i + k, i : i + k] = blk
+        i += k
+    if not np.any(np.linalg.eigvals(J).real >= 0.0):  # something to stabilize
+        J[0, 0] = abs(J[0, 0]) + 0.05
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    kappa = 100.0 if rng.random() < 0.2 else 3.0
+    S = U @ np.diag(np.geomspace(1.0, kappa, n) if n > 1 else [1.0]) @ V.T
+    A = S @ J @ np.linalg.inv(S)
+    B = rng.normal(size=(n, m))
+    if rng.random() < 0.25:  # bad units: entries of A and B spanning 1e-3..1e3
+        d = 10.0 ** rng.uniform(-1.5, 1.5, size=n)
+        A = (d[:, None] * A) / d[None, :]
+        B = d[:, None] * B
+    u = rng.random()
+    controller: dict[str, Any]
+    if u < 0.45:
+        controller = {"lqr": {"Q": _spd(rng, n).tolist(), "R": _spd(rng, m).tolist()}}
+    elif u < 0.7:
+        q, r = float(rng.choice([0.1, 1.0, 10.0])), float(rng.choice([0.1, 1.0, 10.0]))
+        controller = {"lqr": {"Q": (q * np.eye(n)).tolist(), "R": (r * np.eye(m)).tolist()}}
+    else:
+        poles: list[Any] = []
+        while len(poles) < n:
+            re = -float(rng.uniform(0.5, 3.0)) - 0.05 * len(poles)
+            if n - len(poles) >= 2 and rng.random() < 0.3:
+                im = float(rng.uniform(0.2, 2.0))
+                poles += [[re, im], [re, -im]]
+            else:
+                poles.append(re)
+        controller = {"poles": poles}
+    a = float(rng.choice([1.05, 1.2, 2.0]))
+    fractions = [0.3, 0.6, 0.8] if rng.random() < 0.1 else [f for f in (0.3, 0.6, 0.8) if a * f < 1]
+    pbar = int(rng.integers(4, 53))
+    t_fraction = 0.5 if rng.random() < 0.5 else float(rng.uniform(0.1, 0.9))
+    nu = 0.0
+    disturbance: dict[str, Any] = {"nu": 0.0}
+    if rng.random() < 0.3:
+        nu = float(rng.choice([0.001, 0.01, 0.05]))
+        signals = [s for s in WIDE_SIGNALS if n >= 2 or s != "rotating"]
+        signal = str(rng.choice(signals))
+        disturbance = {"nu": nu, "signal": signal}
+        if signal == "constant":
+            disturbance["direction"] = rng.normal(size=n).tolist()
+        elif signal == "exosystem":  # v = E w, w rotating at omega: ||E w(t)|| <= ||E||_2 = nu
+            omega = float(rng.uniform(0.1, 5.0))
+            E = rng.normal(size=(n, 2))
+            E = E * (0.99 * nu / float(np.linalg.norm(E, 2)))
+            disturbance.update(S=[[0.0, omega], [-omega, 0.0]], E=E.tolist(), w0=[1.0, 0.0])
+        elif signal == "random":
+            disturbance.update(hold=float(rng.uniform(0.1, 1.0)), seed=int(rng.integers(2**31)))
+    run: dict[str, Any] = {"bits": str(rng.choice(["minimum", "max", "list"]))}
+    if run["bits"] == "list":  # the paper's Sim2: pbar for the first transmissions
+        run["bits"] = [pbar] * int(rng.integers(1, 5))
+    if nu == 0.0 and rng.random() < 0.25:
+        h = float(rng.choice([1e-3, 1e-2, 0.1]))
+        run["sensor_period"] = h
+        run["sensor_lookahead"] = float(rng.choice([0.0, 0.5 * h]))
+    u = rng.random()
+    run["T_M"] = (
+        "auto" if u < 0.6 else "paper" if u < 0.8 else float(rng.choice([1e-6, 1e-5, 1e-4]))
+    )
+    run["delay"] = "T_M" if rng.random() < 0.7 else 0.0
+    data = {
+        "plant": {"A": A.tolist(), "B": B.tolist()},
+        "controller": controller,
+        "performance": {
+            "Q": (np.eye(n) if rng.random() < 0.5 else _spd(rng, n)).tolist(),
+            "beta_fraction": float(rng.choice(fractions)),
+            "a": a,
+            "V0": "auto",
+            "Vd0_factor": 1.1,
+        },
+        "channel": {"pbar": pbar, "T_fraction": t_fraction},
+        "disturbance": disturbance,
+        "initial": {
+            "x0": rng.uniform(-3.0, 3.0, size=n).tolist(),
+            "xhat0": [0.0] * n,
+            "de0_factor": 2.0,
+        },
+    }
+    if nu > 0.0:
+        _vd0_above_v0(data)
+    data["campaign"] = run
+    return data
+
+
 def _vd0_above_v0(data: dict[str, Any]) -> None:
     try:
         probe = Design.from_experiment(
@@ -199,27 +380,52 @@ def _vd0_above_v0(data: dict[str, Any]) -> None:
 
 
 def _with_trigger(
-    data: dict[str, Any], trigger: str, quantizer: str, horizon: float
+    data: dict[str, Any],
+    trigger: str,
+    quantizer: str,
+    horizon: float,
+    run: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The campaign run of one plant, trigger and quantizer."""
+    """The campaign run of one plant, trigger and quantizer (``run``: the ``"wide"``
+    plant's run settings, :func:`wide_experiment`)."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     out["simulation"] = {"horizon": horizon, "trigger": trigger, "bits": "minimum"}
     out["quantizer"] = {"kind": quantizer}
-    if trigger == "delayed":  # T_M by the design's feasible rule, Delta_k = T_M
-        out["channel"] = {**out["channel"], "T_M": "auto", "delay": "T_M"}
+    if run is None:
+        if trigger == "delayed":  # T_M by the design's feasible rule, Delta_k = T_M
+            out["channel"] = {**out["channel"], "T_M": "auto", "delay": "T_M"}
+        return out
+    bits = run["bits"]
+    # the finite trigger bounds no p_k ("max" and a list of pbar need one), the modal
+    # scheme allocates its own bits (no list): those runs take the minimum
+    if trigger == "finite" or (quantizer == "modal" and isinstance(bits, list)):
+        bits = "minimum"
+    out["simulation"]["bits"] = bits
+    if "sensor_period" in run and trigger != "threshold":
+        out["simulation"]["sensor_period"] = run["sensor_period"]
+        out["simulation"]["sensor_lookahead"] = run["sensor_lookahead"]
+    if trigger == "delayed":
+        out["channel"] = {**out["channel"], "T_M": run["T_M"], "delay": run["delay"]}
     return out
 
 
 def campaign_runs(spec: CampaignSpec) -> list[dict[str, Any]]:
     """Every run of the campaign, in a fixed order: plant by plant, then trigger, then
     quantizer (then the timing scheme's run, with ``spec.timing``)."""
+    if spec.families not in FAMILIES:
+        raise ValueError(f"unknown plant families {spec.families!r}; use one of {FAMILIES}")
     rng = np.random.default_rng(spec.seed)
     runs: list[dict[str, Any]] = []
     for i in range(spec.plants):
-        data = random_experiment(rng, n_max=spec.n_max)
+        run: dict[str, Any] | None = None
+        if spec.families == "wide":
+            data = wide_experiment(rng, n_max=spec.n_max)
+            run = data.pop("campaign")
+        else:
+            data = random_experiment(rng, n_max=spec.n_max)
         for trigger in spec.triggers:
             for quantizer in spec.quantizers:
-                runs.append(_with_trigger(data, trigger, quantizer, spec.horizon))
+                runs.append(_with_trigger(data, trigger, quantizer, spec.horizon, run))
         if spec.timing:  # its own generator: the plants are those of the campaign without it
             runs.append(_with_timing(data, np.random.default_rng([spec.seed, 14, i]), spec))
     return runs
@@ -247,7 +453,9 @@ def _with_timing(
             gamma = float(frac * adm)
     except (BitrateEtcError, ValueError, ArithmeticError):
         pass
-    out["channel"] = {**out["channel"], "delay": "uniform", "delay_bound": gamma}
+    # the wide families draw both delay models: Delta_k uniform in [0, gamma], or gamma
+    pattern = "uniform" if spec.families == "classic" or rng.random() < 0.5 else "worst"
+    out["channel"] = {**out["channel"], "delay": pattern, "delay_bound": gamma}
     return out
 
 
