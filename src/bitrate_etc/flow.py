@@ -237,11 +237,15 @@ class LinearFlow:
         """e^{Mτ} with the block structure of M kept exactly: the rows of (x_e, w) do not
         depend on x, so they are e^{M_e τ} of their own block M_e = [[A, E], [0, S]] and
         zeros (scipy's expm of the whole M mixes rounding of the x rows into them, an
-        error of the size of x, not of x_e)."""
+        error of the size of x, not of x_e); and the x block is e^{Āτ} of its own block
+        (M is block upper triangular), not a part of the whole: over a long step of an
+        unstable A the coupling block grows like e^{Aτ}, and its rounding, mixed into
+        e^{Āτ}, put the plant's x̂ = x − x_e 1e-3 of x away from the decoder's e^{Āτ} x̂."""
         n = self.n
         E = expm(self.M * tau)
         E[n:, :n] = 0.0
         E[n:, n:] = expm(self.M[n:, n:] * tau)
+        E[:n, :n] = expm(self.M[:n, :n] * tau)
         return E
 
     def step_matrix(self, j: int) -> FloatArray:

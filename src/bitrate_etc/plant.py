@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,7 +117,9 @@ def design_gain(
                 parameter="controller.poles",
             )
         try:
-            K = -np.asarray(control.place(plant.A, plant.B, poles), dtype=float)
+            with warnings.catch_warnings():  # its accuracy is judged below, in one line
+                warnings.simplefilter("ignore")
+                K = -np.asarray(control.place(plant.A, plant.B, poles), dtype=float)
         except Exception as exc:  # python-control raises several types here
             raise InfeasibleDesign(
                 f"`controller.poles` = {poles} cannot be placed: {exc}",

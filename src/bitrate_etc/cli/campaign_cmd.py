@@ -75,14 +75,14 @@ def campaign_command(
         raise InvalidExperiment(
             f"`--n-max` = {n_max} must lie in 1..{top} ({families} families)", parameter="--n-max"
         )
-    if plants < 1:
-        raise InvalidExperiment(f"`--plants` = {plants} must be at least 1", parameter="--plants")
     if seed < 0:
         raise InvalidExperiment(f"`--seed` = {seed} must be >= 0", parameter="--seed")
     if not (math.isfinite(horizon) and horizon > 0):
         raise InvalidExperiment(
             f"`--horizon` = {horizon!r} must be a positive time (s)", parameter="--horizon"
         )
+    if plants < 1:
+        raise InvalidExperiment(f"`--plants` = {plants} must be at least 1", parameter="--plants")
     spec = CampaignSpec(
         seed=seed, plants=plants, horizon=horizon, n_max=n_max, timing=timing, families=families
     )
