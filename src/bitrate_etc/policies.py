@@ -89,20 +89,10 @@ def _unbounded(spec: Any, error: type[BitrateEtcError] = InvalidPolicy) -> Bitra
 
 
 def check_spec(spec: Any, pbar: int | None) -> None:
-    """Refuse, before a run, a bit policy spec that asks for more than the trigger bounds:
-    ``"max"`` where no p̄ bounds p_k (``pbar`` None: the finite trigger), a schedule
-    entry above p̄."""
+    """Refuse, before a run, ``"max"`` where no p̄ bounds p_k (``pbar`` None: the finite
+    trigger); a schedule or a callable is judged at each transmission (:func:`checked_bits`)."""
     if isinstance(spec, str) and spec == "max" and pbar is None:
         raise _unbounded(spec, InvalidExperiment)
-    if isinstance(spec, list | tuple) and pbar is not None:
-        high = [int(v) for v in spec if int(v) > pbar]
-        if high:
-            raise InvalidExperiment(
-                f"`simulation.bits` = {list(spec)!r} asks for {high[0]} bits per coordinate, "
-                f"above `channel.pbar` = {pbar} (the channel carries at most n*pbar bits): "
-                "keep every entry <= pbar",
-                parameter="simulation.bits",
-            )
 
 
 def as_policy(spec: Any) -> BitPolicy:

@@ -66,6 +66,7 @@ __all__ = [
     "magnitude_spread_bound",
     "min_inter_event_time",
     "mode_bits",
+    "nu_rel",
     "phase_decode",
     "phase_encode",
     "predicted_rate_bps",
@@ -1049,7 +1050,9 @@ def _replace(obj: Any, **kw: Any) -> Any:
     return dataclasses.replace(obj, **kw)
 
 
-def _nu_rel(md: TimingMode, V0: float) -> float:
+def nu_rel(md: TimingMode, V0: float) -> float:
+    """The block's disturbance bound relative to its threshold, ν_g / (j_g √V0) (§5):
+    0 without disturbance, ``inf`` where the threshold has no steady part."""
     if md.nu_g == 0.0:
         return 0.0
     if V0 <= 0.0 or md.j <= 0.0:
@@ -1084,7 +1087,7 @@ def _choose_bits(
         total = 0.0
         for i, ell in zip(act, lengths, strict=True):
             md = modes[i]
-            nr = _nu_rel(md, V0)
+            nr = nu_rel(md, V0)
             t, q, rho, rate = mode_bits(
                 lam=md.lam,
                 theta=md.theta,
@@ -1351,7 +1354,7 @@ def predicted_rate_bps(td: TimingDesign, *, worst_window: bool = False) -> float
         rho = m.rho_max if worst_window else m.rho
         if not rho < 1.0:
             return math.inf
-        tau = min_inter_event_time(rho, m.lam, m.theta, _nu_rel(m, td.V0))
+        tau = min_inter_event_time(rho, m.lam, m.theta, nu_rel(m, td.V0))
         total += m.payload_bits / tau
     return total
 

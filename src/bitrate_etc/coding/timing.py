@@ -186,7 +186,7 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         for m in self.active:
             if not m.rho_max < 1.0:
                 return math.inf
-            tau = tm.min_inter_event_time(m.rho_max, m.lam, m.theta, tm._nu_rel(m, self.V0))
+            tau = tm.min_inter_event_time(m.rho_max, m.lam, m.theta, tm.nu_rel(m, self.V0))
             total += math.floor(span / tau) + 1.0 if tau > 0 else math.inf
         return total
 
