@@ -20,9 +20,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._linalg import FloatArray, inf_norm, row_max, row_sums
+from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
-from .errors import GuaranteeViolated, InvalidExperiment
+from .errors import GuaranteeViolated, InfeasibleDesign, InvalidExperiment
 from .events import RTOL, Flow
 from .flow import LinearFlow, Point
 from .policies import policy_name
@@ -43,6 +44,7 @@ __all__ = [
     "Stop",
     "Track",
     "Worst",
+    "check_T_M_resolution",
     "checked_event_rtol",
     "dense",
     "disagreement",
@@ -88,6 +90,31 @@ def firing_sample(
     while j > j_first and sample_time(base, j - 1, h) + h + lookahead >= t_event:
         j -= 1
     return j
+
+
+def check_T_M_resolution(design: Design, horizon: float, rtol: float) -> None:
+    """The delayed trigger's T_M > 0 must exceed the run's time resolution,
+    ``rtol`` max(1, |t|) at the horizon: a smaller T_M (Section VI's rule gives 1e-15 s
+    where T* is that small) cannot be told from a reception at the transmission itself.
+
+    Raises
+    ------
+    InfeasibleDesign
+        0 < T_M ≤ rtol max(1, |t0|, |horizon|), naming ``channel.T_M``.
+    """
+    if design.trigger != "delayed" or not design.T_M > 0:
+        return
+    res = rtol * max(1.0, abs(design.t0), abs(horizon))
+    if res >= design.T_M:
+        raise InfeasibleDesign(
+            f"`channel.T_M` = {design.T_M:.6g} s ({design.T_M_rule}) is below the run's time "
+            f"resolution event_rtol max(1, |t|) = {res:.3g} s at t = {horizon:.6g}: a "
+            "reception T_M after its transmission cannot be told from it; give `channel.T_M` "
+            f"above {res:.3g} s if the cap min{{Gamma1(1,1), T, T*}} allows, or "
+            + t_m_cap_lift(design.gamma1, design.T, design.T_star),
+            parameter="channel.T_M",
+            rule="Assumption (A)",
+        )
 
 
 def checked_event_rtol(value: float | None) -> float:
@@ -432,7 +459,7 @@ def result_of(
 
 
 #: stops with a documented reason (status "stopped"): a limit of this tool, not of a theorem
-DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range")
+DOCUMENTED_STOPS = ("transmission_cap", "wire_format", "binary64_range", "sensor_period")
 RANGE_RULE = "the loop's quantities stay within binary64's range"
 #: The least V_d the run follows: below 2^-900 the state (√V ~ 2^-450) and its box approach
 #: the subnormals, where doubles lose relative precision.
@@ -765,7 +792,7 @@ def summary(
         total_bits=total,
         header_bits=int(sum(tx.header_bits for tx in txs)),
         max_bits=int(max((tx.bits for tx in txs), default=0)),
-        rate_bps=total / span,
+        rate_bps=total / span if span > 0 else math.nan,  # a stop at t0: no rate
         max_performance_ratio=float(
             max(float(np.max(traj.b)), max((tx.b for tx in txs), default=0.0))
         ),

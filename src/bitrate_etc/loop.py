@@ -31,6 +31,7 @@ from .kernel import (
     LoopState,
     Stop,
     Track,
+    check_T_M_resolution,
     checked_event_rtol,
     disagreement,
     firing_sample,
@@ -41,6 +42,7 @@ from .kernel import (
 )
 from .network.nodes import ControllerNode, SensorNode
 from .numerical import NumericalFlow
+from .policies import check_spec
 from .result import Jump, SimulationResult, Transmission
 from .threshold_loop import run_threshold
 from .triggers import conditions_for
@@ -138,6 +140,12 @@ def simulate(
             f"`simulation.horizon` = {horizon!r} must be a finite time after t0 = {design.t0}",
             parameter="simulation.horizon",
         )
+    if isinstance(grid, bool) or not (isinstance(grid, int | np.integer) and grid >= 1):
+        raise InvalidExperiment(
+            f"`simulation.grid` (--grid) = {grid!r} must be an integer >= 1 (the number of "
+            "uniform output intervals)",
+            parameter="simulation.grid",
+        )
     cap = 100_000 if max_transmissions is None else int(max_transmissions)
     run = (design, disturbance, bits, float(horizon), int(grid), seed, throw, title, cap)
     if design.coding.threshold_trigger:  # the scheme's own thresholds (contract item 9)
@@ -148,6 +156,7 @@ def simulate(
             )
         with single_threaded_blas():
             return run_threshold(*run, checked_event_rtol(event_rtol))
+    check_T_M_resolution(design, float(horizon), checked_event_rtol(event_rtol))
     sampling = _Sampling.of(sensor_period, sensor_lookahead, design, disturbance)
     with single_threaded_blas():
         return _run(*run, checked_event_rtol(event_rtol), sampling)
@@ -269,6 +278,7 @@ def start_loop(
         A bit policy that is none of those :func:`bitrate_etc.simulate` takes.
     """
     scheme = design.coding
+    check_spec(bits, None if design.trigger == "finite" else design.pbar)
     sensor = SensorNode(design, bits=bits)  # refuses a policy the scheme does not support
     controller = ControllerNode(design)
     flow: Flow
@@ -350,6 +360,19 @@ class _Sampling:
         track, p, h = loop.track, found.point, self.period
         r = track.t  # the last reception (ν = 0: no disturbance breakpoints)
         t_s = sample_time(r, firing_sample(r, p.t, h, self.lookahead), h)
+        last = loop.txs[-1].t if loop.txs else None
+        if last is not None and min(t_s, p.t) <= last:
+            raise Stop(
+                "sensor_period",
+                "the sensor samples x often enough to fire before each crossing",
+                f"the trigger crosses again at t = {p.t:.9g}, within `simulation.sensor_period` "
+                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of the transmission at "
+                f"t = {last:.9g}: the sampled sensor would fire again at the instant it just "
+                "sent, and no later sample is certified; lower `simulation.sensor_period` "
+                "below the loop's inter-transmission times",
+                r,
+                (track.z, track.Phi),
+            )
         if t_s >= p.t:
             return found
         z, Phi = loop.flow.propagate(r, track.z, track.Phi, t_s - r)

@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .errors import InvalidPolicy
+from .errors import BitrateEtcError, InvalidExperiment, InvalidPolicy
 
 __all__ = [
     "BitContext",
@@ -20,6 +20,7 @@ __all__ = [
     "MinimumBits",
     "Schedule",
     "as_policy",
+    "check_spec",
     "checked_bits",
     "policy_name",
 ]
@@ -60,7 +61,7 @@ class MaxBits:
 
     def __call__(self, ctx: BitContext) -> int:
         if ctx.pbar is None:
-            raise InvalidPolicy('bits = "max" needs `channel.pbar`', parameter="simulation.bits")
+            raise _unbounded("max")
         return ctx.pbar
 
 
@@ -76,6 +77,22 @@ class Schedule:
         if ctx.k <= len(self.values):
             return self.values[ctx.k - 1]
         return max(1, ctx.p_lower)
+
+
+def _unbounded(spec: Any, error: type[BitrateEtcError] = InvalidPolicy) -> BitrateEtcError:
+    return error(
+        f"bits = {spec!r} (p_k = pbar) needs a trigger that bounds p_k by `channel.pbar`: the "
+        'finite trigger (Theorem IV.3) bounds none; use `simulation.trigger = "bounded"` or '
+        '`"delayed"`, or `bits = "minimum"`',
+        parameter="simulation.bits",
+    )
+
+
+def check_spec(spec: Any, pbar: int | None) -> None:
+    """Refuse, before a run, ``"max"`` where no p̄ bounds p_k (``pbar`` None: the finite
+    trigger); a schedule or a callable is judged at each transmission (:func:`checked_bits`)."""
+    if isinstance(spec, str) and spec == "max" and pbar is None:
+        raise _unbounded(spec, InvalidExperiment)
 
 
 def as_policy(spec: Any) -> BitPolicy:

@@ -66,6 +66,7 @@ __all__ = [
     "magnitude_spread_bound",
     "min_inter_event_time",
     "mode_bits",
+    "nu_rel",
     "phase_decode",
     "phase_encode",
     "predicted_rate_bps",
@@ -1049,7 +1050,9 @@ def _replace(obj: Any, **kw: Any) -> Any:
     return dataclasses.replace(obj, **kw)
 
 
-def _nu_rel(md: TimingMode, V0: float) -> float:
+def nu_rel(md: TimingMode, V0: float) -> float:
+    """The block's disturbance bound relative to its threshold, ν_g / (j_g √V0) (§5):
+    0 without disturbance, ``inf`` where the threshold has no steady part."""
     if md.nu_g == 0.0:
         return 0.0
     if V0 <= 0.0 or md.j <= 0.0:
@@ -1071,7 +1074,9 @@ def _choose_bits(
     if not act:
         return modes
     lengths = huffman_lengths([1.0] * len(act))
-    best: tuple[float, list[TimingMode]] = (math.inf, modes)
+    # the first code's bits even where no rate is finite (γ beyond the steady-state
+    # limit: the checks say so), so that the modes always carry a prefix code
+    best: tuple[float, list[TimingMode]] | None = None
     seen: set[tuple[int, ...]] = set()
     for _ in range(10):
         if lengths in seen:
@@ -1082,7 +1087,7 @@ def _choose_bits(
         total = 0.0
         for i, ell in zip(act, lengths, strict=True):
             md = modes[i]
-            nr = _nu_rel(md, V0)
+            nr = nu_rel(md, V0)
             t, q, rho, rate = mode_bits(
                 lam=md.lam,
                 theta=md.theta,
@@ -1119,12 +1124,12 @@ def _choose_bits(
             )
             rates.append(1.0 / tau if tau > 0 else math.inf)
             total += rate
-        if total < best[0]:
+        if best is None or total < best[0]:
             best = (total, out)
         if not all(math.isfinite(r) for r in rates):
             break
         lengths = huffman_lengths(rates)
-    return best[1]
+    return modes if best is None else best[1]
 
 
 # ============================================================================ §8 checks
@@ -1200,9 +1205,14 @@ def check_envelope(td: TimingDesign) -> TimingCheck:
         "<=",
         td.budget > 0.0 and td.envelope <= td.budget,
         f"Phi(m) = {td.envelope:.6g} exceeds sqrt(n) c eps_bar = {td.budget:.6g}: no zoom "
-        "allocation "
-        "within 52 bits per coordinate keeps the error envelope inside the budget (the "
-        "disturbance terms nu_g (e^(lam L) - 1)/(lam sqrt(V0)) alone are too large: raise V0)",
+        "allocation within 52 bits per coordinate keeps the error envelope inside the "
+        f"budget over the window L_max = {td.L_max:.6g} s (G gamma): "
+        + (
+            "the disturbance terms nu_g (e^(lam L) - 1)/(lam sqrt(V0)) alone are too large: "
+            "raise V0 or lower `channel.delay_bound`"
+            if td.nu > 0
+            else "lower `channel.delay_bound`"
+        ),
     )
 
 
@@ -1344,7 +1354,7 @@ def predicted_rate_bps(td: TimingDesign, *, worst_window: bool = False) -> float
         rho = m.rho_max if worst_window else m.rho
         if not rho < 1.0:
             return math.inf
-        tau = min_inter_event_time(rho, m.lam, m.theta, _nu_rel(m, td.V0))
+        tau = min_inter_event_time(rho, m.lam, m.theta, nu_rel(m, td.V0))
         total += m.payload_bits / tau
     return total
 
