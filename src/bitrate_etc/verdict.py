@@ -213,18 +213,15 @@ class Placement:
         """Where within its class, in words."""
         if self.position is Position.INSIDE:
             return self.position.phrase
-        where = f"{self.side} the central {_pct(CENTRAL)} range"
         if self.position is Position.OUTSIDE:
             return (
                 f"outside the ensemble ({self.side} every run and its outer fence, "
                 f"{self.end_bound:.5g})"
             )
-        if self.beyond > 0:
-            runs = "run" if self.beyond == 1 else "runs"
-            return f"at the edge: in the tails, {where} ({self.beyond} {runs} beyond it)"
+        # one wording whatever the count, so that a page masking the numbers reads the same
         return (
-            f"at the edge: {self.side} every run, within the ensemble's outer fence "
-            f"({self.end_bound:.5g})"
+            f"at the edge: {self.side} the central {_pct(CENTRAL)} range; runs beyond it: "
+            f"{self.beyond}; reach of the ensemble {self.end_bound:.5g}"
         )
 
 

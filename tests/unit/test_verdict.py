@@ -105,9 +105,13 @@ def test_positions_over_a_known_distribution() -> None:
 
 def test_detail_words() -> None:
     x = [float(v) for v in range(1, 301)]
-    assert place(x, 2.5).detail.startswith("at the edge: in the tails, below")
+    assert place(x, 2.5).detail.startswith(
+        "at the edge: below the central 95 % range; runs beyond it: 2;"
+    )
     assert place(x, 2.5).beyond == 2
-    assert place(x, 0.5).detail.startswith("at the edge: below every run, within")
+    assert place(x, 0.5).detail.startswith(
+        "at the edge: below the central 95 % range; runs beyond it: 0;"
+    )
     assert place(x, -1000.0).detail.startswith("outside the ensemble (below every run")
     assert place(x, 1000.0).side == "above"
     assert place([], 1.0).position is Position.OUTSIDE
