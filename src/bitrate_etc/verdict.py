@@ -39,7 +39,7 @@ does not depend on the unit of the values.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -143,20 +143,18 @@ def outer_fence(x: Sequence[float], fence: float = FENCE) -> float:
 def share_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """The Clopper-Pearson interval of the share of runs on which a statement holds, from
     ``k`` of ``n``: the shares ``p`` with ``P(B >= k) > a`` and ``P(B <= k) > a`` for
-    ``B ~ Binomial(n, p)``, ``a = (1 - confidence) / 2``, found by bisection."""
+    ``B ~ Binomial(n, p)``, ``a = (1 - confidence) / 2``.
+
+    Its ends are quantiles of beta distributions (``P(B >= k) = I_p(k, n - k + 1)``, the
+    regularized incomplete beta function), inverted by :func:`scipy.special.betaincinv`.
+    """
+    from scipy.special import betaincinv
+
     if not 0 <= k <= n or n < 1:
         raise ValueError(f"a share needs 0 <= k <= n and n >= 1; got k = {k}, n = {n}")
     a = (1.0 - confidence) / 2.0
-
-    def root(f: Callable[[float], float]) -> float:
-        lo, hi = 0.0, 1.0  # f increases in p: f(lo) < 0 <= f(hi)
-        for _ in range(100):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if f(mid) < 0.0 else (lo, mid)
-        return 0.5 * (lo + hi)
-
-    low = 0.0 if k == 0 else root(lambda p: (1.0 - _binom_cdf(k - 1, n, p)) - a)
-    high = 1.0 if k == n else root(lambda p: a - _binom_cdf(k, n, p))
+    low = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, a))
+    high = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1.0 - a))
     return low, high
 
 

@@ -42,12 +42,18 @@ def test_quantile_ranks_of_the_reproduction() -> None:
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (60, 100), (193, 300), (300, 300)])
 def test_share_interval_is_clopper_pearson(k: int, n: int) -> None:
-    from scipy.stats import beta
-
+    """Each end leaves out (1 - confidence) / 2 of the binomial's mass on its side, summed
+    from the binomial's terms (not from the beta function the interval is computed with)."""
     lo, hi = share_interval(k, n, 0.99)
-    want_lo = 0.0 if k == 0 else beta.ppf(0.005, k, n - k + 1)
-    want_hi = 1.0 if k == n else beta.ppf(0.995, k + 1, n - k)
-    assert lo == pytest.approx(want_lo, abs=1e-9) and hi == pytest.approx(want_hi, abs=1e-9)
+    assert 0.0 <= lo < k / n + 1e-12 and k / n - 1e-12 < hi <= 1.0
+    if k > 0:  # P(B >= k | p = lo) = a
+        assert 1.0 - _binom_cdf(k - 1, n, lo) == pytest.approx(0.005, rel=1e-6)
+    else:
+        assert lo == 0.0
+    if k < n:  # P(B <= k | p = hi) = a
+        assert _binom_cdf(k, n, hi) == pytest.approx(0.005, rel=1e-6)
+    else:
+        assert hi == 1.0
 
 
 def test_shares() -> None:
