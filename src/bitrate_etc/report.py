@@ -528,6 +528,7 @@ def run_ensemble(
     *,
     members: Sequence[Member] | None = None,
     workers: int | None = None,
+    meanwhile: Callable[[Mapping[str, SimulationResult]], None] | None = None,
 ) -> Ensemble:
     """Every scenario at every member of the ensemble (default:
     :func:`~bitrate_etc.paper.ensemble`).
@@ -535,7 +536,9 @@ def run_ensemble(
     The default member runs in this process (its runs are kept whole); the others in
     ``workers`` processes (default: the machine's cores; 1: all in this process), whose
     summaries come back in the members' order. A member's runs do not depend on the
-    process that computes them.
+    process that computes them. ``meanwhile`` is called once with the default member's
+    runs: in this process while the workers run the others, or after them when all run
+    here (``reproduce`` draws its figures there).
     """
     from .sweep.runner import open_executor
 
@@ -552,10 +555,14 @@ def run_ensemble(
             for i, m in enumerate(rest, start=1):
                 res = run_scenarios(progress, total, member=m, step=i * per)
                 summaries.append(MemberSummary.of(res))
+            if meanwhile is not None:
+                meanwhile(default)
         else:
             size = max(1, math.ceil(len(rest) / (4 * handle.slots)))  # 4 tasks per worker
             chunks = [rest[i : i + size] for i in range(0, len(rest), size)]
             futures = [handle.executor.submit(summarize_members, c) for c in chunks]
+            if meanwhile is not None:
+                meanwhile(default)
             done = 1
             for chunk, fut in zip(chunks, futures, strict=True):
                 summaries += fut.result()
@@ -1281,12 +1288,25 @@ def reproduce(
     out = Path(out_dir)
     # enter first: an --out that is not ours is refused before any work is done
     with atomic_dir(out, owned=_owned, replaces=lambda p: (p / "report.md").is_file()) as tmp:
-        runs = run_ensemble(progress, total, members=members, workers=workers)
+        figs: list[Path] = []
+
+        def draw(default: Mapping[str, SimulationResult]) -> None:
+            # the figures need the default member's runs only: drawn while the workers run
+            # (their steps shown after the default member's, where the bar stands then)
+            figs.extend(
+                draw_paper_figures(
+                    default,
+                    tmp / "figures",
+                    formats=formats,
+                    progress=progress,
+                    step=len(SCENARIOS),
+                    total=total,
+                )
+            )
+
+        runs = run_ensemble(progress, total, members=members, workers=workers, meanwhile=draw)
         results = dict(runs.default)
         rep = check_against_paper(results, runs)
-        figs = draw_paper_figures(
-            results, tmp / "figures", formats=formats, progress=progress, step=n_sc, total=total
-        )
         if progress is not None:
             progress(total - 1, total, "writing the report")
         files: list[tuple[str, str]] = []

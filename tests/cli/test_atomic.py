@@ -143,7 +143,13 @@ def test_reproduce_rerun_keeps_a_users_file(tmp_path, monkeypatch):
     from bitrate_etc.report import reproduce
 
     results = report.run_scenarios()  # the default runs alone: the ensemble is not under test
-    monkeypatch.setattr(report, "run_ensemble", lambda *a, **k: report.Ensemble.of(results))
+
+    def run_ensemble(*args, meanwhile=None, **kwargs):  # type: ignore[no-untyped-def]
+        if meanwhile is not None:  # its contract: called once with the default member's runs
+            meanwhile(results)
+        return report.Ensemble.of(results)
+
+    monkeypatch.setattr(report, "run_ensemble", run_ensemble)
     out = tmp_path / "paper"
     reproduce(out, formats=("png",))
     (out / "notes.md").write_text("mine")
