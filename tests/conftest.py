@@ -12,18 +12,18 @@ from helpers import PAPER_A, PAPER_B
 ROOT = Path(__file__).resolve().parents[1]
 
 
+
 @pytest.fixture(scope="session")
 def paper_plant() -> be.Plant:
     return be.Plant(PAPER_A, PAPER_B)
 
 
 @pytest.fixture(scope="session")
-def ensemble_runs():  # type: ignore[no-untyped-def]
-    """Every scenario at every member of ``bitrate_etc.paper.ensemble()`` (once a session;
-    the default member's runs whole, the others summarized)."""
-    from bitrate_etc.report import run_ensemble
-
-    return run_ensemble()
+def ensemble_runs(_reproduction):  # type: ignore[no-untyped-def]
+    """Every scenario at every member of ``bitrate_etc.paper.ensemble()``: the ensemble that
+    ``bitrate-etc reproduce`` ran in :func:`reproduced` (the default member's runs whole,
+    the others summarized)."""
+    return _reproduction[1]
 
 
 @pytest.fixture(scope="session")
@@ -45,17 +45,37 @@ def placement_results(scenario_results) -> dict[float, dict[str, be.SimulationRe
 
 
 @pytest.fixture(scope="session")
-def reproduced(tmp_path_factory):  # type: ignore[no-untyped-def]
-    """``bitrate-etc reproduce --out DIR``, once a session: (rc, stdout, stderr, DIR, seconds)."""
+def _reproduction(tmp_path_factory):  # type: ignore[no-untyped-def]
+    """``bitrate-etc reproduce --out DIR``, run once a session through the CLI, and the
+    ensemble its ``run_ensemble`` returned (seen, not replaced: the call runs as it is):
+    ((rc, stdout, stderr, DIR, seconds), ensemble)."""
     import contextlib
     import io
     import time
 
+    import bitrate_etc.report as report
     from bitrate_etc.cli import main
+
+    seen = []
+    real = report.run_ensemble
+
+    def run_ensemble(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(real(*args, **kwargs))
+        return seen[-1]
 
     out = tmp_path_factory.mktemp("repro") / "paper"
     so, se = io.StringIO(), io.StringIO()
-    start = time.perf_counter()
-    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
-        rc = main(["reproduce", "--out", str(out)])
-    return rc, so.getvalue(), se.getvalue(), out, time.perf_counter() - start
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(report, "run_ensemble", run_ensemble)
+        start = time.perf_counter()
+        with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+            rc = main(["reproduce", "--out", str(out)])
+        elapsed = time.perf_counter() - start
+    assert len(seen) == 1, f"reproduce ran run_ensemble {len(seen)} times"
+    return (rc, so.getvalue(), se.getvalue(), out, elapsed), seen[0]
+
+
+@pytest.fixture(scope="session")
+def reproduced(_reproduction):  # type: ignore[no-untyped-def]
+    """``bitrate-etc reproduce --out DIR``, once a session: (rc, stdout, stderr, DIR, seconds)."""
+    return _reproduction[0]
