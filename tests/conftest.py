@@ -5,12 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 import bitrate_etc as be
 from helpers import PAPER_A, PAPER_B
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# The property tests draw the same examples on every machine and every run (derandomized:
+# the README's test command passes or fails the same way everywhere, with no example
+# database left behind). `pytest --hypothesis-profile=explore` draws new ones each run, to
+# look for bugs; a failure there prints the example to add with @example.
+settings.register_profile("default", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile("default")
 
 
 @pytest.fixture(scope="session")
