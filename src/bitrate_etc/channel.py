@@ -12,6 +12,7 @@ one is not, and only a scheme that needs no Δ(p) runs over it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ __all__ = [
     "Instantaneous",
     "RateLimited",
     "UnknownDelay",
+    "clock_reading",
 ]
 
 
@@ -134,10 +136,17 @@ class UnknownDelay(Channel):
     Neither end reads Δ_k: the decoder knows only the reception times and the bound, the
     sensor the reception times from the acknowledgements. Only a coding scheme with the
     ``threshold_trigger`` capability can run over it; :meth:`delay` refuses.
+
+    ``tick`` (``[channel] clock_tick``): the reception clock's resolution. ``None``: both
+    ends read reception times exactly. A tick h > 0: a packet that arrives at t_s + Δ_k is
+    taken in (decoded, acted on and acknowledged) at the clock's next reading,
+    :func:`clock_reading` (t_s + Δ_k) ∈ [t_s + Δ_k, t_s + Δ_k + h), so both ends see
+    multiples of h only, and the delay they live with is in [0, bound + h].
     """
 
     bound: float
     pattern: str = "uniform"
+    tick: float | None = None
 
     def delay(self, p: float) -> float:
         raise ValueError(
@@ -161,8 +170,52 @@ class UnknownDelay(Channel):
 
         return draw
 
+    def reading(self, t: float, t0: float) -> float:
+        """The reception time t as both ends' clock reads it: t itself without a tick, else
+        :func:`clock_reading` (t, t0, tick)."""
+        return t if self.tick is None else clock_reading(t, t0=t0, tick=self.tick)
+
     def describe(self) -> str:
-        return f"unknown delay in [0, {self.bound!r}] s ({self.pattern})"
+        clock = "" if self.tick is None else f", reception clock tick {self.tick!r} s"
+        return f"unknown delay in [0, {self.bound!r}] s ({self.pattern}{clock})"
 
     def to_dict(self) -> dict[str, object]:
-        return {"kind": "unknown", "delay": self.pattern, "delay_bound": self.bound}
+        out: dict[str, object] = {
+            "kind": "unknown",
+            "delay": self.pattern,
+            "delay_bound": self.bound,
+        }
+        if self.tick is not None:
+            out["clock_tick"] = self.tick
+        return out
+
+
+def clock_reading(t: float, *, t0: float, tick: float) -> float:
+    """The first reading t0 + k·tick (k ≥ 0 an integer, computed in binary64) at or after t.
+
+    The reception clock of finite resolution (``[channel] clock_tick``): it starts at t0
+    and reads only multiples of ``tick``; a packet arriving at t is taken in at this
+    reading, by the decoder and, through its acknowledgement, by the sensor's replica. The
+    reading is ≥ t and below t + tick (up to the rounding of t0 + k·tick), and a reading is
+    its own reading (``clock_reading(clock_reading(t)) == clock_reading(t)``): k is the
+    smallest integer whose t0 + k·tick is ≥ t, and t0 + k·tick rounds monotonically in k.
+
+    Parameters
+    ----------
+    t : float
+        The arrival time (s), ≥ t0.
+    t0, tick : float
+        The clock's origin (the zoom-in stage's t0, §0 of timing-scheme.md) and its
+        resolution (s, > 0).
+
+    Returns
+    -------
+    float
+        t0 + k·tick.
+    """
+    k = max(math.ceil((t - t0) / tick), 0)
+    while k > 0 and t0 + (k - 1) * tick >= t:
+        k -= 1
+    while t0 + k * tick < t:
+        k += 1
+    return t0 + k * tick

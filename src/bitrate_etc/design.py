@@ -542,10 +542,16 @@ def _threshold_design(exp: Experiment, strict: bool) -> Design:
             parameter="channel.delay",
         )
     base = exp.with_updates(
-        {"simulation.trigger": "finite", "channel.delay": 0.0, "channel.delay_bound": None}
+        {
+            "simulation.trigger": "finite",
+            "channel.delay": 0.0,
+            "channel.delay_bound": None,
+            "channel.clock_tick": None,
+        }
     )
     paper = design_from_experiment(base, strict=strict)
-    unknown = UnknownDelay(float(ch.delay_bound), str(ch.delay))
+    tick = None if ch.clock_tick is None else float(ch.clock_tick)
+    unknown = UnknownDelay(float(ch.delay_bound), str(ch.delay), tick)
     return adapt(kind, dataclasses.replace(paper, channel=unknown), strict=strict)
 
 

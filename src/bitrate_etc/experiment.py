@@ -150,7 +150,8 @@ class ChannelSpec(_Spec):
     rate-limited channel ``Delta(p) = latency + n p / rate_bps``, or a delay unknown to
     both ends, ``delay = "uniform"`` (Delta_k uniform in [0, delay_bound], seeded by
     ``simulation.seed``), ``"worst"`` (Delta_k = delay_bound) or ``"zero"`` (Delta_k = 0),
-    for the timing scheme.
+    for the timing scheme; with ``clock_tick``, both ends read reception times on a clock
+    of that resolution.
     """
 
     pbar: int = Field(default=12, ge=1, le=52)
@@ -167,6 +168,10 @@ class ChannelSpec(_Spec):
     #: gamma of a channel of unknown delay (``delay = "uniform"`` or ``"worst"``):
     #: Delta_k in [0, delay_bound] seconds, known to neither end
     delay_bound: PositiveFloat | None = None
+    #: the reception clock's resolution (s), for a channel of unknown delay: both ends read
+    #: a reception time only as the first multiple t0 + k clock_tick at or after it (None:
+    #: exact reception times); the design covers delay_bound + clock_tick
+    clock_tick: PositiveFloat | None = None
 
     @model_validator(mode="after")
     def _one_of(self) -> ChannelSpec:
@@ -186,6 +191,11 @@ class ChannelSpec(_Spec):
             raise ValueError(f'`delay = "{self.delay}"` needs `delay_bound` (seconds)')
         if not unknown and self.delay_bound is not None:
             raise ValueError('`delay_bound` needs `delay = "uniform"`, `"worst"` or `"zero"`')
+        if not unknown and self.clock_tick is not None:
+            raise ValueError(
+                "`clock_tick` (the reception clock of the timing scheme) needs `delay = "
+                '"uniform"`, `"worst"` or `"zero"`'
+            )
         return self
 
 

@@ -7,8 +7,10 @@ which is sent at once if the channel is free and otherwise waits (FIFO) for the
 acknowledgement of the one in flight; Δ_k is drawn when a packet is sent
 (:meth:`~bitrate_etc.channel.UnknownDelay.sampler`, seeded); at its reception the decoder,
 from the bytes and t_c alone, jumps x̂, and the acknowledgement gives t_c to the sensor's
-replica. The flow, the history, the dense output, the monitors and the result are the
-kernel's (:mod:`bitrate_etc.kernel`).
+replica. With a reception clock of finite resolution (``[channel] clock_tick``) t_c is the
+clock's first tick at or after the arrival (:meth:`~bitrate_etc.channel.UnknownDelay.reading`).
+The flow, the history, the dense output, the monitors and the result are the kernel's
+(:mod:`bitrate_etc.kernel`).
 """
 
 from __future__ import annotations
@@ -142,9 +144,14 @@ def run_threshold(
     queue: list[_Record] = []
     flying: list[_Record] = []  # at most one
 
+    channel = design.channel
+
     def send(rec: _Record, t_s: float) -> None:
+        """Sent at t_s, it arrives Δ_k later and is taken in at the reception clock's
+        reading of that time (the arrival itself without a clock tick): the decoder decodes
+        it, the controller applies x̂ and the acknowledgement leaves then."""
         rec.sent = t_s
-        rec.r = t_s + draw(rec.k - 1)
+        rec.r = channel.reading(t_s + draw(rec.k - 1), t0)
         flying.append(rec)
 
     zoom = loop.sensor.start(t0, z0[n : 2 * n])

@@ -13,7 +13,7 @@ import pytest
 from scipy.optimize import brentq
 
 import bitrate_etc as be
-from bitrate_etc.channel import UnknownDelay
+from bitrate_etc.channel import UnknownDelay, clock_reading
 from bitrate_etc.coding.timing import TimingScheme, timing_scheme_design
 from bitrate_etc.disturbance import ZeroDisturbance
 from bitrate_etc.events import scan_thresholds
@@ -276,3 +276,112 @@ def test_a_complex_pair_sends_phase_bits_and_keeps_the_guarantee() -> None:
         assert _rel(dec.receive(pkt, t_c), r.trajectory.xhat[i]) <= 1e-9
     # the rate the design predicts is below Proposition III.2 for this plant
     assert r.summary.rate_bps < td.necessary_rate_bps
+
+
+# ----------------------------------------------------------------------------- the clock
+@pytest.mark.parametrize("t0", [0.0, 3.7])
+@pytest.mark.parametrize("tick", [1e-4, 3e-7, 0.1])
+def test_clock_reading_is_the_first_tick_at_or_after_and_its_own_reading(
+    t0: float, tick: float
+) -> None:
+    rng = np.random.default_rng(3)
+    times = [t0, t0 + tick, t0 + 7 * tick, *(t0 + rng.random(300) * 250.0)]
+    times += [math.nextafter(t, math.inf) for t in times[:3]]
+    for t in times:
+        r = clock_reading(t, t0=t0, tick=tick)
+        k = round((r - t0) / tick)
+        assert r == t0 + k * tick  # a multiple of the tick from t0, as binary64 forms it
+        assert t <= r and (k == 0 or t0 + (k - 1) * tick < t)  # the first one at or after t
+        assert clock_reading(r, t0=t0, tick=tick) == r  # a reading reads as itself
+
+
+def _tick_exp(tick: float, pattern: str, horizon: float = 40.0) -> be.Experiment:
+    return _exp(
+        **{"channel.clock_tick": tick, "channel.delay": pattern, "simulation.horizon": horizon}
+    )
+
+
+@pytest.mark.parametrize("pattern", ["uniform", "worst", "zero"])
+def test_a_reception_clock_keeps_the_guarantee_and_both_ends_identical(pattern: str) -> None:
+    """Tick 0.5 ms on γ = 1 ms (the design for γ + tick = 1.5 ms, below Γ1 = 1.53 ms):
+    every reception time is a reading of the clock, the delays both ends live with reach
+    past γ (up to γ + tick), every monitor holds (the residual, the window, ε ≤ ε̄, V ≤ V_d,
+    encoder = decoder), and a fresh decoder given the bytes and the *arrival* times
+    anywhere in the tick before each reading rebuilds x̂ exactly: it reads the tick only."""
+    tick, gamma = 5e-4, 1e-3
+    r = be.simulate(_tick_exp(tick, pattern))
+    assert r.status == "success", r.message
+    assert all(m.ok for m in r.monitors), [m for m in r.monitors if not m.ok]
+    sch = r.design.coding
+    assert isinstance(sch, TimingScheme)
+    assert sch.gamma == gamma + tick and sch.tick == tick
+    times = [t.r for t in r.transmissions if t.r is not None]
+    assert all(clock_reading(t, t0=0.0, tick=tick) == t for t in times)
+    delays = [t.r - s for t, s in zip(r.transmissions, r.sent, strict=True) if t.r is not None]
+    assert min(delays) >= 0.0 and max(delays) <= gamma + tick
+    if pattern == "worst":
+        assert min(delays) >= gamma and max(delays) > gamma
+    sync = next(m for m in r.monitors if m.name == "encoder_decoder_sync")
+    assert sync.worst == 0.0
+    tr = r.trajectory
+    post = [i for i, ph in enumerate(tr.phase) if ph == "post"]
+    rng = np.random.default_rng(0)
+    dec = sch.threshold_decoder()
+    for k, (pkt, t_c) in enumerate(zip(r.received_packets, times, strict=True)):
+        arrival = t_c - float(rng.random()) * tick * (1 - 1e-9)  # in (t_c − tick, t_c]
+        xh = dec.receive(pkt, arrival)
+        assert _rel(xh, tr.xhat[post[k]]) <= 1e-9
+        assert dec.receptions[-1] == t_c
+
+
+def test_a_tick_the_design_does_not_count_breaks_the_per_packet_bounds() -> None:
+    """The same clock (tick 0.1 ms, 10 % of γ) under a design made for γ alone: with
+    Δ_k = γ an event leaves its decoder window, which the design for γ + tick covers."""
+    design = be.Design.from_experiment(_exp())
+    late = dataclasses.replace(design, channel=UnknownDelay(1e-3, "worst", 1e-4))
+    r = be.simulate(late, horizon=40.0)
+    assert not next(m for m in r.monitors if m.name == "threshold_residual").ok
+    counted = be.simulate(_tick_exp(1e-4, "worst"))
+    assert all(m.ok for m in counted.monitors)
+
+
+def test_a_tick_too_coarse_for_the_design_is_refused_with_the_numbers() -> None:
+    with pytest.raises(be.InfeasibleDesign) as info:  # 1 ms + 0.6 ms > Γ1 = 1.53 ms
+        be.Design.from_experiment(_tick_exp(6e-4, "uniform"))
+    err = info.value
+    assert err.parameter == "channel.clock_tick"
+    for words in ("0.0006 s", "0.0016 s", "Gamma1(b(t0), eps(t0)) = 0.00152881 s", "0.000529"):
+        assert words in str(err)
+    with pytest.raises(be.InfeasibleDesign) as info:  # γ alone fails: γ is named, not the tick
+        be.Design.from_experiment(
+            _exp(**{"channel.delay_bound": 0.002, "channel.clock_tick": 1e-6})
+        )
+    assert info.value.parameter == "channel.delay_bound"
+
+
+@pytest.mark.parametrize(
+    ("upd", "words"),
+    [
+        ({"channel.clock_tick": 0.0}, ["clock_tick", "greater than 0"]),
+        ({"channel.clock_tick": -1e-4}, ["clock_tick", "greater than 0"]),
+        ({"channel.clock_tick": "1e-4"}, ["clock_tick"]),
+        ({"channel.delay": 0.0, "channel.delay_bound": None, "channel.clock_tick": 1e-4},
+         ["clock_tick", "uniform"]),
+    ],
+)  # fmt: skip
+def test_the_clock_tick_is_validated(upd: dict[str, object], words: list[str]) -> None:
+    with pytest.raises(be.InvalidExperiment) as info:
+        _exp(**upd)
+    for w in words:
+        assert w in str(info.value)
+
+
+def test_the_clock_tick_round_trips_and_is_recorded() -> None:
+    from bitrate_etc.experiment import dump_experiment, loads_experiment
+
+    tick = 1e-4 / 3.0  # not a short decimal
+    exp = _exp(**{"channel.clock_tick": tick})
+    again = loads_experiment(dump_experiment(exp))
+    assert again == exp and again.channel.clock_tick == tick
+    r = be.simulate(exp.with_updates({"simulation.horizon": 5.0}))
+    assert r.to_dict()["design"]["channel"]["clock_tick"] == tick

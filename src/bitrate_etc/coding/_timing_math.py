@@ -53,6 +53,7 @@ __all__ = [
     "check_timing_code",
     "check_zoom_capture",
     "check_zoom_flight",
+    "clocked_delay_bound",
     "critical_delay",
     "decode_cell",
     "design_checks",
@@ -152,6 +153,28 @@ def eps_bar(design: Any) -> float:
         ε ≤ 1 is the special case a → 1. Not positive when w ≤ c1 (then nothing works).
     """
     return (1.0 - EPS_MARGIN) * (design.w - design.c1) / design.W
+
+
+def clocked_delay_bound(gamma: float, tick: float | None) -> float:
+    """The delay bound both ends live with when they read reception times on a clock of
+    resolution ``tick`` (§0 item 1): γ + tick.
+
+    Parameters
+    ----------
+    gamma : float
+        The channel's delay bound γ: Δ_k = t_c − t_s ∈ [0, γ].
+    tick : float or None
+        The reception clock's tick h (``None``: exact reception times).
+
+    Returns
+    -------
+    float
+        γ + h (γ without a tick). A packet that arrives at t_c is taken in at the clock's
+        next reading t̂_c ∈ [t_c, t_c + h) (:func:`bitrate_etc.channel.clock_reading`), so
+        t̂_c − t_s ∈ [0, γ + h): every bound of the scheme (windows, cells, residuals, the
+        zoom packet's flight) holds with γ + h in place of γ, and the design is made for it.
+    """
+    return float(gamma) if tick is None else float(gamma) + float(tick)
 
 
 # ============================================================================ §3 magnitudes

@@ -40,9 +40,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from .._linalg import FloatArray, factorization, inf_norms, two_norm
-from ..channel import UnknownDelay
+from ..channel import UnknownDelay, clock_reading
 from ..checks import Check
-from ..errors import InvalidExperiment
+from ..errors import InfeasibleDesign, InvalidExperiment
 from . import _timing_math as tm
 from .base import (
     Allocation,
@@ -96,7 +96,12 @@ class TimingScheme(CodingScheme, ThresholdCoding):
 
     def __init__(self, design: Design, td: tm.TimingDesign) -> None:
         self.td = td
+        #: the delay bound the design is made for: the channel's γ, plus the reception
+        #: clock's tick when both ends read reception times on one (§0 item 1)
         self.gamma = td.gamma
+        ch = design.channel
+        #: the reception clock's tick (``[channel] clock_tick``; None: exact times)
+        self.tick = ch.tick if isinstance(ch, UnknownDelay) else None
         self.form = form = td.form
         self.n = design.n
         self.A, self.Abar = design.A, design.Abar
@@ -116,6 +121,11 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         self.nu_g = np.array([m.nu_g for m in self.active])
         self.codewords = tm.canonical_codewords([m.code_len for m in self.active])
         self.zoom_widths = [m.zoom_bits for m in td.modes for _ in range(m.size) if m.zoom_bits]
+
+    def reading(self, t: float) -> float:
+        """A reception time as both ends' clock reads it: t, or with a clock tick the first
+        multiple t0 + k·tick at or after t (:func:`~bitrate_etc.channel.clock_reading`)."""
+        return t if self.tick is None else clock_reading(t, t0=self.t0, tick=self.tick)
 
     # ------------------------------------------------------------------ V_d, thresholds
     def Vd(self, t: float) -> float:
@@ -400,8 +410,12 @@ class TimingDecoder(ThresholdDecoder):
         return out
 
     def receive(self, data: bytes, t_c: float) -> FloatArray:
+        """The packet ``data`` received at t_c, read on the reception clock
+        (:meth:`TimingScheme.reading`: with a clock tick, the decoder knows only the tick
+        it was taken in at; the loop takes it in at that reading); x̂ just after."""
         s = self.scheme
         form = s.form
+        t_c = s.reading(t_c)
         before = self.xhat(t_c)
         zhat = np.zeros(s.n)
         if not self.receptions:  # the zoom packet, sent at t0
@@ -496,19 +510,44 @@ def timing_scheme_design(design: Design, *, strict: bool = True) -> Design:
             '`[channel] delay = "uniform"` or `"worst"` with `delay_bound` = gamma (s)',
             parameter="channel.delay",
         )
-    td = tm.timing_design(design, float(ch.bound))
+    td = tm.timing_design(design, tm.clocked_delay_bound(float(ch.bound), ch.tick))
     checks: list[Check] = []
     for tc in td.checks:
         chk = tc
         checks.append(chk)
         if chk.binding and not chk.ok and (strict or tc.name in _GATES):
-            raise chk.failure(_parameter(tc.name))
+            raise _failure(design, ch, chk)
     paper = tuple(c for c in design.checks if c.name != "instantaneous")
     return dataclasses.replace(
         design,
         coding=TimingScheme(design, td),
         checks=(*paper, *checks),
         trigger="threshold",
+    )
+
+
+def _failure(design: Design, ch: UnknownDelay, chk: Check) -> InfeasibleDesign:
+    """The error of a failed binding check: its own (naming its parameter), or, when the
+    design holds with exact reception times and fails only once the reception clock's
+    tick is added to γ, one naming ``channel.clock_tick`` with the tick it admits."""
+    if ch.tick is None:
+        return chk.failure(_parameter(chk.name))
+    gamma = float(ch.bound)
+    exact = tm.timing_design(design, gamma)
+    if not exact.ok:
+        first = next(c for c in exact.checks if c.binding and not c.ok)
+        return first.failure(_parameter(first.name))
+    room = tm.admissible_gamma(design)["admissible"] - gamma
+    return InfeasibleDesign(
+        f"`channel.clock_tick` = {ch.tick!r} s is too coarse for this design: both ends read "
+        "a reception time as the clock's next tick, up to one tick after the arrival, so the "
+        f"design must hold for delay_bound + clock_tick = {gamma!r} + {ch.tick!r} = "
+        f"{tm.clocked_delay_bound(gamma, ch.tick):.6g} s (timing-scheme.md §0 item 1), and "
+        f"there {chk.detail}; with exact reception times (delay_bound = {gamma!r} s) it "
+        f"holds: use a tick below {room:.3g} s (the admissible delay bound "
+        f"{gamma + room:.6g} s minus delay_bound), or a smaller delay_bound",
+        parameter="channel.clock_tick",
+        rule=chk.rule,
     )
 
 
