@@ -3,6 +3,7 @@ processes over localhost UDP (virtual clock), against :func:`bitrate_etc.simulat
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -37,9 +38,10 @@ def _same(a: be.SimulationResult, b: be.SimulationResult) -> None:
     assert a.success and b.success
 
 
-def _drive(name: str) -> be.SimulationResult:
-    """The virtual-clock protocol of the processes, in one process, without sockets."""
-    spec = prepare(str(scenario_path(name)))
+def _drive(name: str, experiment: be.Experiment | None = None) -> be.SimulationResult:
+    """The virtual-clock protocol of the processes, in one process, without sockets (the
+    scenario ``name``, or ``experiment``)."""
+    spec = prepare(str(scenario_path(name)) if experiment is None else experiment)
     plant = PlantCore(spec)
     sensor = SensorNode(spec.design, bits=spec.bits)
     controller = ControllerNode(spec.design)
@@ -92,6 +94,69 @@ def test_four_processes_virtual_clock_is_simulate(name: str) -> None:
     assert bits["data_frame_bits"] == sum(80 + 4 * len(tx.packet) for tx in sim.transmissions)
 
 
+def _sampled(name: str, h: float, lookahead: float = 1e-3) -> be.Experiment:
+    return be.load_experiment(scenario_path(name)).with_updates(
+        {"simulation.sensor_period": h, "simulation.sensor_lookahead": lookahead}
+    )
+
+
+@pytest.mark.parametrize(("name", "h"), [("inst-p12", 0.01), ("delayed-sim1", 0.005)])
+def test_plant_core_samples_as_simulate(name: str, h: float) -> None:
+    """`simulation.sensor_period` on the virtual clock: the plant moves each event to the
+    sensor's sample at or before it, as simulate does: the same transmissions, trajectory
+    and monitors, bit for bit — and not those of continuous sensing."""
+    exp = _sampled(name, h)
+    sim = be.simulate(exp)
+    run = _drive(name, exp)
+    _same(run, sim)
+    assert run.sensor_period == sim.sensor_period == h
+    continuous = be.simulate(be.load_experiment(scenario_path(name)))
+    assert [t.t for t in run.transmissions] != [t.t for t in continuous.transmissions]
+
+
+def test_four_processes_virtual_clock_samples_as_simulate(tmp_path: Path) -> None:
+    """Four OS processes over 127.0.0.1 UDP, virtual clock, the experiment's sensor period
+    h = 10 ms (10 s of inst-p12): identical to simulate, which samples the same way."""
+    from bitrate_etc.experiment import dump_experiment
+
+    path = tmp_path / "sampled.toml"
+    path.write_text(dump_experiment(_sampled("inst-p12", 0.01)))
+    run = run_network(str(path), timeout=30, horizon=10.0)
+    sim = be.simulate(be.load_experiment(path), horizon=10.0)
+    _same(run.result, sim)
+    assert run.result.sensor_period == 0.01
+
+
+def test_sampled_sensing_is_refused_where_simulate_or_the_network_cannot_run_it(
+    tmp_path: Path,
+) -> None:
+    """ν > 0 is refused as simulate refuses it (exit 2 at the CLI), and the virtual clock's
+    recovery protocol (RESYNCs off the sensor's grid) is refused by name before a process
+    starts; the wall clock takes the experiment's period as its sensor's (and slots')."""
+    from bitrate_etc.experiment import dump_experiment
+    from bitrate_etc.network.errors import NetworkUsageError
+    from bitrate_etc.network.node import NodeOptions, lookahead_of, sensor_period_of
+
+    disturbed = _sampled("delayed-disturbed", 0.01)
+    with pytest.raises(be.InvalidExperiment) as info:
+        be.simulate(disturbed)
+    with pytest.raises(be.InvalidExperiment) as again:
+        prepare(disturbed)
+    assert info.value.parameter == again.value.parameter == "simulation.sensor_period"
+    path = tmp_path / "sampled.toml"
+    path.write_text(dump_experiment(_sampled("inst-p12", 0.01)))
+    with pytest.raises(NetworkUsageError, match=r"simulation.sensor_period.* = 0.01 s"):
+        run_network(str(path), timeout=30, recovery=True)
+    spec = prepare(str(path))
+    assert sensor_period_of(spec) == 0.01
+    assert sensor_period_of(prepare(str(scenario_path("inst-p12")))) == 1e-3
+    here = ("127.0.0.1", 9)
+    opts = NodeOptions("sensor", str(path), here, {"plant": here, "channel": here})
+    assert lookahead_of(opts, spec) == max(0.01, 4e-3)  # at least h
+    slow = prepare(_sampled("inst-p12", 0.01, lookahead=0.05))
+    assert lookahead_of(opts, slow) == 0.05 and lookahead_of(opts, slow, slot=True) == 0.05
+
+
 def test_network_output_keeps_user_files(tmp_path: Path) -> None:
     """The output folder gets the files of simulate plus channel_log.csv and network.json;
     a user's file in it survives a second run."""
@@ -129,6 +194,27 @@ def test_four_processes_wall_clock_speed_8() -> None:
     bits = run.bits()
     assert bits["data_frame_bits"] == sum(80 + 16 + 4 * len(tx.packet) for tx in res.transmissions)
     assert bits["payload_bits"] == res.summary.total_bits
+
+
+def test_wall_clock_sensor_samples_at_the_experiments_period(tmp_path: Path) -> None:
+    """inst-p12 with `simulation.sensor_period` = 5 ms on the wall clock (speed 8, 10 s of
+    the run): the sampled sensor's grid is the experiment's, r + j h from each reception
+    (instantaneous channel: r = t_k), which network.json and the result record."""
+    from bitrate_etc.experiment import dump_experiment
+
+    h = 0.005
+    path = tmp_path / "sampled.toml"
+    path.write_text(dump_experiment(_sampled("inst-p12", h, lookahead=0.0)))
+    run = run_network(
+        str(path), clock="wall", speed=8.0, timeout=30, horizon=10.0, actuator="model"
+    )
+    res, late = run.result, run.lateness()
+    assert late is not None and late["sensor_period"] == h and res.sensor_period == h
+    assert all(m.ok for m in res.monitors)
+    t = [tx.t for tx in res.transmissions]
+    assert len(t) >= 4
+    steps = [(b - a) / h for a, b in itertools.pairwise(t)]
+    assert all(abs(j - round(j)) < 1e-6 for j in steps), steps
 
 
 def test_plant_core_late_update_holds_the_old_xhat() -> None:

@@ -36,7 +36,7 @@ from .errors import MessageRefused, NetworkError
 from .frame import FrameKey, FrameKind, frame_overhead_bits
 from .keys import load_key, new_session
 from .link import Link
-from .node import ACTUATORS, CLOCKS
+from .node import ACTUATORS, CLOCKS, check_sampled_recovery
 from .recovery import SLOT_POLICIES, within_T_M
 from .runtime import NETWORK_FAILURE, PlantCore, RunSpec, assemble, prepare
 
@@ -692,6 +692,7 @@ def run_network(
             "injected frames and a controller restart need the recovery protocol (recovery=True)",
             parameter="recovery",
         )
+    check_sampled_recovery(spec, clock, recovery)
     if recovery:
         _check_wall_recovery(clock, actuator, spec, faults, inject, kill_controller_after)
         common += ["--recovery"]

@@ -58,11 +58,13 @@ __all__ = [
     "Node",
     "NodeOptions",
     "channel_configs",
+    "check_sampled_recovery",
     "lookahead_of",
     "parse_address",
     "raw_counter",
     "recovery_of",
     "resolve",
+    "sensor_period_of",
     "slot_protocol",
     "wall_recovery_of",
 ]
@@ -504,16 +506,41 @@ def slot_protocol(opts: NodeOptions, spec: RunSpec) -> bool:
     return opts.clock == "wall" and opts.actuator == "arrival" and spec.design.trigger == "delayed"
 
 
-def lookahead_of(opts: NodeOptions, *, slot: bool = False) -> float:
+def check_sampled_recovery(spec: RunSpec, clock: str, recovery: bool) -> None:
+    """Sampled sensing (``simulation.sensor_period``) runs on the lossless virtual clock
+    (the plant moves each event to the sensor's sample, as :func:`bitrate_etc.simulate`)
+    and on the wall clock (its sensor samples every h, its RESYNCs on that grid); the
+    virtual clock's recovery protocol samples x at its deadlines, off the grid: refused."""
+    if spec.sampling is not None and recovery and clock == "virtual":
+        raise NetworkUsageError(
+            f"`simulation.sensor_period` = {spec.sampling.period!r} s: the virtual clock's "
+            "recovery protocol samples x at its retransmission deadlines (a RESYNC), not on "
+            "the sensor's grid; run sampled sensing on the lossless virtual clock (no "
+            "faults) or on the wall clock, or remove `simulation.sensor_period`",
+            parameter="simulation.sensor_period",
+        )
+
+
+def sensor_period_of(spec: RunSpec) -> float:
+    """The wall clock's sampled sensor's period h (simulated s): the experiment's
+    ``simulation.sensor_period``, else :data:`SENSOR_PERIOD`. The controller's slots and
+    the recovery protocol's slot are on the same grid."""
+    return SENSOR_PERIOD if spec.sensor_period is None else spec.sensor_period
+
+
+def lookahead_of(opts: NodeOptions, spec: RunSpec, *, slot: bool = False) -> float:
     """The lateness budget L (simulated s) the sampled sensor certifies beyond the next
-    sample: ``--lookahead``, else :data:`LATENESS_REAL_BOUND` × speed (at least h); under the
-    slot protocol (``slot``) 0 by default: the delayed trigger anticipates T_M already, and
-    the sensor fires at the last sample before the certified crossing."""
+    sample: ``--lookahead``, else the larger of the experiment's
+    ``simulation.sensor_lookahead`` and :data:`LATENESS_REAL_BOUND` × speed (at least h);
+    under the slot protocol (``slot``) the experiment's (0 by default): the delayed trigger
+    anticipates T_M already, and the sensor fires at the last sample before the certified
+    crossing."""
     if opts.lookahead is not None:
         return opts.lookahead
+    own = 0.0 if spec.sampling is None else spec.sampling.lookahead
     if slot:
-        return 0.0
-    return max(SENSOR_PERIOD, LATENESS_REAL_BOUND * opts.speed)
+        return own
+    return max(own, sensor_period_of(spec), LATENESS_REAL_BOUND * opts.speed)
 
 
 def recovery_of(spec: RunSpec, tag_bits: int = 0) -> Recovery:
@@ -546,9 +573,9 @@ RTO_REAL = 10e-3
 
 def wall_recovery_of(spec: RunSpec, opts: NodeOptions) -> Recovery:
     """The recovery protocol on the wall clock (slot protocol; both ends derive it from the
-    design and the speed): slot h = 1 ms (the sensor's grid), rto = the virtual clock's
-    (Δ(p̄) + the ACK_AT's delay + 2 h) + :data:`RTO_REAL` × speed, and at least 3 retries,
-    more when T_M needs them: the sensor gives up only after t_k + T_M,
+    design and the speed): slot h (the sensor's grid, :func:`sensor_period_of`), rto = the
+    virtual clock's (Δ(p̄) + the ACK_AT's delay + 2 h) + :data:`RTO_REAL` × speed, and at
+    least 3 retries, more when T_M needs them: the sensor gives up only after t_k + T_M,
     (1 + retries) rto > T_M, so that the latest slot (:func:`choose_slot`, at most
     t_k + T_M) is never past the expiry the controller refuses a frame by. (With 3
     retries at S = 1, rto = 12 ms, the expiry 48 ms was before the slot t_k + T_M of both
@@ -558,4 +585,4 @@ def wall_recovery_of(spec: RunSpec, opts: NodeOptions) -> Recovery:
     retries = max(base.retries, math.floor(spec.design.T_M / rto))
     while (retries + 1) * rto <= spec.design.T_M:  # the rounding of the floor
         retries += 1
-    return Recovery(slot=SENSOR_PERIOD, rto=rto, retries=retries)
+    return Recovery(slot=sensor_period_of(spec), rto=rto, retries=retries)

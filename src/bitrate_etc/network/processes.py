@@ -21,7 +21,7 @@ from ..coding.base import NoAllocation
 from .errors import NetworkUsageError
 from .frame import Frame, encode_frame
 from .link import Link
-from .node import SENSOR_PERIOD, Node, NodeOptions, slot_protocol
+from .node import Node, NodeOptions, check_sampled_recovery, sensor_period_of, slot_protocol
 from .nodes import ControllerNode, SensorNode
 from .roles.channel import run_channel, run_channel_recovery, run_channel_wall
 from .roles.controller import (
@@ -82,7 +82,7 @@ def warm_up(spec: RunSpec) -> None:
     got = plant.predict(enc.delta, enc.t_ref)
     if got is None:
         return
-    t = max(spec.design.t0, got[0] - SENSOR_PERIOD)
+    t = max(spec.design.t0, got[0] - sensor_period_of(spec))
     ev = plant.sample(t, got[1])
     here = ("127.0.0.1", 0)
     wire = Link("plant", {}, b"warm-up", None).seal(
@@ -97,7 +97,7 @@ def warm_up(spec: RunSpec) -> None:
     if r is None:
         return
     xhat = controller.receive_packet(packet, r)
-    plant.update(r, xhat, packet, arrival=r + SENSOR_PERIOD)
+    plant.update(r, xhat, packet, arrival=r + sensor_period_of(spec))
     encode_frame(Frame.data(1, packet))
     plant.predict(enc.delta, enc.t_ref)
 
@@ -136,6 +136,7 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
     for the SIGTERM handler; ``nodes``: the node, for the status)."""
     tag_bits = opts.key.tag_bits if opts.key is not None else opts.tag_bits
     spec = prepare(opts.experiment, seed=opts.seed, horizon=opts.horizon, tag_bits=tag_bits)
+    check_sampled_recovery(spec, opts.clock, opts.recovery)
     if opts.clock == "wall" and opts.role in ("plant", "sensor", "controller", "channel"):
         warm_up(spec)
     if opts.standby:  # imported and warmed up: take over when told (the port is free then)

@@ -9,7 +9,9 @@ module holds what is not I/O:
 * :class:`PlantCore` — the plant without sockets: it integrates the loop exactly with
   :class:`~bitrate_etc.flow.LinearFlow` between updates and, in the virtual clock, runs
   the event detector (:func:`bitrate_etc.events.scan`) on the sensor's behalf over its
-  exact flow, the "continuous observation" of the paper's sensor;
+  exact flow, the "continuous observation" of the paper's sensor, or, with the
+  experiment's ``simulation.sensor_period``, the sampled sensor's rule of
+  :func:`bitrate_etc.simulate` (the event moves to the sample the sensor fires at);
 * :func:`assemble` — the :class:`~bitrate_etc.result.SimulationResult` of a networked run
   from the reports of the plant, the sensor and the controller, judged by the loop's own
   monitors (:data:`bitrate_etc.kernel.MONITORS`);
@@ -46,7 +48,7 @@ from ..errors import InvalidExperiment
 from ..events import Found, scan
 from ..experiment import Experiment, load_experiment
 from ..kernel import Stop, checked_event_rtol, disagreement, result_of
-from ..loop import Loop, next_event, start_loop
+from ..loop import Loop, _Sampling, next_event, start_loop
 from ..result import Jump, SimulationResult, Transmission
 from .budget import framed_design
 from .errors import NetworkUsageError
@@ -79,6 +81,14 @@ class RunSpec:
     title: str
     max_transmissions: int
     event_rtol: float
+    #: sampled sensing (``simulation.sensor_period`` / ``sensor_lookahead``, validated as
+    #: :func:`bitrate_etc.simulate` validates them); None: the sensor sees x continuously
+    sampling: _Sampling | None = None
+
+    @property
+    def sensor_period(self) -> float | None:
+        """The experiment's sensor period h (``None``: continuous sensing)."""
+        return None if self.sampling is None else self.sampling.period
 
 
 def prepare(
@@ -90,7 +100,8 @@ def prepare(
 ) -> RunSpec:
     """The run of ``experiment`` (a file or an :class:`~bitrate_etc.experiment.Experiment`):
     the same design, disturbance (its seed: ``seed``, else the file's), bit policy, horizon,
-    grid, transmission cap and event tolerance as ``simulate(experiment)``. A rate-limited
+    grid, transmission cap, event tolerance and sampled sensing (``simulation.sensor_period``
+    and ``sensor_lookahead``) as ``simulate(experiment)``. A rate-limited
     channel counts its frames (``tag_bits`` of tag each):
     :func:`~bitrate_etc.network.budget.framed_design`, which refuses a rate too low for them.
 
@@ -115,6 +126,12 @@ def prepare(
             "random): the plant integrates the loop exactly",
             parameter="disturbance.signal",
         )
+    if sim.sensor_period is not None and design.coding.threshold_trigger:
+        raise InvalidExperiment(
+            "`simulation.sensor_period`: sampled sensing covers the paper's triggers only",
+            parameter="simulation.sensor_period",
+        )
+    sampling = _Sampling.of(sim.sensor_period, sim.sensor_lookahead, design, dist)
     return RunSpec(
         experiment=exp,
         design=design,
@@ -126,6 +143,7 @@ def prepare(
         title=exp.title,
         max_transmissions=100_000 if sim.max_transmissions is None else int(sim.max_transmissions),
         event_rtol=checked_event_rtol(sim.event_rtol),
+        sampling=sampling,
     )
 
 
@@ -186,6 +204,14 @@ class PlantEvent:
     reason: str
 
 
+@dataclass(frozen=True)
+class _EventMark:
+    """What the plant's loop keeps of an event in place of the sensor's transmission: its
+    time t_k (the transmission cap counts them; sampled sensing reads the last one's)."""
+
+    t: float
+
+
 class PlantCore:
     """The plant of a networked run, without sockets.
 
@@ -203,6 +229,10 @@ class PlantCore:
         # the plant holds no encoder or decoder of its own: the simulator's are dropped
         self.loop.sensor = None  # type: ignore[assignment]
         self.loop.controller = None  # type: ignore[assignment]
+        # sampled sensing (virtual clock): the detector's event moves to the sensor's
+        # sample at or before it, as in simulate (:meth:`bitrate_etc.loop._Sampling.fire`);
+        # the wall clock's sampled sensor fires on its own (:meth:`predict`, :meth:`sample`)
+        self.loop.sampling = spec.sampling
         self.bound = _Bound(SharedKnowledge.from_design(d))
         self.scheme: CodingScheme = d.coding
         self.found: Found | None = None
@@ -242,7 +272,8 @@ class PlantCore:
         self.found = found
         self._state_at_event = (delta, float(t_ref))
         self.events += 1
-        loop.txs.append(None)  # type: ignore[arg-type]  # counted by the transmission cap
+        # counted by the transmission cap; the sampled sensor reads the last one's time
+        loop.txs.append(_EventMark(found.point.t))  # type: ignore[arg-type]
         ev, n = found.point, loop.design.n
         return PlantEvent(ev.t, ev.z[:n].copy(), ev.z[n : 2 * n].copy(), ev.V, ev.Vd, found.reason)
 
@@ -296,7 +327,7 @@ class PlantCore:
         self.found = Found(ev, reason, 0)  # type: ignore[arg-type]
         self._state_at_event = (track.delta, track.t_ref)
         self.events += 1
-        loop.txs.append(None)  # type: ignore[arg-type]
+        loop.txs.append(_EventMark(t))  # type: ignore[arg-type]
         return PlantEvent(ev.t, ev.z[:n].copy(), ev.z[n : 2 * n].copy(), ev.V, ev.Vd, reason)
 
     def withdraw_sample(self) -> None:
@@ -522,6 +553,7 @@ def assemble(
         spec.max_transmissions,
         spec.event_rtol,
     )
+    loop.sampling = spec.sampling  # recorded in the result, as simulate records it
     track = rec["track"]
     track.flow = loop.flow
     loop.track = track

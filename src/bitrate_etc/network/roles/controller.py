@@ -20,10 +20,10 @@ from ..errors import FrameAuthError, FrameError, FrameReplayed, FrameStale, Netw
 from ..frame import Frame, FrameKind, decode_frame, encode_frame
 from ..node import (
     ACTUATOR_MARGIN_REAL,
-    SENSOR_PERIOD,
     Node,
     raw_counter,
     recovery_of,
+    sensor_period_of,
     slot_protocol,
     wall_recovery_of,
 )
@@ -107,7 +107,7 @@ async def run_controller_wall(node: Node) -> None:
     pinger = asyncio.create_task(node.ping_peers())
     states: list[dict[str, Any]] = []
     frames: list[dict[str, Any]] = []
-    h = SENSOR_PERIOD
+    h = sensor_period_of(spec)
     T_M = spec.design.T_M
     slot = slot_protocol(opts, spec)
     margin = ACTUATOR_MARGIN_REAL * opts.speed
@@ -288,7 +288,7 @@ async def run_controller_wall_recovery(node: Node) -> None:
         key=opts.key,
         recovery=rec,
         rejoin=opts.rejoin,
-        slots=SlotRule(SENSOR_PERIOD, T_M, opts.slot_policy),
+        slots=SlotRule(sensor_period_of(spec), T_M, opts.slot_policy),
     )
     dec = controller.decoder
     journal = None if opts.report is None else Path(opts.report + ".journal")

@@ -16,11 +16,11 @@ from ...coding.base import NoAllocation
 from ...kernel import firing_sample, sample_time
 from ..errors import FrameError, FrameStale
 from ..node import (
-    SENSOR_PERIOD,
     Node,
     lookahead_of,
     raw_counter,
     recovery_of,
+    sensor_period_of,
     slot_protocol,
     wall_recovery_of,
 )
@@ -248,7 +248,7 @@ async def run_sensor_wall(node: Node) -> None:
     of the frame that restored agreement."""
     spec, opts = node.spec, node.opts
     assert node.clock is not None
-    h = SENSOR_PERIOD
+    h = sensor_period_of(spec)
     slot = slot_protocol(opts, spec)
     recovering = opts.recovery
     rec = wall_recovery_of(spec, opts) if recovering else None
@@ -257,7 +257,7 @@ async def run_sensor_wall(node: Node) -> None:
     )  # the controller's
     sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec, slots=slots)
     enc = sensor.encoder
-    budget = lookahead_of(opts, slot=slot)
+    budget = lookahead_of(opts, spec, slot=slot)
     channel = node.peers["channel"]
     injected: dict[str, int] = {}
     requests: list[dict[str, Any]] = []
