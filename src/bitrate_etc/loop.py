@@ -47,7 +47,7 @@ from .result import Jump, SimulationResult, Transmission
 from .threshold_loop import run_threshold
 from .triggers import conditions_for
 
-__all__ = ["Loop", "next_event", "simulate", "start_loop"]
+__all__ = ["Loop", "SensorSampling", "next_event", "simulate", "start_loop"]
 
 
 def simulate(
@@ -157,7 +157,7 @@ def simulate(
         with single_threaded_blas():
             return run_threshold(*run, checked_event_rtol(event_rtol))
     check_T_M_resolution(design, float(horizon), checked_event_rtol(event_rtol))
-    sampling = _Sampling.of(sensor_period, sensor_lookahead, design, disturbance)
+    sampling = SensorSampling.of(sensor_period, sensor_lookahead, design, disturbance)
     with single_threaded_blas():
         return _run(*run, checked_event_rtol(event_rtol), sampling)
 
@@ -182,7 +182,7 @@ class Loop(LoopState):
     run_to : float
         The end of the detection: the horizon, or earlier where V_d of (7) leaves
         binary64's range (:func:`~bitrate_etc.kernel.underflow_time`).
-    sampling : _Sampling or None
+    sampling : SensorSampling or None
         Sampled sensing (``None``: the sensor sees x continuously).
     """
 
@@ -190,7 +190,7 @@ class Loop(LoopState):
     controller: ControllerNode
     conds: tuple[Condition, ...]
     run_to: float
-    sampling: _Sampling | None = None
+    sampling: SensorSampling | None = None
 
     @property
     def out_of_box(self) -> list[tuple[int, float]]:
@@ -219,7 +219,7 @@ def _run(
     title: str,
     max_transmissions: int = 100_000,
     event_rtol: float = RTOL,
-    sampling: _Sampling | None = None,
+    sampling: SensorSampling | None = None,
 ) -> SimulationResult:
     """flow → find the event → encode → channel → decode, until the horizon or a stop."""
     loop = start_loop(design, dist, bits, horizon, max_transmissions, event_rtol)
@@ -316,8 +316,21 @@ def start_loop(
 
 
 @dataclass(frozen=True)
-class _Sampling:
-    """Sampled sensing: x is seen at r + j·period only (r the last reception)."""
+class SensorSampling:
+    """Sampled sensing: x is seen at r + j·period only (r the last reception).
+
+    ``simulation.sensor_period`` and ``sensor_lookahead``, validated by :meth:`of`; used by
+    :func:`simulate` and by the network runtime's plant on the virtual clock
+    (:class:`bitrate_etc.network.runtime.PlantCore`), so that both fire at the same sample.
+
+    Attributes
+    ----------
+    period : float
+        h (s), > 0.
+    lookahead : float
+        The lateness budget L (s), ≥ 0: the sensor certifies the trigger negative up to the
+        next sample plus L.
+    """
 
     period: float
     lookahead: float
@@ -329,7 +342,16 @@ class _Sampling:
         lookahead: float | None,
         design: Design,
         dist: Disturbance | CallableDisturbance,
-    ) -> _Sampling | None:
+    ) -> SensorSampling | None:
+        """The sampling of ``period`` and ``lookahead`` (None: continuous sensing).
+
+        Raises
+        ------
+        InvalidExperiment
+            A period that is not a positive time, a negative lookahead, or ν ≠ 0 (between
+            samples the sensor predicts the loop, which a disturbance makes unknown); the
+            error names ``simulation.sensor_period`` or ``simulation.sensor_lookahead``.
+        """
         if period is None:
             return None
         if not (isinstance(period, int | float) and math.isfinite(period) and period > 0):

@@ -48,7 +48,7 @@ from ..errors import InvalidExperiment
 from ..events import Found, scan
 from ..experiment import Experiment, load_experiment
 from ..kernel import Stop, checked_event_rtol, disagreement, result_of
-from ..loop import Loop, _Sampling, next_event, start_loop
+from ..loop import Loop, SensorSampling, next_event, start_loop
 from ..result import Jump, SimulationResult, Transmission
 from .budget import framed_design
 from .errors import NetworkUsageError
@@ -83,7 +83,7 @@ class RunSpec:
     event_rtol: float
     #: sampled sensing (``simulation.sensor_period`` / ``sensor_lookahead``, validated as
     #: :func:`bitrate_etc.simulate` validates them); None: the sensor sees x continuously
-    sampling: _Sampling | None = None
+    sampling: SensorSampling | None = None
 
     @property
     def sensor_period(self) -> float | None:
@@ -131,7 +131,7 @@ def prepare(
             "`simulation.sensor_period`: sampled sensing covers the paper's triggers only",
             parameter="simulation.sensor_period",
         )
-    sampling = _Sampling.of(sim.sensor_period, sim.sensor_lookahead, design, dist)
+    sampling = SensorSampling.of(sim.sensor_period, sim.sensor_lookahead, design, dist)
     return RunSpec(
         experiment=exp,
         design=design,
@@ -230,7 +230,7 @@ class PlantCore:
         self.loop.sensor = None  # type: ignore[assignment]
         self.loop.controller = None  # type: ignore[assignment]
         # sampled sensing (virtual clock): the detector's event moves to the sensor's
-        # sample at or before it, as in simulate (:meth:`bitrate_etc.loop._Sampling.fire`);
+        # sample at or before it, as in simulate (:meth:`bitrate_etc.loop.SensorSampling.fire`);
         # the wall clock's sampled sensor fires on its own (:meth:`predict`, :meth:`sample`)
         self.loop.sampling = spec.sampling
         self.bound = _Bound(SharedKnowledge.from_design(d))
