@@ -9,8 +9,9 @@ is most of its cost. Measures, in one process, interleaved over ``--repeat`` rou
   pool of 2 processes (pool start included).
 
 Prints the medians, the speed-up ``w1 / w2`` and the time on 2 idle cores that the CPU time
-implies: the part in this process (default member, figures, files: ``w1`` CPU less the
-members' share) plus the members' CPU time over 2. Target: reproduce within 15 s on 2
+implies: the whole CPU time (``w1``) over the 2 cores, since this process's part (the
+default member, then the figures while the workers run, then the files) overlaps the
+members', but at least that part itself. Target: reproduce within 15 s on 2
 cores (issue 19; issue 22's target is 3 s).
 
 Also prints a calibration of the machine at that moment: the speed-up of two processes
@@ -76,10 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     m1 = statistics.median(w for w, _ in w1)
     c1 = statistics.median(c for _, c in w1)
     m2 = statistics.median(w for w, _ in w2)
-    # the members' share of the in-process CPU time, from the w2 run's own CPU (this
-    # process only: the default member, the figures, the files)
+    # this process's CPU in the w2 run (the default member, the figures, the files), which
+    # overlaps the members' (the figures are drawn while the workers run)
     own = statistics.median(c for _, c in w2)
-    implied = own + (c1 - own) / 2
+    implied = max(own, c1 / 2)
     print(
         f"reproduce, {members} members x {len(SCENARIOS)} scenarios "
         f"(median of {args.repeat} rounds):"
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  w1: wall {m1:.2f} s, CPU {c1:.2f} s")
     print(f"  w2: wall {m2:.2f} s (CPU in this process {own:.2f} s)")
     print(f"  speed-up w1/w2: {m1 / m2:.2f}")
-    print(f"  implied on 2 idle cores: {implied:.2f} s (this process {own:.2f} s + the rest / 2)")
+    print(f"  implied on 2 idle cores: {implied:.2f} s (all CPU / 2, at least this process's {own:.2f} s)")
     print(f"  per run (w1 CPU): {1e3 * c1 / (members * len(SCENARIOS)):.1f} ms")
     print(f"  calibration, 2 processes over 1: {calibration():.2f}")
     return 0
