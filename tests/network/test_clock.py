@@ -115,8 +115,8 @@ def test_wall_clock_scales_real_time() -> None:
 def test_wall_clock_waits_and_reports_lateness() -> None:
     async def main() -> tuple[float, float, float]:
         clock = WallClock(speed=50.0)
+        start = time.monotonic()  # before the target is read: the wait runs from there on
         target = clock.now() + 1.0  # 1 simulated second = 20 ms of real time
-        start = time.monotonic()
         woke = await clock.wait_until(target)
         return woke, target, time.monotonic() - start
 
