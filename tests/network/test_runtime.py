@@ -279,3 +279,13 @@ def test_wall_clock_honest_actuator_reports_lateness() -> None:
     assert late["warning"] is not None and "admits no lateness" in late["warning"]
     assert len(late["guarantee_suspended"]) >= late["actuator_late_jumps"] >= 1
     assert not late["theorem_premises_hold"]
+
+
+def test_a_delay_unknown_to_both_ends_is_refused_by_name() -> None:
+    """The timing scheme's channel (Δ_k unknown to both ends) has no Delta(p) for the
+    network's nodes to compute: ``prepare`` refuses it naming ``channel.delay``, before any
+    process starts (it used to end in the channel's ValueError, an internal error)."""
+    timing = Path(__file__).resolve().parents[2] / "examples" / "timing" / "paper-uniform-1ms.toml"
+    with pytest.raises(be.InvalidExperiment, match=r"`channel.delay` = 'uniform'") as info:
+        prepare(str(timing))
+    assert info.value.parameter == "channel.delay"

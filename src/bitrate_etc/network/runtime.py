@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .._linalg import FloatArray, factorization, inf_norm
+from ..channel import UnknownDelay
 from ..coding.base import CodingScheme
 from ..coding.endpoints import Encoder, SharedKnowledge
 from ..design import Design
@@ -108,7 +109,17 @@ def prepare(
     Every process of a networked run calls it with the same arguments, so they share one
     design and one disturbance (Section II: the shared knowledge of both ends)."""
     exp = load_experiment(experiment) if isinstance(experiment, str) else experiment
-    design = framed_design(Design.from_experiment(exp), tag_bits=tag_bits)
+    base = Design.from_experiment(exp)
+    if isinstance(base.channel, UnknownDelay):
+        raise InvalidExperiment(
+            f"`channel.delay` = {base.channel.pattern!r}: a delay unknown to both ends (the "
+            "timing scheme's channel) is emulated by `simulate` only; the network runtime "
+            "needs a delay that both ends compute from the bits sent, Delta(p) (Section II: "
+            "a number of seconds as `channel.delay`, as in examples/network/), or run this "
+            "experiment with `bitrate-etc simulate`",
+            parameter="channel.delay",
+        )
+    design = framed_design(base, tag_bits=tag_bits)
     sim = exp.simulation
     h = float(sim.horizon if horizon is None else horizon)
     if not (math.isfinite(h) and h > design.t0):
