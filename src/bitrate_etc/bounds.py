@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ._linalg import FloatArray, factorization
 
@@ -48,6 +48,14 @@ __all__ = [
 
 _RTOL = 1e-13
 _TAU_MAX = 1e6
+
+
+def _brentq(f: Callable[[float], float], a: float, b: float, **options: Any) -> float:
+    """:func:`scipy.optimize.brentq`, imported at its first call (``import scipy.optimize``
+    takes about 0.25 s, which ``import bitrate_etc`` does not pay)."""
+    from scipy.optimize import brentq
+
+    return float(brentq(f, a, b, **options))
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,7 +263,7 @@ def _refine(f: Callable[[float], float], lo: float, hi: float) -> float:
             return hi
     if f(hi) == 0.0:
         return hi
-    return float(brentq(f, lo, hi, xtol=1e-300 + 1e-15 * abs(hi), rtol=_RTOL, maxiter=500))
+    return float(_brentq(f, lo, hi, xtol=1e-300 + 1e-15 * abs(hi), rtol=_RTOL, maxiter=500))
 
 
 def _first_crossing(f: Callable[[float], float], *, start: float, subgrid: int = 0) -> float:
@@ -319,7 +327,7 @@ def gamma1(k: LemmaConstants, b0: float, eps0: float) -> float:
             hi *= 2.0
             if hi > _TAU_MAX:
                 return math.inf
-        tau1 = float(brentq(s, 0.0, hi, xtol=1e-15 * hi, rtol=_RTOL))
+        tau1 = float(_brentq(s, 0.0, hi, xtol=1e-15 * hi, rtol=_RTOL))
 
     def g(tau: float) -> float:
         return btilde(k, tau, b0, eps0) - 1.0
@@ -332,7 +340,7 @@ def gamma1(k: LemmaConstants, b0: float, eps0: float) -> float:
         lo, hi = hi, 2.0 * hi
         if hi > _TAU_MAX:
             return math.inf
-    return float(brentq(g, lo, hi, xtol=1e-15 * hi, rtol=_RTOL, maxiter=500))
+    return float(_brentq(g, lo, hi, xtol=1e-15 * hi, rtol=_RTOL, maxiter=500))
 
 
 def _hbar_crossing(k: LemmaConstants, b0: float, eps0: float, psi0: float, level: float) -> float:

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from ._linalg import FloatArray
@@ -88,6 +87,8 @@ class NumericalFlow:
         return dy
 
     def _integrate(self, t: float, z: FloatArray, tau: float) -> FloatArray:
+        from scipy.integrate import solve_ivp  # imported when a run needs it (~40 ms)
+
         self.evaluations += 1
         sol = solve_ivp(
             self._rhs, (t, t + tau), z, method="DOP853", rtol=self.dist.rtol, atol=self.dist.atol

@@ -14,7 +14,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.special import gammaln
 
 from .bounds import LemmaConstants, alpha, post_condition
 
@@ -36,7 +35,7 @@ def ellipsoid_constant(P: np.ndarray) -> float:
     """c_P = √det(P⁻¹) π^{n/2} / Γ(n/2 + 1), so vol{V ≤ V_d} = c_P V_d^{n/2} (9)."""
     n = P.shape[0]
     _sign, logdet = np.linalg.slogdet(P)
-    return float(math.exp(-0.5 * logdet + 0.5 * n * math.log(math.pi) - gammaln(n / 2 + 1)))
+    return float(math.exp(-0.5 * logdet + 0.5 * n * math.log(math.pi) - math.lgamma(n / 2 + 1)))
 
 
 def necessary_rate_bps(A: np.ndarray, beta: float) -> float:

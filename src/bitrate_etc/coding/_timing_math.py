@@ -24,13 +24,12 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 
 from .. import bounds as bd
 from ..checks import Check
@@ -115,6 +114,14 @@ def vd(t: float, *, Vd0: float, V0: float, beta: float, t0: float = 0.0) -> floa
         V_d(t).
     """
     return (Vd0 - V0) * math.exp(-beta * (t - t0)) + V0
+
+
+def _brentq(f: Callable[[float], float], a: float, b: float, **options: Any) -> float:
+    """:func:`scipy.optimize.brentq`, imported at its first call (``import scipy.optimize``
+    takes about 0.25 s, which ``import bitrate_etc`` does not pay)."""
+    from scipy.optimize import brentq
+
+    return float(brentq(f, a, b, **options))
 
 
 def expm1_over(rate: float, s: float) -> float:
@@ -521,7 +528,7 @@ def min_inter_event_time(rho: float, lam: float, theta: float, eta: float = 0.0)
         hi *= 2.0
         if hi > 1e9:
             return math.inf
-    return float(brentq(f, 0.0, hi, xtol=1e-15, rtol=1e-13))
+    return float(_brentq(f, 0.0, hi, xtol=1e-15, rtol=1e-13))
 
 
 # ============================================================================ §5 mode code
