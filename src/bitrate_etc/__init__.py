@@ -3,52 +3,83 @@
 An implementation of P. Tallapragada and J. Cortés, "Event-Triggered Stabilization of
 Linear Systems Under Bounded Bit Rates" (IEEE TAC), with real bitstreams, exact
 simulation, and the paper's Section VI reproduced.
+
+The names below are loaded at their first use (the lazy loading of scientific Python's
+SPEC 1): ``import bitrate_etc`` reads no numerical module, and ``bitrate_etc.simulate``
+imports the loop, the design and numpy/scipy then. Subpackages (``bitrate_etc.sweep``,
+``bitrate_etc.network``, ...) load the same way.
 """
 
-from ._version import __version__ as __version__
-from .channel import ConstantDelay as ConstantDelay
-from .channel import Instantaneous as Instantaneous
-from .channel import RateLimited as RateLimited
-from .coding.modal import modal_design as modal_design
-from .comparison import compare as compare
-from .design import Design as Design
-from .design import build_design as build_design
-from .errors import BitrateEtcError as BitrateEtcError
-from .errors import GuaranteeViolated as GuaranteeViolated
-from .errors import InfeasibleDesign as InfeasibleDesign
-from .errors import InvalidExperiment as InvalidExperiment
-from .errors import InvalidPolicy as InvalidPolicy
-from .experiment import Experiment as Experiment
-from .experiment import load_experiment as load_experiment
-from .experiment import loads_experiment as loads_experiment
-from .loop import simulate as simulate
-from .plant import Plant as Plant
-from .policies import BitContext as BitContext
-from .result import SimulationResult as SimulationResult
-from .timetriggered import design_periodic as design_periodic
-from .timetriggered import simulate_periodic as simulate_periodic
+from __future__ import annotations
 
-__all__ = [
-    "BitContext",
-    "BitrateEtcError",
-    "ConstantDelay",
-    "Design",
-    "Experiment",
-    "GuaranteeViolated",
-    "InfeasibleDesign",
-    "Instantaneous",
-    "InvalidExperiment",
-    "InvalidPolicy",
-    "Plant",
-    "RateLimited",
-    "SimulationResult",
-    "__version__",
-    "build_design",
-    "compare",
-    "design_periodic",
-    "load_experiment",
-    "loads_experiment",
-    "modal_design",
-    "simulate",
-    "simulate_periodic",
-]
+import importlib
+import importlib.util
+from typing import TYPE_CHECKING, Any
+
+from ._version import __version__ as __version__
+
+#: public name -> the module that defines it
+_EXPORTS: dict[str, str] = {
+    "BitContext": "policies",
+    "BitrateEtcError": "errors",
+    "ConstantDelay": "channel",
+    "Design": "design",
+    "Experiment": "experiment",
+    "GuaranteeViolated": "errors",
+    "InfeasibleDesign": "errors",
+    "Instantaneous": "channel",
+    "InvalidExperiment": "errors",
+    "InvalidPolicy": "errors",
+    "Plant": "plant",
+    "RateLimited": "channel",
+    "SimulationResult": "result",
+    "build_design": "design",
+    "compare": "comparison",
+    "design_periodic": "timetriggered",
+    "load_experiment": "experiment",
+    "loads_experiment": "experiment",
+    "modal_design": "coding.modal",
+    "simulate": "loop",
+    "simulate_periodic": "timetriggered",
+}
+
+__all__ = ["__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str) -> Any:
+    """A public name of :data:`__all__` or a subpackage, imported at its first use."""
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value  # the next lookup is a plain attribute
+        return value
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+if TYPE_CHECKING:  # what type checkers and IDEs see: the same names, imported eagerly
+    from .channel import ConstantDelay as ConstantDelay
+    from .channel import Instantaneous as Instantaneous
+    from .channel import RateLimited as RateLimited
+    from .coding.modal import modal_design as modal_design
+    from .comparison import compare as compare
+    from .design import Design as Design
+    from .design import build_design as build_design
+    from .errors import BitrateEtcError as BitrateEtcError
+    from .errors import GuaranteeViolated as GuaranteeViolated
+    from .errors import InfeasibleDesign as InfeasibleDesign
+    from .errors import InvalidExperiment as InvalidExperiment
+    from .errors import InvalidPolicy as InvalidPolicy
+    from .experiment import Experiment as Experiment
+    from .experiment import load_experiment as load_experiment
+    from .experiment import loads_experiment as loads_experiment
+    from .loop import simulate as simulate
+    from .plant import Plant as Plant
+    from .policies import BitContext as BitContext
+    from .result import SimulationResult as SimulationResult
+    from .timetriggered import design_periodic as design_periodic
+    from .timetriggered import simulate_periodic as simulate_periodic
