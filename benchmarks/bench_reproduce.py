@@ -88,7 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  w1: wall {m1:.2f} s, CPU {c1:.2f} s")
     print(f"  w2: wall {m2:.2f} s (CPU in this process {own:.2f} s)")
     print(f"  speed-up w1/w2: {m1 / m2:.2f}")
-    print(f"  implied on 2 idle cores: {implied:.2f} s (all CPU / 2, at least this process's {own:.2f} s)")
+    print(
+        f"  implied on 2 idle cores: {implied:.2f} s "
+        f"(all CPU / 2, at least this process's {own:.2f} s)"
+    )
     print(f"  per run (w1 CPU): {1e3 * c1 / (members * len(SCENARIOS)):.1f} ms")
     print(f"  calibration, 2 processes over 1: {calibration():.2f}")
     return 0

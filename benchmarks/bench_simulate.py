@@ -15,10 +15,14 @@ The channel event is written as ε − 2^p̄ ρ_T(b) (as bitrate-etc does): writ
 h_ch / 2^p̄ − 1 it changes sign a second time where ρ_T(b) crosses zero, and solve_ivp,
 which only compares signs at step ends, then misses the first transmission entirely.
 
-Accuracy: quantization makes event times sensitive to the tiniest perturbation (an
-error of 1e-10 in one event time grows by orders of magnitude per event), so the event
-times of both methods are compared with a reference (solve_ivp, DOP853, rtol 1e-13,
-atol 1e-15, same events) over the first events only, before the runs part ways.
+Accuracy, against an exact reference (``tests/exact_loop.py``: the closed-form flow and the
+bounded trigger's two conditions in 40 digits, mpmath), not against another ODE solver:
+every event of ``simulate`` is judged from the state its run reached after the previous
+reception (never late: the exact value of the conditions at the event; how early: t* − t_k);
+the first event, which both methods reach from the same x(t0), is compared for both.
+Quantization makes later event times sensitive to the tiniest perturbation (an error of
+1e-10 in one event grows by orders of magnitude per event), so later events of the two runs
+are not compared with each other.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from scipy.integrate import solve_ivp
 from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # exact_loop
 
 import bitrate_etc as be
 from bitrate_etc.bounds import pk_lower, post_condition, rho_T
@@ -150,10 +155,17 @@ def main() -> None:
         t_ours, t_base = statistics.median(ours_ts), statistics.median(base_ts)
         t_full = statistics.median(full_ts)
         ratios = sorted(b / o for o, b in zip(ours_ts, base_ts, strict=True))
-    ref = solve_ivp_loop(d, horizon, method="DOP853", rtol=1e-13, atol=1e-15)
-    m = 4
-    err_ours = max(abs(a - b) for a, b in zip(ours.times()[:m], ref[:m], strict=True))
-    err_base = max(abs(a - b) for a, b in zip(base[:m], ref[:m], strict=True))
+    import mpmath as mp
+
+    from exact_loop import judge_event
+
+    judged = [judge_event(ours, k) for k in range(1, len(ours.transmissions))]
+    worst_late = max(j["late"] for j in judged)  # <= 0: never late
+    early = [float(j["early_by"]) for j in judged if j["early_by"] is not None]
+    # the first triggered event (transmission 1: transmission 0 is the one at t0), which
+    # both methods reach from the same state after t0
+    t1_star = judged[0]["t_star"]
+    t1_ours, t1_base = ours.times()[1], base[1]
     print(f"pbar = 12 scenario, horizon {horizon} s")
     print(
         f"  simulate(design) (exact flow, certified events): {t_ours * 1e3:8.1f} ms, "
@@ -170,16 +182,15 @@ def main() -> None:
     )
     print(f"  per-round ratios (7 interleaved rounds):  {', '.join(f'{r:.1f}' for r in ratios)}")
     print(
-        f"  max |t_k - t_k(ref)| over the first {m} events: simulate {err_ours:.2e} s, "
-        f"solve_ivp {err_base:.2e} s (reference: DOP853 rtol 1e-13)"
+        f"  first event, t_1 - t_1* (t_1* exact, 40 digits, {mp.nstr(t1_star, 17)} s): "
+        f"simulate {mp.nstr(mp.mpf(t1_ours) - t1_star, 3)} s, "
+        f"solve_ivp {mp.nstr(mp.mpf(t1_base) - t1_star, 3)} s"
     )
-    # each quantization amplifies the previous event's error about a thousandfold, so the
-    # first event says most about the detector and the later ones about the reference too
     print(
-        "  |t_k - t_k(ref)|, k = 1..4: simulate "
-        + ", ".join(f"{abs(a - b):.1e}" for a, b in zip(ours.times()[:m], ref[:m], strict=True))
-        + "; solve_ivp "
-        + ", ".join(f"{abs(a - b):.1e}" for a, b in zip(base[:m], ref[:m], strict=True))
+        f"  every event of simulate ({len(judged)}), from its own state: the conditions' "
+        f"largest exact value at an event {mp.nstr(worst_late, 3)} (<= 0: never late); "
+        f"t* - t_k median {statistics.median(early):.1e} s, max {max(early):.1e} s "
+        "(the channel trigger fires CHANNEL_MARGIN early on purpose)"
     )
     k = next(
         (i for i, (a, b) in enumerate(zip(ours.times(), base, strict=False)) if abs(a - b) > 1e-3),

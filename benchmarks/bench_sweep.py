@@ -110,7 +110,7 @@ def main() -> None:
     )
     args = ap.parse_args()
 
-    from bitrate_etc.simulate import simulate
+    from bitrate_etc import simulate
     from bitrate_etc.sweep import expand_runs, loads_sweep, open_executor, run_sweep
     from bitrate_etc.sweep.runner import limit_blas_threads
 
