@@ -46,6 +46,7 @@ nav:
   - Reliability: reliability.md
   - Reproduction: reproduction.md
   - Numerics: numerics.md
+  - Performance: performance.md
   - Architecture: architecture.md
   - Theory:
       - The modal quantizer: theory/modal-quantizer.md

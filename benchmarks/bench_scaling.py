@@ -1,0 +1,163 @@
+"""How ``simulate``'s cost grows with the horizon and with the state dimension.
+
+Not a test: prints two markdown tables (for docs/performance.md) and draws
+``docs/images/performance-scaling.png``.
+
+* **Horizon.** Section VI's delayed-disturbed scenario (ν = 0.01: V_d settles at V0, the
+  loop keeps transmitting) at horizons 40, 400 and 4000 s: wall time, transmissions, time per
+  transmission and per simulated second. Linear cost is a constant time per transmission.
+* **Dimension.** Random plants of the campaign's generator (``random_experiment``, n_max =
+  10) with the bounded trigger, the hypercube quantizer and no disturbance, ``PER_N``
+  accepted designs per n in ``DIMS`` over a 20 s horizon; beside each, the same loop with
+  ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-9, terminal events in closed form:
+  ``bench_simulate.solve_ivp_loop``). Time per transmission, median over the plants; the
+  ratio is per plant, then the median.
+
+Times are medians of ``--repeat`` runs in this process (BLAS limited to one thread: the
+matrices are tiny); ratios are what carries over to another machine.
+
+Run: ``python benchmarks/bench_scaling.py [--repeat 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_simulate import solve_ivp_loop  # noqa: E402
+
+import bitrate_etc as be  # noqa: E402
+from bitrate_etc.experiment import parse_experiment  # noqa: E402
+from bitrate_etc.paper import scenario_path  # noqa: E402
+from bitrate_etc.sweep.campaign import _with_trigger, random_experiment  # noqa: E402
+
+HORIZONS = (40.0, 400.0, 4000.0)
+DIMS = (2, 4, 6, 8, 10)
+PER_N = 8
+SEED = 2026
+
+
+def _median_time(fn, repeat: int) -> tuple[float, object]:  # type: ignore[no-untyped-def]
+    out, ts = None, []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def horizon_table(repeat: int) -> list[tuple[float, float, int]]:
+    exp = be.load_experiment(scenario_path("delayed-disturbed"))
+    rows = []
+    for h in HORIZONS:
+        e = exp.with_updates({"simulation.horizon": h})
+        t, r = _median_time(lambda e=e: be.simulate(e), repeat)
+        assert r.success, r.message  # type: ignore[attr-defined]
+        rows.append((h, t, r.summary.count))  # type: ignore[attr-defined]
+    return rows
+
+
+def _plants(n: int, rng: np.random.Generator) -> list[be.Experiment]:
+    found: list[be.Experiment] = []
+    for _ in range(4000):
+        data = random_experiment(rng, n_max=10)
+        if len(data["plant"]["A"]) != n:
+            continue
+        data = _with_trigger(data, "bounded", "hypercube", 20.0)
+        data["disturbance"] = {"nu": 0.0}
+        exp = parse_experiment({"title": f"n = {n}", **data}, source="<bench>")
+        try:
+            d = be.Design.from_experiment(exp)
+        except be.BitrateEtcError:
+            continue
+        if np.linalg.cond(np.linalg.eig(d.A)[1]) > 1e6:
+            continue  # the baseline's closed form needs a diagonalizable A
+        found.append(exp)
+        if len(found) == PER_N:
+            break
+    return found
+
+
+def dimension_table(repeat: int) -> list[tuple[int, float, float, float, int]]:
+    rng = np.random.default_rng(SEED)
+    rows = []
+    for n in DIMS:
+        ours_tx, base_tx, ratios, counts = [], [], [], []
+        for exp in _plants(n, rng):
+            d = be.Design.from_experiment(exp)
+            t_o, r = _median_time(lambda exp=exp: be.simulate(exp), repeat)
+            if not r.success or r.summary.count < 2:  # type: ignore[attr-defined]
+                continue
+            t_b, times = _median_time(lambda d=d: solve_ivp_loop(d, 20.0), 1)
+            k_o, k_b = r.summary.count, max(1, len(times))  # type: ignore[attr-defined]
+            ours_tx.append(t_o / k_o)
+            base_tx.append(t_b / k_b)
+            ratios.append((t_b / k_b) / (t_o / k_o))
+            counts.append(k_o)
+        if ours_tx:
+            rows.append(
+                (
+                    n,
+                    statistics.median(ours_tx),
+                    statistics.median(base_tx),
+                    statistics.median(ratios),
+                    len(ours_tx),
+                )
+            )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--plot", default=str(ROOT / "docs" / "images" / "performance-scaling.png"))
+    args = ap.parse_args(argv)
+    with threadpool_limits(limits=1, user_api="blas"):
+        be.simulate(be.load_experiment(scenario_path("inst-p12")))  # imports, caches
+        hrows = horizon_table(args.repeat)
+        nrows = dimension_table(args.repeat)
+    print("| horizon (s) | wall (s) | transmissions | ms per transmission | ms per simulated s |")
+    print("|---|---|---|---|---|")
+    for h, t, k in hrows:
+        print(f"| {h:g} | {t:.3f} | {k} | {1e3 * t / k:.2f} | {1e3 * t / h:.2f} |")
+    print()
+    print("| n | plants | simulate, ms per transmission | solve_ivp, ms per transmission | ratio |")
+    print("|---|---|---|---|---|")
+    for n, o, b, q, m in nrows:
+        print(f"| {n} | {m} | {1e3 * o:.2f} | {1e3 * b:.2f} | {q:.1f}x |")
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(8.0, 3.2), layout="constrained")
+    a.loglog([h for h, _, _ in hrows], [t for _, t, _ in hrows], "o-", label="simulate")
+    a.set_xlabel("horizon (s)")
+    a.set_ylabel("wall time (s)")
+    a.set_title("delayed-disturbed, ν = 0.01")
+    a.legend()
+    b.semilogy([r[0] for r in nrows], [1e3 * r[1] for r in nrows], "o-", label="simulate")
+    b.semilogy([r[0] for r in nrows], [1e3 * r[2] for r in nrows], "s--", label="solve_ivp RK45")
+    b.set_xlabel("state dimension n")
+    b.set_ylabel("ms per transmission")
+    b.set_title("random plants, bounded trigger")
+    b.legend()
+    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.plot, dpi=120)
+    print(f"\nplot: {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
