@@ -13,6 +13,9 @@ Not a test: prints two markdown tables (for docs/performance.md) and draws
   ``bench_simulate.solve_ivp_loop``). Time per transmission, median over the plants; the
   ratio is per plant, then the median.
 
+* **Examples.** Every experiment in ``examples/`` with n ≤ 6 (paper, compare, reliability,
+  timing, tutorial): the whole run's time over its transmissions.
+
 Times are medians of ``--repeat`` runs in this process (BLAS limited to one thread: the
 matrices are tiny); ratios are what carries over to another machine.
 
@@ -64,6 +67,25 @@ def horizon_table(repeat: int) -> list[tuple[float, float, int]]:
         t, r = _median_time(lambda e=e: be.simulate(e), repeat)
         assert r.success, r.message  # type: ignore[attr-defined]
         rows.append((h, t, r.summary.count))  # type: ignore[attr-defined]
+    return rows
+
+
+#: the example folders whose experiments `examples_table` runs (n <= 6; network/ and
+#: sweeps/ hold other kinds of files)
+EXAMPLE_DIRS = ("paper", "compare", "reliability", "timing", "tutorial")
+
+
+def examples_table(repeat: int) -> list[tuple[str, int, float, int]]:
+    """Every example experiment with n <= 6: (path, n, median wall time, transmissions)."""
+    rows = []
+    for folder in EXAMPLE_DIRS:
+        for path in sorted((ROOT / "examples" / folder).glob("*.toml")):
+            exp = be.load_experiment(path)
+            n = len(exp.plant.A)
+            if n > 6:
+                continue
+            t, r = _median_time(lambda exp=exp: be.simulate(exp), repeat)
+            rows.append((f"{folder}/{path.name}", n, t, r.summary.count))  # type: ignore[attr-defined]
     return rows
 
 
@@ -125,11 +147,17 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(limits=1, user_api="blas"):
         be.simulate(be.load_experiment(scenario_path("inst-p12")))  # imports, caches
         hrows = horizon_table(args.repeat)
+        erows = examples_table(args.repeat)
         nrows = dimension_table(args.repeat)
     print("| horizon (s) | wall (s) | transmissions | ms per transmission | ms per simulated s |")
     print("|---|---|---|---|---|")
     for h, t, k in hrows:
         print(f"| {h:g} | {t:.3f} | {k} | {1e3 * t / k:.2f} | {1e3 * t / h:.2f} |")
+    print()
+    print("| example | n | wall (ms) | transmissions | ms per transmission |")
+    print("|---|---|---|---|---|")
+    for name, n, t, k in erows:
+        print(f"| {name} | {n} | {1e3 * t:.1f} | {k} | {1e3 * t / max(k, 1):.2f} |")
     print()
     print("| n | plants | simulate, ms per transmission | solve_ivp, ms per transmission | ratio |")
     print("|---|---|---|---|---|")
