@@ -257,8 +257,15 @@ class SensorNode:
         acknowledges the frame in flight (the encoder applies it at the slot it names),
         ``("request", nonce)`` for a RESYNC_REQUEST. Raises
         :class:`~bitrate_etc.network.errors.FrameError` for anything else (counted in
-        :attr:`refused`; it changes nothing)."""
-        rec = self._need_recovery("on_frame")
+        :attr:`refused`; it changes nothing). Without the protocol (idle: a lossless
+        run) only the ACK of the frame in flight: ``("ack", seq)`` (:meth:`on_ack`)."""
+        if self.recovery is None:
+            try:
+                return "ack", self.on_ack(data)
+            except FrameError as exc:
+                self.refused[type(exc).__name__] += 1
+                raise
+        rec = self.recovery
         try:
             frame = decode_frame(data, key=self.key)
             if frame.kind is FrameKind.RESYNC_REQUEST:

@@ -23,16 +23,15 @@ from .frame import Frame, encode_frame
 from .link import Link
 from .node import Node, NodeOptions, check_sampled_recovery, sensor_period_of, slot_protocol
 from .nodes import ControllerNode, SensorNode
-from .roles.channel import run_channel, run_channel_recovery, run_channel_wall
+from .roles.channel import run_channel_virtual, run_channel_wall
 from .roles.controller import (
-    run_controller,
-    run_controller_recovery,
+    run_controller_virtual,
     run_controller_wall,
     run_controller_wall_recovery,
 )
 from .roles.injector import run_injector
 from .roles.plant import run_plant
-from .roles.sensor import run_sensor, run_sensor_recovery, run_sensor_wall
+from .roles.sensor import run_sensor_virtual, run_sensor_wall
 from .runtime import PlantCore, RunSpec, from_plain, prepare, to_plain
 from .udp import open_endpoint
 
@@ -41,19 +40,14 @@ __all__ = ["run_node", "warm_up"]
 
 _ROLE_MAIN = {
     "plant": run_plant,
-    "sensor": run_sensor,
-    "controller": run_controller,
-    "channel": run_channel,
+    "sensor": run_sensor_virtual,
+    "controller": run_controller_virtual,
+    "channel": run_channel_virtual,
 }
 _WALL_MAIN = {
     "sensor": run_sensor_wall,
     "controller": run_controller_wall,
     "channel": run_channel_wall,
-}
-_RECOVERY_MAIN = {
-    "sensor": run_sensor_recovery,
-    "controller": run_controller_recovery,
-    "channel": run_channel_recovery,
 }
 _WALL_RECOVERY_MAIN = {"sensor": run_sensor_wall, "controller": run_controller_wall_recovery}
 
@@ -154,9 +148,7 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
     try:
         await node.wait_start()
         main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
-        if opts.recovery and opts.clock == "virtual":
-            main = _RECOVERY_MAIN.get(opts.role, main)
-        elif opts.recovery and opts.role in _WALL_RECOVERY_MAIN:
+        if opts.recovery and opts.clock == "wall" and opts.role in _WALL_RECOVERY_MAIN:
             if not slot_protocol(opts, spec):
                 raise NetworkUsageError(
                     "the recovery protocol on the wall clock needs the slot protocol (a "

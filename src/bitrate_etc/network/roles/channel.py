@@ -9,6 +9,7 @@ scheduler (:func:`run_channel_recovery`), and on the wall clock in real time
 from __future__ import annotations
 
 import asyncio
+import heapq
 import zlib
 from collections import Counter
 from typing import Any
@@ -18,48 +19,7 @@ from ..errors import FrameError
 from ..frame import FrameKind, decode_frame
 from ..node import Node, channel_configs
 
-__all__ = ["run_channel", "run_channel_recovery", "run_channel_wall"]
-
-
-async def run_channel(node: Node) -> None:
-    """The channel on the virtual clock: each frame delivered at its model time."""
-    spec, opts = node.spec, node.opts
-    fwd_cfg, rev_cfg = channel_configs(spec, opts.faults)
-    fwd = ChannelEmulator(fwd_cfg, seed=opts.channel_seed)
-    rev = ChannelEmulator(rev_cfg, seed=opts.channel_seed + 1)
-    pinger = asyncio.create_task(node.ping_peers())
-    undelivered: list[tuple[str, int, int, float]] = []
-    try:
-        while True:
-            msg = await node.get()
-            op = msg["op"]
-            if op == "finish":
-                node.send("controller", "finish")
-                break
-            if op != "frame":
-                continue
-            data = bytes.fromhex(msg["data"])
-            t = float(msg["t"])
-            if msg["sender"] == "sensor":
-                emulator, to, direction = fwd, "controller", "data"
-            else:
-                emulator, to, direction = rev, "sensor", "ack"
-            for d in emulator.submit(data, t):
-                if d.time > spec.horizon:  # in flight at the horizon
-                    undelivered.append((direction, d.index, d.copy, d.time))
-                    continue
-                node.send(to, "frame", t=d.time, data=d.data.hex())
-    finally:
-        pinger.cancel()
-        node.write_report(
-            {
-                "data": [r.to_dict() for r in fwd.log],
-                "ack": [r.to_dict() for r in rev.log],
-                "seed": opts.channel_seed,
-                "after_horizon": undelivered,
-                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-            }
-        )
+__all__ = ["run_channel_virtual", "run_channel_wall"]
 
 
 async def run_channel_wall(node: Node) -> None:
@@ -152,98 +112,113 @@ async def run_channel_wall(node: Node) -> None:
 DONE_TIMEOUT = 0.5
 
 
-async def run_channel_recovery(node: Node) -> None:
-    """The channel of the recovery protocol on the virtual clock: a discrete-event scheduler
-    of the frame path. A sensor frame comes with its deadline T; the channel hands out the
-    deliveries of both directions in time order up to T, waits for each receiver's answer
-    (the controller's ACK_AT or request enters the reverse channel at its time), and ends the
-    round when the sensor takes a frame or, with ``quiet``, at T."""
-    import heapq
+class _Rounds:
+    """The channel on the virtual clock: a discrete-event scheduler of the frame path. A
+    sensor frame comes with its deadline T; the channel hands out the deliveries of both
+    directions in time order up to T, waits for each receiver's answer (the controller's
+    ACK or request enters the reverse channel at its time), and ends the round when the
+    sensor takes a frame or, with ``quiet``, at T. A frame without a deadline (in flight at
+    the horizon) is logged, not delivered. Without faults (the recovery protocol idle) a
+    round is the frame at t_k + Δ(p_k) and its ACK; a silent controller is then an error,
+    not a loss."""
 
-    spec, opts = node.spec, node.opts
-    fwd_cfg, rev_cfg = channel_configs(spec, opts.faults)
-    fwd = ChannelEmulator(fwd_cfg, seed=opts.channel_seed)
-    rev = ChannelEmulator(rev_cfg, seed=opts.channel_seed + 1)
-    pinger = asyncio.create_task(node.ping_peers())
-    heap: list[tuple[float, int, int, str, Any]] = []
-    order = [0]
-    now = [spec.design.t0]
-    updates = [0]
-    lost_at_controller: list[float] = []
+    def __init__(self, node: Node) -> None:
+        self.node, self.spec = node, node.spec
+        opts = node.opts
+        self.fwd_cfg, self.rev_cfg = channel_configs(self.spec, opts.faults)
+        self.fwd = ChannelEmulator(self.fwd_cfg, seed=opts.channel_seed)
+        self.rev = ChannelEmulator(self.rev_cfg, seed=opts.channel_seed + 1)
+        self.heap: list[tuple[float, int, int, str, Any]] = []
+        self.order = 0
+        self.now = self.spec.design.t0
+        self.updates = 0
+        self.lost_at_controller: list[float] = []
+        self.done_timeout = DONE_TIMEOUT if opts.recovery else None
 
-    def push(direction: str, deliveries: list[Any]) -> None:
-        for d in deliveries:
-            order[0] += 1
-            heapq.heappush(heap, (d.time, 0 if direction == "data" else 1, order[0], direction, d))
-
-    def submit(direction: str, data: bytes, t: float) -> None:
-        emulator = fwd if direction == "data" else rev
+    def submit(self, direction: str, data: bytes, t: float) -> None:
+        emulator = self.fwd if direction == "data" else self.rev
         t = max(t, emulator.log[-1].t_send) if emulator.log else t
-        push(direction, emulator.submit(data, t))
+        for d in emulator.submit(data, t):
+            self.order += 1
+            prio = 0 if direction == "data" else 1
+            heapq.heappush(self.heap, (d.time, prio, self.order, direction, d))
 
-    def tap(d: Any) -> None:
+    def tap(self, d: Any) -> None:
         """The eavesdropper on the path (the injector) hears a frame once its receiver has
         taken it: on the virtual clock time is the channel's messages', so a replay that
         overtook the delivery would reach the receiver with no time of its own."""
-        if "tap" in node.peers:
-            node.send_raw("tap", d.data)
+        if "tap" in self.node.peers:
+            self.node.send_raw("tap", d.data)
 
-    async def round_(deadline: float) -> None:
-        limit = min(deadline, spec.horizon)
-        while heap and heap[0][0] <= limit:
-            t, _p, _o, direction, d = heapq.heappop(heap)
-            now[0] = max(now[0], t)
+    async def on_message(self, msg: dict[str, Any]) -> None:
+        if msg["op"] != "frame":
+            return
+        data = bytes.fromhex(msg["data"])
+        if msg["sender"] != "sensor":  # a restarted controller's request, at the channel's time
+            self.submit("ack", data, self.now)
+            return
+        t = float(msg["t"])
+        self.now = max(self.now, t)
+        self.submit("data", data, t)
+        if msg.get("timer") is not None:
+            await self.round_(float(msg["timer"]))
+
+    async def round_(self, deadline: float) -> None:
+        node = self.node
+        limit = min(deadline, self.spec.horizon)
+        while self.heap and self.heap[0][0] <= limit:
+            t, _p, _o, direction, d = heapq.heappop(self.heap)
+            self.now = max(self.now, t)
             if direction == "data":
-                node.send(
-                    "controller", "frame", t=t, data=d.data.hex(), corrupted=bool(d.flipped_bits)
-                )
-                while True:
-                    reply = await node.get("done", "frame", timeout=DONE_TIMEOUT)
-                    if reply["op"] == "frame":  # a restarted controller's request
-                        submit("ack", bytes.fromhex(reply["data"]), now[0])
-                        continue
-                    break
-                tap(d)
-                if reply["op"] == "silence":
-                    lost_at_controller.append(t)
-                    continue
-                updates[0] = int(reply["updates"])
-                if reply.get("reply"):
-                    submit("ack", bytes.fromhex(reply["reply"]), float(reply["t"]))
-            else:
-                node.send("sensor", "frame", t=t, data=d.data.hex(), updates=updates[0])
-                took = await node.get("took")
-                tap(d)
-                if took["accepted"]:
-                    return
-        node.send("sensor", "quiet", t=deadline, updates=updates[0])
+                await self.to_controller(t, d)
+                continue
+            node.send("sensor", "frame", t=t, data=d.data.hex(), updates=self.updates)
+            took = await node.get("took")
+            self.tap(d)
+            if took["accepted"]:
+                return
+        node.send("sensor", "quiet", t=deadline, updates=self.updates)
 
+    async def to_controller(self, t: float, d: Any) -> None:
+        """A DATA delivery: the controller's ``done`` (its reply enters the reverse channel)
+        or its silence (a killed controller: the frame is lost there)."""
+        node = self.node
+        node.send("controller", "frame", t=t, data=d.data.hex(), corrupted=bool(d.flipped_bits))
+        while True:
+            reply = await node.get("done", "frame", timeout=self.done_timeout)
+            if reply["op"] != "frame":
+                break
+            self.submit("ack", bytes.fromhex(reply["data"]), self.now)  # a restarted one's
+        self.tap(d)
+        if reply["op"] == "silence":
+            self.lost_at_controller.append(t)
+            return
+        self.updates = int(reply["updates"])
+        if reply.get("reply"):
+            self.submit("ack", bytes.fromhex(reply["reply"]), float(reply["t"]))
+
+    def report(self) -> dict[str, Any]:
+        return {
+            "data": [r.to_dict() for r in self.fwd.log],
+            "ack": [r.to_dict() for r in self.rev.log],
+            "seed": self.node.opts.channel_seed,
+            "after_horizon": [(dirn, d.index, d.copy, t) for t, _p, _o, dirn, d in self.heap],
+            "lost_at_controller": self.lost_at_controller,
+            "config": {"data": self.fwd_cfg.to_dict(), "ack": self.rev_cfg.to_dict()},
+        }
+
+
+async def run_channel_virtual(node: Node) -> None:
+    """The channel on the virtual clock (:class:`_Rounds`)."""
+    me = _Rounds(node)
+    pinger = asyncio.create_task(node.ping_peers())
     try:
         while True:
             msg = await node.get()
-            op = msg["op"]
-            if op == "finish":
+            if msg["op"] == "finish":
                 node.send("controller", "finish")
                 break
-            if op != "frame":
-                continue
-            data = bytes.fromhex(msg["data"])
-            if msg["sender"] == "sensor":
-                t = float(msg["t"])
-                now[0] = max(now[0], t)
-                submit("data", data, t)
-                await round_(float(msg["timer"]))
-            else:  # a restarted controller's request, stamped with the channel's time
-                submit("ack", data, now[0])
+            await me.on_message(msg)
     finally:
         pinger.cancel()
-        node.write_report(
-            {
-                "data": [r.to_dict() for r in fwd.log],
-                "ack": [r.to_dict() for r in rev.log],
-                "seed": opts.channel_seed,
-                "after_horizon": [(dirn, d.index, d.copy, t) for t, _p, _o, dirn, d in heap],
-                "lost_at_controller": lost_at_controller,
-                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-            }
-        )
+        node.write_report(me.report())

@@ -33,46 +33,10 @@ from ..runtime import EndpointState, to_plain
 
 __all__ = [
     "controller_wall_report",
-    "run_controller",
-    "run_controller_recovery",
+    "run_controller_virtual",
     "run_controller_wall",
     "run_controller_wall_recovery",
 ]
-
-
-async def run_controller(node: Node) -> None:
-    """The controller on the virtual clock, lossless: each frame decoded at its time."""
-    controller = ControllerNode(node.spec.design, key=node.opts.key)
-    dec = controller.decoder
-    pinger = asyncio.create_task(node.ping_peers())
-    states: list[dict[str, Any]] = []
-    try:
-        while True:
-            msg = await node.get()
-            if msg["op"] == "finish":
-                break
-            if msg["op"] != "frame":
-                continue
-            r = float(msg["t"])
-            data = bytes.fromhex(msg["data"])
-            rec = controller.on_frame(data, r)
-            if rec.xhat is None or rec.ack is None:
-                continue
-            seq = decode_frame(rec.ack, key=node.opts.key).seq
-            node.send("plant", "update", r=r, xhat=rec.xhat, packet=dec.received[-1].hex())
-            states.append(
-                EndpointState(seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref).to_message()
-            )
-            node.send("channel", "frame", t=r, data=rec.ack.hex())
-    finally:
-        pinger.cancel()
-        node.write_report(
-            {
-                "states": to_plain(states),
-                "received": [p.hex() for p in dec.received],
-                "refused": list(controller.refused),
-            }
-        )
 
 
 def _lateness_record(
@@ -173,24 +137,34 @@ async def run_controller_wall(node: Node) -> None:
         )
 
 
-async def run_controller_recovery(node: Node) -> None:
-    """The controller of the recovery protocol on the virtual clock: it answers each frame
-    the channel delivers with ``done`` (the ACK_AT, the RESYNC_REQUEST or nothing, and its
-    count of x̂ updates sent to the plant). Every decoded frame is journalled at once
-    (``REPORT.journal``), so the states of a controller that is killed survive it."""
-    spec, opts = node.spec, node.opts
-    rec = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
-    controller = ControllerNode(
-        spec.design, key=opts.key, recovery=rec, horizon=spec.horizon, rejoin=opts.rejoin
-    )
-    dec = controller.decoder
-    journal = None if opts.report is None else Path(opts.report + ".journal")
-    injected: dict[str, int] = {}
-    last_time = [spec.design.t0]
+class _VirtualController:
+    """The controller on the virtual clock: it answers each frame the channel delivers
+    with ``done`` (the ACK or ACK_AT, the RESYNC_REQUEST or nothing, and its count of x̂
+    updates sent to the plant). Without faults the recovery protocol is idle: each DATA
+    frame is decoded at its delivery time, r_k = t_k + Δ(p_k). Every decoded frame is
+    journalled at once (``REPORT.journal``), so the states of a controller that is killed
+    survive it."""
 
-    def check_raw(data: bytes) -> None:
+    def __init__(self, node: Node) -> None:
+        spec, opts = node.spec, node.opts
+        self.node = node
+        tag_bits = 0 if opts.key is None else opts.key.tag_bits
+        rec = recovery_of(spec, tag_bits) if opts.recovery else None
+        self.controller = ControllerNode(
+            spec.design, key=opts.key, recovery=rec, horizon=spec.horizon, rejoin=opts.rejoin
+        )
+        self.journal = None if opts.report is None else Path(opts.report + ".journal")
+        self.injected: dict[str, int] = {}
+        self.last_time = spec.design.t0
+        self.updates = 0
+        self.decoded_corrupted = 0
+        if rec is not None:
+            node.on_raw = raw_counter(self.injected, self._check_raw)
+
+    def _check_raw(self, data: bytes) -> None:
+        controller = self.controller
         before = dict(controller.refusals)
-        got = controller.on_frame(data, last_time[0])
+        got = controller.on_frame(data, self.last_time)
         if got.xhat is not None:
             raise NetworkUsageError("an injected frame was decoded", parameter="frame")
         if got.duplicate:  # a copy of the last accepted frame: not decoded
@@ -201,67 +175,71 @@ async def run_controller_recovery(node: Node) -> None:
         )
         raise exc(got.error or "refused", parameter="frame")
 
-    node.on_raw = raw_counter(injected, check_raw)
-    pinger = asyncio.create_task(node.ping_peers())
-    updates = 0
-    decoded_corrupted = 0
-    if opts.rejoin:
-        node.send("channel", "frame", t=None, data=controller.request().hex())
-    try:
+    async def run(self) -> None:
+        node = self.node
+        if node.opts.rejoin:
+            node.send("channel", "frame", t=None, data=self.controller.request().hex())
         while True:
             msg = await node.get()
             if msg["op"] == "finish":
-                break
-            if msg["op"] != "frame":
-                continue
-            a = float(msg["t"])
-            last_time[0] = a
-            got = controller.on_frame(bytes.fromhex(msg["data"]), a)
-            if got.xhat is not None:
-                assert got.r is not None and got.seq is not None
-                updates += 1
-                decoded_corrupted += bool(msg.get("corrupted"))
-                node.send(
-                    "plant",
-                    "update",
-                    r=got.r,
-                    xhat=got.xhat,
-                    packet=dec.received[-1].hex(),
-                    base=None if got.base is None else got.base.to_message(),
-                )
-                line = {
-                    "state": EndpointState(
-                        got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
-                    ).to_message(),
-                    "packet": dec.received[-1].hex(),
-                }
-                if journal is not None:
-                    with open(journal, "a", encoding="utf-8") as f:
-                        f.write(json.dumps(to_plain(line)) + "\n")
-            node.send(
-                "channel",
-                "done",
-                t=a if got.r is None else got.r,
-                reply=None if got.ack is None else got.ack.hex(),
-                updates=updates,
-            )
-    finally:
-        pinger.cancel()
+                return
+            if msg["op"] == "frame":
+                self.on_frame(msg)
+
+    def on_frame(self, msg: dict[str, Any]) -> None:
+        """A frame delivered at its time: decoded (x̂ to the plant, journalled) or not; the
+        channel is told ``done`` with the reply."""
+        node, dec = self.node, self.controller.decoder
+        a = self.last_time = float(msg["t"])
+        got = self.controller.on_frame(bytes.fromhex(msg["data"]), a)
+        if got.xhat is not None:
+            assert got.r is not None and got.seq is not None
+            self.updates += 1
+            self.decoded_corrupted += bool(msg.get("corrupted"))
+            base = None if got.base is None else got.base.to_message()
+            packet = dec.received[-1].hex()
+            node.send("plant", "update", r=got.r, xhat=got.xhat, packet=packet, base=base)
+            state = EndpointState(got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref)
+            self.log({"state": state.to_message(), "packet": packet})
+        node.send(
+            "channel",
+            "done",
+            t=a if got.r is None else got.r,
+            reply=None if got.ack is None else got.ack.hex(),
+            updates=self.updates,
+        )
+
+    def log(self, line: dict[str, Any]) -> None:
+        if self.journal is not None:
+            with open(self.journal, "a", encoding="utf-8") as f:
+                f.write(json.dumps(to_plain(line)) + "\n")
+
+    def report(self) -> dict[str, Any]:
+        journal, controller = self.journal, self.controller
         lines = []
         if journal is not None and journal.exists():
             lines = [json.loads(x) for x in journal.read_text().splitlines() if x.strip()]
-        node.write_report(
-            {
-                "states": [x["state"] for x in lines],
-                "received": [x["packet"] for x in lines],
-                "refused": list(controller.refused),
-                "refusals": dict(controller.refusals),
-                "duplicates": controller.duplicates,
-                "decoded_corrupted": decoded_corrupted,
-                "injected": injected,
-                "rejoined": opts.rejoin,
-            }
-        )
+        return {
+            "states": [x["state"] for x in lines],
+            "received": [x["packet"] for x in lines],
+            "refused": list(controller.refused),
+            "refusals": dict(controller.refusals),
+            "duplicates": controller.duplicates,
+            "decoded_corrupted": self.decoded_corrupted,
+            "injected": self.injected,
+            "rejoined": self.node.opts.rejoin,
+        }
+
+
+async def run_controller_virtual(node: Node) -> None:
+    """The controller on the virtual clock (:class:`_VirtualController`)."""
+    me = _VirtualController(node)
+    pinger = asyncio.create_task(node.ping_peers())
+    try:
+        await me.run()
+    finally:
+        pinger.cancel()
+        node.write_report(me.report())
 
 
 async def run_controller_wall_recovery(node: Node) -> None:

@@ -28,53 +28,7 @@ from ..nodes import SensorNode
 from ..recovery import REF_BYTES, TICK_BYTES, Recovery, SlotRule, within_T_M
 from ..runtime import EndpointState, to_plain
 
-__all__ = ["run_sensor", "run_sensor_recovery", "run_sensor_wall"]
-
-
-async def run_sensor(node: Node) -> None:
-    """The event-driven sensor on the virtual clock, lossless: a frame, its ACK, the next."""
-    spec, opts = node.spec, node.opts
-    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key)
-    enc = sensor.encoder
-    await node.ping_peers(need_ready=("plant", "channel"))
-    states: list[dict[str, Any]] = []
-    acked = 0
-    try:
-        while True:
-            node.send("plant", "advance", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-            msg = await node.get("event", "end")
-            if msg["op"] == "end":
-                break
-            t_k = float(msg["t"])
-            frame = _event_frame(node, sensor, t_k, msg)
-            if frame is None:
-                break
-            tx = sensor.transmissions[-1]
-            node.send("channel", "frame", t=t_k, data=frame.hex())
-            if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
-                break
-            while True:  # the ACK of this frame
-                ack = await node.get("frame")
-                try:
-                    seq = sensor.on_ack(bytes.fromhex(ack["data"]))
-                except FrameError:
-                    continue
-                acked = seq
-                states.append(
-                    EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-                )
-                break
-    finally:
-        for peer in ("plant", "channel"):
-            node.send(peer, "finish")
-        node.write_report(
-            {
-                "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-                "states": to_plain(states),
-                "out_of_box": [list(o) for o in enc.out_of_box],
-                "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-            }
-        )
+__all__ = ["run_sensor_virtual", "run_sensor_wall"]
 
 
 def _event_frame(node: Node, sensor: SensorNode, t_k: float, ev: dict[str, Any]) -> bytes | None:
@@ -104,118 +58,162 @@ def _resync_frame(
         return None
 
 
-async def run_sensor_recovery(node: Node) -> None:
-    """The sensor of the recovery protocol on the virtual clock: each frame goes to the
-    channel with its retransmission deadline; the channel answers with the frames that reach
-    the sensor before it (each one taken or not) or with ``quiet`` at the deadline."""
-    spec, opts = node.spec, node.opts
-    rec = recovery_of(spec, 0 if opts.key is None else opts.key.tag_bits)
-    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec)
-    enc = sensor.encoder
-    injected: dict[str, int] = {}
+class _VirtualSensor:
+    """The event-driven sensor on the virtual clock: each frame goes to the channel with
+    its retransmission deadline; the channel answers with the frames that reach the sensor
+    before it (each one taken or not) or with ``quiet`` at the deadline. Without faults
+    the recovery protocol is idle (no deadline, ACK frames: the frames of
+    :func:`bitrate_etc.simulate`'s transmissions)."""
 
-    def check_raw(data: bytes) -> None:
-        kind, _seq = sensor.on_frame(data)
+    def __init__(self, node: Node) -> None:
+        spec, opts = node.spec, node.opts
+        self.node, self.spec = node, spec
+        tag_bits = 0 if opts.key is None else opts.key.tag_bits
+        self.rec = recovery_of(spec, tag_bits) if opts.recovery else None
+        self.sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=self.rec)
+        self.enc = self.sensor.encoder
+        self.injected: dict[str, int] = {}
+        self.states: list[dict[str, Any]] = []
+        self.updates = 0
+        self.stop: list[Any] = []
+        if self.rec is not None:
+            node.on_raw = raw_counter(self.injected, self._check_raw)
+
+    def _check_raw(self, data: bytes) -> None:
+        kind, _seq = self.sensor.on_frame(data)
         if kind == "request":  # a valid request outside the channel: not from this run
             raise FrameStale("a RESYNC_REQUEST outside the channel", parameter="frame")
 
-    node.on_raw = raw_counter(injected, check_raw)
-    await node.ping_peers(need_ready=("plant", "channel"))
-    states: list[dict[str, Any]] = []
-    updates = 0
-    ended: list[Any] = []
+    def send(self, frame: bytes, t: float, *, last: bool = False) -> None:
+        """A frame to the channel with its deadline (``last``: in flight at the horizon, no
+        round: it is logged and not delivered)."""
+        timer = None if last else self.sensor.deadline
+        self.node.send("channel", "frame", t=t, data=frame.hex(), timer=timer)
 
-    def send(frame: bytes, t: float) -> None:
-        node.send("channel", "frame", t=t, data=frame.hex(), timer=sensor.deadline)
-
-    async def resync(t: float, echo: int) -> bool:
+    async def resync(self, t: float, echo: int) -> bool:
         """A RESYNC at t; False when the run ends instead (horizon, no allocation)."""
-        if t > spec.horizon:
+        node, enc = self.node, self.enc
+        if t > self.spec.horizon:
             return False
-        sensor.give_up()
+        self.sensor.give_up()
         node.send(
-            "plant", "sample", t=t, reason="resync", k=updates, delta=enc.delta, t_ref=enc.t_ref
+            "plant",
+            "sample",
+            t=t,
+            reason="resync",
+            k=self.updates,
+            delta=enc.delta,
+            t_ref=enc.t_ref,
         )
         ev = await node.get("event")
-        frame = _resync_frame(node, sensor, t, ev, echo)
+        frame = _resync_frame(node, self.sensor, t, ev, echo)
         if frame is None:
             return False
-        send(frame, t)
+        self.send(frame, t)
         return True
 
-    try:
-        running = True
-        while running:
-            node.send("plant", "advance", k=updates, delta=enc.delta, t_ref=enc.t_ref)
+    async def run(self) -> None:
+        """One event after another until the plant ends the run or a frame is lost for it."""
+        node, enc = self.node, self.enc
+        while True:
+            node.send("plant", "advance", k=self.updates, delta=enc.delta, t_ref=enc.t_ref)
             msg = await node.get("event", "end")
             if msg["op"] == "end":
-                ended = msg.get("stop") or []
-                break
+                self.stop = msg.get("stop") or []
+                return
             t_k = float(msg["t"])
-            frame = _event_frame(node, sensor, t_k, msg)
+            frame = _event_frame(node, self.sensor, t_k, msg)
             if frame is None:
-                break
-            tx = sensor.transmissions[-1]
-            if tx.r is not None and tx.r > spec.horizon:  # in flight at the horizon
-                break
-            send(frame, t_k)
-            while True:  # until an ACK_AT of the frame in flight
-                got = await node.get("frame", "quiet")
-                updates = int(got["updates"])
-                t = float(got["t"])
-                if got["op"] == "quiet":  # the deadline passed without an ACK
-                    if t > spec.horizon:
-                        running = False
-                        break
-                    again = sensor.timeout(t)
-                    if again is not None:
-                        send(again, t)
-                    elif not await resync(t, 0):
-                        running = False
-                        break
-                    continue
-                try:
-                    kind, seq = sensor.on_frame(bytes.fromhex(got["data"]))
-                except FrameError:
-                    node.send("channel", "took", accepted=False)
-                    continue
-                if kind == "request" and sensor.answering(seq):
-                    # its RESYNC is in flight: not taken, so the channel's round goes on (a
-                    # request taken here ended the round while this loop waited for its quiet)
-                    node.send("channel", "took", accepted=False)
-                    continue
-                node.send("channel", "took", accepted=True)
-                if kind == "request":
-                    if not await resync(t, seq):
-                        running = False
-                        break
-                    continue
-                states.append(
-                    EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
-                )
-                break
+                return
+            tx = self.sensor.transmissions[-1]
+            if tx.r is not None and tx.r > self.spec.horizon:  # in flight at the horizon
+                if self.rec is None:
+                    self.send(frame, t_k, last=True)
+                return
+            self.send(frame, t_k)
+            if not await self.until_ack():
+                return
+
+    async def until_ack(self) -> bool:
+        """The channel's round of the frame in flight: True at its ACK, False when the run
+        ends instead."""
+        node = self.node
+        while True:
+            got = await node.get("frame", "quiet")
+            self.updates = int(got["updates"])
+            t = float(got["t"])
+            if got["op"] == "quiet":  # the deadline passed without an ACK
+                if not await self.quiet(t):
+                    return False
+                continue
+            try:
+                kind, seq = self.sensor.on_frame(bytes.fromhex(got["data"]))
+            except FrameError:
+                node.send("channel", "took", accepted=False)
+                continue
+            if kind == "request" and self.sensor.answering(seq):
+                # its RESYNC is in flight: not taken, so the channel's round goes on (a
+                # request taken here ended the round while this loop waited for its quiet)
+                node.send("channel", "took", accepted=False)
+                continue
+            node.send("channel", "took", accepted=True)
+            if kind == "request":
+                if not await self.resync(t, seq):
+                    return False
+                continue
+            enc = self.enc
+            self.states.append(
+                EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
+            )
+            return True
+
+    async def quiet(self, t: float) -> bool:
+        """The deadline t passed without an ACK: the frame again, or a RESYNC; False when
+        the run ends instead."""
+        if t > self.spec.horizon:
+            return False
+        again = self.sensor.timeout(t)
+        if again is not None:
+            self.send(again, t)
+            return True
+        return await self.resync(t, 0)
+
+    def report(self) -> dict[str, Any]:
+        sensor, enc, opts = self.sensor, self.enc, self.node.opts
+        report: dict[str, Any] = {
+            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+            "states": to_plain(self.states),
+            "out_of_box": [list(o) for o in enc.out_of_box],
+            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+        }
+        if self.rec is None:
+            return report
+        return report | {
+            "recovery": self.rec.to_dict(),
+            "ref_bits": 8 * REF_BYTES,
+            "outages": [o.to_dict() for o in sensor.outages],
+            "open_outage": sensor.outage_start is not None,
+            "open_outage_from": sensor.outage_start,
+            "retransmissions": sensor.retransmissions,
+            "abandoned": sensor.abandoned,
+            "resync_unmet": sensor.unmet,
+            "refused": dict(sensor.refused),
+            "injected": self.injected,
+            "stop": self.stop,
+        }
+
+
+async def run_sensor_virtual(node: Node) -> None:
+    """The sensor on the virtual clock (:class:`_VirtualSensor`), the recovery protocol on
+    with faults and idle without."""
+    me = _VirtualSensor(node)
+    await node.ping_peers(need_ready=("plant", "channel"))
+    try:
+        await me.run()
     finally:
         for peer in ("plant", "channel"):
             node.send(peer, "finish")
-        node.write_report(
-            {
-                "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-                "states": to_plain(states),
-                "out_of_box": [list(o) for o in enc.out_of_box],
-                "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-                "recovery": rec.to_dict(),
-                "ref_bits": 8 * REF_BYTES,
-                "outages": [o.to_dict() for o in sensor.outages],
-                "open_outage": sensor.outage_start is not None,
-                "open_outage_from": sensor.outage_start,
-                "retransmissions": sensor.retransmissions,
-                "abandoned": sensor.abandoned,
-                "resync_unmet": sensor.unmet,
-                "refused": dict(sensor.refused),
-                "injected": injected,
-                "stop": ended,
-            }
-        )
+        node.write_report(me.report())
 
 
 async def run_sensor_wall(node: Node) -> None:
