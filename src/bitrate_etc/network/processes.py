@@ -23,12 +23,8 @@ from .frame import Frame, encode_frame
 from .link import Link
 from .node import Node, NodeOptions, check_sampled_recovery, sensor_period_of, slot_protocol
 from .nodes import ControllerNode, SensorNode
-from .roles.channel import run_channel_virtual, run_channel_wall
-from .roles.controller import (
-    run_controller_virtual,
-    run_controller_wall,
-    run_controller_wall_recovery,
-)
+from .roles.channel import run_channel
+from .roles.controller import run_controller
 from .roles.injector import run_injector
 from .roles.plant import run_plant
 from .roles.sensor import run_sensor_virtual, run_sensor_wall
@@ -41,15 +37,10 @@ __all__ = ["run_node", "warm_up"]
 _ROLE_MAIN = {
     "plant": run_plant,
     "sensor": run_sensor_virtual,
-    "controller": run_controller_virtual,
-    "channel": run_channel_virtual,
+    "controller": run_controller,
+    "channel": run_channel,
 }
-_WALL_MAIN = {
-    "sensor": run_sensor_wall,
-    "controller": run_controller_wall,
-    "channel": run_channel_wall,
-}
-_WALL_RECOVERY_MAIN = {"sensor": run_sensor_wall, "controller": run_controller_wall_recovery}
+_WALL_MAIN = {"sensor": run_sensor_wall}
 
 
 #: real seconds between the wake-ups of a wall-clock process's keep-awake task
@@ -148,14 +139,17 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
     try:
         await node.wait_start()
         main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
-        if opts.recovery and opts.clock == "wall" and opts.role in _WALL_RECOVERY_MAIN:
-            if not slot_protocol(opts, spec):
-                raise NetworkUsageError(
-                    "the recovery protocol on the wall clock needs the slot protocol (a "
-                    "delayed design, --actuator arrival)",
-                    parameter="--recovery",
-                )
-            main = _WALL_RECOVERY_MAIN[opts.role]
+        wall_recovery = opts.recovery and opts.clock == "wall"
+        if (
+            wall_recovery
+            and opts.role in ("sensor", "controller")
+            and not slot_protocol(opts, spec)
+        ):
+            raise NetworkUsageError(
+                "the recovery protocol on the wall clock needs the slot protocol (a "
+                "delayed design, --actuator arrival)",
+                parameter="--recovery",
+            )
         if opts.role == "injector":
             main = run_injector
         task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))

@@ -1,9 +1,9 @@
 """The channel process: :class:`~bitrate_etc.network.emulator.ChannelEmulator` both ways.
 
-DATA frames forward, ACK frames back, every frame logged: on the virtual clock at each
-frame's model time (:func:`run_channel`), as the recovery protocol's discrete-event
-scheduler (:func:`run_channel_recovery`), and on the wall clock in real time
-(:func:`run_channel_wall`).
+DATA frames forward, ACK frames back, every frame logged; one loop (:func:`run_channel`)
+over the run's clock: on the virtual clock a discrete-event scheduler of the frame path
+(:class:`_Rounds`, the recovery protocol on or idle), on the wall clock each frame sent on
+when its delivery time comes in real time (:class:`_Timers`).
 """
 
 from __future__ import annotations
@@ -14,105 +14,48 @@ import zlib
 from collections import Counter
 from typing import Any
 
-from ..emulator import ChannelEmulator
+from ..emulator import ChannelEmulator, Delivery
 from ..errors import FrameError
 from ..frame import FrameKind, decode_frame
 from ..node import Node, channel_configs
 
-__all__ = ["run_channel_virtual", "run_channel_wall"]
+__all__ = ["run_channel"]
 
 
-async def run_channel_wall(node: Node) -> None:
-    """The channel on the wall clock: each frame is submitted to the emulator at its
-    arrival time and sent on when the emulator's delivery time comes (real time)."""
-    spec, opts = node.spec, node.opts
-    clock = node.clock
-    assert clock is not None
-    fwd_cfg, rev_cfg = channel_configs(spec, opts.faults)
-    fwd = ChannelEmulator(fwd_cfg, seed=opts.channel_seed)
-    rev = ChannelEmulator(rev_cfg, seed=opts.channel_seed + 1)
-    loop = asyncio.get_running_loop()
-    pinger = asyncio.create_task(node.ping_peers())
-    sent: list[dict[str, Any]] = []
-    tasks: set[asyncio.Task[None]] = set()
-    ends = {node.peers["sensor"], node.peers["controller"]}
-    #: datagrams not submitted to the emulator, by reason (their bits are not the loop's)
-    refused: Counter[str] = Counter()
-
-    def deliver_now(d: Any, to: str, direction: str) -> None:
-        node.send_raw(to, d.data)
-        if "tap" in node.peers:  # an eavesdropper on the path (the injector) hears it too
-            node.send_raw("tap", d.data)
-        sent.append(
-            {
-                "direction": direction,
-                "index": d.index,
-                "copy": d.copy,
-                "model": d.time,
-                "sent": node.now(),
-                # the copy's CRC-32 of its bytes, and whether bits of it were flipped: the
-                # controller's decoded frames are checked against the corrupted ones
-                "digest": zlib.crc32(d.data),
-                "corrupted": bool(d.flipped_bits),
-            }
-        )
-
-    async def deliver(d: Any, to: str, direction: str) -> None:
-        await clock.wait_until(d.time)  # spins the last stretch: no 1 ms timer slack
-        deliver_now(d, to, direction)
-
-    try:
-        while True:
-            msg = await node.get()
-            if msg["op"] == "finish":
-                node.send("controller", "finish")
-                break
-            if msg["op"] != "raw":
-                continue
-            t = float(msg["at"])
-            data = msg["data"]
-            if msg.get("from") not in ends:  # the tap's address: not the loop's traffic
-                refused["not from the sensor or the controller"] += 1
-                continue
-            if opts.key is not None:  # only the loop's frames are the loop's bits
-                try:
-                    decode_frame(data, key=opts.key)
-                except FrameError as exc:
-                    refused[type(exc).__name__] += 1
-                    continue
-            kind = data[1] & 0x0F if len(data) > 1 else 0
-            if kind in (FrameKind.ACK, FrameKind.ACK_AT, FrameKind.RESYNC_REQUEST):
-                emulator, to, direction = rev, "sensor", "ack"
-            else:
-                emulator, to, direction = fwd, "controller", "data"
-            if emulator.log:  # arrivals on one clock are ordered; equal stamps stay in order
-                t = max(t, emulator.log[-1].t_send)
-            for d in emulator.submit(data, t):
-                if d.time <= clock.now():  # due (an instantaneous channel): on at once
-                    deliver_now(d, to, direction)
-                else:
-                    tasks.add(loop.create_task(deliver(d, to, direction)))
-                    tasks = {x for x in tasks if not x.done()}
-    finally:
-        pinger.cancel()
-        node.write_report(
-            {
-                "data": [r.to_dict() for r in fwd.log],
-                "ack": [r.to_dict() for r in rev.log],
-                "seed": opts.channel_seed,
-                "after_horizon": [],
-                "sent": sent,
-                "refused": dict(refused),
-                "config": {"data": fwd_cfg.to_dict(), "ack": rev_cfg.to_dict()},
-            }
-        )
-
-
-#: frame as lost at the controller (a controller that was killed)
+#: real seconds the virtual clock's channel waits for the controller's answer to a DATA
+#: frame before it counts the frame as lost at the controller (a controller that was killed)
 DONE_TIMEOUT = 0.5
 
 
-class _Rounds:
+class _Channel:
+    """The two emulated channels of the design (DATA forward, ACK back) and their logs."""
+
+    def __init__(self, node: Node) -> None:
+        self.node, self.spec, opts = node, node.spec, node.opts
+        self.fwd_cfg, self.rev_cfg = channel_configs(self.spec, opts.faults)
+        self.fwd = ChannelEmulator(self.fwd_cfg, seed=opts.channel_seed)
+        self.rev = ChannelEmulator(self.rev_cfg, seed=opts.channel_seed + 1)
+
+    async def on_message(self, msg: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    def submit(self, direction: str, data: bytes, t: float) -> list[Delivery]:
+        """The frame into its direction's emulator at t (arrivals on one channel are
+        ordered: equal stamps stay in order); its deliveries."""
+        emulator = self.fwd if direction == "data" else self.rev
+        t = max(t, emulator.log[-1].t_send) if emulator.log else t
+        return emulator.submit(data, t)
+
+    def report(self) -> dict[str, Any]:
+        return {
+            "data": [r.to_dict() for r in self.fwd.log],
+            "ack": [r.to_dict() for r in self.rev.log],
+            "seed": self.node.opts.channel_seed,
+            "config": {"data": self.fwd_cfg.to_dict(), "ack": self.rev_cfg.to_dict()},
+        }
+
+
+class _Rounds(_Channel):
     """The channel on the virtual clock: a discrete-event scheduler of the frame path. A
     sensor frame comes with its deadline T; the channel hands out the deliveries of both
     directions in time order up to T, waits for each receiver's answer (the controller's
@@ -123,27 +66,21 @@ class _Rounds:
     not a loss."""
 
     def __init__(self, node: Node) -> None:
-        self.node, self.spec = node, node.spec
-        opts = node.opts
-        self.fwd_cfg, self.rev_cfg = channel_configs(self.spec, opts.faults)
-        self.fwd = ChannelEmulator(self.fwd_cfg, seed=opts.channel_seed)
-        self.rev = ChannelEmulator(self.rev_cfg, seed=opts.channel_seed + 1)
-        self.heap: list[tuple[float, int, int, str, Any]] = []
+        super().__init__(node)
+        self.heap: list[tuple[float, int, int, str, Delivery]] = []
         self.order = 0
         self.now = self.spec.design.t0
         self.updates = 0
         self.lost_at_controller: list[float] = []
-        self.done_timeout = DONE_TIMEOUT if opts.recovery else None
+        self.done_timeout = DONE_TIMEOUT if node.opts.recovery else None
 
-    def submit(self, direction: str, data: bytes, t: float) -> None:
-        emulator = self.fwd if direction == "data" else self.rev
-        t = max(t, emulator.log[-1].t_send) if emulator.log else t
-        for d in emulator.submit(data, t):
+    def push(self, direction: str, data: bytes, t: float) -> None:
+        for d in self.submit(direction, data, t):
             self.order += 1
             prio = 0 if direction == "data" else 1
             heapq.heappush(self.heap, (d.time, prio, self.order, direction, d))
 
-    def tap(self, d: Any) -> None:
+    def tap(self, d: Delivery) -> None:
         """The eavesdropper on the path (the injector) hears a frame once its receiver has
         taken it: on the virtual clock time is the channel's messages', so a replay that
         overtook the delivery would reach the receiver with no time of its own."""
@@ -155,11 +92,11 @@ class _Rounds:
             return
         data = bytes.fromhex(msg["data"])
         if msg["sender"] != "sensor":  # a restarted controller's request, at the channel's time
-            self.submit("ack", data, self.now)
+            self.push("ack", data, self.now)
             return
         t = float(msg["t"])
         self.now = max(self.now, t)
-        self.submit("data", data, t)
+        self.push("data", data, t)
         if msg.get("timer") is not None:
             await self.round_(float(msg["timer"]))
 
@@ -179,7 +116,7 @@ class _Rounds:
                 return
         node.send("sensor", "quiet", t=deadline, updates=self.updates)
 
-    async def to_controller(self, t: float, d: Any) -> None:
+    async def to_controller(self, t: float, d: Delivery) -> None:
         """A DATA delivery: the controller's ``done`` (its reply enters the reverse channel)
         or its silence (a killed controller: the frame is lost there)."""
         node = self.node
@@ -188,29 +125,101 @@ class _Rounds:
             reply = await node.get("done", "frame", timeout=self.done_timeout)
             if reply["op"] != "frame":
                 break
-            self.submit("ack", bytes.fromhex(reply["data"]), self.now)  # a restarted one's
+            self.push("ack", bytes.fromhex(reply["data"]), self.now)  # a restarted one's
         self.tap(d)
         if reply["op"] == "silence":
             self.lost_at_controller.append(t)
             return
         self.updates = int(reply["updates"])
         if reply.get("reply"):
-            self.submit("ack", bytes.fromhex(reply["reply"]), float(reply["t"]))
+            self.push("ack", bytes.fromhex(reply["reply"]), float(reply["t"]))
 
     def report(self) -> dict[str, Any]:
-        return {
-            "data": [r.to_dict() for r in self.fwd.log],
-            "ack": [r.to_dict() for r in self.rev.log],
-            "seed": self.node.opts.channel_seed,
+        return super().report() | {
             "after_horizon": [(dirn, d.index, d.copy, t) for t, _p, _o, dirn, d in self.heap],
             "lost_at_controller": self.lost_at_controller,
-            "config": {"data": self.fwd_cfg.to_dict(), "ack": self.rev_cfg.to_dict()},
         }
 
 
-async def run_channel_virtual(node: Node) -> None:
-    """The channel on the virtual clock (:class:`_Rounds`)."""
-    me = _Rounds(node)
+class _Timers(_Channel):
+    """The channel on the wall clock: each frame is submitted to the emulator at its
+    arrival time and sent on when the emulator's delivery time comes (real time). Only
+    the loop's frames are the loop's bits: datagrams from a third address, or (with a key)
+    that fail their tag, are counted by reason and not submitted."""
+
+    def __init__(self, node: Node) -> None:
+        super().__init__(node)
+        assert node.clock is not None
+        self.clock = node.clock
+        self.sent: list[dict[str, Any]] = []
+        self.tasks: set[asyncio.Task[None]] = set()
+        self.ends = {node.peers["sensor"], node.peers["controller"]}
+        self.refused: Counter[str] = Counter()
+
+    def loop_frame(self, msg: dict[str, Any]) -> bool:
+        if msg.get("from") not in self.ends:  # the tap's address: not the loop's traffic
+            self.refused["not from the sensor or the controller"] += 1
+            return False
+        key = self.node.opts.key
+        if key is not None:
+            try:
+                decode_frame(msg["data"], key=key)
+            except FrameError as exc:
+                self.refused[type(exc).__name__] += 1
+                return False
+        return True
+
+    async def on_message(self, msg: dict[str, Any]) -> None:
+        if msg["op"] != "raw" or not self.loop_frame(msg):
+            return
+        data = msg["data"]
+        kind = data[1] & 0x0F if len(data) > 1 else 0
+        if kind in (FrameKind.ACK, FrameKind.ACK_AT, FrameKind.RESYNC_REQUEST):
+            to, direction = "sensor", "ack"
+        else:
+            to, direction = "controller", "data"
+        for d in self.submit(direction, data, float(msg["at"])):
+            if d.time <= self.clock.now():  # due (an instantaneous channel): on at once
+                self.deliver_now(d, to, direction)
+            else:
+                self.tasks.add(asyncio.create_task(self.deliver(d, to, direction)))
+                self.tasks = {x for x in self.tasks if not x.done()}
+
+    async def deliver(self, d: Delivery, to: str, direction: str) -> None:
+        await self.clock.wait_until(d.time)  # spins the last stretch: no 1 ms timer slack
+        self.deliver_now(d, to, direction)
+
+    def deliver_now(self, d: Delivery, to: str, direction: str) -> None:
+        node = self.node
+        node.send_raw(to, d.data)
+        if "tap" in node.peers:  # an eavesdropper on the path (the injector) hears it too
+            node.send_raw("tap", d.data)
+        self.sent.append(
+            {
+                "direction": direction,
+                "index": d.index,
+                "copy": d.copy,
+                "model": d.time,
+                "sent": node.now(),
+                # the copy's CRC-32 of its bytes, and whether bits of it were flipped: the
+                # controller's decoded frames are checked against the corrupted ones
+                "digest": zlib.crc32(d.data),
+                "corrupted": bool(d.flipped_bits),
+            }
+        )
+
+    def report(self) -> dict[str, Any]:
+        return super().report() | {
+            "after_horizon": [],
+            "sent": self.sent,
+            "refused": dict(self.refused),
+        }
+
+
+async def run_channel(node: Node) -> None:
+    """The channel on the run's clock (:class:`_Rounds` or :class:`_Timers`) until the
+    sensor's ``finish``, which it passes to the controller; then its report."""
+    me: _Channel = _Timers(node) if node.opts.clock == "wall" else _Rounds(node)
     pinger = asyncio.create_task(node.ping_peers())
     try:
         while True:

@@ -1,9 +1,10 @@
 """The controller process: :class:`~bitrate_etc.network.nodes.ControllerNode`'s I/O.
 
-Frames in, x̂ updates to the plant, ACK / ACK_AT frames back: on the virtual clock
-(:func:`run_controller`, :func:`run_controller_recovery`) and on the wall clock
-(:func:`run_controller_wall`, the slot protocol with recovery
-:func:`run_controller_wall_recovery`).
+Frames in, x̂ updates to the plant, ACK / ACK_AT frames back; one loop
+(:func:`run_controller`) over the run's clock and protocol: the virtual clock's rounds,
+the recovery protocol on or idle (:class:`_VirtualController`); the wall clock's
+lossless decoding at r_k or at a slot (:class:`_WallController`); the wall clock's slot
+protocol with the recovery protocol (:class:`_WallRecoveryController`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 import time
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from ...kernel import sample_time
 from ..errors import FrameAuthError, FrameError, FrameReplayed, FrameStale, NetworkUsageError
@@ -27,16 +28,43 @@ from ..node import (
     slot_protocol,
     wall_recovery_of,
 )
-from ..nodes import ControllerNode
+from ..nodes import ControllerNode, Reception
 from ..recovery import SLOT_MAX, TICK_BYTES, SlotRule, choose_slot, tick_index
 from ..runtime import EndpointState, to_plain
 
-__all__ = [
-    "controller_wall_report",
-    "run_controller_virtual",
-    "run_controller_wall",
-    "run_controller_wall_recovery",
-]
+__all__ = ["controller_wall_report", "run_controller"]
+
+
+class _Handler(Protocol):
+    """What the controller's loop drives: the clock's and the protocol's part."""
+
+    def start(self) -> None: ...
+
+    def on_message(self, msg: dict[str, Any]) -> None: ...
+
+    async def finish(self) -> dict[str, Any]: ...
+
+
+async def run_controller(node: Node) -> None:
+    """The controller on the run's clock and protocol until ``finish``; then its report."""
+    me: _Handler
+    if node.opts.clock == "virtual":
+        me = _VirtualController(node)
+    elif node.opts.recovery:
+        me = _WallRecoveryController(node)
+    else:
+        me = _WallController(node)
+    pinger = asyncio.create_task(node.ping_peers())
+    me.start()
+    try:
+        while True:
+            msg = await node.get()
+            if msg["op"] == "finish":
+                break
+            me.on_message(msg)
+    finally:
+        pinger.cancel()
+        node.write_report(await me.finish())
 
 
 def _lateness_record(
@@ -53,88 +81,6 @@ def _lateness_record(
         "lateness": a - r_model,
         "lateness_vs_T_M": a - (t_k + T_M),
     }
-
-
-async def run_controller_wall(node: Node) -> None:
-    """The controller on the wall clock: a DATA frame arrives at a (simulated) time a; its
-    tick gives t_k on the sensor's grid. It decodes at the model reception time
-    r_k = t_k + Δ(p_k) and answers ACK, or, under the slot protocol
-    (:func:`slot_protocol`), at the first slot r = t_k + Δ(p_k) + m h at or after the
-    decision time plus :data:`ACTUATOR_MARGIN_REAL` × speed (``--slot-policy earliest``) or
-    the latest slot r ≤ t_k + T_M after it (``latest``, :func:`choose_slot`), and answers
-    ACK_AT(seq, m).
-    Each frame's lateness a − (t_k + Δ(p_k)) and, with slots, its delay r − t_k against
-    T_M are recorded."""
-    spec, opts = node.spec, node.opts
-    controller = ControllerNode(spec.design, key=opts.key)
-    dec, scheme = controller.decoder, spec.design.coding
-    pinger = asyncio.create_task(node.ping_peers())
-    states: list[dict[str, Any]] = []
-    frames: list[dict[str, Any]] = []
-    h = sensor_period_of(spec)
-    T_M = spec.design.T_M
-    slot = slot_protocol(opts, spec)
-    margin = ACTUATOR_MARGIN_REAL * opts.speed
-    try:
-        while True:
-            msg = await node.get()
-            if msg["op"] == "finish":
-                break
-            if msg["op"] != "raw":
-                continue
-            a = float(msg["at"])
-            try:
-                frame = decode_frame(msg["data"], key=opts.key)
-                if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
-                    raise FrameError(f"a {frame.kind.name} frame reached the controller")
-                controller.window.accept(frame.seq)
-            except FrameError as exc:
-                controller.refused.append(str(exc))
-                frames.append({"arrival": a, "refused": str(exc)})
-                continue
-            tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
-            packet = frame.payload[TICK_BYTES:]
-            j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
-            t_k = sample_time(dec.r, tick_index(tick, dec.r, h, a, j_min), h)
-            alloc, _ = scheme.unpack(packet)
-            delay = spec.design.channel.delay(scheme.delay_argument(alloc))
-            r_model = t_k + delay
-            record: dict[str, Any] = {}
-            if slot:
-                decided = node.now()
-                m, r_k = choose_slot(t_k, delay, T_M, max(a, decided) + margin, h, opts.slot_policy)
-                if m > SLOT_MAX:
-                    raise NetworkUsageError(
-                        f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
-                        f"{m} does not fit the ACK_AT's 16 bits",
-                        parameter="frame",
-                    )
-                xhat = dec.receive_at(packet, t_k, r_k)
-                ack = Frame.ack_at(frame.seq, m)
-                record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
-            else:
-                r_k = r_model
-                xhat = controller.receive_packet(packet, r_k)
-                ack = Frame.ack(frame.seq)
-            if not (slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
-                node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
-            states.append(
-                EndpointState(
-                    frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
-                ).to_message()
-            )
-            node.send_raw("channel", encode_frame(ack, key=opts.key))
-            frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
-    finally:
-        pinger.cancel()
-        node.write_report(
-            {
-                "states": to_plain(states),
-                "received": [p.hex() for p in dec.received],
-                "refused": list(controller.refused),
-                "frames": frames,
-            }
-        )
 
 
 class _VirtualController:
@@ -175,16 +121,13 @@ class _VirtualController:
         )
         raise exc(got.error or "refused", parameter="frame")
 
-    async def run(self) -> None:
-        node = self.node
-        if node.opts.rejoin:
-            node.send("channel", "frame", t=None, data=self.controller.request().hex())
-        while True:
-            msg = await node.get()
-            if msg["op"] == "finish":
-                return
-            if msg["op"] == "frame":
-                self.on_frame(msg)
+    def start(self) -> None:
+        if self.node.opts.rejoin:
+            self.node.send("channel", "frame", t=None, data=self.controller.request().hex())
+
+    def on_message(self, msg: dict[str, Any]) -> None:
+        if msg["op"] == "frame":
+            self.on_frame(msg)
 
     def on_frame(self, msg: dict[str, Any]) -> None:
         """A frame delivered at its time: decoded (x̂ to the plant, journalled) or not; the
@@ -214,7 +157,7 @@ class _VirtualController:
             with open(self.journal, "a", encoding="utf-8") as f:
                 f.write(json.dumps(to_plain(line)) + "\n")
 
-    def report(self) -> dict[str, Any]:
+    async def finish(self) -> dict[str, Any]:
         journal, controller = self.journal, self.controller
         lines = []
         if journal is not None and journal.exists():
@@ -231,18 +174,89 @@ class _VirtualController:
         }
 
 
-async def run_controller_virtual(node: Node) -> None:
-    """The controller on the virtual clock (:class:`_VirtualController`)."""
-    me = _VirtualController(node)
-    pinger = asyncio.create_task(node.ping_peers())
-    try:
-        await me.run()
-    finally:
-        pinger.cancel()
-        node.write_report(me.report())
+class _WallController:
+    """The controller on the wall clock, lossless: a DATA frame arrives at a (simulated)
+    time a; its tick gives t_k on the sensor's grid. It decodes at the model reception time
+    r_k = t_k + Δ(p_k) and answers ACK, or, under the slot protocol
+    (:func:`slot_protocol`), at the first slot r = t_k + Δ(p_k) + m h at or after the
+    decision time plus :data:`ACTUATOR_MARGIN_REAL` × speed (``--slot-policy earliest``) or
+    the latest slot r ≤ t_k + T_M after it (``latest``, :func:`choose_slot`), and answers
+    ACK_AT(seq, m). Each frame's lateness a − (t_k + Δ(p_k)) and, with slots, its delay
+    r − t_k against T_M are recorded."""
+
+    def __init__(self, node: Node) -> None:
+        self.node, self.spec = node, node.spec
+        self.controller = ControllerNode(self.spec.design, key=node.opts.key)
+        self.states: list[dict[str, Any]] = []
+        self.frames: list[dict[str, Any]] = []
+        self.h = sensor_period_of(self.spec)
+        self.slot = slot_protocol(node.opts, self.spec)
+        self.margin = ACTUATOR_MARGIN_REAL * node.opts.speed
+
+    def start(self) -> None:
+        pass
+
+    def on_message(self, msg: dict[str, Any]) -> None:
+        if msg["op"] != "raw":
+            return
+        a = float(msg["at"])
+        try:
+            frame = decode_frame(msg["data"], key=self.node.opts.key)
+            if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
+                raise FrameError(f"a {frame.kind.name} frame reached the controller")
+            self.controller.window.accept(frame.seq)
+        except FrameError as exc:
+            self.controller.refused.append(str(exc))
+            self.frames.append({"arrival": a, "refused": str(exc)})
+            return
+        self.decode(frame, a)
+
+    def decode(self, frame: Frame, a: float) -> None:
+        """A DATA frame (tick, packet) that arrived at a: decoded at r_k or at its slot."""
+        node, spec, dec = self.node, self.spec, self.controller.decoder
+        scheme, T_M = spec.design.coding, spec.design.T_M
+        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+        packet = frame.payload[TICK_BYTES:]
+        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+        t_k = sample_time(dec.r, tick_index(tick, dec.r, self.h, a, j_min), self.h)
+        alloc, _ = scheme.unpack(packet)
+        delay = spec.design.channel.delay(scheme.delay_argument(alloc))
+        r_model = t_k + delay
+        record: dict[str, Any] = {}
+        if self.slot:
+            decided = node.now()
+            ready = max(a, decided) + self.margin
+            m, r_k = choose_slot(t_k, delay, T_M, ready, self.h, node.opts.slot_policy)
+            if m > SLOT_MAX:
+                raise NetworkUsageError(
+                    f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
+                    f"{m} does not fit the ACK_AT's 16 bits",
+                    parameter="frame",
+                )
+            xhat = dec.receive_at(packet, t_k, r_k)
+            ack = Frame.ack_at(frame.seq, m)
+            record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
+        else:
+            r_k = r_model
+            xhat = self.controller.receive_packet(packet, r_k)
+            ack = Frame.ack(frame.seq)
+        if not (self.slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
+            node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
+        state = EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref)
+        self.states.append(state.to_message())
+        node.send_raw("channel", encode_frame(ack, key=node.opts.key))
+        self.frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
+
+    async def finish(self) -> dict[str, Any]:
+        return {
+            "states": to_plain(self.states),
+            "received": [p.hex() for p in self.controller.decoder.received],
+            "refused": list(self.controller.refused),
+            "frames": self.frames,
+        }
 
 
-async def run_controller_wall_recovery(node: Node) -> None:
+class _WallRecoveryController:
     """The controller of the slot protocol with the recovery protocol (wall clock), the I/O
     around :class:`~bitrate_etc.network.nodes.ControllerNode` with a
     :class:`~bitrate_etc.network.recovery.SlotRule`: a DATA frame (tick, packet) or a RESYNC
@@ -258,106 +272,114 @@ async def run_controller_wall_recovery(node: Node) -> None:
     survive it; the report at the end is assembled from both. Frames from an address other
     than the channel's (a third process) are counted by outcome in ``injected``: the
     protocol treats them as any frame (an address proves nothing)."""
-    spec, opts = node.spec, node.opts
-    rec = wall_recovery_of(spec, opts)
-    T_M = spec.design.T_M
-    controller = ControllerNode(
-        spec.design,
-        key=opts.key,
-        recovery=rec,
-        rejoin=opts.rejoin,
-        slots=SlotRule(sensor_period_of(spec), T_M, opts.slot_policy),
-    )
-    dec = controller.decoder
-    journal = None if opts.report is None else Path(opts.report + ".journal")
-    events = None if opts.report is None else Path(opts.report + ".events")
 
-    logged = [0]
+    def __init__(self, node: Node) -> None:
+        spec, opts = node.spec, node.opts
+        self.node, self.spec = node, spec
+        self.controller = ControllerNode(
+            spec.design,
+            key=opts.key,
+            recovery=wall_recovery_of(spec, opts),
+            rejoin=opts.rejoin,
+            slots=SlotRule(sensor_period_of(spec), spec.design.T_M, opts.slot_policy),
+        )
+        report = opts.report
+        self.journal = None if report is None else Path(report + ".journal")
+        self.events = None if report is None else Path(report + ".events")
+        self.logged = 0
+        self.channel = node.peers["channel"]
+        self.margin = ACTUATOR_MARGIN_REAL * opts.speed
 
-    def log(path: Path | None, line: dict[str, Any]) -> None:
+    def log(self, path: Path | None, line: dict[str, Any]) -> None:
         """A line of the journal or of the event log; past :data:`MAX_EVENT_LINES` refused
         frames only their count is kept (a flood must not fill the disk)."""
         if path is None:
             return
         if "outcome" in line:
-            logged[0] += 1
-            if logged[0] > MAX_EVENT_LINES:
+            self.logged += 1
+            if self.logged > MAX_EVENT_LINES:
                 return
         with open(path, "a", encoding="utf-8") as f:
             f.write(json.dumps(to_plain(line)) + "\n")
 
-    channel = node.peers["channel"]
-    log(events, {"started": time.time(), "at": node.now(), "rejoin": opts.rejoin})
-    pinger = asyncio.create_task(node.ping_peers())
-    margin = ACTUATOR_MARGIN_REAL * opts.speed
-    if opts.rejoin:
-        log(events, {"request": controller.nonce, "at": node.now()})
-        node.send_raw("channel", controller.request())
-    try:
-        while True:
-            msg = await node.get()
-            if msg["op"] == "finish":
-                break
-            if msg["op"] != "raw":
-                continue
-            a = float(msg["at"])
-            data = bytes(msg["data"])
-            third = msg.get("from") != channel
-            decided = node.now()
-            got = controller.on_frame(data, a, ready=max(a, decided) + margin)
-            if got.xhat is None:
-                outcome = DUPLICATE if got.duplicate else got.refusal
-                log(
-                    events,
-                    {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
-                    | ({"request": controller.nonce} if controller.nonce is not None else {}),
-                )
-                if got.ack is not None:  # the same ACK_AT again, or a RESYNC_REQUEST
-                    node.send_raw("channel", got.ack)
-                continue
-            assert got.r is not None and got.t_k is not None and got.ack is not None
-            assert got.seq is not None  # a decoded frame has its sequence number
-            r_k, t_k = got.r, got.t_k
-            if r_k <= spec.horizon:  # a slot after the horizon: the record ends
-                node.send(
-                    "plant",
-                    "update",
-                    r=r_k,
-                    xhat=got.xhat,
-                    packet=got.packet.hex(),
-                    seq=got.seq,
-                    base=None if got.base is None else got.base.to_message(),
-                )
-            node.send_raw("channel", got.ack)
-            assert got.delay is not None and got.kind is not None
-            r_model = t_k + got.delay
-            log(
-                journal,
-                {
-                    "state": EndpointState(
-                        got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref
-                    ).to_message(),
-                    "packet": got.packet.hex(),
-                    "digest": zlib.crc32(data),
-                    "third": third,
-                    "frame": {
-                        **_lateness_record(got.seq, t_k, r_k, r_model, a, T_M),
-                        "kind": got.kind.name,
-                        "slot": got.slot,
-                        "decided": decided,
-                        "delay": r_k - t_k,
-                        "T_M": T_M,
-                        "rejoined": opts.rejoin,
-                    },
-                },
+    def start(self) -> None:
+        node, rejoin = self.node, self.node.opts.rejoin
+        self.log(self.events, {"started": time.time(), "at": node.now(), "rejoin": rejoin})
+        if rejoin:
+            self.log(self.events, {"request": self.controller.nonce, "at": node.now()})
+            node.send_raw("channel", self.controller.request())
+
+    def on_message(self, msg: dict[str, Any]) -> None:
+        if msg["op"] != "raw":
+            return
+        a = float(msg["at"])
+        data = bytes(msg["data"])
+        third = msg.get("from") != self.channel
+        decided = self.node.now()
+        got = self.controller.on_frame(data, a, ready=max(a, decided) + self.margin)
+        if got.xhat is None:
+            self.not_decoded(got, a, third)
+        else:
+            self.decoded(got, a, data, decided, third)
+
+    def not_decoded(self, got: Reception, a: float, third: bool) -> None:
+        """A frame refused, or a copy of the frame accepted last (its ACK_AT again), or any
+        frame to a controller waiting for its RESYNC (a RESYNC_REQUEST again): logged."""
+        nonce = self.controller.nonce
+        outcome = DUPLICATE if got.duplicate else got.refusal
+        self.log(
+            self.events,
+            {"arrival": a, "outcome": outcome, "error": got.error, "third": third}
+            | ({"request": nonce} if nonce is not None else {}),
+        )
+        if got.ack is not None:
+            self.node.send_raw("channel", got.ack)
+
+    def decoded(self, got: Reception, a: float, data: bytes, decided: float, third: bool) -> None:
+        """A frame decoded at its slot: x̂ to the plant (a slot after the horizon ends the
+        record), its ACK_AT, and its journal line."""
+        node, dec, T_M = self.node, self.controller.decoder, self.spec.design.T_M
+        assert got.r is not None and got.t_k is not None and got.ack is not None
+        assert got.seq is not None and got.delay is not None and got.kind is not None
+        r_k, t_k = got.r, got.t_k
+        if r_k <= self.spec.horizon:
+            node.send(
+                "plant",
+                "update",
+                r=r_k,
+                xhat=got.xhat,
+                packet=got.packet.hex(),
+                seq=got.seq,
+                base=None if got.base is None else got.base.to_message(),
             )
-    finally:
-        pinger.cancel()
+        node.send_raw("channel", got.ack)
+        state = EndpointState(got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref)
+        frame = {
+            **_lateness_record(got.seq, t_k, r_k, t_k + got.delay, a, T_M),
+            "kind": got.kind.name,
+            "slot": got.slot,
+            "decided": decided,
+            "delay": r_k - t_k,
+            "T_M": T_M,
+            "rejoined": node.opts.rejoin,
+        }
+        self.log(
+            self.journal,
+            {
+                "state": state.to_message(),
+                "packet": got.packet.hex(),
+                "digest": zlib.crc32(data),
+                "third": third,
+                "frame": frame,
+            },
+        )
+
+    async def finish(self) -> dict[str, Any]:
         after: dict[str, int] = {}
-        ended = await node.ended(after, "channel")
-        log(events, {"after_end": after.get("after the end", 0)})
-        log(events, {"not_logged": max(0, logged[0] - MAX_EVENT_LINES)})
-        node.write_report(controller_wall_report(journal, events, ended, opts.rejoin))
+        ended = await self.node.ended(after, "channel")
+        self.log(self.events, {"after_end": after.get("after the end", 0)})
+        self.log(self.events, {"not_logged": max(0, self.logged - MAX_EVENT_LINES)})
+        return controller_wall_report(self.journal, self.events, ended, self.node.opts.rejoin)
 
 
 #: refused frames logged one line each in a run; the rest are counted (``not_logged``)
