@@ -27,7 +27,7 @@ from .roles.channel import run_channel
 from .roles.controller import run_controller
 from .roles.injector import run_injector
 from .roles.plant import run_plant
-from .roles.sensor import run_sensor_virtual, run_sensor_wall
+from .roles.sensor import run_sensor
 from .runtime import PlantCore, RunSpec, from_plain, prepare, to_plain
 from .udp import open_endpoint
 
@@ -36,11 +36,11 @@ __all__ = ["run_node", "warm_up"]
 
 _ROLE_MAIN = {
     "plant": run_plant,
-    "sensor": run_sensor_virtual,
+    "sensor": run_sensor,
     "controller": run_controller,
     "channel": run_channel,
+    "injector": run_injector,
 }
-_WALL_MAIN = {"sensor": run_sensor_wall}
 
 
 #: real seconds between the wake-ups of a wall-clock process's keep-awake task
@@ -138,7 +138,6 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
     try:
         await node.wait_start()
-        main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
         wall_recovery = opts.recovery and opts.clock == "wall"
         if (
             wall_recovery
@@ -150,9 +149,7 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
                 "delayed design, --actuator arrival)",
                 parameter="--recovery",
             )
-        if opts.role == "injector":
-            main = run_injector
-        task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))
+        task = asyncio.create_task(_ROLE_MAIN[opts.role](node))
         running.append(task)
         await task
     finally:

@@ -1,13 +1,14 @@
 """The sensor process: :class:`~bitrate_etc.network.nodes.SensorNode`'s I/O.
 
 Trigger, bits, encoder; DATA (and RESYNC) frames out, ACK / ACK_AT (and RESYNC_REQUEST)
-frames in: the virtual clock's event-driven sensor (:func:`run_sensor`), its recovery
-protocol (:func:`run_sensor_recovery`), and the wall clock's sampled sensor, lossless or
-recovering (:func:`run_sensor_wall`).
+frames in; one loop (:func:`run_sensor`) over the run's clock: the virtual clock's
+event-driven sensor, the recovery protocol on or idle (:class:`_VirtualSensor`), and the
+wall clock's sampled sensor, lossless or recovering (:class:`_WallSensor`).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,7 @@ from ..nodes import SensorNode
 from ..recovery import REF_BYTES, TICK_BYTES, Recovery, SlotRule, within_T_M
 from ..runtime import EndpointState, to_plain
 
-__all__ = ["run_sensor_virtual", "run_sensor_wall"]
+__all__ = ["run_sensor"]
 
 
 def _event_frame(node: Node, sensor: SensorNode, t_k: float, ev: dict[str, Any]) -> bytes | None:
@@ -178,7 +179,7 @@ class _VirtualSensor:
             return True
         return await self.resync(t, 0)
 
-    def report(self) -> dict[str, Any]:
+    async def finish(self) -> dict[str, Any]:
         sensor, enc, opts = self.sensor, self.enc, self.node.opts
         report: dict[str, Any] = {
             "transmissions": [tx.to_dict() for tx in sensor.transmissions],
@@ -203,20 +204,7 @@ class _VirtualSensor:
         }
 
 
-async def run_sensor_virtual(node: Node) -> None:
-    """The sensor on the virtual clock (:class:`_VirtualSensor`), the recovery protocol on
-    with faults and idle without."""
-    me = _VirtualSensor(node)
-    await node.ping_peers(need_ready=("plant", "channel"))
-    try:
-        await me.run()
-    finally:
-        for peer in ("plant", "channel"):
-            node.send(peer, "finish")
-        node.write_report(me.report())
-
-
-async def run_sensor_wall(node: Node) -> None:
+class _WallSensor:
     """The sampled sensor on the wall clock, lossless or with the recovery protocol
     (``--recovery``; over the slot protocol only, ``processes.run_node`` checks it).
 
@@ -244,267 +232,290 @@ async def run_sensor_wall(node: Node) -> None:
     change nothing (counted in ``refused``). Outages: a frame acknowledged at a slot after
     t_k + T_M (from t_k + T_M), or given up on (from :meth:`SlotRule.earliest`), to the slot
     of the frame that restored agreement."""
-    spec, opts = node.spec, node.opts
-    assert node.clock is not None
-    h = sensor_period_of(spec)
-    slot = slot_protocol(opts, spec)
-    recovering = opts.recovery
-    rec = wall_recovery_of(spec, opts) if recovering else None
-    slots = (
-        SlotRule(h, spec.design.T_M, opts.slot_policy) if recovering else None
-    )  # the controller's
-    sensor = SensorNode(spec.design, bits=spec.bits, key=opts.key, recovery=rec, slots=slots)
-    enc = sensor.encoder
-    budget = lookahead_of(opts, spec, slot=slot)
-    channel = node.peers["channel"]
-    injected: dict[str, int] = {}
-    requests: list[dict[str, Any]] = []
-    sends: dict[int, list[float]] = {}
-    frames = ("raw",) if recovering else ()  # the waits that a controller's frame ends
 
-    def outcome(msg: dict[str, Any], what: str) -> None:
+    def __init__(self, node: Node) -> None:
+        spec, opts = node.spec, node.opts
+        assert node.clock is not None
+        self.node, self.spec = node, spec
+        self.h = h = sensor_period_of(spec)
+        self.slot = slot_protocol(opts, spec)
+        self.recovering = opts.recovery
+        self.rec = wall_recovery_of(spec, opts) if self.recovering else None
+        # the controller's slot rule
+        slots = SlotRule(h, spec.design.T_M, opts.slot_policy) if self.recovering else None
+        self.sensor = SensorNode(
+            spec.design, bits=spec.bits, key=opts.key, recovery=self.rec, slots=slots
+        )
+        self.enc = self.sensor.encoder
+        self.budget = lookahead_of(opts, spec, slot=self.slot)
+        self.channel = node.peers["channel"]
+        self.injected: dict[str, int] = {}
+        self.requests: list[dict[str, Any]] = []
+        self.sends: dict[int, list[float]] = {}
+        #: the waits that a controller's frame ends
+        self.frames: tuple[str, ...] = ("raw",) if self.recovering else ()
+        if self.recovering:
+            node.on_raw = self.idle_frame
+        self.sample_id = 0
+        self.ready_at = math.nan
+        self.states: list[dict[str, Any]] = []
+        self.late: list[dict[str, Any]] = []
+        self.acked = 0
+        self.since = spec.design.t0  # the plant's last jump: no sample before it
+        self.ended = False
+
+    def outcome(self, msg: dict[str, Any], what: str) -> None:
         """Count a frame from an address other than the channel's (a third process)."""
-        if msg.get("from") != channel:
-            injected[what] = injected.get(what, 0) + 1
+        if msg.get("from") != self.channel:
+            self.injected[what] = self.injected.get(what, 0) + 1
 
-    def take_request(msg: dict[str, Any], nonce: int) -> bool:
+    def take_request(self, msg: dict[str, Any], nonce: int) -> bool:
         """A RESYNC_REQUEST read: True when a RESYNC must answer it (:meth:`SensorNode.ask`)."""
-        if not sensor.ask(nonce):
-            outcome(msg, "request answered already (its RESYNC in flight)")
+        if not self.sensor.ask(nonce):
+            self.outcome(msg, "request answered already (its RESYNC in flight)")
             return False
-        outcome(msg, "answered")
-        requests.append({"nonce": nonce, "at": node.now(), "idle": sensor.pending is None})
+        self.outcome(msg, "answered")
+        idle = self.sensor.pending is None
+        self.requests.append({"nonce": nonce, "at": self.node.now(), "idle": idle})
         return True
 
-    def idle_frame(msg: dict[str, Any]) -> bool:
+    def idle_frame(self, msg: dict[str, Any]) -> bool:
         """A frame while nothing is in flight: True for a RESYNC_REQUEST to answer; anything
         else (a late copy of an ACK_AT: stale) is refused and counted."""
         try:
-            kind, nonce = sensor.on_frame(msg["data"])
+            kind, nonce = self.sensor.on_frame(msg["data"])
         except FrameError as exc:
-            outcome(msg, type(exc).__name__)
+            self.outcome(msg, type(exc).__name__)
             return False
         if kind == "request":
-            return take_request(msg, nonce)
-        outcome(msg, "accepted")
+            return self.take_request(msg, nonce)
+        self.outcome(msg, "accepted")
         return False
 
-    if recovering:
-        node.on_raw = idle_frame
-    sample_id = 0
-
-    def ask_sample(t: float, reason: str, **state: Any) -> int:
+    def ask_sample(self, t: float, reason: str, **state: Any) -> int:
         """Ask the plant for x(t), which it sends at t on the wall clock; the sample's id."""
-        nonlocal sample_id
-        sample_id += 1
-        node.send("plant", "sample", t=t, reason=reason, push=True, id=sample_id, **state)
-        return sample_id
+        self.sample_id += 1
+        sid = self.sample_id
+        self.node.send("plant", "sample", t=t, reason=reason, push=True, id=sid, **state)
+        return sid
 
-    async def wait_for(op: str, *, sid: int = 0, interrupt: bool = False) -> dict[str, Any] | None:
+    async def wait_for(self, op: str, *, sid: int = 0, interrupt: bool = False) -> Any:
         """The plant's next ``op`` message (a reading: of sample ``sid``; a replaced sample's
         reading is dropped). Frames from the controller that arrive meanwhile are read
-        (:func:`idle_frame`); with ``interrupt``, a RESYNC_REQUEST to answer ends the wait
+        (:meth:`idle_frame`); with ``interrupt``, a RESYNC_REQUEST to answer ends the wait
         (None)."""
         while True:
-            msg = await node.get(op, *frames)
+            msg = await self.node.get(op, *self.frames)
             if msg["op"] == "raw":
-                if idle_frame(msg) and interrupt:
+                if self.idle_frame(msg) and interrupt:
                     return None
                 continue
             if op == "event" and msg.get("id") != sid:
                 continue
             return msg
 
-    await node.ping_peers(need_ready=("plant", "channel"))
-    ready_at = node.now()  # after t0: every process was still starting at t0
-    states: list[dict[str, Any]] = []
-    late: list[dict[str, Any]] = []
-    acked = 0
-    since = spec.design.t0  # the plant's last jump: no sample before it
-    ended = False
+    def send(self, frame: bytes, seq: int) -> None:
+        self.sends.setdefault(seq, []).append(self.node.now())
+        self.node.send_raw("channel", frame)
 
-    def send(frame: bytes, seq: int) -> None:
-        sends.setdefault(seq, []).append(node.now())
-        node.send_raw("channel", frame)
-
-    async def resync() -> int | None:
+    async def resync(self) -> int | None:
         """A RESYNC (the encoder's base state, t_s, a packet of x(t_s) − x̂(t_s)) at the grid
         sample :func:`_resync_sample`, answering :attr:`SensorNode.asked` (none: the sensor
         gave up on its own); its sequence number, or None when the run ends instead (horizon,
         no allocation)."""
+        sensor, enc = self.sensor, self.enc
         sensor.give_up()  # the frame in flight, if any: the encoder is back at its base
-        j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
-        t_s = _resync_sample(enc.r, max(node.now(), since), h, j_min)
-        if t_s > spec.horizon:
+        j_min = 0 if self.acked == 0 or enc.r > enc.t_ref else 1
+        t_s = _resync_sample(enc.r, max(self.node.now(), self.since), self.h, j_min)
+        if t_s > self.spec.horizon:
             return None
-        sid = ask_sample(t_s, "resync", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-        ev = await wait_for("event", sid=sid)
+        sid = self.ask_sample(t_s, "resync", k=self.acked, delta=enc.delta, t_ref=enc.t_ref)
+        ev = await self.wait_for("event", sid=sid)
         assert ev is not None
         echo = sensor.asked or 0  # a request taken while the sample was waited for too
-        frame = _resync_frame(node, sensor, t_s, ev, echo)
+        frame = _resync_frame(self.node, sensor, t_s, ev, echo)
         if frame is None:
             return None
         k = sensor.transmissions[-1].k
-        send(frame, k)
-        for r in requests:
+        self.send(frame, k)
+        for r in self.requests:
             if r["nonce"] == echo and "seq" not in r:
-                r.update(seq=k, t_s=t_s, sent=sends[k][0])
+                r.update(seq=k, t_s=t_s, sent=self.sends[k][0])
         return k
 
-    def acknowledged(seq: int) -> None:
-        nonlocal acked
-        acked = seq
-        states.append(
+    def acknowledged(self, seq: int) -> None:
+        enc = self.enc
+        self.acked = seq
+        self.states.append(
             EndpointState(seq, enc.r, enc.xhat_r.copy(), enc.delta, enc.t_ref).to_message()
         )
 
-    async def await_ack(seq: int) -> bool:
+    async def await_ack(self, seq: int) -> bool:
         """Until the ACK_AT of the frame in flight (True), or the run ends (False): the
         retransmission timer on the wall clock, a RESYNC after a give-up or in answer to a
         restarted controller's RESYNC_REQUEST."""
+        node, sensor = self.node, self.sensor
         while True:
-            wait = (sensor.deadline - node.now()) / opts.speed
+            wait = (sensor.deadline - node.now()) / node.opts.speed
             got = await node.get("raw", timeout=max(0.0, wait))
-            now = node.now()
             if got["op"] == "silence":
-                if now > spec.horizon:
+                now = node.now()
+                if now > self.spec.horizon:
                     return False
                 again = sensor.timeout(now)
                 if again is not None:
-                    send(again, seq)
+                    self.send(again, seq)
                     continue
-                # given up: the encoder is back at its last acknowledged state; a RESYNC
-                k = await resync()
-                if k is None:
-                    return False
-                seq = k
-                continue
-            try:
-                kind, got_seq = sensor.on_frame(got["data"])
-            except FrameError as exc:
-                outcome(got, type(exc).__name__)
-                continue
-            if kind == "request":  # a restarted controller without state asks (its nonce)
-                if not take_request(got, got_seq):
+            else:
+                try:
+                    kind, got_seq = sensor.on_frame(got["data"])
+                except FrameError as exc:
+                    self.outcome(got, type(exc).__name__)
                     continue
-                k = await resync()
-                if k is None:
-                    return False
-                seq = k
-                continue
-            outcome(got, "accepted")
-            tx = sensor.transmissions[-1]
-            for s in late:
-                if s["k"] == got_seq:
-                    s.update(r=tx.r)
-            acknowledged(got_seq)
-            return True
+                if kind != "request":
+                    self.outcome(got, "accepted")
+                    for s in self.late:
+                        if s["k"] == got_seq:
+                            s.update(r=sensor.transmissions[-1].r)
+                    self.acknowledged(got_seq)
+                    return True
+                # a restarted controller without state asks (its nonce)
+                if not self.take_request(got, got_seq):
+                    continue
+            # given up (the encoder is back at its last acknowledged state), or asked: a RESYNC
+            k = await self.resync()
+            if k is None:
+                return False
+            seq = k
 
-    async def await_ack_lossless() -> None:
+    async def await_ack_lossless(self) -> None:
         while True:
-            got = await node.get("raw")
+            got = await self.node.get("raw")
             try:
-                if slot:
-                    seq, m, r = sensor.on_ack_at(got["data"], h)
-                    late[-1].update(slot=m, r=r)
+                if self.slot:
+                    seq, m, r = self.sensor.on_ack_at(got["data"], self.h)
+                    self.late[-1].update(slot=m, r=r)
                 else:
-                    seq = sensor.on_ack(got["data"])
+                    seq = self.sensor.on_ack(got["data"])
             except FrameError:
                 continue
-            acknowledged(seq)
+            self.acknowledged(seq)
             return
 
+    async def run(self) -> None:
+        self.ready_at = self.node.now()  # after t0: every process was still starting at t0
+        while await self.step():
+            pass
+
+    async def step(self) -> bool:
+        """One sample and its frame (or a RESYNC answering a request); False at the end."""
+        if self.sensor.asked is not None:  # a restarted controller's request: answered first
+            return await self.answer_request()
+        node, enc = self.node, self.enc
+        node.send("plant", "predict", k=self.acked, delta=enc.delta, t_ref=enc.t_ref)
+        msg = await self.wait_for("prediction")
+        if msg["t"] is None:
+            return False
+        t_star, reason = float(msg["t"]), str(msg["reason"])
+        base = enc.r
+        j_min = 0 if self.acked == 0 or enc.r > enc.t_ref else 1
+        # the plant serves no sample before its last jump (a late update's arrival)
+        self.since = float(msg.get("since", base))
+        if self.sensor.asked is not None:
+            return True
+        j = firing_sample(base, t_star, self.h, self.budget, j_min=j_min, since=self.since)
+        t_j = sample_time(base, j, self.h)
+        if t_j > self.spec.horizon:
+            return False
+        sid = self.ask_sample(t_j, reason)
+        ev = await self.wait_for("event", sid=sid, interrupt=self.recovering)
+        if ev is None:  # a request came first: its RESYNC replaces this sample
+            return True
+        return await self.transmit(j, t_j, t_star, reason, ev)
+
+    async def answer_request(self) -> bool:
+        k = await self.resync()
+        if k is None or not await self.await_ack(k):
+            self.ended = k is not None
+            return False
+        return self.enc.r <= self.spec.horizon
+
+    async def transmit(
+        self, j: int, t_j: float, t_star: float, reason: str, ev: dict[str, Any]
+    ) -> bool:
+        """The DATA frame of sample j (the plant's reading ``ev``) and its ACK; False when
+        the run ends."""
+        node, sensor = self.node, self.sensor
+        sampled = node.now()
+        woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
+        xe = np.asarray(ev["xe"], dtype=float)
+        try:
+            frame = sensor.transmit_sampled(j, t_j, xe, float(ev["V"]), float(ev["Vd"]), reason)
+        except NoAllocation as exc:
+            node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
+            return False
+        tx = sensor.transmissions[-1]
+        sent = node.now()
+        self.send(frame, tx.k)
+        self.late.append(
+            {
+                "k": tx.k,
+                "t_k": t_j,
+                "woke": woke,
+                "sampled": sampled,
+                "sent": sent,
+                "t_star": t_star,
+            }
+        )
+        if self.recovering:
+            if not await self.await_ack(tx.k):
+                self.ended = True
+                return False
+        else:
+            if tx.r is not None and tx.r > self.spec.horizon:
+                return False
+            await self.await_ack_lossless()
+        return self.enc.r <= self.spec.horizon  # decoded at a slot after it: the record ends
+
+    async def finish(self) -> dict[str, Any]:
+        sensor, enc, opts, node = self.sensor, self.enc, self.node.opts, self.node
+        report: dict[str, Any] = {
+            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
+            "states": to_plain(self.states),
+            "out_of_box": [list(o) for o in enc.out_of_box],
+            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
+            "sensor_period": self.h,
+            "tick_bits": 8 * TICK_BYTES,
+            # the slot protocol's budget is the design's T_M (Theorem V.4); else L
+            "lateness_budget": self.spec.design.T_M if self.slot else self.budget,
+            "lookahead": self.budget,
+            "protocol": "slot" if self.slot else "model",
+            "ready_at": self.ready_at,
+            "samples": self.late,
+        }
+        if self.rec is not None:
+            report |= _sensor_recovery_report(node, sensor, self.rec, self.sends, self.ended)
+            report |= {
+                "injected": self.injected,
+                "requests_answered": self.requests,
+                "ended_real": await node.ended(self.injected, "channel"),
+            }
+        return report
+
+
+async def run_sensor(node: Node) -> None:
+    """The sensor on the run's clock (:class:`_VirtualSensor`, :class:`_WallSensor`):
+    ready when the plant and the channel are; at the end it tells them ``finish`` and
+    writes its report."""
+    me: _VirtualSensor | _WallSensor
+    me = _WallSensor(node) if node.opts.clock == "wall" else _VirtualSensor(node)
+    await node.ping_peers(need_ready=("plant", "channel"))
     try:
-        while True:
-            if sensor.asked is not None:  # a restarted controller's request: answered first
-                k = await resync()
-                if k is None or not await await_ack(k):
-                    ended = k is not None
-                    break
-                if enc.r > spec.horizon:
-                    break
-                continue
-            node.send("plant", "predict", k=acked, delta=enc.delta, t_ref=enc.t_ref)
-            msg = await wait_for("prediction")
-            assert msg is not None
-            if msg["t"] is None:
-                break
-            t_star, reason = float(msg["t"]), str(msg["reason"])
-            base = enc.r
-            j_min = 0 if acked == 0 or enc.r > enc.t_ref else 1
-            # the plant serves no sample before its last jump (a late update's arrival)
-            since = float(msg.get("since", base))
-            if sensor.asked is not None:
-                continue
-            j = firing_sample(base, t_star, h, budget, j_min=j_min, since=since)
-            t_j = sample_time(base, j, h)
-            if t_j > spec.horizon:
-                break
-            ev = await wait_for("event", sid=ask_sample(t_j, reason), interrupt=recovering)
-            if ev is None:  # a request came first: its RESYNC replaces this sample
-                continue
-            sampled = node.now()
-            woke = float(ev["served"])  # when the plant's reading left (the sample's wake-up)
-            try:
-                frame = sensor.transmit_sampled(
-                    j,
-                    t_j,
-                    np.asarray(ev["xe"], dtype=float),
-                    float(ev["V"]),
-                    float(ev["Vd"]),
-                    reason,
-                )
-            except NoAllocation as exc:
-                node.send("plant", "stop", name=exc.name, rule=exc.rule, message=exc.message)
-                break
-            tx = sensor.transmissions[-1]
-            sent = node.now()
-            send(frame, tx.k)
-            late.append(
-                {
-                    "k": tx.k,
-                    "t_k": t_j,
-                    "woke": woke,
-                    "sampled": sampled,
-                    "sent": sent,
-                    "t_star": t_star,
-                }
-            )
-            if recovering:
-                if not await await_ack(tx.k):
-                    ended = True
-                    break
-            else:
-                if tx.r is not None and tx.r > spec.horizon:
-                    break
-                await await_ack_lossless()
-            if enc.r > spec.horizon:  # decoded at a slot after the horizon: the record ends
-                break
+        await me.run()
     finally:
         for peer in ("plant", "channel"):
             node.send(peer, "finish")
-        report: dict[str, Any] = {
-            "transmissions": [tx.to_dict() for tx in sensor.transmissions],
-            "states": to_plain(states),
-            "out_of_box": [list(o) for o in enc.out_of_box],
-            "tag_bits": 0 if opts.key is None else opts.key.tag_bits,
-            "sensor_period": h,
-            "tick_bits": 8 * TICK_BYTES,
-            # the slot protocol's budget is the design's T_M (Theorem V.4); else L
-            "lateness_budget": spec.design.T_M if slot else budget,
-            "lookahead": budget,
-            "protocol": "slot" if slot else "model",
-            "ready_at": ready_at,
-            "samples": late,
-        }
-        if rec is not None:
-            report |= _sensor_recovery_report(node, sensor, rec, sends, ended)
-            report |= {
-                "injected": injected,
-                "requests_answered": requests,
-                "ended_real": await node.ended(injected, "channel"),
-            }
-        node.write_report(report)
+        node.write_report(await me.finish())
 
 
 def _resync_sample(base: float, start: float, h: float, j_min: int) -> float:
