@@ -43,7 +43,7 @@ def network_command(
     Example: bitrate-etc network examples/paper/inst-p12.toml --out runs/p12-net
     """
     from ..experiment import dump_experiment
-    from ..network.launcher import run_network, write_network
+    from ..network.launcher import NetworkOptions, run_network, write_network
 
     exp = load_checked(experiment)
     if net.key_file is None:
@@ -53,8 +53,7 @@ def network_command(
             "them; make a key with `bitrate-etc key new FILE`",
             file=sys.stderr,
         )
-    run = run_network(
-        experiment,
+    options = NetworkOptions(
         clock=net.clock,
         speed=net.speed,
         key_file=net.key_file,
@@ -69,6 +68,7 @@ def network_command(
         actuator=net.actuator,
         slot_policy=net.slot_policy,
     )
+    run = run_network(experiment, options)
     if out is not None:
         write_network(run, out, dump_experiment(exp))
     result, s = run.result, run.result.summary

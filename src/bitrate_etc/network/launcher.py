@@ -40,7 +40,14 @@ from .node import ACTUATORS, CLOCKS, check_sampled_recovery
 from .recovery import SLOT_POLICIES, within_T_M
 from .runtime import NETWORK_FAILURE, PlantCore, RunSpec, assemble, prepare
 
-__all__ = ["NetworkRun", "free_ports", "node_command", "run_network", "write_network"]
+__all__ = [
+    "NetworkOptions",
+    "NetworkRun",
+    "free_ports",
+    "node_command",
+    "run_network",
+    "write_network",
+]
 
 #: real seconds a whole run may take before its processes are killed
 RUN_TIMEOUT = 120.0
@@ -176,6 +183,44 @@ class NetworkRun:
         protocol = str(self.sensor.get("protocol", "model"))
         honest = self.options.get("actuator") == "arrival"
         T_M = float(self.options.get("T_M", 0.0))
+        suspended = self._suspended(frames, T_M)
+        delays = [float(f["applied_delay"]) for f in frames if "applied_delay" in f]
+        warning = self._decoding_warning(T_M) if honest and protocol != "slot" else None
+        return {
+            "protocol": protocol,
+            "T_M": T_M,
+            "max_delay": max(delays, default=None),
+            "guarantee_suspended": suspended,
+            "theorem_premises_hold": honest
+            and not suspended
+            and not self.sensor.get("open_outage", False),
+            "warning": warning,
+            "frames": frames,
+            "max_lateness": max(late, default=None),
+            "mean_lateness": sum(late) / len(late) if late else None,
+            "max_lateness_vs_T_M": max((float(f["lateness_vs_T_M"]) for f in frames), default=None),
+            # the actuator: when the plant applied each x̂ (its a − r_k), and ε(a), the
+            # offset of x_e from the encoder's box that the late jump leaves
+            "actuator": jumps,
+            "actuator_max_lateness": max(act, default=0.0),
+            "actuator_late_jumps": len(jumps),
+            "max_eps_over_de": max((float(j["eps_over_de"]) for j in jumps), default=0.0),
+            "within_budget": (
+                not suspended
+                if protocol == "slot"
+                else budget is not None
+                and max(late, default=0.0) <= budget
+                and max(act, default=0.0) <= budget
+            ),
+            "sensor_ready_at": self.sensor.get("ready_at"),
+            "sensor_samples": self.sensor.get("samples", []),
+            "sensor_period": self.sensor.get("sensor_period"),
+            "lateness_budget": budget,
+        }
+
+    def _suspended(self, frames: list[dict[str, Any]], T_M: float) -> list[dict[str, Any]]:
+        """The frames for which Theorem V.4's premises fail, each with why; ``frames`` (the
+        decoded ones) get when the plant applied them and their delay."""
         # the recovery protocol names each update's sequence number (a frame given up on and
         # never decoded leaves the count of updates behind the sequence numbers)
         applied = {int(u.get("seq", u["k"])): u for u in self.sensor.get("plant_applied", [])}
@@ -208,15 +253,21 @@ class NetworkRun:
                         "reasons": why,
                     }
                 )
+        return suspended + self._abandoned(suspended)
+
+    def _abandoned(self, suspended: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The frames given up on (a RESYNC restored agreement) not in ``suspended``; those
+        in it (decoded all the same, their ACK_ATs lost) get the reason added there."""
         txs = {int(t["k"]): t for t in self.sensor.get("transmissions", [])}
         by_seq = {int(x["seq"]): x for x in suspended}
-        for seq in self.sensor.get("abandoned", []):  # given up on: a RESYNC restored it
+        more = []
+        for seq in self.sensor.get("abandoned", []):
             why_abandoned = "abandoned after 1 + retries sends (RESYNC)"
-            if int(seq) in by_seq:  # decoded all the same, its ACK_ATs lost
+            if int(seq) in by_seq:
                 by_seq[int(seq)]["reasons"].append(why_abandoned)
                 continue
             t_k = float(txs[int(seq)]["t"]) if int(seq) in txs else math.nan
-            suspended.append(
+            more.append(
                 {
                     "seq": int(seq),
                     "t_k": t_k,
@@ -225,48 +276,19 @@ class NetworkRun:
                     "reasons": [why_abandoned],
                 }
             )
-        delays = [float(f["applied_delay"]) for f in frames if "applied_delay" in f]
-        warning = None
-        if honest and protocol != "slot":
-            warning = (
-                f"the {self.options.get('trigger')} design decodes at r_k = t_k + Δ(p_k) on the "
-                f"honest wall clock: T_M = {T_M!r} admits no lateness, so every late frame "
-                "suspends the guarantee; run it as a delayed design (simulation.trigger = "
-                "'delayed', Theorem V.4) with channel.T_M above the lateness, which Assumption "
-                "(A) bounds by min{Gamma1(1,1), T, T*} (`bitrate-etc design` checks it; "
-                "docs/network.md, 'The pbar = 12 scenario on the wall clock')"
-            )
-        return {
-            "protocol": protocol,
-            "T_M": T_M,
-            "max_delay": max(delays, default=None),
-            "guarantee_suspended": suspended,
-            "theorem_premises_hold": honest
-            and not suspended
-            and not self.sensor.get("open_outage", False),
-            "warning": warning,
-            "frames": frames,
-            "max_lateness": max(late, default=None),
-            "mean_lateness": sum(late) / len(late) if late else None,
-            "max_lateness_vs_T_M": max((float(f["lateness_vs_T_M"]) for f in frames), default=None),
-            # the actuator: when the plant applied each x̂ (its a − r_k), and ε(a), the
-            # offset of x_e from the encoder's box that the late jump leaves
-            "actuator": jumps,
-            "actuator_max_lateness": max(act, default=0.0),
-            "actuator_late_jumps": len(jumps),
-            "max_eps_over_de": max((float(j["eps_over_de"]) for j in jumps), default=0.0),
-            "within_budget": (
-                not suspended
-                if protocol == "slot"
-                else budget is not None
-                and max(late, default=0.0) <= budget
-                and max(act, default=0.0) <= budget
-            ),
-            "sensor_ready_at": self.sensor.get("ready_at"),
-            "sensor_samples": self.sensor.get("samples", []),
-            "sensor_period": self.sensor.get("sensor_period"),
-            "lateness_budget": budget,
-        }
+        return more
+
+    def _decoding_warning(self, T_M: float) -> str:
+        """Why an instantaneous design's frames on the honest wall clock suspend the
+        guarantee when late."""
+        return (
+            f"the {self.options.get('trigger')} design decodes at r_k = t_k + Δ(p_k) on the "
+            f"honest wall clock: T_M = {T_M!r} admits no lateness, so every late frame "
+            "suspends the guarantee; run it as a delayed design (simulation.trigger = "
+            "'delayed', Theorem V.4) with channel.T_M above the lateness, which Assumption "
+            "(A) bounds by min{Gamma1(1,1), T, T*} (`bitrate-etc design` checks it; "
+            "docs/network.md, 'The pbar = 12 scenario on the wall clock')"
+        )
 
     def sync(self) -> dict[str, Any]:
         """The encoder's and the decoder's (x̂(r_k), δ, t_ref) at every acknowledged frame:
@@ -580,66 +602,16 @@ def node_command(role: str, args: list[str]) -> list[str]:
 RESTARTS = ("cold", "standby")
 
 
-def _check_options(
-    clock: str,
-    speed: float,
-    actuator: str,
-    slot_policy: str,
-    restart: str,
-    inject: int,
-    kill_controller_after: int | None,
-) -> None:
-    """The options of :func:`run_network` in their ranges, each refusal naming it."""
-    choices = {
-        "clock": (clock, CLOCKS),
-        "actuator": (actuator, ACTUATORS),
-        "slot_policy": (slot_policy, SLOT_POLICIES),
-        "restart": (restart, RESTARTS),
-    }
-    for name, (value, allowed) in choices.items():
-        if value not in allowed:
-            raise NetworkError(
-                f"`{name}` = {value!r} must be one of {', '.join(allowed)}", parameter=name
-            )
-    if not (math.isfinite(speed) and speed > 0):
-        raise NetworkError(
-            f"`speed` = {speed!r} must be a positive number of simulated s per real s",
-            parameter="speed",
-        )
-    if inject < 0:
-        raise NetworkError(f"`inject` = {inject!r} must be >= 0 frames", parameter="inject")
-    if kill_controller_after is not None and kill_controller_after < 1:
-        raise NetworkError(
-            f"`kill_controller_after` = {kill_controller_after!r} must be >= 1 decoded frame",
-            parameter="kill_controller_after",
-        )
-
-
-def run_network(
-    experiment: str,
-    *,
-    clock: str = "virtual",
-    speed: float = 1.0,
-    key_file: str | None = None,
-    faults: Faults | None = None,
-    channel_seed: int = 0,
-    seed: int | None = None,
-    horizon: float | None = None,
-    timeout: float = RUN_TIMEOUT,
-    recovery: bool | None = None,
-    inject: int = 0,
-    inject_seed: int = 0,
-    kill_controller_after: int | None = None,
-    restart: str = "cold",
-    lookahead: float | None = None,
-    actuator: str = "arrival",
-    slot_policy: str = "latest",
-) -> NetworkRun:
-    """Run ``experiment`` over localhost UDP with four processes; return the run.
+@dataclass(frozen=True)
+class NetworkOptions:
+    """The options of a networked run (:func:`run_network`), checked when made (each
+    refusal a :class:`~bitrate_etc.network.errors.NetworkError` naming its option). The
+    command line (``bitrate-etc network``) builds one from its flags.
 
     ``recovery`` (default: on when a fault is configured, frames are injected or the
-    controller is killed) runs the recovery protocol (:mod:`bitrate_etc.network.recovery`,
-    virtual clock). ``inject`` > 0 starts a fifth process that sends that many forged and
+    controller is killed) runs the recovery protocol (:mod:`bitrate_etc.network.recovery`);
+    off, the virtual clock's protocol is idle (no deadline, ACK frames) and the wall clock
+    runs lossless. ``inject`` > 0 starts a fifth process that sends that many forged and
     that many replayed frames (seed ``inject_seed``) to the sensor and the controller.
     ``kill_controller_after`` = N: the controller is killed (SIGKILL) once it has decoded N
     frames and another takes over with ``--rejoin``; it resynchronises by RESYNC_REQUEST.
@@ -653,7 +625,79 @@ def run_network(
     trajectory), or ``"model"``, at its model reception time r_k. ``slot_policy`` (wall
     clock, a delayed design, ``actuator="arrival"``): the slot the controller decodes each
     frame at, ``"latest"`` (the last slot r ≤ t_k + T_M still ahead of it) or ``"earliest"``
-    (:func:`~bitrate_etc.network.recovery.choose_slot`).
+    (:func:`~bitrate_etc.network.recovery.choose_slot`). ``timeout``: real seconds before
+    the run's processes are stopped."""
+
+    clock: str = "virtual"
+    speed: float = 1.0
+    key_file: str | None = None
+    faults: Faults = field(default_factory=Faults)
+    channel_seed: int = 0
+    seed: int | None = None
+    horizon: float | None = None
+    timeout: float = RUN_TIMEOUT
+    recovery: bool | None = None
+    inject: int = 0
+    inject_seed: int = 0
+    kill_controller_after: int | None = None
+    restart: str = "cold"
+    lookahead: float | None = None
+    actuator: str = "arrival"
+    slot_policy: str = "latest"
+
+    def __post_init__(self) -> None:
+        if self.faults is None:  # run_network(faults=None): no faults
+            object.__setattr__(self, "faults", Faults())
+        _check_options(self)
+        if (self.inject > 0 or self.kill_controller_after is not None) and not self.recovering:
+            raise NetworkError(
+                "injected frames and a controller restart need the recovery protocol "
+                "(recovery=True)",
+                parameter="recovery",
+            )
+
+    @property
+    def recovering(self) -> bool:
+        """Whether the run's recovery protocol is on (``recovery``, else its default)."""
+        if self.recovery is not None:
+            return self.recovery
+        return self.faults.any or self.inject > 0 or self.kill_controller_after is not None
+
+
+def _check_options(o: NetworkOptions) -> None:
+    """The options of :func:`run_network` in their ranges, each refusal naming it."""
+    choices = {
+        "clock": (o.clock, CLOCKS),
+        "actuator": (o.actuator, ACTUATORS),
+        "slot_policy": (o.slot_policy, SLOT_POLICIES),
+        "restart": (o.restart, RESTARTS),
+    }
+    for name, (value, allowed) in choices.items():
+        if value not in allowed:
+            raise NetworkError(
+                f"`{name}` = {value!r} must be one of {', '.join(allowed)}", parameter=name
+            )
+    if not (math.isfinite(o.speed) and o.speed > 0):
+        raise NetworkError(
+            f"`speed` = {o.speed!r} must be a positive number of simulated s per real s",
+            parameter="speed",
+        )
+    if o.inject < 0:
+        raise NetworkError(f"`inject` = {o.inject!r} must be >= 0 frames", parameter="inject")
+    if o.kill_controller_after is not None and o.kill_controller_after < 1:
+        raise NetworkError(
+            f"`kill_controller_after` = {o.kill_controller_after!r} must be >= 1 decoded frame",
+            parameter="kill_controller_after",
+        )
+
+
+def run_network(
+    experiment: str, options: NetworkOptions | None = None, /, **overrides: Any
+) -> NetworkRun:
+    """Run ``experiment`` over localhost UDP with four processes; return the run.
+
+    ``options`` (:class:`NetworkOptions`; default: its defaults), with ``overrides`` (its
+    fields by name: ``run_network(path, clock="wall", speed=8.0)``) replaced in it.
 
     Raises :class:`~bitrate_etc.network.errors.NetworkError` when an option is out of its
     range, :class:`~bitrate_etc.network.errors.KeyFileError` for a bad key file (before any
@@ -661,193 +705,240 @@ def run_network(
     seconds is returned all the same, with :attr:`NetworkRun.failure` (how, the process that
     failed first) and the record up to the failure; its processes are stopped (SIGTERM,
     then SIGKILL)."""
-    _check_options(clock, speed, actuator, slot_policy, restart, inject, kill_controller_after)
-    key = load_key(key_file) if key_file is not None else None
-    session = new_session()
-    tag_bits = 0 if key is None else key.tag_bits
-    spec: RunSpec = prepare(experiment, seed=seed, horizon=horizon, tag_bits=tag_bits)
-    faults = Faults() if faults is None else faults
-    ports = dict(zip(("plant", "sensor", "controller", "channel"), free_ports(4), strict=True))
-    host = "127.0.0.1"
-    work = Path(tempfile.mkdtemp(prefix="bitrate-etc-network-"))
-    peers: dict[str, tuple[str, ...]] = {
-        "plant": ("sensor", "controller"),
-        "sensor": ("plant", "channel"),
-        "channel": ("sensor", "controller"),
-        "controller": ("channel", "plant"),
-    }
-    common = ["--clock", clock, "--speed", repr(float(speed))]
-    common += ["--tag-bits", str(tag_bits), "--session", session.hex()]
-    if spec.seed is not None:
-        common += ["--seed", str(spec.seed)]
-    if horizon is not None:
-        common += ["--horizon", repr(float(horizon))]
-    if lookahead is not None:
-        common += ["--lookahead", repr(float(lookahead))]
-    common += ["--actuator", actuator, "--slot-policy", slot_policy]
-    if recovery is None:
-        recovery = faults.any or inject > 0 or kill_controller_after is not None
-    if (inject > 0 or kill_controller_after is not None) and not recovery:
-        raise NetworkError(
-            "injected frames and a controller restart need the recovery protocol (recovery=True)",
-            parameter="recovery",
-        )
-    check_sampled_recovery(spec, clock, recovery)
-    if recovery:
-        _check_wall_recovery(clock, actuator, spec, faults, inject, kill_controller_after)
-        common += ["--recovery"]
-    roles = ["plant", "controller", "channel", "sensor"]
-    if inject > 0:
-        ports["injector"] = free_ports(1)[0]
-        peers["injector"] = ("sensor", "controller", "channel")  # it hears the channel's tap
-        roles.append("injector")
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    restarts: list[dict[str, Any]] = []
-    standby: subprocess.Popen[bytes] | None = None
-    sup = _Supervisor(host, session, key, {r: (host, ports[r]) for r in roles})
-    epoch: float | None = None
+    base = NetworkOptions() if options is None else options
+    opts = dataclasses.replace(base, **overrides) if overrides else base
+    return _Launch(experiment, opts).run()
 
-    def start(role: str, *extra: str, stdin: Any = None, stdout: Any = None) -> Any:
-        args = [experiment, "--listen", f"{host}:{ports[role]}"]
-        for p in peers[role]:
+
+#: the peers each process of the loop is given
+_PEERS: dict[str, tuple[str, ...]] = {
+    "plant": ("sensor", "controller"),
+    "sensor": ("plant", "channel"),
+    "channel": ("sensor", "controller"),
+    "controller": ("channel", "plant"),
+}
+
+
+class _Launch:
+    """One run of :func:`run_network`: its processes, their supervision and the record."""
+
+    def __init__(self, experiment: str, opts: NetworkOptions) -> None:
+        self.experiment, self.opts = experiment, opts
+        self.key = load_key(opts.key_file) if opts.key_file is not None else None
+        self.session = new_session()
+        self.tag_bits = 0 if self.key is None else self.key.tag_bits
+        self.spec: RunSpec = prepare(
+            experiment, seed=opts.seed, horizon=opts.horizon, tag_bits=self.tag_bits
+        )
+        check_sampled_recovery(self.spec, opts.clock, opts.recovering)
+        if opts.recovering:
+            _check_wall_recovery(opts, self.spec)
+        self.host = "127.0.0.1"
+        roles = ("plant", "sensor", "controller", "channel")
+        self.ports = dict(zip(roles, free_ports(4), strict=True))
+        self.peers = dict(_PEERS)
+        self.roles = ["plant", "controller", "channel", "sensor"]
+        if opts.inject > 0:
+            self.ports["injector"] = free_ports(1)[0]
+            self.peers["injector"] = ("sensor", "controller", "channel")  # the channel's tap
+            self.roles.append("injector")
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.restarts: list[dict[str, Any]] = []
+        self.standby: subprocess.Popen[bytes] | None = None
+        self.epoch: float | None = None
+        self.deaths: dict[str, tuple[float, int]] = {}
+        self.stopped_by: str | None = None
+        self.told = 0.0
+
+    def common_args(self) -> list[str]:
+        """The options every process is given."""
+        o, spec = self.opts, self.spec
+        common = ["--clock", o.clock, "--speed", repr(float(o.speed))]
+        common += ["--tag-bits", str(self.tag_bits), "--session", self.session.hex()]
+        if spec.seed is not None:
+            common += ["--seed", str(spec.seed)]
+        if o.horizon is not None:
+            common += ["--horizon", repr(float(o.horizon))]
+        if o.lookahead is not None:
+            common += ["--lookahead", repr(float(o.lookahead))]
+        common += ["--actuator", o.actuator, "--slot-policy", o.slot_policy]
+        return common + (["--recovery"] if o.recovering else [])
+
+    def start(self, role: str, *extra: str, stdin: Any = None, stdout: Any = None) -> Any:
+        """Start the process of ``role`` (``extra``: its own flags)."""
+        o, host, ports = self.opts, self.host, self.ports
+        args = [self.experiment, "--listen", f"{host}:{ports[role]}"]
+        for p in self.peers[role]:
             args += ["--peer", f"{p}={host}:{ports[p]}"]
-        args += ["--peer", f"launcher={host}:{sup.port}"]
-        args += ["--report", str(work / f"{role}.report"), *common, *extra]
-        if epoch is not None:  # a process started after the start (a cold restart)
-            args += ["--epoch", repr(epoch)]
-        if role != "injector" and key_file is not None:
-            args += ["--key-file", key_file]
+        args += ["--peer", f"launcher={host}:{self.sup.port}"]
+        args += ["--report", str(self.work / f"{role}.report"), *self.common_args(), *extra]
+        if self.epoch is not None:  # a process started after the start (a cold restart)
+            args += ["--epoch", repr(self.epoch)]
+        if role != "injector" and o.key_file is not None:
+            args += ["--key-file", o.key_file]
         if role == "channel":
-            args += [*_fault_args(faults), "--channel-seed", str(channel_seed)]
-            if inject > 0:
+            args += [*_fault_args(o.faults), "--channel-seed", str(o.channel_seed)]
+            if o.inject > 0:
                 args += ["--peer", f"tap={host}:{ports['injector']}"]
         if role == "injector":
-            args += ["--inject", str(inject), "--inject-seed", str(inject_seed)]
+            args += ["--inject", str(o.inject), "--inject-seed", str(o.inject_seed)]
         return subprocess.Popen(
             node_command(role, args),
             stdin=stdin,
             stdout=subprocess.DEVNULL if stdout is None else stdout,
-            stderr=open(work / f"{role}.stderr", "ab"),
+            stderr=open(self.work / f"{role}.stderr", "ab"),
         )
 
-    journal = work / "controller.report.journal"
-    deaths: dict[str, tuple[float, int]] = {}
-    stopped_by: str | None = None
-    t_launch = time.monotonic()
-    deadline = t_launch + timeout
-
-    def poll() -> list[str]:
+    def poll(self) -> list[str]:
         """Poll every process (each one: a dead one behind a live one is seen too); the
         roles that exited with a non-zero code, first seen now or before."""
-        for r, p in procs.items():
+        for r, p in self.procs.items():
             code = p.poll()
-            if code is not None and r not in deaths:
-                deaths[r] = (time.time(), code)
-        return [r for r, (_t, c) in deaths.items() if c != 0]
+            if code is not None and r not in self.deaths:
+                self.deaths[r] = (time.time(), code)
+        return [r for r, (_t, c) in self.deaths.items() if c != 0]
 
-    try:
-        for role in roles:
-            procs[role] = start(role)
-        if kill_controller_after is not None and restart == "standby":
-            standby = start(
-                "controller", "--rejoin", "--standby", stdin=subprocess.PIPE, stdout=subprocess.PIPE
+    def run(self) -> NetworkRun:
+        self.work = Path(tempfile.mkdtemp(prefix="bitrate-etc-network-"))
+        self.sup = _Supervisor(
+            self.host, self.session, self.key, {r: (self.host, self.ports[r]) for r in self.roles}
+        )
+        self.t_launch = time.monotonic()
+        self.deadline = self.t_launch + self.opts.timeout
+        try:
+            self.launch()
+            self.supervise()
+            return _collect(
+                self.spec, self.work, self.end(), options=self.record(), roles=[*self.roles]
             )
-        if clock == "wall":  # the readiness handshake: t0 once every process is ready
-            loop_roles = [r for r in roles if r != "injector"]
-            epoch, why = sup.handshake(loop_roles, standby, poll, deadline)
+        finally:
+            standby = [] if self.standby is None else [self.standby]
+            for proc in [*self.procs.values(), *standby]:
+                if proc.poll() is None:  # only the processes this run started
+                    proc.send_signal(signal.SIGKILL)
+                    proc.wait()
+            self.sup.close()
+            shutil.rmtree(self.work, ignore_errors=True)
+
+    def launch(self) -> None:
+        """Every process (and a standby controller), and on the wall clock the readiness
+        handshake: t0 once every process is ready."""
+        o = self.opts
+        for role in self.roles:
+            self.procs[role] = self.start(role)
+        if o.kill_controller_after is not None and o.restart == "standby":
+            pipe = subprocess.PIPE
+            self.standby = self.start(
+                "controller", "--rejoin", "--standby", stdin=pipe, stdout=pipe
+            )
+        if o.clock == "wall":
+            loop_roles = [r for r in self.roles if r != "injector"]
+            self.epoch, why = self.sup.handshake(loop_roles, self.standby, self.poll, self.deadline)
             if why is not None:
-                stopped_by = why
-        told = 0.0
-        while stopped_by is None and any([p.poll() is None for p in procs.values()]):
-            if kill_controller_after is not None and not restarts and journal.exists():
-                decoded = journal.read_text().count("\n")
-                if decoded >= kill_controller_after:
-                    procs["controller"].send_signal(signal.SIGKILL)
-                    procs["controller"].wait()
-                    killed, killed_real = time.monotonic(), time.time()
-                    if standby is not None:
-                        # a standby that died before it was needed: its exit is the failure
-                        with contextlib.suppress(NetworkError):
-                            _take_over(standby, work, epoch)
-                        procs["controller"], standby = standby, None
-                    else:
-                        procs["controller"] = start("controller", "--rejoin")
-                    restarts.append(
-                        {
-                            "mode": restart,
-                            "decoded_before": decoded,
-                            "killed_at_real_s": killed - t_launch,
-                            "killed_real": killed_real,
-                            "resumed_real": time.time(),
-                        }
-                    )
+                self.stopped_by = why
+
+    def supervise(self) -> None:
+        """Until every process ended, one failed or the run timed out: the controller's
+        kill and restart when asked, and its ``finish`` when it missed the channel's."""
+        while self.stopped_by is None and any([p.poll() is None for p in self.procs.values()]):
+            self.kill_controller()
+            procs = self.procs
             if (
-                restarts
+                self.restarts
                 and procs["controller"].poll() is None
                 and all(p.poll() is not None for r, p in procs.items() if r != "controller")
-                and time.monotonic() > told + 0.5
+                and time.monotonic() > self.told + 0.5
             ):  # the run ended while the controller was down: it missed the channel's finish
-                told = time.monotonic()
-                sup.tell("controller", "finish")
-            if poll():
-                stopped_by = "crashed"
-            elif time.monotonic() > deadline:
-                stopped_by = "timed out"
+                self.told = time.monotonic()
+                self.sup.tell("controller", "finish")
+            if self.poll():
+                self.stopped_by = "crashed"
+            elif time.monotonic() > self.deadline:
+                self.stopped_by = "timed out"
             else:
                 time.sleep(0.02)
-        poll()
+
+    def kill_controller(self) -> None:
+        """Once the controller decoded ``kill_controller_after`` frames: SIGKILL, and a new
+        one (cold) or the standby takes over."""
+        n, journal = self.opts.kill_controller_after, self.work / "controller.report.journal"
+        if n is None or self.restarts or not journal.exists():
+            return
+        decoded = journal.read_text().count("\n")
+        if decoded < n:
+            return
+        self.procs["controller"].send_signal(signal.SIGKILL)
+        self.procs["controller"].wait()
+        killed, killed_real = time.monotonic(), time.time()
+        if self.standby is not None:
+            # a standby that died before it was needed: its exit is the failure
+            with contextlib.suppress(NetworkError):
+                _take_over(self.standby, self.work, self.epoch)
+            self.procs["controller"], self.standby = self.standby, None
+        else:
+            self.procs["controller"] = self.start("controller", "--rejoin")
+        self.restarts.append(
+            {
+                "mode": self.opts.restart,
+                "decoded_before": decoded,
+                "killed_at_real_s": killed - self.t_launch,
+                "killed_real": killed_real,
+                "resumed_real": time.time(),
+            }
+        )
+
+    def end(self) -> dict[str, Any] | None:
+        """The others stopped when one failed (each writes what it has); the standby
+        dismissed; how the run failed (None: it did not)."""
+        self.poll()
         terminated: set[str] = set()
-        if stopped_by is not None:  # the others write what they have, then stop
-            terminated = {r for r, p in procs.items() if p.poll() is None}
-            _stop_all([*procs.values(), *([] if standby is None else [standby])])
-            poll()
-        if standby is not None:  # never needed (the run ended before the kill): it exits
-            _dismiss(standby)
-            standby = None
-        failure = _first_failure(work, procs, deaths, stopped_by, timeout, terminated)
-        if failure is not None and sup.not_ready:
-            failure["not_ready"] = sup.not_ready
+        standby = [] if self.standby is None else [self.standby]
+        if self.stopped_by is not None:
+            terminated = {r for r, p in self.procs.items() if p.poll() is None}
+            _stop_all([*self.procs.values(), *standby])
+            self.poll()
+        if self.standby is not None:  # never needed (the run ended before the kill): it exits
+            _dismiss(self.standby)
+            self.standby = None
+        failure = _first_failure(
+            self.work, self.procs, self.deaths, self.stopped_by, self.opts.timeout, terminated
+        )
+        not_ready = self.sup.not_ready
+        if failure is not None and not_ready:
+            failure["not_ready"] = not_ready
             if failure["first"] is None:
                 failure["error"] += (
-                    f": the run never started ({', '.join(sup.not_ready)} never said ready)"
+                    f": the run never started ({', '.join(not_ready)} never said ready)"
                 )
-        return _collect(
-            spec,
-            work,
-            failure,
-            options={
-                "clock": clock,
-                "speed": speed,
-                "channel_seed": channel_seed,
-                "faults": faults.to_dict(),
-                "authenticated": key is not None,
-                "tag_bits": tag_bits,
-                "frame_budget": frame_budget(spec.design, tag_bits=tag_bits).to_dict(),
-                "frame_budget_untagged": frame_budget(spec.design, tag_bits=0).to_dict(),
-                "ports": ports,
-                "recovery": recovery,
-                "inject": inject,
-                "inject_seed": inject_seed,
-                "restarts": restarts,
-                "restart": restart,
-                "epoch": epoch,
-                "horizon": spec.horizon,
-                "t0": spec.design.t0,
-                "actuator": actuator if clock == "wall" else "model",
-                "trigger": spec.design.trigger,
-                "slot_policy": slot_policy,
-                "T_M": spec.design.T_M,
-                "lookahead": lookahead,
-            },
-            roles=[*roles],
-        )
-    finally:
-        for proc in [*procs.values(), *([] if standby is None else [standby])]:
-            if proc.poll() is None:  # only the processes this run started
-                proc.send_signal(signal.SIGKILL)
-                proc.wait()
-        sup.close()
-        shutil.rmtree(work, ignore_errors=True)
+        return failure
+
+    def record(self) -> dict[str, Any]:
+        """The run's options as network.json records them."""
+        o, spec, tag_bits = self.opts, self.spec, self.tag_bits
+        return {
+            "clock": o.clock,
+            "speed": o.speed,
+            "channel_seed": o.channel_seed,
+            "faults": o.faults.to_dict(),
+            "authenticated": self.key is not None,
+            "tag_bits": tag_bits,
+            "frame_budget": frame_budget(spec.design, tag_bits=tag_bits).to_dict(),
+            "frame_budget_untagged": frame_budget(spec.design, tag_bits=0).to_dict(),
+            "ports": self.ports,
+            "recovery": o.recovering,
+            "inject": o.inject,
+            "inject_seed": o.inject_seed,
+            "restarts": self.restarts,
+            "restart": o.restart,
+            "epoch": self.epoch,
+            "horizon": spec.horizon,
+            "t0": spec.design.t0,
+            "actuator": o.actuator if o.clock == "wall" else "model",
+            "trigger": spec.design.trigger,
+            "slot_policy": o.slot_policy,
+            "T_M": spec.design.T_M,
+            "lookahead": o.lookahead,
+        }
 
 
 #: real seconds the processes of a failed run have to write what they have (SIGTERM)
@@ -930,23 +1021,15 @@ class _Supervisor:
         self.sock.close()
 
 
-def _check_wall_recovery(
-    clock: str,
-    actuator: str,
-    spec: RunSpec,
-    faults: Faults,
-    inject: int,
-    kill_controller_after: int | None,
-) -> None:
+def _check_wall_recovery(o: NetworkOptions, spec: RunSpec) -> None:
     """The recovery protocol on the wall clock runs over the slot protocol only."""
-    if clock == "virtual" or (actuator == "arrival" and spec.design.trigger == "delayed"):
+    if o.clock == "virtual" or (o.actuator == "arrival" and spec.design.trigger == "delayed"):
         return
+    n = o.kill_controller_after
     asked = [
-        f"faults {faults.to_dict()}" if faults.any else "",
-        f"inject = {inject}" if inject else "",
-        f"kill_controller_after = {kill_controller_after}"
-        if kill_controller_after is not None
-        else "",
+        f"faults {o.faults.to_dict()}" if o.faults.any else "",
+        f"inject = {o.inject}" if o.inject else "",
+        f"kill_controller_after = {n}" if n is not None else "",
     ]
     raise NetworkError(
         "on the wall clock the recovery protocol (for "
@@ -954,8 +1037,8 @@ def _check_wall_recovery(
         "protocol, which needs a delayed design (Theorem V.4: a late frame is decoded "
         "at a slot r_k <= t_k + T_M, and an instantaneous design has T_M = 0, no room "
         "for a retransmission or a RESYNC) with the honest actuator; `clock` = "
-        f"{clock!r}, trigger = {spec.design.trigger!r}, T_M = {spec.design.T_M!r}, "
-        f"actuator = {actuator!r} (use clock = 'virtual', or a delayed design with "
+        f"{o.clock!r}, trigger = {spec.design.trigger!r}, T_M = {spec.design.T_M!r}, "
+        f"actuator = {o.actuator!r} (use clock = 'virtual', or a delayed design with "
         "actuator = 'arrival')",
         parameter="clock",
     )
