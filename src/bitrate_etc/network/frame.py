@@ -448,6 +448,29 @@ def decode_frame(data: bytes, *, key: FrameKey | None = None) -> Frame:
         ``ValueError`` and a :class:`~bitrate_etc.errors.BitrateEtcError`.
     """
     data = bytes(data)
+    body = _checked_body(data)
+    kind, seq = _kind_of(body, key)
+    tag_len = key.tag_bytes if key is not None else 0
+    head_len = _HEAD.size + (_ECHO.size if kind is FrameKind.RESYNC else 0)
+    if len(body) < head_len + tag_len:
+        raise FrameTruncated(
+            f"{kind.name} frame has {len(data)} bytes: it needs at least "
+            f"{head_len + tag_len + 4} (header {head_len}, tag {tag_len}, CRC-32 4)",
+            parameter="frame",
+        )
+    signed = body if key is None else _verified(body, key, kind, seq)
+    echo = _ECHO.unpack_from(signed, _HEAD.size)[0] if kind is FrameKind.RESYNC else None
+    payload = signed[head_len:]
+    if payload and kind not in _WITH_PAYLOAD:
+        raise FrameMalformed(
+            f"{kind.name} frame {seq} has {len(payload)} payload bytes: it carries none",
+            parameter="frame.payload",
+        )
+    return Frame(kind, seq, payload, echo)
+
+
+def _checked_body(data: bytes) -> bytes:
+    """The datagram without its CRC-32 trailer, once its length and CRC are checked."""
     n = len(data)
     if n < _MIN_FRAME_BYTES:
         raise FrameTruncated(
@@ -463,6 +486,12 @@ def decode_frame(data: bytes, *, key: FrameKey | None = None) -> Frame:
             f"it give 0x{actual:08x}",
             parameter="frame.crc32",
         )
+    return body
+
+
+def _kind_of(body: bytes, key: FrameKey | None) -> tuple[FrameKind, int]:
+    """The frame's kind and sequence number, once its version, kind byte and tag flag
+    (against ``key``: a tag exactly when a key is configured) are checked."""
     version, kind_byte, seq = _HEAD.unpack_from(body)
     if version != FRAME_VERSION:
         raise FrameVersionError(
@@ -490,32 +519,19 @@ def decode_frame(data: bytes, *, key: FrameKey | None = None) -> Frame:
             "frames are dropped",
             parameter="frame.tag",
         )
-    tag_len = key.tag_bytes if key is not None else 0
-    head_len = _HEAD.size + (_ECHO.size if kind is FrameKind.RESYNC else 0)
-    if len(body) < head_len + tag_len:
-        raise FrameTruncated(
-            f"{kind.name} frame has {n} bytes: it needs at least {head_len + tag_len + 4} "
-            f"(header {head_len}, tag {tag_len}, CRC-32 4)",
-            parameter="frame",
+    return kind, seq
+
+
+def _verified(body: bytes, key: FrameKey, kind: FrameKind, seq: int) -> bytes:
+    """The signed part of a tagged frame, once its tag is checked."""
+    signed, tag = body[: -key.tag_bytes], body[-key.tag_bytes :]
+    if not hmac.compare_digest(tag, key.tag(signed)):
+        raise FrameAuthError(
+            f"{kind.name} frame {seq}: the {key.tag_bits}-bit HMAC-SHA256 tag does not "
+            "match the frame (forged, or signed with another key)",
+            parameter="frame.tag",
         )
-    if key is not None:
-        signed, tag = body[:-tag_len], body[-tag_len:]
-        if not hmac.compare_digest(tag, key.tag(signed)):
-            raise FrameAuthError(
-                f"{kind.name} frame {seq}: the {key.tag_bits}-bit HMAC-SHA256 tag does not "
-                "match the frame (forged, or signed with another key)",
-                parameter="frame.tag",
-            )
-    else:
-        signed = body
-    echo = _ECHO.unpack_from(signed, _HEAD.size)[0] if kind is FrameKind.RESYNC else None
-    payload = signed[head_len:]
-    if payload and kind not in _WITH_PAYLOAD:
-        raise FrameMalformed(
-            f"{kind.name} frame {seq} has {len(payload)} payload bytes: it carries none",
-            parameter="frame.payload",
-        )
-    return Frame(kind, seq, payload, echo)
+    return signed
 
 
 class ReplayWindow:

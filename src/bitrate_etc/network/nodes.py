@@ -575,22 +575,7 @@ class ControllerNode:
                 self.refused.append(msg)
                 return Reception(None, self.request(), msg, refusal="FrameStale")
             self.window.check(frame.seq)
-            base: BaseState | None = None
-            if frame.kind is FrameKind.RESYNC:
-                base, t_k, packet = unpack_resync(frame.payload, d.n, self._scalar_delta)
-            elif slots is not None:  # the tick j mod 2^16 of t_k on the sensor's grid
-                if len(frame.payload) <= TICK_BYTES:
-                    raise FrameMalformed(
-                        f"DATA frame {frame.seq}: a payload of {len(frame.payload)} bytes has "
-                        f"no packet after the {TICK_BYTES}-byte tick",
-                        parameter="frame.payload",
-                    )
-                dec = self.decoder
-                tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
-                j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
-                t_k, packet = slots.t_k(tick, dec.r, a, j_min), frame.payload[TICK_BYTES:]
-            else:
-                t_k, packet = unpack_data(frame.payload)
+            base, t_k, packet = self._contents(frame, a)
             alloc, _ = scheme.unpack(packet)
             delay = d.channel.delay(scheme.delay_argument(alloc))
             if slots is not None:
@@ -637,6 +622,25 @@ class ControllerNode:
             slot=m,
             packet=packet,
         )
+
+    def _contents(self, frame: Frame, a: float) -> tuple[BaseState | None, float, bytes]:
+        """A RESYNC's or a DATA frame's (base state or None, t_k, packet); under the slot
+        protocol t_k from the tick j mod 2^16 on the sensor's grid (arrived at a)."""
+        if frame.kind is FrameKind.RESYNC:
+            return unpack_resync(frame.payload, self.design.n, self._scalar_delta)
+        if self.slots is None:
+            t_k, packet = unpack_data(frame.payload)
+            return None, t_k, packet
+        if len(frame.payload) <= TICK_BYTES:
+            raise FrameMalformed(
+                f"DATA frame {frame.seq}: a payload of {len(frame.payload)} bytes has "
+                f"no packet after the {TICK_BYTES}-byte tick",
+                parameter="frame.payload",
+            )
+        dec = self.decoder
+        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+        return None, self.slots.t_k(tick, dec.r, a, j_min), frame.payload[TICK_BYTES:]
 
     def receive_packet(self, packet: bytes, r: float) -> FloatArray:
         """The scheme's packet of a transmission, received at r (a lossless link: the

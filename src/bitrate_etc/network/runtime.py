@@ -433,25 +433,8 @@ class PlantCore:
         de_pre = self.bound.de(a)
         x_r = z_r[:n]
         if a > r_k:  # the late jump: see the docstring
-            s_late, dk = a - r_k, r_k - t_k
             q = np.asarray(error, dtype=float) - residual
-            eA, eAbar = factorization(d.A).expm, factorization(d.Abar).expm
-            eps = (eA(s_late) - eAbar(s_late)) @ (eA(dk) @ q)
-            xe_post = xe_post + eps
-            xhat_dec = eAbar(s_late) @ np.asarray(xhat_dec, dtype=float)
-            box = self.scheme.numerator(
-                self.scheme.box(eA(a - t_k), self.scheme.post(self.bound.box(t_k), alloc), a - t_k)
-            )
-            self.late_jumps.append(
-                {
-                    "r": r_k,
-                    "a": a_real,
-                    "lateness": a_real - r_k,
-                    "eps": inf_norm(eps),
-                    "de_post": box,
-                    "eps_over_de": inf_norm(eps) / box if box > 0 else math.inf,
-                }
-            )
+            xe_post, xhat_dec = self._late_jump(t_k, r_k, a, a_real, q, alloc, xe_post, xhat_dec)
         if base is not None:
             # the actuator applied its own x̂ on [t_k, r_k], which is the base's only when the
             # decoder had not applied a frame the sensor gave up on: from r_k on it applies
@@ -465,6 +448,39 @@ class PlantCore:
         self.found = None
         self.updates += 1
         self.applied.append({"k": self.updates, "t_k": t_k, "r": r_k, "arrival": arrival, "a": a})
+
+    def _late_jump(
+        self,
+        t_k: float,
+        r_k: float,
+        a: float,
+        a_real: float,
+        q: FloatArray,
+        alloc: Any,
+        xe_post: FloatArray,
+        xhat_dec: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The jump at a > r_k (:meth:`update`'s docstring): x_e(a^+) off the model's by
+        ε(a), recorded in :attr:`late_jumps` with the box it leaves x_e off; the actuator's
+        x̂(a) = e^{Ā (a − r_k)} x̂(r_k^+). Returns (x_e(a^+), x̂(a))."""
+        d = self.loop.design
+        s_late, dk = a - r_k, r_k - t_k
+        eA, eAbar = factorization(d.A).expm, factorization(d.Abar).expm
+        eps = (eA(s_late) - eAbar(s_late)) @ (eA(dk) @ q)
+        box = self.scheme.numerator(
+            self.scheme.box(eA(a - t_k), self.scheme.post(self.bound.box(t_k), alloc), a - t_k)
+        )
+        self.late_jumps.append(
+            {
+                "r": r_k,
+                "a": a_real,
+                "lateness": a_real - r_k,
+                "eps": inf_norm(eps),
+                "de_post": box,
+                "eps_over_de": inf_norm(eps) / box if box > 0 else math.inf,
+            }
+        )
+        return xe_post + eps, eAbar(s_late) @ np.asarray(xhat_dec, dtype=float)
 
     def _finish_jump(self, delta: Any, t_ref: float) -> None:
         loop, d, track, flow = self.loop, self.loop.design, self.loop.track, self.loop.flow
