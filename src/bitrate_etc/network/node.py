@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .budget import FramedRateLimited
-from .clock import WallClock
+from .clock import Clock, VirtualClock, WallClock
 from .emulator import ChannelConfig, ConstantLatency, Faults
 from .errors import FrameError, MessageRefused, NetworkUsageError, PeerSilent
 from .frame import FrameKey, FrameKind, frame_overhead_bits
@@ -254,7 +254,10 @@ class Node:
         self.refused: Counter[str] = Counter()
         self.unexpected: Counter[str] = Counter()
         self.started = asyncio.Event()
-        self.clock: WallClock | None = None
+        #: the run's clock: virtual (advanced by the times the messages carry, by the role
+        #: that keeps the frame path's time: :meth:`VirtualClock.observe`), or the wall
+        #: clock once its epoch is known
+        self.clock: Clock | None = VirtualClock(spec.design.t0) if opts.clock == "virtual" else None
         if opts.clock == "wall" and not self.handshake:
             epoch = time.time() if opts.epoch is None else opts.epoch
             self._set_epoch(epoch)
@@ -276,8 +279,13 @@ class Node:
         )
         self.started.set()
 
+    @property
+    def wall(self) -> bool:
+        """The wall clock runs (its epoch is known)."""
+        return isinstance(self.clock, WallClock)
+
     def now(self) -> float:
-        """Simulated time on the wall clock (``nan`` on the virtual clock: messages carry it)."""
+        """Simulated time: the clock's (``nan`` on the wall clock before its epoch)."""
         return self.clock.now() if self.clock is not None else math.nan
 
     def send_raw(self, role: str, data: bytes) -> None:

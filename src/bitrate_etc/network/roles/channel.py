@@ -14,6 +14,7 @@ import zlib
 from collections import Counter
 from typing import Any
 
+from ..clock import VirtualClock
 from ..emulator import ChannelEmulator, Delivery
 from ..errors import FrameError
 from ..frame import FrameKind, decode_frame
@@ -67,9 +68,11 @@ class _Rounds(_Channel):
 
     def __init__(self, node: Node) -> None:
         super().__init__(node)
+        assert isinstance(node.clock, VirtualClock)
+        #: the channel's time: that of the latest message or delivery (the virtual clock)
+        self.clock = node.clock
         self.heap: list[tuple[float, int, int, str, Delivery]] = []
         self.order = 0
-        self.now = self.spec.design.t0
         self.updates = 0
         self.lost_at_controller: list[float] = []
         self.done_timeout = DONE_TIMEOUT if node.opts.recovery else None
@@ -92,10 +95,10 @@ class _Rounds(_Channel):
             return
         data = bytes.fromhex(msg["data"])
         if msg["sender"] != "sensor":  # a restarted controller's request, at the channel's time
-            self.push("ack", data, self.now)
+            self.push("ack", data, self.clock.now())
             return
         t = float(msg["t"])
-        self.now = max(self.now, t)
+        self.clock.observe(t)
         self.push("data", data, t)
         if msg.get("timer") is not None:
             await self.round_(float(msg["timer"]))
@@ -105,7 +108,7 @@ class _Rounds(_Channel):
         limit = min(deadline, self.spec.horizon)
         while self.heap and self.heap[0][0] <= limit:
             t, _p, _o, direction, d = heapq.heappop(self.heap)
-            self.now = max(self.now, t)
+            self.clock.observe(t)
             if direction == "data":
                 await self.to_controller(t, d)
                 continue
@@ -125,7 +128,7 @@ class _Rounds(_Channel):
             reply = await node.get("done", "frame", timeout=self.done_timeout)
             if reply["op"] != "frame":
                 break
-            self.push("ack", bytes.fromhex(reply["data"]), self.now)  # a restarted one's
+            self.push("ack", bytes.fromhex(reply["data"]), self.clock.now())  # a restarted one's
         self.tap(d)
         if reply["op"] == "silence":
             self.lost_at_controller.append(t)

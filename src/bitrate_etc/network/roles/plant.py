@@ -31,7 +31,7 @@ class _Plant:
         self.serving = {"advance": self.serve, "predict": self.predict, "sample": self.sample}
         # the wall clock's recovery protocol: the sensor names the sequence number it had
         # acknowledged, which need not be the count of updates (a frame given up on, a RESYNC)
-        self.by_seq = node.clock is not None and node.opts.recovery
+        self.by_seq = node.wall and node.opts.recovery
         self.last_seq = 0
 
     def reading(self, ev: Any, **extra: Any) -> None:
@@ -72,7 +72,7 @@ class _Plant:
                 self.core.withdraw_sample()
         self.pushes.clear()
         ev = self.core.sample(float(msg["t"]), msg["reason"], msg.get("delta"), msg.get("t_ref"))
-        if msg.get("push") and self.node.clock is not None:
+        if msg.get("push") and self.node.wall:
             # the sampler's reading leaves at t on the wall clock (at once if t is past):
             # the sensor asks ahead and sleeps, so no request waits for a process to wake
             self.pushes.add(asyncio.create_task(self.push(ev, msg.get("id"))))
@@ -92,11 +92,7 @@ class _Plant:
             bytes.fromhex(msg["packet"]),
             None if base is None else BaseState.from_message(base),
             # the wall clock: the actuator applies x̂ when the update really arrived
-            arrival=(
-                float(msg["_at"])
-                if node.clock is not None and node.opts.actuator == "arrival"
-                else None
-            ),
+            arrival=(float(msg["_at"]) if node.wall and node.opts.actuator == "arrival" else None),
         )
         if msg.get("seq") is not None:
             self.last_seq = max(self.last_seq, int(msg["seq"]))
