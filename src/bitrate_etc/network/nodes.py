@@ -51,6 +51,7 @@ from .recovery import (
     pack_resync,
     reception_slot,
     slot_time,
+    tick_index,
     unpack_data,
     unpack_resync,
     within_T_M,
@@ -490,6 +491,10 @@ class ControllerNode:
         payload is the tick and the packet, and a frame is decoded at the slot the rule picks
         after the ``ready`` time given to :meth:`on_frame`. None: the virtual clock's, t_k
         in the payload and the first slot at or after the arrival.
+    grid : without ``recovery``, the wall clock's sampled sensor's period h: a DATA payload
+        is the tick j mod 2^16 of t_k = r_{k-1} + j h and the packet; the frame is decoded
+        at r_k = t_k + Δ(p_k) (an ACK) or, with ``slots``, at the slot the rule picks (an
+        ACK_AT). None: the lossless virtual clock's, decoded at its arrival.
     """
 
     def __init__(
@@ -501,9 +506,11 @@ class ControllerNode:
         horizon: float = math.inf,
         rejoin: bool = False,
         slots: SlotRule | None = None,
+        grid: float | None = None,
     ) -> None:
         self.design = design
         self.slots = slots
+        self.grid = grid
         self.decoder = Decoder(SharedKnowledge.from_design(design))
         self.key = key
         self.window = ReplayWindow()
@@ -539,6 +546,8 @@ class ControllerNode:
         or repeats a sequence number, is refused and logged, never decoded."""
         if self.recovery is not None:
             return self._on_frame_recovery(data, r, self.recovery, r if ready is None else ready)
+        if self.grid is not None:
+            return self._on_frame_sampled(data, r, self.grid, r if ready is None else ready)
         try:
             frame = decode_frame(data, key=self.key)
             if frame.kind is not FrameKind.DATA:
@@ -552,6 +561,48 @@ class ControllerNode:
             return Reception(None, None, str(exc), refusal=type(exc).__name__)
         xhat = self.receive_packet(frame.payload, r)
         return Reception(xhat, encode_frame(Frame.ack(frame.seq), key=self.key), r=r, seq=frame.seq)
+
+    def _on_frame_sampled(self, data: bytes, a: float, h: float, ready: float) -> Reception:
+        """The wall clock without the recovery protocol (:attr:`grid` = h): a DATA frame
+        (tick, packet) arrived at a; its tick gives t_k on the sensor's grid. Decoded at
+        r_k = t_k + Δ(p_k) and answered ACK, or under the slot protocol (:attr:`slots`) at
+        the slot picked for an update that can reach the actuator from ``ready`` on, and
+        answered ACK_AT(seq, m)."""
+        try:
+            frame = decode_frame(data, key=self.key)
+            if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
+                raise FrameError(f"a {frame.kind.name} frame reached the controller")
+            self.window.accept(frame.seq)
+        except FrameError as exc:
+            self.refused.append(str(exc))
+            return Reception(None, None, str(exc), refusal=type(exc).__name__)
+        dec, scheme = self.decoder, self.design.coding
+        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
+        packet = frame.payload[TICK_BYTES:]
+        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
+        t_k = dec.r + tick_index(tick, dec.r, h, a, j_min) * h  # kernel.sample_time's
+        alloc, _ = scheme.unpack(packet)
+        delay = self.design.channel.delay(scheme.delay_argument(alloc))
+        seq, kind = frame.seq, frame.kind
+        if self.slots is None:
+            xhat = self.receive_packet(packet, t_k + delay)
+            ack = encode_frame(Frame.ack(seq), key=self.key)
+            r_k = t_k + delay
+            return Reception(
+                xhat, ack, r=r_k, seq=seq, kind=kind, t_k=t_k, delay=delay, packet=packet
+            )
+        m, r = self.slots.choose(t_k, delay, ready)
+        if m > SLOT_MAX:
+            raise NetworkUsageError(
+                f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
+                f"{m} does not fit the ACK_AT's 16 bits",
+                parameter="frame",
+            )
+        xhat = dec.receive_at(packet, t_k, r)
+        ack = encode_frame(Frame.ack_at(seq, m), key=self.key)
+        return Reception(
+            xhat, ack, r=r, seq=seq, kind=kind, t_k=t_k, delay=delay, slot=m, packet=packet
+        )
 
     def _on_frame_recovery(self, data: bytes, a: float, rec: Recovery, ready: float) -> Reception:
         d, scheme, slots = self.design, self.design.coding, self.slots

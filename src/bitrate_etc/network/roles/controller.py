@@ -16,9 +16,7 @@ import zlib
 from pathlib import Path
 from typing import Any, Protocol
 
-from ...kernel import sample_time
-from ..errors import FrameAuthError, FrameError, FrameReplayed, FrameStale, NetworkUsageError
-from ..frame import Frame, FrameKind, decode_frame, encode_frame
+from ..errors import FrameAuthError, FrameReplayed, FrameStale, NetworkUsageError
 from ..node import (
     ACTUATOR_MARGIN_REAL,
     Node,
@@ -29,7 +27,7 @@ from ..node import (
     wall_recovery_of,
 )
 from ..nodes import ControllerNode, Reception
-from ..recovery import SLOT_MAX, TICK_BYTES, SlotRule, choose_slot, tick_index
+from ..recovery import SlotRule
 from ..runtime import EndpointState, to_plain
 
 __all__ = ["controller_wall_report", "run_controller"]
@@ -181,17 +179,19 @@ class _WallController:
     (:func:`slot_protocol`), at the first slot r = t_k + Δ(p_k) + m h at or after the
     decision time plus :data:`ACTUATOR_MARGIN_REAL` × speed (``--slot-policy earliest``) or
     the latest slot r ≤ t_k + T_M after it (``latest``, :func:`choose_slot`), and answers
-    ACK_AT(seq, m). Each frame's lateness a − (t_k + Δ(p_k)) and, with slots, its delay
-    r − t_k against T_M are recorded."""
+    ACK_AT(seq, m) (:class:`ControllerNode` with a ``grid``). Each frame's lateness
+    a − (t_k + Δ(p_k)) and, with slots, its delay r − t_k against T_M are recorded."""
 
     def __init__(self, node: Node) -> None:
-        self.node, self.spec = node, node.spec
-        self.controller = ControllerNode(self.spec.design, key=node.opts.key)
+        spec, opts = node.spec, node.opts
+        self.node, self.spec = node, spec
+        h, T_M = sensor_period_of(spec), spec.design.T_M
+        self.slot = slot_protocol(opts, spec)
+        slots = SlotRule(h, T_M, opts.slot_policy) if self.slot else None
+        self.controller = ControllerNode(spec.design, key=opts.key, slots=slots, grid=h)
         self.states: list[dict[str, Any]] = []
         self.frames: list[dict[str, Any]] = []
-        self.h = sensor_period_of(self.spec)
-        self.slot = slot_protocol(node.opts, self.spec)
-        self.margin = ACTUATOR_MARGIN_REAL * node.opts.speed
+        self.margin = ACTUATOR_MARGIN_REAL * opts.speed
 
     def start(self) -> None:
         pass
@@ -199,53 +199,24 @@ class _WallController:
     def on_message(self, msg: dict[str, Any]) -> None:
         if msg["op"] != "raw":
             return
+        node, dec, T_M = self.node, self.controller.decoder, self.spec.design.T_M
         a = float(msg["at"])
-        try:
-            frame = decode_frame(msg["data"], key=self.node.opts.key)
-            if frame.kind is not FrameKind.DATA or len(frame.payload) <= TICK_BYTES:
-                raise FrameError(f"a {frame.kind.name} frame reached the controller")
-            self.controller.window.accept(frame.seq)
-        except FrameError as exc:
-            self.controller.refused.append(str(exc))
-            self.frames.append({"arrival": a, "refused": str(exc)})
+        decided = node.now()
+        got = self.controller.on_frame(msg["data"], a, ready=max(a, decided) + self.margin)
+        if got.xhat is None:
+            self.frames.append({"arrival": a, "refused": got.error})
             return
-        self.decode(frame, a)
-
-    def decode(self, frame: Frame, a: float) -> None:
-        """A DATA frame (tick, packet) that arrived at a: decoded at r_k or at its slot."""
-        node, spec, dec = self.node, self.spec, self.controller.decoder
-        scheme, T_M = spec.design.coding, spec.design.T_M
-        tick = int.from_bytes(frame.payload[:TICK_BYTES], "big")
-        packet = frame.payload[TICK_BYTES:]
-        j_min = 0 if dec.k == 0 or dec.r > dec.t_ref else 1
-        t_k = sample_time(dec.r, tick_index(tick, dec.r, self.h, a, j_min), self.h)
-        alloc, _ = scheme.unpack(packet)
-        delay = spec.design.channel.delay(scheme.delay_argument(alloc))
-        r_model = t_k + delay
-        record: dict[str, Any] = {}
-        if self.slot:
-            decided = node.now()
-            ready = max(a, decided) + self.margin
-            m, r_k = choose_slot(t_k, delay, T_M, ready, self.h, node.opts.slot_policy)
-            if m > SLOT_MAX:
-                raise NetworkUsageError(
-                    f"DATA frame {frame.seq} of t_k = {t_k!r} arrived at {a!r}: its slot m = "
-                    f"{m} does not fit the ACK_AT's 16 bits",
-                    parameter="frame",
-                )
-            xhat = dec.receive_at(packet, t_k, r_k)
-            ack = Frame.ack_at(frame.seq, m)
-            record = {"slot": m, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
-        else:
-            r_k = r_model
-            xhat = self.controller.receive_packet(packet, r_k)
-            ack = Frame.ack(frame.seq)
-        if not (self.slot and r_k > spec.horizon):  # a slot after the horizon: the record ends
-            node.send("plant", "update", r=r_k, xhat=xhat, packet=packet.hex())
-        state = EndpointState(frame.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref)
+        assert got.r is not None and got.t_k is not None and got.delay is not None
+        assert got.seq is not None and got.ack is not None
+        r_k, t_k = got.r, got.t_k
+        if not (self.slot and r_k > self.spec.horizon):  # a slot after it: the record ends
+            node.send("plant", "update", r=r_k, xhat=got.xhat, packet=got.packet.hex())
+        state = EndpointState(got.seq, dec.r, dec.xhat_r.copy(), dec.delta, dec.t_ref)
         self.states.append(state.to_message())
-        node.send_raw("channel", encode_frame(ack, key=node.opts.key))
-        self.frames.append({**_lateness_record(frame.seq, t_k, r_k, r_model, a, T_M), **record})
+        node.send_raw("channel", got.ack)
+        record = {"slot": got.slot, "decided": decided, "delay": r_k - t_k, "T_M": T_M}
+        frame = _lateness_record(got.seq, t_k, r_k, t_k + got.delay, a, T_M)
+        self.frames.append(frame | (record if self.slot else {}))
 
     async def finish(self) -> dict[str, Any]:
         return {
