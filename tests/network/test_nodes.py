@@ -76,3 +76,29 @@ def test_one_packet_in_flight(run: be.SimulationResult) -> None:
     sensor.transmit(tx.t, run.trajectory.xe[0], tx.b * tx.Vd, tx.Vd, tx.reason)
     with pytest.raises(be.BitrateEtcError, match="unacknowledged"):
         sensor.transmit(tx.t + 0.1, run.trajectory.xe[0], tx.b * tx.Vd, tx.Vd, tx.reason)
+
+
+def test_the_wall_clocks_lossless_decoding_is_in_the_core(run: be.SimulationResult) -> None:
+    """ControllerNode(grid=h) without the recovery protocol: a sampled DATA frame (tick,
+    packet) arriving late is placed on the sensor's grid and decoded at r_k = t_k + Δ(p_k)
+    (an ACK), or with a SlotRule at its slot (an ACK_AT the sensor applies at the same r)."""
+    from bitrate_etc.network.recovery import SlotRule
+
+    d, h = run.design, 1e-3
+    tx, xe = run.transmissions[0], run.trajectory.xe[0]
+    j = int((tx.t - d.t0) / h)
+    t_j = d.t0 + j * h
+    for slots in (None, SlotRule(h, d.T_M, "earliest")):
+        sensor, ctl, ref = SensorNode(d), ControllerNode(d, grid=h, slots=slots), ControllerNode(d)
+        frame = sensor.transmit_sampled(j, t_j, xe, tx.b * tx.Vd, tx.Vd, tx.reason)
+        r_model = sensor.transmissions[-1].r
+        assert r_model is not None
+        got = ctl.on_frame(frame, r_model + 2e-3, ready=r_model)
+        assert got.xhat is not None and got.ack is not None, got.error
+        assert (got.seq, got.t_k, got.r) == (1, t_j, r_model)
+        np.testing.assert_array_equal(got.xhat, ref.receive_packet(got.packet, r_model))
+        if slots is None:
+            assert sensor.on_ack(got.ack) == 1
+        else:
+            assert sensor.on_ack_at(got.ack, h) == (1, got.slot, got.r)
+        assert ctl.on_frame(frame, r_model + 3e-3).xhat is None  # its sequence number again
