@@ -23,16 +23,11 @@ from .frame import Frame, encode_frame
 from .link import Link
 from .node import Node, NodeOptions, check_sampled_recovery, sensor_period_of, slot_protocol
 from .nodes import ControllerNode, SensorNode
-from .roles.channel import run_channel, run_channel_recovery, run_channel_wall
-from .roles.controller import (
-    run_controller,
-    run_controller_recovery,
-    run_controller_wall,
-    run_controller_wall_recovery,
-)
+from .roles.channel import run_channel
+from .roles.controller import run_controller
 from .roles.injector import run_injector
 from .roles.plant import run_plant
-from .roles.sensor import run_sensor, run_sensor_recovery, run_sensor_wall
+from .roles.sensor import run_sensor
 from .runtime import PlantCore, RunSpec, from_plain, prepare, to_plain
 from .udp import open_endpoint
 
@@ -44,18 +39,8 @@ _ROLE_MAIN = {
     "sensor": run_sensor,
     "controller": run_controller,
     "channel": run_channel,
+    "injector": run_injector,
 }
-_WALL_MAIN = {
-    "sensor": run_sensor_wall,
-    "controller": run_controller_wall,
-    "channel": run_channel_wall,
-}
-_RECOVERY_MAIN = {
-    "sensor": run_sensor_recovery,
-    "controller": run_controller_recovery,
-    "channel": run_channel_recovery,
-}
-_WALL_RECOVERY_MAIN = {"sensor": run_sensor_wall, "controller": run_controller_wall_recovery}
 
 
 #: real seconds between the wake-ups of a wall-clock process's keep-awake task
@@ -153,20 +138,18 @@ async def _run(opts: NodeOptions, running: list[asyncio.Task[Any]], nodes: list[
     awake = asyncio.create_task(_keep_awake()) if opts.clock == "wall" else None
     try:
         await node.wait_start()
-        main = _WALL_MAIN.get(opts.role) if opts.clock == "wall" else None
-        if opts.recovery and opts.clock == "virtual":
-            main = _RECOVERY_MAIN.get(opts.role, main)
-        elif opts.recovery and opts.role in _WALL_RECOVERY_MAIN:
-            if not slot_protocol(opts, spec):
-                raise NetworkUsageError(
-                    "the recovery protocol on the wall clock needs the slot protocol (a "
-                    "delayed design, --actuator arrival)",
-                    parameter="--recovery",
-                )
-            main = _WALL_RECOVERY_MAIN[opts.role]
-        if opts.role == "injector":
-            main = run_injector
-        task = asyncio.create_task((main or _ROLE_MAIN[opts.role])(node))
+        wall_recovery = opts.recovery and opts.clock == "wall"
+        if (
+            wall_recovery
+            and opts.role in ("sensor", "controller")
+            and not slot_protocol(opts, spec)
+        ):
+            raise NetworkUsageError(
+                "the recovery protocol on the wall clock needs the slot protocol (a "
+                "delayed design, --actuator arrival)",
+                parameter="--recovery",
+            )
+        task = asyncio.create_task(_ROLE_MAIN[opts.role](node))
         running.append(task)
         await task
     finally:
