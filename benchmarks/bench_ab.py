@@ -20,6 +20,7 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
@@ -41,6 +42,13 @@ def _import_revision(rev: str) -> object:
     return importlib.import_module("bitrate_etc_ab")
 
 
+def _design(mod: Any, exp: Any) -> Any:
+    """The design of ``exp`` by a revision's package: ``design_from_experiment`` (or, in
+    revisions before the record was split from its building, ``Design.from_experiment``)."""
+    build = getattr(mod, "design_from_experiment", None)
+    return build(exp) if build is not None else mod.Design.from_experiment(exp)
+
+
 def main(rev: str, rounds: int = 7) -> None:
     import bitrate_etc as new
 
@@ -56,7 +64,7 @@ def main(rev: str, rounds: int = 7) -> None:
         ).stdout
         exps = {"new": new.load_experiment(path), "old": old.loads_experiment(old_text)}  # type: ignore[attr-defined]
         mods = {"new": new, "old": old}
-        designs = {k: mods[k].Design.from_experiment(exps[k]) for k in mods}  # type: ignore[attr-defined]
+        designs = {k: _design(mods[k], exps[k]) for k in mods}
         times: dict[str, list[float]] = {"new": [], "old": []}
         counts = {}
         for i in range(rounds):

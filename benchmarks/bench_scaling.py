@@ -99,7 +99,7 @@ def _plants(n: int, rng: np.random.Generator) -> list[be.Experiment]:
         data["disturbance"] = {"nu": 0.0}
         exp = parse_experiment({"title": f"n = {n}", **data}, source="<bench>")
         try:
-            d = be.Design.from_experiment(exp)
+            d = be.design_from_experiment(exp)
         except be.BitrateEtcError:
             continue
         if np.linalg.cond(np.linalg.eig(d.A)[1]) > 1e6:
@@ -116,7 +116,7 @@ def dimension_table(repeat: int) -> list[tuple[int, float, float, float, int]]:
     for n in DIMS:
         ours_tx, base_tx, ratios, counts = [], [], [], []
         for exp in _plants(n, rng):
-            d = be.Design.from_experiment(exp)
+            d = be.design_from_experiment(exp)
             t_o, r = _median_time(lambda exp=exp: be.simulate(exp), repeat)
             if not r.success or r.summary.count < 2:  # type: ignore[attr-defined]
                 continue

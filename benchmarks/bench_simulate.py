@@ -130,7 +130,7 @@ def median_time(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
 
 def main() -> None:
     exp = be.load_experiment(scenario_path("inst-p12"))
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     horizon = exp.simulation.horizon
     bits = exp.simulation.bits
 

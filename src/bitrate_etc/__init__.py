@@ -33,7 +33,8 @@ _EXPORTS: dict[str, str] = {
     "Plant": "plant",
     "RateLimited": "channel",
     "SimulationResult": "result",
-    "build_design": "design",
+    "build_design": "build",
+    "design_from_experiment": "build",
     "compare": "comparison",
     "design_periodic": "timetriggered",
     "load_experiment": "experiment",
@@ -62,13 +63,14 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # what type checkers and IDEs see: the same names, imported eagerly
+    from .build import build_design as build_design
+    from .build import design_from_experiment as design_from_experiment
     from .channel import ConstantDelay as ConstantDelay
     from .channel import Instantaneous as Instantaneous
     from .channel import RateLimited as RateLimited
     from .coding.modal import modal_design as modal_design
     from .comparison import compare as compare
     from .design import Design as Design
-    from .design import build_design as build_design
     from .errors import BitrateEtcError as BitrateEtcError
     from .errors import GuaranteeViolated as GuaranteeViolated
     from .errors import InfeasibleDesign as InfeasibleDesign

@@ -1,7 +1,7 @@
 """The design calculator's parts: validation helpers, the quantities of Sections III to V,
 and the paper's assumptions as a registry of small checks.
 
-:func:`bitrate_etc.design.build_design` validates the inputs (:func:`validate`), derives
+:func:`bitrate_etc.build.build_design` validates the inputs (:func:`validate`), derives
 every quantity on demand from them (:class:`Quantities`, each property one equation of the
 paper) and runs the registry :data:`PAPER_CHECKS` in order. A check reads the quantities
 it needs, so a strict design stops at the first failed assumption before anything that
@@ -39,7 +39,7 @@ KAPPA_P_MAX = 1e8
 
 @dataclass(frozen=True)
 class Inputs:
-    """The validated inputs of :func:`~bitrate_etc.design.build_design`."""
+    """The validated inputs of :func:`~bitrate_etc.build.build_design`."""
 
     plant: Plant
     K: FloatArray

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ._linalg import FloatArray
+from .build import design_from_experiment
 from .design import Design
 from .errors import BitrateEtcError
 from .experiment import Experiment
@@ -193,7 +194,7 @@ def compare(
     for kind in ("hypercube", "modal"):
         exp = experiment.with_updates({"quantizer.kind": kind, "simulation.horizon": H})
         try:
-            design = Design.from_experiment(exp)
+            design = design_from_experiment(exp)
         except BitrateEtcError as exc:
             rows.append(LoopRow(f"event / {kind}", "event", kind, f"n/a: {exc}"))
             rows.append(LoopRow(f"time / {kind}", "time", kind, f"n/a: {exc}"))
@@ -250,7 +251,7 @@ def compare(
     if timing_exp is not None:
         rows.append(_timing_row(timing_exp.with_updates({"simulation.horizon": H}), H))
     if base is None:
-        base = Design.from_experiment(experiment)
+        base = design_from_experiment(experiment)
     return CompareResult(
         title=experiment.title,
         horizon=H,
@@ -264,7 +265,7 @@ def _timing_row(exp: Experiment, H: float) -> LoopRow:
     ch = exp.channel
     label = "event / timing"
     try:
-        design = Design.from_experiment(exp)
+        design = design_from_experiment(exp)
     except BitrateEtcError as exc:
         return LoopRow(label, "event", "timing", f"n/a: {exc}")
     res = simulate(exp)

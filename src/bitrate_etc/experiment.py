@@ -28,7 +28,6 @@ from pydantic import (
 )
 
 from .errors import InvalidExperiment
-from .schemes import scheme_names
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -158,7 +157,7 @@ class ChannelSpec(_Spec):
     T_fraction: PositiveFloat | None = None
     T: PositiveFloat | None = None
     #: "auto": a feasible T_M (the paper's rule when it is feasible); "paper": Section VI's
-    #: 0.8 min{Gamma1(1,1), T, T*}; or seconds (see bitrate_etc.design.choose_T_M)
+    #: 0.8 min{Gamma1(1,1), T, T*}; or seconds (see bitrate_etc.build.choose_T_M)
     T_M: Literal["auto", "paper"] | Annotated[float, Field(ge=0.0)] = "auto"
     delay: Literal["T_M", "uniform", "worst", "zero"] | Annotated[float, Field(ge=0.0)] = 0.0
     rate_bps: PositiveFloat | None = None
@@ -261,17 +260,10 @@ class QuantizerSpec(_Spec):
     ``"modal"`` bounds the error per block of the real modal form of A
     (docs/theory/modal-quantizer.md)."""
 
+    #: a scheme of :func:`bitrate_etc.schemes.scheme_names`, checked where the design is
+    #: built (:func:`bitrate_etc.build.design_from_experiment`): the schema sits below the
+    #: registry
     kind: str = "hypercube"
-
-    @field_validator("kind")
-    @classmethod
-    def _registered(cls, v: str) -> str:
-        if v not in scheme_names():
-            raise ValueError(
-                f"unknown coding scheme {v!r}; registered: "
-                + ", ".join(repr(s) for s in scheme_names())
-            )
-        return v
 
 
 class Experiment(_Spec):

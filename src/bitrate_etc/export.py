@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .build import build_design
 from .channel import ConstantDelay, Instantaneous, RateLimited
-from .design import build_design
 from .errors import InvalidExperiment, OutputExists
 from .plant import Plant
 from .plots import STANDARD

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._linalg import FloatArray, single_threaded_blas
+from .build import design_from_experiment
 from .coding.base import NoAllocation
 from .conditions import Condition
 from .design import Design
@@ -71,14 +72,14 @@ def simulate(
     experiment : an :class:`~bitrate_etc.experiment.Experiment` (its design, disturbance,
         bit policy, horizon, grid and every other ``[simulation]`` key are used) or a
         :class:`~bitrate_etc.design.Design`. A design built by
-        :meth:`~bitrate_etc.design.Design.from_experiment` keeps its experiment and runs
-        with that experiment's settings: ``simulate(Design.from_experiment(exp))`` is
-        ``simulate(exp)``. A design of :func:`~bitrate_etc.design.build_design` runs
+        :func:`~bitrate_etc.build.design_from_experiment` keeps its experiment and runs
+        with that experiment's settings: ``simulate(design_from_experiment(exp))`` is
+        ``simulate(exp)``. A design of :func:`~bitrate_etc.build.build_design` runs
         with the defaults below.
     bits : bit policy: ``"minimum"``, ``"max"``, a list (then minimum), or a callable
         ``f(BitContext) -> int``; overrides the experiment's.
     disturbance : overrides the experiment's (default with a design of
-        :func:`~bitrate_etc.design.build_design`: zero).
+        :func:`~bitrate_etc.build.build_design`: zero).
     horizon, grid : the time horizon (s) and the number of uniform output intervals.
     seed : for random disturbances without their own seed; recorded in the result.
     throw : raise :class:`~bitrate_etc.errors.GuaranteeViolated` if a monitor fires.
@@ -100,7 +101,7 @@ def simulate(
     """
     if isinstance(experiment, Experiment):
         with single_threaded_blas():  # the design's expm calls are tiny too
-            design = Design.from_experiment(experiment)
+            design = design_from_experiment(experiment)
     elif isinstance(experiment, Design):
         design = experiment
     else:
@@ -108,7 +109,7 @@ def simulate(
             f"simulate() takes an Experiment or a Design; got {type(experiment).__name__}",
             parameter="experiment",
         )
-    source = design.experiment  # the experiment of Design.from_experiment, else None
+    source = design.experiment  # the experiment of design_from_experiment, else None
     if source is not None:
         sim = source.simulation
         horizon = sim.horizon if horizon is None else horizon

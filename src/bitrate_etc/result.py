@@ -348,8 +348,3 @@ class SimulationResult:
             Path(path).write_text(text + "\n", encoding="utf-8")
         return text
 
-    def plot(self, kind: str = "overview", **kwargs: Any) -> Any:
-        """Draw a standard figure (see :mod:`bitrate_etc.plots`)."""
-        from . import plots  # a convenience: the figures sit above the results
-
-        return plots.plot(self, kind, **kwargs)

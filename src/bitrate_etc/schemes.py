@@ -1,6 +1,6 @@
 """The registry of coding schemes: the names ``[quantizer] kind`` accepts.
 
-Each entry turns the paper's design (built by :func:`bitrate_etc.design.build_design`
+Each entry turns the paper's design (built by :func:`bitrate_etc.build.build_design`
 with the hypercube quantizer (13)) into the design of its scheme: its coding object, its
 constants and its own checks. A new scheme is one module implementing
 :class:`~bitrate_etc.coding.base.CodingScheme` and a design function, plus one

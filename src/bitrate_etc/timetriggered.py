@@ -33,7 +33,7 @@ import numpy as np
 
 from . import bounds as bd
 from ._linalg import FloatArray
-from .coding import endpoints
+from .coding.endpoints import endpoints
 from .design import Design
 from .disturbance import ZeroDisturbance
 from .errors import InfeasibleDesign

@@ -244,14 +244,14 @@ def test_result_plot_every_kind(example):
     from matplotlib.figure import Figure
 
     from bitrate_etc import load_experiment, simulate
-    from bitrate_etc.plots import KINDS
+    from bitrate_etc.plots import KINDS, plot
 
     r = simulate(load_experiment(example("inst-p20")))
     for kind in KINDS:
-        assert isinstance(r.plot(kind), Axes), kind
-    assert isinstance(r.plot(), Figure)
+        assert isinstance(plot(r, kind), Axes), kind
+    assert isinstance(plot(r), Figure)
     with pytest.raises(ValueError, match="spectrum"):
-        r.plot("spectrum")
+        plot(r, "spectrum")
     import matplotlib.pyplot as plt
 
     plt.close("all")

@@ -25,7 +25,7 @@ def _rate_file(tmp_path: Path, rate: float) -> str:
 
 def test_frame_budget_of_the_paper_frame() -> None:
     """n = 2, pbar = 20: 40 payload + 8 header bits, 80 of frame; 64 more with a tag."""
-    d = be.Design.from_experiment(be.load_experiment(scenario_path("delayed-sim1")))
+    d = be.design_from_experiment(be.load_experiment(scenario_path("delayed-sim1")))
     b = frame_budget(d)
     assert (b.payload_bits, b.header_bits, b.padding_bits, b.overhead_bits) == (40, 8, 0, 80)
     assert b.frame_bits == 128 and b.ack_bits == 80
@@ -35,12 +35,12 @@ def test_frame_budget_of_the_paper_frame() -> None:
 def test_a_rate_the_paper_accepts_but_the_frames_do_not_is_refused(tmp_path: Path) -> None:
     """50 kbit/s: n pbar / rate = 0.8 ms <= T_M = 1.1 ms, but the 128-bit frame takes
     2.56 ms; refused, naming the parameter, the rule and the least rate (116364 bit/s)."""
-    d = be.Design.from_experiment(be.load_experiment(_rate_file(tmp_path, 50000.0)))
+    d = be.design_from_experiment(be.load_experiment(_rate_file(tmp_path, 50000.0)))
     with pytest.raises(InfeasibleDesign, match=r"least rate is 116364 bit/s") as exc:
         framed_design(d)
     assert exc.value.parameter == "channel.rate_bps"
     ok = framed_design(
-        be.Design.from_experiment(be.load_experiment(_rate_file(tmp_path, 200000.0)))
+        be.design_from_experiment(be.load_experiment(_rate_file(tmp_path, 200000.0)))
     )
     assert isinstance(ok.channel, FramedRateLimited)
     assert ok.channel.delay(20) == 128 / 200000.0

@@ -23,7 +23,7 @@ DOCUMENTED_STOPS = {"wire_format", "transmission_cap"}
 def _check(run: dict) -> None:  # type: ignore[type-arg]
     exp = parse_experiment({"title": "random plant", **run}, source="<random plant>")
     try:
-        design = be.Design.from_experiment(exp)
+        design = be.design_from_experiment(exp)
     except be.InfeasibleDesign as exc:  # refused with a reason: fine
         assert exc.rule and exc.parameter
         return
@@ -77,7 +77,7 @@ def test_auto_T_M_is_never_the_reason_a_design_is_refused() -> None:
             run = _with_trigger(data, "delayed", quantizer, 20.0)
             exp = parse_experiment({"title": "auto T_M", **run}, source="<random plant>")
             try:
-                be.Design.from_experiment(exp)
+                be.design_from_experiment(exp)
             except be.InfeasibleDesign as exc:
                 if exc.parameter in ("channel.T_M", "channel.delay"):
                     refused.append((quantizer, str(exc)))

@@ -36,14 +36,14 @@ def _w_negative(kind: str) -> be.Experiment:
 def test_w_not_positive_is_refused_before_T_M_is_chosen(kind: str, strict: bool) -> None:
     # the modal scheme's T_M = "auto" probed Gamma1 with eps(t0) < 0 (c < 0 from W < 0)
     with pytest.raises(InfeasibleDesign, match=r"W = .* is not positive") as info:
-        be.Design.from_experiment(_w_negative(kind), strict=strict)
+        be.design_from_experiment(_w_negative(kind), strict=strict)
     assert info.value.parameter == "performance.beta"
     assert info.value.rule == "(15a)"
 
 
 def test_phi_and_T_star_beyond_binary64_are_infinite() -> None:
     # theta tau past 709: expm1 overflowed inside T*'s bracket search
-    k = be.Design.from_experiment(be.load_experiment(scenario_path("inst-p12"))).constants
+    k = be.design_from_experiment(be.load_experiment(scenario_path("inst-p12"))).constants
     assert bd.phi(k, 200.0, 2.0**-12) == math.inf  # was nan: 0 * inf with c2 = 0
     assert bd.phi(k, 1e4, 2.0**-12) == math.inf
     assert bd._expm1_over(k.theta, 1e4) == math.inf
@@ -84,13 +84,13 @@ def test_timing_beyond_its_limit_is_refused_not_strict_too() -> None:
     exp = _timing(**{"channel.delay_bound": 3.0, "initial.x0": [1e-3, -1e-3]})
     for strict in (True, False):
         with pytest.raises(InfeasibleDesign) as info:
-            be.Design.from_experiment(exp, strict=strict)
+            be.design_from_experiment(exp, strict=strict)
         assert info.value.parameter is not None
 
 
 def test_timing_run_past_max_transmissions_is_refused_before_it_starts() -> None:
     exp = _timing(**{"simulation.horizon": 40.0})
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     most = d.coding.max_transmissions(40.0)
     r = be.simulate(exp)
     assert r.status == "success"

@@ -17,7 +17,7 @@ PUB = {p.key: p for p in PUBLISHED}
 
 
 def design(name: str) -> be.Design:
-    return be.Design.from_experiment(be.load_experiment(scenario_path(name)))
+    return be.design_from_experiment(be.load_experiment(scenario_path(name)))
 
 
 def test_P_section_VI() -> None:

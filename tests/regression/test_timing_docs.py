@@ -27,7 +27,7 @@ def _paper(nu: float) -> be.Design:
             "channel.delay_bound": None,
         }
     )
-    return be.Design.from_experiment(exp)
+    return be.design_from_experiment(exp)
 
 
 def test_the_guarantee_and_the_disturbance_cost() -> None:
@@ -58,7 +58,7 @@ def test_bytes_on_the_wire_are_whole_bytes_of_the_payload() -> None:
 @pytest.mark.parametrize("factor", [1.02, 1.05])
 def test_delays_beyond_gamma_break_the_per_packet_bounds(factor: float) -> None:
     """Reception times are exact and Δ_k ≤ γ: a delay 2 % or 5 % above γ is caught."""
-    design = be.Design.from_experiment(be.load_experiment(EXP))
+    design = be.design_from_experiment(be.load_experiment(EXP))
     late = dataclasses.replace(design, channel=UnknownDelay(factor * 1e-3, "worst"))
     r = be.simulate(late, horizon=30.0)
     assert not next(m for m in r.monitors if m.name == "threshold_residual").ok

@@ -14,7 +14,7 @@ FILES = sorted((Path(__file__).resolve().parents[2] / "examples" / "compare").gl
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_compare_examples_are_feasible_designs(path: Path) -> None:
     exp = be.load_experiment(path)
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     assert d.trigger == "bounded" and d.pbar == 20
 
 

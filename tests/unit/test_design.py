@@ -22,7 +22,7 @@ def base(name: str = "inst-p12") -> be.Experiment:
 
 
 def build(exp: be.Experiment) -> be.Design:
-    return be.Design.from_experiment(exp)
+    return be.design_from_experiment(exp)
 
 
 def test_constants_of_lemma_IV1() -> None:
@@ -320,7 +320,7 @@ def test_x_outside_initial_box() -> None:
 
 
 def test_non_strict_design_records_failures() -> None:
-    d = be.Design.from_experiment(base().with_updates({"channel.pbar": 3}), strict=False)
+    d = be.design_from_experiment(base().with_updates({"channel.pbar": 3}), strict=False)
     failed = [c.name for c in d.checks if not c.ok]
     assert failed == ["h_ch_t0"]
 
@@ -341,7 +341,7 @@ def test_rate_limited_overhead_bits_enter_the_delay_and_the_design() -> None:
     assert "overhead_bits" not in RateLimited(rate_bps=1000.0, n=2).to_dict()
     exp = be.load_experiment(scenario_path("delayed-sim1"))
     fast = exp.with_updates({"channel.delay": 0.0, "channel.rate_bps": 1e5})
-    assert be.Design.from_experiment(fast).channel.delay(12) == 24 / 1e5
+    assert be.design_from_experiment(fast).channel.delay(12) == 24 / 1e5
     slow = fast.with_updates({"channel.overhead_bits": 10_000})
     with pytest.raises(be.InfeasibleDesign, match="Delta"):
-        be.Design.from_experiment(slow)
+        be.design_from_experiment(slow)

@@ -26,7 +26,7 @@ x0 = [6.0, -4.0]
 
 def test_minimal_file_uses_the_paper_defaults() -> None:
     exp = loads_experiment(MINIMAL)
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     assert d.Vd0 == pytest.approx(1.1 * d.V(d.x0))
     assert d.de0 == 12.0
     assert pytest.approx(0.5 * d.gamma1) == d.T
@@ -66,7 +66,7 @@ def test_errors_name_their_location(text: str, where: str) -> None:
 def test_wrong_shape_names_the_key() -> None:
     exp = loads_experiment(MINIMAL.replace("K = [[2.0, -8.0]]", "K = [[2.0, -8.0, 1.0]]"))
     with pytest.raises(InvalidExperiment, match=r"controller.K.*1x3.*1x2"):
-        be.Design.from_experiment(exp)
+        be.design_from_experiment(exp)
 
 
 def test_negative_horizon_is_refused() -> None:
@@ -101,7 +101,7 @@ beta_fraction = 0.8
 [initial]
 x0 = [1.0, -0.5, 0.2]
 """
-    d = be.Design.from_experiment(loads_experiment(text))
+    d = be.design_from_experiment(loads_experiment(text))
     eig = sorted(np.linalg.eigvals(d.Abar), key=lambda z: (z.real, z.imag))
     np.testing.assert_allclose(eig, [-1.5 - 1.5j, -1.5 + 1.5j, -1.0], atol=1e-9)
 

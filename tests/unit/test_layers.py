@@ -58,9 +58,12 @@ def _resolve(module: str, level: int, target: str | None, mods: dict[str, Path])
     return ".".join([*base, *([target] if target else [])])
 
 
-def imports_of(module: str, mods: dict[str, Path], source: str | None = None) -> set[str]:
+def imports_of(
+    module: str, mods: dict[str, Path], source: str | None = None, *, typing: bool = False
+) -> set[str]:
     """The modules of the package that ``module`` imports (see the module docstring);
-    ``source``: its text, if not the file's."""
+    ``source``: its text, if not the file's; ``typing``: the ``if TYPE_CHECKING:`` imports
+    too."""
     if source is None:
         source = mods[module].read_text(encoding="utf-8")
     tree = ast.parse(source, filename=str(mods.get(module, module)))
@@ -84,7 +87,7 @@ def imports_of(module: str, mods: dict[str, Path], source: str | None = None) ->
         while stack:
             n = stack.pop()
             found.append(n)
-            if isinstance(n, ast.If) and "TYPE_CHECKING" in ast.unparse(n.test):
+            if not typing and isinstance(n, ast.If) and "TYPE_CHECKING" in ast.unparse(n.test):
                 stack.extend(n.orelse)
                 continue
             stack.extend(ast.iter_child_nodes(n))
@@ -110,9 +113,9 @@ def imports_of(module: str, mods: dict[str, Path], source: str | None = None) ->
     return out
 
 
-def import_graph() -> dict[str, set[str]]:
+def import_graph(*, typing: bool = False) -> dict[str, set[str]]:
     mods = modules()
-    return {m: imports_of(m, mods) for m in mods}
+    return {m: imports_of(m, mods, typing=typing) for m in mods}
 
 
 def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -240,11 +243,12 @@ def test_the_graph_reads_relative_and_in_function_imports() -> None:
         "bitrate_etc.rates",
     }
     # and the real files: the in-function and TYPE_CHECKING imports are there
-    assert "bitrate_etc.plots" in g["bitrate_etc.result"]  # SimulationResult.plot
+    assert "bitrate_etc.environment" in g["bitrate_etc.result"]
+    assert "bitrate_etc.build" in g["bitrate_etc.sweep.report"]
     assert "bitrate_etc.design" not in g["bitrate_etc.coding.endpoints"]  # TYPE_CHECKING only
     assert "bitrate_etc.result" not in g["bitrate_etc.plots"]  # TYPE_CHECKING only
     # importing coding.quantizer runs coding/__init__ (not for coding's own modules)
-    assert {"bitrate_etc.coding", "bitrate_etc.coding.quantizer"} <= g["bitrate_etc.design"]
+    assert {"bitrate_etc.coding", "bitrate_etc.coding.quantizer"} <= g["bitrate_etc.build"]
     assert "bitrate_etc.coding" not in g["bitrate_etc.coding.endpoints"]
 
 
@@ -262,6 +266,19 @@ def test_no_import_cycles() -> None:
         + "; ".join("{" + ", ".join(_short(m) for m in comp) + "}" for comp in groups)
     )
 
+
+
+def test_no_import_cycles_with_the_typing_imports() -> None:
+    """Neither through the ``if TYPE_CHECKING:`` imports: a module names in annotations only
+    the types of the layers below it (the design record below its building and the coding
+    schemes that adapt it; the results below the figures)."""
+    g = import_graph(typing=True)
+    found = cycles(g)
+    assert not found, "import cycles through typing imports:\n" + "\n".join(
+        "  " + " -> ".join(_short(m) for m in c) for c in found
+    )
+    assert "bitrate_etc.design" in g["bitrate_etc.coding.modal"]  # the TYPE_CHECKING one
+    assert "bitrate_etc.build" not in g["bitrate_etc.design"]
 
 def test_no_public_name_shadows_a_submodule() -> None:
     """A public attribute of ``bitrate_etc`` that is not a module must not carry the name
@@ -288,6 +305,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("result",),
     ("coding", "policies"),
     ("calculator", "schemes", "design", "triggers", "experiment"),
+    ("build",),
     ("network", "network.frame", "network.nodes", "network.emulator", "network.clock",
      "network.udp", "network.errors"),
     ("flow", "numerical", "events", "kernel", "loop", "threshold_loop", "timetriggered"),
@@ -296,7 +314,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "network.budget"),
     ("cli",),
 )  # fmt: skip
-UPWARD = {("bitrate_etc.result", "bitrate_etc.plots")}
+UPWARD: set[tuple[str, str]] = set()
 
 
 def _layer_of(module: str) -> int | None:

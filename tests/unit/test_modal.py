@@ -265,7 +265,7 @@ def test_modal_design_reports_norm_A_and_its_modal_rate_apart() -> None:
     from pathlib import Path
 
     paper = Path(__file__).resolve().parents[2] / "examples" / "paper"
-    d = be.Design.from_experiment(be.load_experiment(paper / "inst-p12.toml"))
+    d = be.design_from_experiment(be.load_experiment(paper / "inst-p12.toml"))
     m = modal_design(d)
     norm = float(np.linalg.norm(d.A, 2))
     assert m.to_dict()["norm_A_2"] == d.to_dict()["norm_A_2"] == pytest.approx(norm, rel=1e-15)

@@ -1,6 +1,6 @@
 """One experiment, one run: every entry point that takes an experiment runs the same loop.
 
-``simulate(exp)`` and ``simulate(Design.from_experiment(exp))`` read the same
+``simulate(exp)`` and ``simulate(design_from_experiment(exp))`` read the same
 ``[simulation]`` and ``[disturbance]`` tables; the sweep runner, the CLI, ``compare`` and
 the network runtime's run spec read them as ``simulate`` does.
 """
@@ -53,7 +53,7 @@ CASES = [
 @pytest.mark.parametrize(("path", "updates"), CASES)
 def test_design_of_an_experiment_runs_the_experiment(path: str, updates: dict) -> None:
     exp = be.load_experiment(ROOT / path).with_updates(updates)
-    design = be.Design.from_experiment(exp)
+    design = be.design_from_experiment(exp)
     assert design.experiment is exp
     _same_run(be.simulate(exp), be.simulate(design))
 
@@ -61,20 +61,20 @@ def test_design_of_an_experiment_runs_the_experiment(path: str, updates: dict) -
 def test_the_disturbed_paper_run_keeps_its_disturbance() -> None:
     """The case of the issue: the Design used to drop the rotating disturbance."""
     exp = be.load_experiment(scenario_path("delayed-disturbed"))
-    r = be.simulate(be.Design.from_experiment(exp))
+    r = be.simulate(be.design_from_experiment(exp))
     assert r.disturbance["kind"] != "zero" and r.horizon == exp.simulation.horizon
     assert r.summary.count == be.simulate(exp).summary.count
 
 
 def test_overrides_apply_to_a_design_as_to_its_experiment() -> None:
     exp = be.load_experiment(scenario_path("inst-p12"))
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     _same_run(be.simulate(exp, horizon=5.0, grid=100), be.simulate(d, horizon=5.0, grid=100))
 
 
 def test_a_built_design_keeps_the_documented_defaults() -> None:
     exp = be.load_experiment(scenario_path("delayed-disturbed"))
-    d = be.Design.from_experiment(exp)
+    d = be.design_from_experiment(exp)
     import dataclasses
 
     bare = dataclasses.replace(d, experiment=None)

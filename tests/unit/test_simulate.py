@@ -144,7 +144,7 @@ def test_rate_limited_channel() -> None:
 
 
 def test_disturbances_are_exact_and_bounded() -> None:
-    d = be.Design.from_experiment(short("delayed-disturbed"))
+    d = be.design_from_experiment(short("delayed-disturbed"))
     for dist in (
         Rotating(2, 0.01, 0.5),
         ConstantDisturbance(2, 0.01, [1.0, 1.0]),
@@ -179,7 +179,7 @@ def test_random_disturbance_is_seeded_and_recorded() -> None:
 
 
 def test_callable_disturbance_is_numerical_and_flagged() -> None:
-    d = be.Design.from_experiment(short("delayed-disturbed"))
+    d = be.design_from_experiment(short("delayed-disturbed"))
     cd = CallableDisturbance(lambda t: 0.01 * np.array([np.sin(0.5 * t), np.cos(0.5 * t)]), 0.01)
     rn = be.simulate(d, disturbance=cd, horizon=6.0, grid=60)
     rx = be.simulate(d, disturbance=Rotating(2, 0.01, 0.5), horizon=6.0, grid=60)
@@ -193,7 +193,7 @@ def test_callable_disturbance_is_numerical_and_flagged() -> None:
 
 def test_monitor_violation_is_loud() -> None:
     """A disturbance beyond the design's nu breaks the guarantee and the run says so."""
-    d = be.Design.from_experiment(short("delayed-disturbed"))
+    d = be.design_from_experiment(short("delayed-disturbed"))
     big = ConstantDisturbance(2, 3.0, [0.0, 1.0])
     r = be.simulate(d, disturbance=big, horizon=8.0, grid=400)
     assert r.status == "violation" and not r.success

@@ -171,7 +171,7 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_malformed_packets_are_refused() -> None:
-    sch = be.Design.from_experiment(_exp()).coding
+    sch = be.design_from_experiment(_exp()).coding
     assert isinstance(sch, TimingScheme)
     with pytest.raises(ValueError):
         sch.parse_event(b"\x5f")  # non-zero padding after a 2-bit packet
@@ -183,24 +183,24 @@ def test_malformed_packets_are_refused() -> None:
 def test_what_the_timing_scheme_refuses_and_needs() -> None:
     exp = _exp()
     with pytest.raises(be.InvalidExperiment, match="no thresholds of its own"):
-        be.Design.from_experiment(exp.with_updates({"quantizer.kind": "hypercube"}))
+        be.design_from_experiment(exp.with_updates({"quantizer.kind": "hypercube"}))
     with pytest.raises(be.InvalidExperiment, match='trigger = "threshold"'):
-        be.Design.from_experiment(exp.with_updates({"simulation.trigger": "bounded"}))
+        be.design_from_experiment(exp.with_updates({"simulation.trigger": "bounded"}))
     with pytest.raises(be.InvalidExperiment, match="unknown bounded delay"):
-        be.Design.from_experiment(
+        be.design_from_experiment(
             exp.with_updates({"channel.delay": 0.0, "channel.delay_bound": None})
         )
     with pytest.raises(be.InvalidExperiment):
         exp.with_updates({"channel.delay_bound": None})  # "uniform" needs its bound
     with pytest.raises(be.InfeasibleDesign) as info:  # beyond Gamma1(b(t0), eps(t0)) = 1.53 ms
-        be.Design.from_experiment(exp.with_updates({"channel.delay_bound": 0.002}))
+        be.design_from_experiment(exp.with_updates({"channel.delay_bound": 0.002}))
     assert info.value.parameter == "channel.delay_bound"
     with pytest.raises(be.InvalidExperiment, match="design constants"):
         be.simulate(exp, bits="max")
 
 
 def test_design_records_the_timing_checks() -> None:
-    d = be.Design.from_experiment(_exp())
+    d = be.design_from_experiment(_exp())
     names = [c.name for c in d.checks]
     assert d.trigger == "threshold" and d.quantizer == "timing"
     assert "instantaneous" not in names
@@ -337,7 +337,7 @@ def test_a_reception_clock_keeps_the_guarantee_and_both_ends_identical(pattern: 
 def test_a_tick_the_design_does_not_count_breaks_the_per_packet_bounds() -> None:
     """The same clock (tick 0.1 ms, 10 % of γ) under a design made for γ alone: with
     Δ_k = γ an event leaves its decoder window, which the design for γ + tick covers."""
-    design = be.Design.from_experiment(_exp())
+    design = be.design_from_experiment(_exp())
     late = dataclasses.replace(design, channel=UnknownDelay(1e-3, "worst", 1e-4))
     r = be.simulate(late, horizon=40.0)
     assert not next(m for m in r.monitors if m.name == "threshold_residual").ok
@@ -347,13 +347,13 @@ def test_a_tick_the_design_does_not_count_breaks_the_per_packet_bounds() -> None
 
 def test_a_tick_too_coarse_for_the_design_is_refused_with_the_numbers() -> None:
     with pytest.raises(be.InfeasibleDesign) as info:  # 1 ms + 0.6 ms > Γ1 = 1.53 ms
-        be.Design.from_experiment(_tick_exp(6e-4, "uniform"))
+        be.design_from_experiment(_tick_exp(6e-4, "uniform"))
     err = info.value
     assert err.parameter == "channel.clock_tick"
     for words in ("0.0006 s", "0.0016 s", "Gamma1(b(t0), eps(t0)) = 0.00152881 s", "0.000529"):
         assert words in str(err)
     with pytest.raises(be.InfeasibleDesign) as info:  # γ alone fails: γ is named, not the tick
-        be.Design.from_experiment(
+        be.design_from_experiment(
             _exp(**{"channel.delay_bound": 0.002, "channel.clock_tick": 1e-6})
         )
     assert info.value.parameter == "channel.delay_bound"

@@ -20,10 +20,10 @@ def design_command(
 
     Example: bitrate-etc design examples/paper/inst-p12.toml --json
     """
-    from ..design import Design
+    from ..build import design_from_experiment
 
     exp = load_checked(experiment)
-    d = Design.from_experiment(exp)
+    d = design_from_experiment(exp)
     if as_json:
         typer.echo(json.dumps(d.to_dict(), indent=1, allow_nan=False))
         return

@@ -1,25 +1,64 @@
 """Coding: the scheme contract, the paper's hypercube scheme, the modal scheme, the wire
 format and the encoder / decoder endpoints (the registry of schemes by name is
-:mod:`bitrate_etc.schemes`)."""
+:mod:`bitrate_etc.schemes`).
 
-from .base import Allocation, BitRequest, CodingScheme, Encoded, NoAllocation
-from .endpoints import Decoder, Encoder, SharedKnowledge, endpoints
-from .hypercube import HypercubeScheme
-from .wire import HEADER_BITS, Packet, pack_fields, unpack_fields
+The names below load at their first use, as the top-level package's do: importing one
+module of the package (``coding.base``, ``coding.quantizer``) runs this ``__init__``, and
+the endpoints, which sit above the design record, must not come with it.
+"""
 
-__all__ = [
-    "HEADER_BITS",
-    "Allocation",
-    "BitRequest",
-    "CodingScheme",
-    "Decoder",
-    "Encoded",
-    "Encoder",
-    "HypercubeScheme",
-    "NoAllocation",
-    "Packet",
-    "SharedKnowledge",
-    "endpoints",
-    "pack_fields",
-    "unpack_fields",
-]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: public name -> the module of this package that defines it
+_EXPORTS: dict[str, str] = {
+    "HEADER_BITS": "wire",
+    "Allocation": "base",
+    "BitRequest": "base",
+    "CodingScheme": "base",
+    "Decoder": "endpoints",
+    "Encoded": "base",
+    "Encoder": "endpoints",
+    "HypercubeScheme": "hypercube",
+    "NoAllocation": "base",
+    "Packet": "wire",
+    "SharedKnowledge": "endpoints",
+    "endpoints": "endpoints",  # the function (it shadows the module's name, as before)
+    "pack_fields": "wire",
+    "unpack_fields": "wire",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """A public name, or a module of this package, imported at its first use."""
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    try:
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+# what type checkers see: the names below the design record (the endpoints' names, which
+# sit above it, are typed where they are defined: ``bitrate_etc.coding.endpoints``)
+if TYPE_CHECKING:
+    from .base import Allocation as Allocation
+    from .base import BitRequest as BitRequest
+    from .base import CodingScheme as CodingScheme
+    from .base import Encoded as Encoded
+    from .base import NoAllocation as NoAllocation
+    from .hypercube import HypercubeScheme as HypercubeScheme
+    from .wire import HEADER_BITS as HEADER_BITS
+    from .wire import Packet as Packet
+    from .wire import pack_fields as pack_fields
+    from .wire import unpack_fields as unpack_fields

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .._linalg import FloatArray, factorization, inf_norm
+from ..build import design_from_experiment
 from ..channel import UnknownDelay
 from ..coding.base import CodingScheme
 from ..coding.endpoints import Encoder, SharedKnowledge
@@ -109,7 +110,7 @@ def prepare(
     Every process of a networked run calls it with the same arguments, so they share one
     design and one disturbance (Section II: the shared knowledge of both ends)."""
     exp = load_experiment(experiment) if isinstance(experiment, str) else experiment
-    base = Design.from_experiment(exp)
+    base = design_from_experiment(exp)
     if isinstance(base.channel, UnknownDelay):
         raise InvalidExperiment(
             f"`channel.delay` = {base.channel.pattern!r}: a delay unknown to both ends (the "

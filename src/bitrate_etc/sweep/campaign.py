@@ -22,7 +22,7 @@ ill-conditioned P);
 an LQR gain (random weights) or a pole placement; β fraction, p̄ in 6..24, ν > 0 with a
 rotating, constant or zero signal for some; x0 uniform in [−3, 3]^n. For the delayed
 trigger, T_M = "auto" (0.8 times the largest value the design accepts, or the paper's rule
-when that is feasible: :func:`~bitrate_etc.design.choose_T_M`), with Δ_k = T_M.
+when that is feasible: :func:`~bitrate_etc.build.choose_T_M`), with Δ_k = T_M.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from ..design import Design
+from ..build import design_from_experiment
 from ..errors import BitrateEtcError
 from ..experiment import dump_experiment, parse_experiment, toml_value
 from .spec import canonical_json
@@ -366,7 +366,7 @@ def wide_experiment(rng: np.random.Generator, *, n_max: int = 8) -> dict[str, An
 
 def _vd0_above_v0(data: dict[str, Any]) -> None:
     try:
-        probe = Design.from_experiment(
+        probe = design_from_experiment(
             parse_experiment({"title": "probe", **data}, source="<campaign>"), strict=False
         )
     except BitrateEtcError:
@@ -447,7 +447,7 @@ def _with_timing(
     try:
         base = {**out, "simulation": {**out["simulation"], "trigger": "finite"}}
         base["quantizer"] = {"kind": "hypercube"}
-        paper = Design.from_experiment(parse_experiment({"title": "probe", **base}), strict=False)
+        paper = design_from_experiment(parse_experiment({"title": "probe", **base}), strict=False)
         adm = admissible_gamma(paper, gamma_max=10.0, rtol=1e-3)["admissible"]
         if adm > 0.0 and math.isfinite(adm):
             gamma = float(frac * adm)

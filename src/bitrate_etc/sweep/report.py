@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from ..design import Design
+from ..build import design_from_experiment
 from ..experiment import Experiment, parse_experiment
 from .store import load_results
 
@@ -66,7 +66,7 @@ def _label(point: dict[str, Any]) -> str:
 def _necessary_rate(base: Experiment, point: dict[str, Any]) -> float:
     try:
         exp = base.with_updates(point) if point else base
-        return float(Design.from_experiment(exp, strict=False).necessary_rate_bps)
+        return float(design_from_experiment(exp, strict=False).necessary_rate_bps)
     except Exception:
         return float("nan")
 
