@@ -83,7 +83,7 @@ def main() -> None:
     curves = {}
     for name, spec in PLANTS.items():
         exp = experiment(spec, args.horizon)
-        paper = be.Design.from_experiment(exp.with_updates({"simulation.trigger": "finite"}))
+        paper = be.design_from_experiment(exp.with_updates({"simulation.trigger": "finite"}))
         theta = max(m.theta for m in tm.timing_design(paper, 1e-3).active)
         flat = {
             k: ratio(be.simulate(exp.with_updates({"quantizer.kind": k})), f"{name}, {k}")

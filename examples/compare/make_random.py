@@ -80,7 +80,7 @@ trigger = "bounded"
 bits = "minimum"
 """
         try:
-            be.Design.from_experiment(be.loads_experiment(text))
+            be.design_from_experiment(be.loads_experiment(text))
         except be.BitrateEtcError:
             continue
         return text
