@@ -360,3 +360,45 @@ def test_run_network_refuses_options_out_of_range_before_any_process(
     with pytest.raises(NetworkError, match=f"`{option}` = {value!r}") as exc:
         run_network(str(scenario_path("inst-p12")), **{option: value})  # type: ignore[arg-type]
     assert exc.value.parameter == option
+
+
+def test_the_virtual_channel_never_hands_out_a_time_before_its_own() -> None:
+    """A delivery left in the virtual channel's schedule from a round that ended early (the
+    sensor took an ACK first; a restarted controller's RESYNC_REQUEST came in at that time)
+    is handed out in the next round at the channel's time, not at its own past time: a
+    sensor that answered it at that past time sent RESYNCs back in time (transmission 12
+    at 22.48 s after transmission 11 at 25.31 s, then 230 RESYNCs, an inter-transmission
+    time of -2.8 s, in 1 of 10 runs of docs/network.md's all-in-one command)."""
+    import asyncio
+    from types import SimpleNamespace
+
+    from bitrate_etc.network.clock import VirtualClock
+    from bitrate_etc.network.emulator import Faults
+    from bitrate_etc.network.roles.channel import _Rounds
+    from bitrate_etc.network.runtime import prepare
+
+    sent: list[tuple[str, str, dict]] = []  # type: ignore[type-arg]
+
+    class _Node:
+        def __init__(self) -> None:
+            self.spec = prepare(str(scenario_path("delayed-sim1")))
+            self.opts = SimpleNamespace(faults=Faults(), channel_seed=0, recovery=True)
+            self.clock = VirtualClock()
+            self.peers: dict[str, object] = {}
+
+        def send(self, to: str, op: str, **kw: object) -> None:
+            sent.append((to, op, kw))
+
+        async def get(self, *ops: str, timeout: float | None = None) -> dict:  # type: ignore[type-arg]
+            return {"op": "took", "accepted": True}
+
+    async def main() -> None:
+        channel = _Rounds(_Node())  # type: ignore[arg-type]
+        channel.clock.observe(22.0)
+        channel.push("ack", b"request", channel.clock.now())  # due at 22 s, not handed out
+        channel.clock.observe(25.0)  # the sensor's next frame, at 25 s
+        await channel.round_(26.0)
+
+    asyncio.run(main())
+    frames = [kw for to, op, kw in sent if to == "sensor" and op == "frame"]
+    assert frames and all(float(kw["t"]) >= 25.0 for kw in frames), frames  # type: ignore[arg-type]

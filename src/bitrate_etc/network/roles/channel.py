@@ -108,7 +108,10 @@ class _Rounds(_Channel):
         limit = min(deadline, self.spec.horizon)
         while self.heap and self.heap[0][0] <= limit:
             t, _p, _o, direction, d = heapq.heappop(self.heap)
-            self.clock.observe(t)
+            # a delivery due before the channel's time (left from a round that ended when
+            # the sensor took an earlier frame, e.g. a restarted controller's request) is
+            # handed out now: a receiver never sees a time before the latest one
+            t = self.clock.observe(t)
             if direction == "data":
                 await self.to_controller(t, d)
                 continue
