@@ -26,6 +26,7 @@ from scipy.optimize import brentq
 from ._linalg import FloatArray, factorization
 
 __all__ = [
+    "NU_TERM_MAX",
     "LemmaConstants",
     "PostCondition",
     "T_star",
@@ -39,6 +40,8 @@ __all__ = [
     "gamma2_tilde",
     "h_ch",
     "hbar_ch",
+    "nu_term",
+    "nu_term_end",
     "phi",
     "pk_lower",
     "post_condition",
@@ -101,13 +104,58 @@ class LemmaConstants:
 
 
 def _expm1_over(rate: float, tau: float) -> float:
-    """(e^{rate τ} − 1) / rate, with its limit τ at rate = 0."""
-    if rate == 0.0:
+    """(e^{rate τ} − 1) / rate, with its limit τ at rate = 0 (and where rate τ is below
+    any rounding: a subnormal product would give 0 / rate)."""
+    if abs(rate * tau) < 1e-300:
         return tau
     try:
         return math.expm1(rate * tau) / rate
     except OverflowError:  # only for rate τ > 709: the quotient is beyond binary64
         return math.inf
+
+
+#: The largest ν-term of the common bound (12a) (or of a modal block) that a run follows:
+#: the bound is squared (the modal ‖d‖₂), divided by c √V_d (ε) and compared with the
+#: state's box; 2^500 keeps those within binary64 (2^1024), with room for the run's
+#: roundings. A packet beyond it would need hundreds of bits per coordinate.
+NU_TERM_MAX = 2.0**500
+
+
+def nu_term(nu: float, rate: float, tau: float) -> float:
+    """ν (e^{rate τ} − 1) / rate = ν ∫₀^τ e^{rate s} ds, the disturbance's part of the
+    common bound (12a) (rate ‖A‖₂) and of the modal block bounds (rate μ_g); 0 for ν = 0,
+    ``inf`` beyond binary64 (never raised: :func:`nu_term_end` is where a run stops).
+    Past rate τ = 700 (e^{rate τ} − 1 = e^{rate τ} to rounding) it is formed in the log
+    domain, so that a tiny ν times a huge e^{rate τ} does not overflow on the way."""
+    if not nu:
+        return 0.0
+    x = rate * tau
+    if x <= 700.0:
+        return nu * _expm1_over(rate, tau)
+    try:
+        return math.exp(x + math.log(nu) - math.log(rate))
+    except OverflowError:  # the term itself is beyond binary64
+        return math.inf
+
+
+def nu_term_end(nu: float, rate: float) -> float:
+    """The τ at which :func:`nu_term` reaches :data:`NU_TERM_MAX` (``inf``: never; ν = 0,
+    or a stable rate whose limit ν / |rate| stays below it), in the log domain so that
+    nothing overflows: e^{rate τ} = 1 + q with q = NU_TERM_MAX · rate / ν."""
+    if not nu or not math.isfinite(rate):
+        return math.inf if not nu else 0.0
+    if rate == 0.0:
+        return NU_TERM_MAX / nu
+    if rate < 0.0:  # the term tends to ν / |rate|
+        if nu / -rate <= NU_TERM_MAX:
+            return math.inf
+        y = math.exp(math.log(NU_TERM_MAX) + math.log(-rate) - math.log(nu))  # in (0, 1)
+        # below 1e-12, log1p(−y)/rate = (NU_TERM_MAX/ν)(1 + y/2 + …): the linear limit
+        return NU_TERM_MAX / nu if y < 1e-12 else math.log1p(-y) / rate
+    log_q = math.log(NU_TERM_MAX) + math.log(rate) - math.log(nu)
+    # log(1 + q) = log q + log1p(1/q), without forming q when it is huge
+    log1p_q = log_q + math.log1p(math.exp(-log_q)) if log_q > 0.0 else math.log1p(math.exp(log_q))
+    return log1p_q / rate
 
 
 def expA_inf(k: LemmaConstants, tau: float) -> float:

@@ -44,6 +44,7 @@ __all__ = [
     "Stop",
     "Track",
     "Worst",
+    "bound_range_end",
     "check_T_M_resolution",
     "checked_event_rtol",
     "dense",
@@ -479,6 +480,23 @@ def underflow_message(design: Design, t: float) -> str:
         f"{design.V0:.3g}): below it the state and its quantization box approach binary64's "
         "subnormals and lose their precision; the run stops here (a shorter horizon, a "
         "smaller beta or V0 > 0 keeps it in range)"
+    )
+
+
+def bound_range_end(design: Design, t_ref: float) -> tuple[float, str]:
+    """Where the common bound of the transmission at ``t_ref`` (or t0) leaves the range a
+    run follows (its ν-term reaches :data:`~bitrate_etc.bounds.NU_TERM_MAX`), and the
+    message of the ``binary64_range`` stop there (``inf``: never)."""
+    tau, what = design.coding.range_end()
+    t = t_ref + tau
+    if not math.isfinite(t):
+        return math.inf, ""
+    return t, (
+        f"{what} reaches 2^500 at t = {t:.9g}, {tau:.6g} s after the last transmission "
+        f"or t0 (t = {t_ref:.9g}), and the trigger has not fired: past 2^500 the bound, "
+        "its square and eps = d_e / (c sqrt(V_d)) leave binary64's range; the run stops "
+        'here (a smaller `disturbance.nu`, `simulation.trigger = "bounded"`, whose '
+        "channel condition fires on that bound, or a shorter horizon keeps it in range)"
     )
 
 

@@ -31,6 +31,7 @@ from .kernel import (
     LoopState,
     Stop,
     Track,
+    bound_range_end,
     check_T_M_resolution,
     checked_event_rtol,
     disagreement,
@@ -399,18 +400,23 @@ def next_event(loop: Loop) -> Found | None:
     Raises
     ------
     Stop
-        ``binary64_range`` where V_d of (7) leaves binary64's range before the horizon;
+        ``binary64_range`` where V_d of (7) leaves binary64's range before the horizon, or
+        the common bound's ν-term before the next event
+        (:func:`~bitrate_etc.kernel.bound_range_end`);
         ``transmission_cap`` at an event beyond ``loop.max_transmissions``.
     """
     track = loop.track
     while True:
-        t_end = min(track.next_break, loop.run_to)
+        t_range, range_message = bound_range_end(loop.design, track.t_ref)
+        t_end = min(track.next_break, loop.run_to, t_range)
         found, last, steps = scan(
             loop.flow, loop.conds, loop.point, track.delta, track.t_ref, t_end, rtol=loop.event_rtol
         )
         loop.steps += steps
         if found is not None:
             break
+        if t_end >= t_range:  # the common bound would leave binary64's range
+            raise Stop("binary64_range", RANGE_RULE, range_message, last.t, (last.z, last.Phi))
         if t_end >= loop.run_to:
             if loop.run_to < loop.horizon:  # V_d would leave binary64's range
                 raise Stop(

@@ -15,6 +15,7 @@ Schemes are registered by name (:func:`bitrate_etc.coding.register`), the value 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -180,6 +181,13 @@ class CodingScheme(ABC):
     @abstractmethod
     def numerator(self, box: Bound) -> float:
         """The ε-numerator N of a box."""
+
+    def range_end(self) -> tuple[float, str]:
+        """The τ = t − t_k at which the box's ν-term reaches
+        :data:`~bitrate_etc.bounds.NU_TERM_MAX` (:func:`~bitrate_etc.bounds.nu_term_end`;
+        ``inf``: never), and what that term is, for the ``binary64_range`` stop of a run
+        whose trigger has not fired by then."""
+        return math.inf, ""
 
     # 2. detector -------------------------------------------------------------------
     @abstractmethod

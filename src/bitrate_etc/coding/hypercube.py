@@ -52,7 +52,11 @@ class HypercubeScheme(CodingScheme):
 
     def _grow(self, tau: float) -> float:
         """The ν-term of (26a), ν (e^{‖A‖τ} − 1) / ‖A‖."""
-        return self.nu * (math.expm1(self.normA * tau) / self.normA) if self.nu else 0.0
+        return bd.nu_term(self.nu, self.normA, tau)
+
+    def range_end(self) -> tuple[float, str]:
+        what = f"the nu-term nu (e^(||A||_2 tau) - 1)/||A||_2 of (26a) (nu = {self.nu:.6g}, "
+        return bd.nu_term_end(self.nu, self.normA), what + f"||A||_2 = {self.normA:.6g})"
 
     # 1. bounds
     def initial(self, de0: float) -> float:

@@ -149,10 +149,18 @@ class ModalScheme(CodingScheme):
         """ν_g ∫₀^τ e^{μ_g s} ds ≥ ν_g ∫₀^τ ‖e^{J_g s}‖ ds (increasing in τ)."""
         if not self.has_nu or tau <= 0.0:
             return np.zeros(self.G)
-        out = np.empty(self.G)
-        for g, mu in enumerate(self.mu_g):
-            out[g] = tau if abs(mu * tau) < 1e-300 else math.expm1(mu * tau) / mu
-        return self.nu_g * out
+        pairs = zip(self.nu_g, self.mu_g, strict=True)
+        return np.array([bd.nu_term(nu, mu, tau) for nu, mu in pairs])
+
+    def range_end(self) -> tuple[float, str]:
+        ends = [bd.nu_term_end(nu, mu) for nu, mu in zip(self.nu_g, self.mu_g, strict=True)]
+        g = int(np.argmin(ends))
+        what = (
+            f"the modal bound's nu-term nu_g (e^(mu_g tau) - 1)/mu_g of block {g + 1} of "
+            f"{self.G} (mu_g = {self.mu_g[g]:.6g}, the log-norm of its J_g; nu_g = "
+            f"{self.nu_g[g]:.6g})"
+        )
+        return float(ends[g]), what
 
     def bounds(self, gn: FloatArray, delta: FloatArray, tau: float) -> FloatArray:
         """d(t) from the block norms gn = ‖e^{J_g τ}‖₂ and δ = d(t_k), each at least
