@@ -26,6 +26,7 @@ __all__ = [
     "inf_norm_row",
     "inf_norms",
     "is_hurwitz",
+    "quadratic_form_rounding",
     "remember",
     "row_max",
     "row_sums",
@@ -288,3 +289,19 @@ def inf_norms(stack: FloatArray) -> FloatArray:
 
 def is_hurwitz(M: FloatArray) -> bool:
     return bool(np.all(np.linalg.eigvals(M).real < 0.0))
+
+
+def quadratic_form_rounding(X: FloatArray, absP: FloatArray, terms: int) -> FloatArray:
+    """A bound on the rounding of V = xᵀPx evaluated in binary64 from the rows x of ``X``
+    (1-D: one state): γ_k |x|ᵀ|P||x|, γ_k = k u / (1 − k u), u = 2^-53, where ``terms``
+    = k counts the roundings any one product z_i P_ij z_j meets on its way into the sum,
+    whatever the summation order (Higham, *Accuracy and Stability of Numerical
+    Algorithms*, §3.1). Relative to V it is γ_k times |x|ᵀ|P||x| / xᵀPx, the cancellation
+    of the form at x: up to κ(P) for a state along P's small eigenvectors with large
+    entries (5.7e5 at an event of a campaign plant with κ(P) = 4e7: V off by 3.6e-11
+    relative, docs/numerics.md). The event detector's margin and the performance monitor's
+    tolerance on grid rows both take it."""
+    ku = terms * 2.0**-53
+    ax = np.abs(X)
+    amp = row_sums((ax @ absP) * ax)
+    return np.asarray(amp * (ku / (1.0 - ku)))

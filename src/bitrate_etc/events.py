@@ -118,6 +118,15 @@ RTOL = 1e-12
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
 
 
+def _margin(scale: float, alpha: float, Vr: float) -> float:
+    """The certificate's margin: :data:`_SAFETY` of the terms' size, or twice the rounding
+    bound of α V (``Vr``: :func:`~bitrate_etc._linalg.quadratic_form_rounding`, at either
+    end of the step) where that is larger (a state along P's small eigenvectors with large
+    entries: xᵀPx cancels). Either covers the rounding of V and of the other terms, so
+    the exact V of the certified states is below V_d, not only the computed one."""
+    return max(_SAFETY * scale, 2.0 * abs(alpha) * Vr)
+
+
 @dataclass
 class Found:
     """An event: the last certified point before the crossing and the reason."""
@@ -321,7 +330,9 @@ def _certify_batch_terms(
         np.maximum(sb, sb - hc.half * (ds[:, 1:] + dl) + q),
     )
     scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
-    bad: NDArray[np.bool_] = ~(up + _SAFETY * scale < 0.0)  # NaN is refused too
+    # _margin on arrays: the rounding bound of V at either end of each step
+    margin = np.maximum(_SAFETY * scale, 2.0 * np.abs(co.alpha) * np.maximum(B.Vr[:-1], B.Vr[1:]))
+    bad: NDArray[np.bool_] = ~(up + margin < 0.0)  # NaN is refused too
     ok: NDArray[np.bool_] = (gmax[1:] < 0.0) & ~_rows_any(bad)
     return ok, gmax, bad
 
@@ -366,7 +377,7 @@ def _certify(
         la, lb = cg * D * ra, cg * D * rb
         s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
-        if not s_up + _SAFETY * scale < 0.0:  # NaN is refused too
+        if not s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN is refused too
             return i
     return -1
 
@@ -438,8 +449,8 @@ def _refine(
         for k, (g1, K) in zip(conds, _slopes(flow, conds, p, delta, t_ref, c), strict=True):
             de_term = (k.gamma / c) * p.de * root
             g = k.alpha * p.V + k.kappa * p.Vd + de_term
-            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 _SAFETY scale
-            g += 4.0 * _SAFETY * (abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term)
+            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 margin
+            g += 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
             if g >= 0.0:  # p is within the margin of the crossing: try the tolerance
                 sigma = 0.0
                 break
@@ -520,7 +531,7 @@ def _scan_single(
                 if k.gamma_best:
                     de_term += (k.gamma_best / c) * best_sup * root_a
                 scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
-                if s_up + de_term + _SAFETY * scale >= 0.0:
+                if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) >= 0.0:
                     certified = False
                     worst = i
                     break

@@ -31,7 +31,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.linalg import expm
 
-from ._linalg import FloatArray, Memo, factorization, inf_norm_row, inf_norms
+from ._linalg import (
+    FloatArray,
+    Memo,
+    factorization,
+    inf_norm_row,
+    inf_norms,
+    quadratic_form_rounding,
+)
 from .coding.base import BestSpec
 from .disturbance import Disturbance
 
@@ -91,6 +98,10 @@ class Point:
     aux: Any = None
     #: the row of Φ with the largest absolute sum (−1: not computed)
     imax: int = -1
+    #: a bound on the rounding of V as computed here
+    #: (:func:`~bitrate_etc._linalg.quadratic_form_rounding`): the certificate's margin
+    #: covers it, so that the exact V of the state stays below V_d (0: not computed)
+    Vr: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -125,6 +136,7 @@ class Batch:
     de: FloatArray
     h: float | FloatArray  # the steps' lengths (one float when they are equal)
     hc: StepFactors
+    Vr: FloatArray  # the rounding bound of V (Point.Vr)
 
     def point(self, i: int) -> Point:
         return Point(
@@ -139,6 +151,7 @@ class Batch:
             Vd=float(self.Vd[i]),
             de=float(self.de[i]),
             d3V=float(self.d3V[i]),
+            Vr=float(self.Vr[i]),
         )
 
 
@@ -230,6 +243,10 @@ class LinearFlow:
         # the quadratic forms of V and its first three derivatives and the squared norm
         G0 = C.T @ P @ C
         forms = [G0, self.G1, self.H, H3, np.eye(N)]
+        # V = (z ⊗ z)·vec(G0): a product z_i z_j, its product with P_ij and the sum of the
+        # n² nonzero terms (adding G0's exact zeros rounds nothing)
+        self._absP = np.abs(P)
+        self._V_terms = n * n + 1
         self._Q5 = np.array([f.ravel() for f in forms]).T
 
     # ------------------------------------------------------------------ exponentials
@@ -517,7 +534,9 @@ class LinearFlow:
         else:
             de = Phi_inf * delta
         de[0] = a.de
-        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc)
+        Vr = quadratic_form_rounding(Z[:, :n], self._absP, self._V_terms)
+        Vr[0] = a.Vr
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr)
 
     def _step_factors(
         self, j: int, count: int, tail: int
@@ -574,6 +593,7 @@ class LinearFlow:
             de_best=best,
             aux=aux,
             imax=imax,
+            Vr=float(quadratic_form_rounding(z[: self.n], self._absP, self._V_terms)),
         )
 
 

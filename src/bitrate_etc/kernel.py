@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._linalg import FloatArray, inf_norm, row_max, row_sums
+from ._linalg import FloatArray, inf_norm, quadratic_form_rounding, row_max, row_sums
 from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
@@ -639,11 +639,16 @@ def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
     worst_rows = float(traj.b[i])
     ev_b = max((tx.b for tx in loop.txs), default=0.0)
     worst = max(worst_rows, ev_b)
-    ok = worst_rows <= 1.0 + TOL_V and ev_b <= 1.0
+    # a row's V = row_sums((x P) * x) is within its rounding bound (2n roundings per
+    # term) of the exact x'Px: the detector keeps that exact value below V_d
+    P = loop.design.P
+    Vr = quadratic_form_rounding(traj.x, np.abs(P), 2 * P.shape[0])
+    over = traj.b > 1.0 + TOL_V + Vr / traj.Vd
+    ok = not bool(over.any()) and ev_b <= 1.0
     first = None
     if not ok:
         events = [tx.t for tx in loop.txs if tx.b > 1.0]
-        first = _first_time(traj.t, traj.b > 1.0 + TOL_V, *events)
+        first = _first_time(traj.t, over, *events)
     return Monitor(
         "performance",
         "V(x(t)) <= V_d(t) (Theorems IV.3, IV.7, V.4)",
@@ -653,7 +658,8 @@ def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
         TOL_V,
         float(traj.t[i]),
         f"V/V_d reached {worst:.17g} at t = {float(traj.t[i]):.9g} "
-        f"(limit 1, tolerance {TOL_V:g} on grid rows, 0 at events)",
+        f"(limit 1, tolerance {TOL_V:g} plus the rounding bound of x'Px on grid rows, "
+        "0 at events)",
         first,
     )
 

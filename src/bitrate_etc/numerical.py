@@ -24,7 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from ._linalg import FloatArray
+from ._linalg import FloatArray, quadratic_form_rounding
 from .coding.base import BestSpec
 from .design import Design
 from .disturbance import CallableDisturbance
@@ -58,6 +58,7 @@ class NumericalFlow:
         self.M0 = M0
         self.F = M0[:n, :]  # f = F y = A x + B K x̂
         self.P = design.P
+        self._absP = np.abs(design.P)
         self.normP = float(np.linalg.norm(design.P, 2))
         self.normF = float(np.linalg.norm(self.F, 2))
         self.normA = design.normA
@@ -145,6 +146,7 @@ class NumericalFlow:
             aux=aux,
             g=g,
             Px=float(np.linalg.norm(Px)),
+            Vr=float(quadratic_form_rounding(x, self._absP, 2 * n)),  # P x, then x·(P x)
         )
 
     def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float:
