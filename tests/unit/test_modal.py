@@ -255,9 +255,11 @@ def test_block_bounds_have_a_rounding_floor() -> None:
     from bitrate_etc.coding.modal import LEAK, _floored
 
     d = np.array([1e-20, 3.0, 1e-3])
-    out = _floored(d)
+    leak = LEAK * np.array([1.0, 1.0, 2.0])
+    out = _floored(d, leak)
     assert out[0] == LEAK * 3.0 and out[1] == 3.0 and out[2] == 1e-3
-    assert _floored(np.array([2.0])) == 2.0
+    assert _floored(np.array([1.0, 1e-20]), leak[1:])[1] == 2.0 * LEAK  # its own factor
+    assert _floored(np.array([2.0]), leak[:1]) == 2.0
 
 
 def test_modal_design_reports_norm_A_and_its_modal_rate_apart() -> None:
@@ -271,3 +273,25 @@ def test_modal_design_reports_norm_A_and_its_modal_rate_apart() -> None:
     assert m.to_dict()["norm_A_2"] == d.to_dict()["norm_A_2"] == pytest.approx(norm, rel=1e-15)
     assert d.to_dict()["modal_rate_mu_bar"] is None
     assert m.to_dict()["modal_rate_mu_bar"] == m.constants.normA != norm
+
+
+def test_block_floors_scale_with_the_rounding_that_T_inverse_carries() -> None:
+    """A campaign plant in bad units (entries of A up to 2.4e4): y = T⁻¹ x_e rounded 4e-12
+    of the fast block into the small ones, beyond a floor of 2^-40 of it; the encoder
+    clipped them and ‖x_e‖∞ / d_e reached 2.6e8 after a 73-bit cell. The floors are now
+    2^-40 ‖(|T⁻¹| |T|)_g‖₂ of the largest block."""
+    from pathlib import Path
+
+    from bitrate_etc.coding.modal import LEAK, leak_factors
+
+    path = Path(__file__).resolve().parents[2] / "examples/reliability/modal-units-4state.toml"
+    exp = be.load_experiment(path)
+    scheme = be.Design.from_experiment(exp).coding
+    factors = leak_factors(scheme.form)
+    assert np.all(factors >= 1.0) and float(np.max(factors)) > 100.0
+    assert np.array_equal(scheme.leak, LEAK * factors)
+    r = be.simulate(exp)
+    assert r.status == "success", r.message
+    enc = next(m for m in r.monitors if m.name == "encoding_error")
+    assert enc.ok and enc.worst <= 1.0  # was 2.6e8
+    assert max(t.p for t in r.transmissions) > 60  # the long cells of the fast block

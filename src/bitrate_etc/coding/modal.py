@@ -63,12 +63,26 @@ P_MAX = QUANTIZER_P_MAX  # a header byte per block; cells are exact for any p
 #: fast unstable one (its bound shrinking like e^{−|λ| τ} while the other grows) is then
 #: dominated by that rounding: measured 7e-16 of the largest block after 26 s, 70 times its
 #: bound. 2^-40 covers the rounding of thousands of steps and binds only for such blocks.
+#: That error reaches block g through T⁻¹: a rounding |δx_e| ≤ k u |x_e| of x_e = T y
+#: becomes |δy_g| ≤ k u (|T⁻¹| |T| |y|)_g, so block g's floor is LEAK times
+#: ‖(|T⁻¹| |T|)_g‖₂ (:func:`leak_factors`, at least 1) times the largest block: with entries
+#: of A up to 2.4e4 (κ(T) = 2e4) the rounding of y = T⁻¹ x_e put a small block 4e-12 of the
+#: largest out of its box of 2^-40 (docs/reliability.md).
 LEAK = 2.0**-40
 
 
-def _floored(d: FloatArray) -> FloatArray:
-    """The block bounds with every block at least LEAK times the largest."""
-    return np.maximum(d, LEAK * float(np.max(d))) if d.size > 1 else d
+def leak_factors(form: ModalForm) -> FloatArray:
+    """‖(|T⁻¹| |T|)_g‖₂ per block g (its rows of |T⁻¹| |T|): how much of a rounding of x_e,
+    relative to |x_e| componentwise, the block's coordinates y_g = (T⁻¹ x_e)_g can hold,
+    relative to |y|."""
+    C = np.abs(form.Tinv) @ np.abs(form.T)
+    return np.array([max(1.0, float(np.linalg.norm(C[a:b, :], 2))) for a, b in form.blocks])
+
+
+def _floored(d: FloatArray, leak: FloatArray) -> FloatArray:
+    """The block bounds with block g at least ``leak[g]`` (LEAK times its
+    :func:`leak_factors`) times the largest."""
+    return np.maximum(d, leak * float(np.max(d))) if d.size > 1 else d
 
 
 @dataclass(frozen=True)
@@ -133,6 +147,8 @@ class ModalScheme(CodingScheme):
             [[float(np.linalg.norm(form.T[i, a:b])) for a, b in form.blocks] for i in range(n)]
         )
         self.has_nu = nu > 0
+        #: each block's floor relative to the largest block (:func:`_floored`)
+        self.leak = LEAK * leak_factors(form)
         self._m_int = [int(v) for v in self.sizes]
         self._sqrt_m_list = [math.sqrt(v) for v in self.sizes]
         self._first = [self._first_step(g) for g in range(self.G)]
@@ -165,7 +181,7 @@ class ModalScheme(CodingScheme):
     def bounds(self, gn: FloatArray, delta: FloatArray, tau: float) -> FloatArray:
         """d(t) from the block norms gn = ‖e^{J_g τ}‖₂ and δ = d(t_k), each at least
         :data:`LEAK` of the largest (:func:`_floored`)."""
-        return _floored(gn * delta + self.dist(tau))
+        return _floored(gn * delta + self.dist(tau), self.leak)
 
     def numerator(self, d: FloatArray) -> float:
         """N = ‖T‖₂ ‖d‖₂ / √n (ε = N / (c √V_d))."""
@@ -183,7 +199,7 @@ class ModalScheme(CodingScheme):
         increases in τ, so its value at τ_b bounds it."""
         up_a = gna * np.exp(np.maximum(self.mu_g, 0.0) * h)
         up_b = gnb * np.exp(np.maximum(self.mu_neg, 0.0) * h)
-        return _floored(np.minimum(up_a, up_b) * delta + self.dist(tau_b))
+        return _floored(np.minimum(up_a, up_b) * delta + self.dist(tau_b), self.leak)
 
     # ------------------------------------------------------------------ quantization
     def post(self, d: FloatArray, alloc: Sequence[int]) -> FloatArray:
