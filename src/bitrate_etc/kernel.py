@@ -50,6 +50,7 @@ __all__ = [
     "dense",
     "disagreement",
     "firing_sample",
+    "post_point",
     "result_of",
     "sample_time",
     "summary",
@@ -271,6 +272,22 @@ class Track:
     def finish(self, horizon: float) -> list[Segment]:
         self._close(horizon)
         return self.segments
+
+
+def post_point(
+    flow: Flow, ev: Point, r: float, z: FloatArray, Phi: FloatArray, delta: Any, t_ref: float
+) -> Point:
+    """The loop's point just after x̂ jumps at r, from the event point ``ev``: where the
+    plant's x has not moved (r = t_k), V and its rounding bound are the event point's own.
+    x̂ jumps, x does not; a second evaluation of xᵀPx sums in another order (the detector's
+    batches and its single points do), and on a state where xᵀPx cancels that rounding is
+    as large as the certificate's margin: the event, certified below V_d by that margin,
+    could then never be left (the finite trigger fired at one instant for ever)."""
+    p = flow.point(r, z, Phi, delta, t_ref)
+    n = flow.n
+    if r == ev.t and np.array_equal(z[:n], ev.z[:n]):
+        p.V, p.Vr = ev.V, ev.Vr
+    return p
 
 
 def with_w(z: FloatArray, w: FloatArray, n: int) -> FloatArray:

@@ -36,6 +36,7 @@ from .kernel import (
     checked_event_rtol,
     disagreement,
     firing_sample,
+    post_point,
     result_of,
     sample_time,
     underflow_message,
@@ -482,4 +483,4 @@ def _receive(loop: Loop, ev: Point, packet: bytes, r_k: float) -> None:
     Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
     track.restart(r_k, z_post, Phi_post, enc.delta, enc.t_ref)
     loop.jumps.append(Jump(r_k, z_r, z_post, de_pre, enc.de(r_k)))
-    loop.point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
+    loop.point = post_point(flow, ev, r_k, z_post, Phi_post, track.delta, track.t_ref)

@@ -13,6 +13,7 @@ at an event whose exact xᵀPx was 1 + 3.9e-12 of it (a late trigger).
 
 from __future__ import annotations
 
+import itertools
 from fractions import Fraction
 from pathlib import Path
 
@@ -81,3 +82,17 @@ def test_every_event_is_below_V_d_by_its_rounding_bound(name: str) -> None:
         assert tx.b <= 1.0 - Vr / tx.Vd  # the margin covers the rounding of V
         assert _exact_V(x, d.P) < Fraction(float(tr.Vd[i]))  # 1 + 3.9e-12 of it, late
     assert r.status == "success"
+
+
+def test_an_event_at_the_margin_is_left_after_the_jump() -> None:
+    """The same plant with the hypercube (the batched detector): the event at t = 1.6591 sat
+    at V/V_d = 1 − 4.87e-9, just inside a margin of 4.84e-9 (twice the rounding bound of
+    V); the point after x̂'s jump summed xᵀPx in another order, 5e-11 of V higher, and no
+    step from it could be certified: the finite trigger fired again at that instant until
+    the box underflowed (1000 packets, then a ZeroDivisionError). x does not jump, so the
+    post point keeps the event point's V (kernel.post_point)."""
+    exp = be.load_experiment(EXAMPLE).with_updates({"quantizer.kind": "hypercube"})
+    r = be.simulate(exp)
+    assert r.status == "success", r.message
+    times = [tx.t for tx in r.transmissions]
+    assert len(times) < 20 and all(b > a for a, b in itertools.pairwise(times))

@@ -45,7 +45,8 @@ from ..disturbance import CallableDisturbance, Disturbance, disturbance_from_spe
 from ..errors import InvalidExperiment
 from ..events import Found, scan
 from ..experiment import Experiment, load_experiment
-from ..kernel import Stop, checked_event_rtol, disagreement, result_of
+from ..flow import Point
+from ..kernel import Stop, checked_event_rtol, disagreement, post_point, result_of
 from ..loop import Loop, next_event, start_loop
 from ..result import Jump, SimulationResult, Transmission
 from .budget import framed_design
@@ -219,7 +220,7 @@ class PlantCore:
         #: and when the jump was applied (r_k, or the arrival when later)
         self.applied: list[dict[str, float | None]] = []
         #: an update received whose jump waits for the sensor's new bound state
-        self._jump: tuple[float, float, FloatArray, FloatArray, float] | None = None
+        self._jump: tuple[Point, float, FloatArray, FloatArray, float] | None = None
         #: (δ, t_ref) of the encoder when the pending event was found
         self._state_at_event: tuple[Any, float] | None = None
 
@@ -419,7 +420,7 @@ class PlantCore:
             self.resync_gaps.append((r_k, inf_norm(x_r - xe_post - xhat_dec) / scale))
             xe_post = x_r - np.asarray(xhat_dec, dtype=float)
         loop.see_plant_gap(x_r, xe_post, xhat_dec, a)
-        self._jump = (t_k, a, z_r, xe_post, de_pre)
+        self._jump = (ev, a, z_r, xe_post, de_pre)
         self.found = None
         self.updates += 1
         self.applied.append({"k": self.updates, "t_k": t_k, "r": r_k, "arrival": arrival, "a": a})
@@ -427,7 +428,8 @@ class PlantCore:
     def _finish_jump(self, delta: Any, t_ref: float) -> None:
         loop, d, track, flow = self.loop, self.loop.design, self.loop.track, self.loop.flow
         assert self._jump is not None
-        t_k, r_k, z_r, xe_post, de_pre = self._jump
+        ev, r_k, z_r, xe_post, de_pre = self._jump
+        t_k = ev.t
         n = d.n
         self.bound.set_state(delta, t_ref)
         z_post = z_r.copy()
@@ -435,7 +437,7 @@ class PlantCore:
         Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
         track.restart(r_k, z_post, Phi_post, delta, float(t_ref))
         loop.jumps.append(Jump(r_k, z_r, z_post, de_pre, self.bound.de(r_k)))
-        loop.point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
+        loop.point = post_point(flow, ev, r_k, z_post, Phi_post, track.delta, track.t_ref)
         self._jump = None
 
     def report(self) -> bytes:
