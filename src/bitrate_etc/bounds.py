@@ -115,9 +115,11 @@ def _expm1_over(rate: float, tau: float) -> float:
 
 
 #: The largest ν-term of the common bound (12a) (or of a modal block) that a run follows:
-#: the bound is squared (the modal ‖d‖₂), divided by c √V_d (ε) and compared with the
-#: state's box; 2^500 keeps those within binary64 (2^1024), with room for the run's
-#: roundings. A packet beyond it would need hundreds of bits per coordinate.
+#: the bound enters the trigger's certificate as d_e √V_d (√V_d up to 2^512) and the modal
+#: ‖d‖₂ squares it; 2^500 keeps both within binary64 (2^1024). Beyond, the finite trigger's
+#: 0 · (d_e √V_d) was 0 · inf = NaN, which the certificate refuses: a spurious event (at
+#: V/V_d = 4e-12 on a campaign plant, then a packet of p_k = 1003 bits per coordinate). A
+#: packet after it needs about 500 − log2(c √V_d) bits per coordinate.
 NU_TERM_MAX = 2.0**500
 
 

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._linalg import FloatArray, inf_norm, quadratic_form_rounding, row_max, row_sums
+from .bounds import NU_TERM_MAX
 from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
@@ -508,12 +509,16 @@ def bound_range_end(design: Design, t_ref: float) -> tuple[float, str]:
     t = t_ref + tau
     if not math.isfinite(t):
         return math.inf, ""
+    # p_k of (20) at least: 2^p >= eps = d_e / (c sqrt(V_d)), d_e at least the nu-term
+    bits = math.log2(NU_TERM_MAX) - math.log2(design.c) - 0.5 * math.log2(design.Vd(t))
     return t, (
         f"{what} reaches 2^500 at t = {t:.9g}, {tau:.6g} s after the last transmission "
-        f"or t0 (t = {t_ref:.9g}), and the trigger has not fired: past 2^500 the bound, "
-        "its square and eps = d_e / (c sqrt(V_d)) leave binary64's range; the run stops "
-        'here (a smaller `disturbance.nu`, `simulation.trigger = "bounded"`, whose '
-        "channel condition fires on that bound, or a shorter horizon keeps it in range)"
+        f"or t0 (t = {t_ref:.9g}), and the trigger has not fired: past 2^500 the bound "
+        "times sqrt(V_d) in the trigger, and its square in the modal ||d||_2, can leave "
+        f"binary64's range, and a packet would need about {bits:.0f} bits per coordinate "
+        "(eps = d_e / (c sqrt(V_d))); the run stops here (a smaller `disturbance.nu`, "
+        '`simulation.trigger = "bounded"`, whose channel condition fires on that bound, '
+        "or a shorter horizon keeps it in range)"
     )
 
 
