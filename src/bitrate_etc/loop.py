@@ -362,16 +362,24 @@ class _Sampling:
         track, p, h = loop.track, found.point, self.period
         r = track.t  # the last reception (ν = 0: no disturbance breakpoints)
         t_s = sample_time(r, firing_sample(r, p.t, h, self.lookahead), h)
-        last = loop.txs[-1].t if loop.txs else None
-        if last is not None and min(t_s, p.t) <= last:
+        # the sensor's grid restarts at the last packet's reception r_k = t_k + Δ_k: a
+        # crossing within one period (+ lookahead) of it makes the sensor fire at r_k,
+        # before the packet changed anything the trigger sees (Δ_k = 0: at the instant it
+        # sent; Δ_k = T_M: every T_M, with packets of 0 bits, for ever)
+        if loop.txs and min(t_s, p.t) <= r:
+            last = loop.txs[-1]
+            when = (
+                f"the transmission at t = {last.t:.9g}"
+                if r <= last.t
+                else f"the reception at r = {r:.9g} of the packet sent at t = {last.t:.9g}"
+            )
             raise Stop(
                 "sensor_period",
                 "the sensor samples x often enough to fire before each crossing",
                 f"the trigger crosses again at t = {p.t:.9g}, within `simulation.sensor_period` "
-                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of the transmission at "
-                f"t = {last:.9g}: the sampled sensor would fire again at the instant it just "
-                "sent, and no later sample is certified; lower `simulation.sensor_period` "
-                "below the loop's inter-transmission times",
+                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of {when}: the sampled "
+                "sensor would fire again at that instant, and no later sample is certified; "
+                "lower `simulation.sensor_period` below the loop's inter-transmission times",
                 r,
                 (track.z, track.Phi),
             )

@@ -98,3 +98,15 @@ def test_timing_run_past_max_transmissions_is_refused_before_it_starts() -> None
     with pytest.raises(InfeasibleDesign, match=r"simulation\.max_transmissions") as info:
         be.simulate(exp.with_updates({"simulation.max_transmissions": int(most) - 1}))
     assert info.value.parameter == "simulation.max_transmissions"
+
+
+def test_sampled_sensor_never_fires_at_each_reception() -> None:
+    # delayed trigger, Delta_k = T_M = 8.15e-6 s, sensor period 0.1 s (campaign seed 2027):
+    # the grid restarts at r_k and the crossing lay within a period of it, so the sensor
+    # fired at every r_k with 0-bit packets, every T_M (the cap of 400 stopped it before)
+    exp = be.load_experiment(ROOT / "examples/reliability/sampled-delayed-modal.toml")
+    r = be.simulate(exp.with_updates({"simulation.max_transmissions": 400}))
+    assert r.status == "stopped"
+    assert [m.name for m in r.monitors if not m.ok] == ["sensor_period"]
+    assert r.summary.count == 2
+    assert "the reception at r = " in r.message and "simulation.sensor_period" in r.message
