@@ -363,15 +363,17 @@ class _Sampling:
         r = track.t  # the last reception (ν = 0: no disturbance breakpoints)
         t_s = sample_time(r, firing_sample(r, p.t, h, self.lookahead), h)
         # the sensor's grid restarts at the last packet's reception r_k = t_k + Δ_k: a
-        # crossing within one period (+ lookahead) of it makes the sensor fire at r_k,
-        # before the packet changed anything the trigger sees (Δ_k = 0: at the instant it
-        # sent; Δ_k = T_M: every T_M, with packets of 0 bits, for ever)
-        if loop.txs and min(t_s, p.t) <= r:
-            last = loop.txs[-1]
+        # crossing within one period (+ lookahead) of it makes the sensor fire at r_k. With
+        # Δ_k = 0 that is the instant it sent; with Δ_k > 0 it is progress unless the last
+        # packet carried no bits (the modal scheme's allocation for an early sample): then
+        # nothing the trigger sees has changed, and it fires every Δ_k for ever
+        last = loop.txs[-1] if loop.txs else None
+        if last is not None and min(t_s, p.t) <= r and (r <= last.t or last.bits == 0):
             when = (
                 f"the transmission at t = {last.t:.9g}"
                 if r <= last.t
-                else f"the reception at r = {r:.9g} of the packet sent at t = {last.t:.9g}"
+                else f"the reception at r = {r:.9g} of the packet sent at t = {last.t:.9g}, "
+                "which carried 0 bits"
             )
             raise Stop(
                 "sensor_period",

@@ -108,5 +108,5 @@ def test_sampled_sensor_never_fires_at_each_reception() -> None:
     r = be.simulate(exp.with_updates({"simulation.max_transmissions": 400}))
     assert r.status == "stopped"
     assert [m.name for m in r.monitors if not m.ok] == ["sensor_period"]
-    assert r.summary.count == 2
+    assert r.summary.count == 3 and r.transmissions[-1].bits == 0
     assert "the reception at r = " in r.message and "simulation.sensor_period" in r.message
