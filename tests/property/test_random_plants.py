@@ -17,7 +17,9 @@ import bitrate_etc as be
 from bitrate_etc.experiment import parse_experiment
 from bitrate_etc.sweep.campaign import QUANTIZERS, TRIGGERS, campaign_runs, random_experiment
 
-DOCUMENTED_STOPS = {"wire_format", "transmission_cap"}
+#: binary64_range: the common bound's ν-term reaching 2^500 before the finite trigger fires
+#: (a plant with ν > 0 and a large ‖A‖₂, seed 13000), or V_d's 2^-900
+DOCUMENTED_STOPS = {"wire_format", "transmission_cap", "binary64_range"}
 
 
 def _check(run: dict) -> None:  # type: ignore[type-arg]
@@ -27,7 +29,11 @@ def _check(run: dict) -> None:  # type: ignore[type-arg]
     except be.InfeasibleDesign as exc:  # refused with a reason: fine
         assert exc.rule and exc.parameter
         return
-    r = be.simulate(exp, grid=100)  # any other exception fails the test: it is a bug
+    try:  # any other exception fails the test: it is a bug
+        r = be.simulate(exp, grid=100)
+    except be.InfeasibleDesign as exc:  # refused before the run (T_M below the run's time
+        assert exc.rule and exc.parameter  # resolution at its horizon, seed 13000): fine
+        return
     failed = {m.name for m in r.monitors if not m.ok}
     assert r.status in ("success", "stopped"), r.message
     if r.status == "stopped":
