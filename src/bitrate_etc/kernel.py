@@ -19,7 +19,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._linalg import FloatArray, inf_norm, row_max, row_sums
+from ._linalg import FloatArray, inf_norm, quadratic_form_rounding, row_max, row_sums
+from .bounds import NU_TERM_MAX
 from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
@@ -44,11 +45,13 @@ __all__ = [
     "Stop",
     "Track",
     "Worst",
+    "bound_range_end",
     "check_T_M_resolution",
     "checked_event_rtol",
     "dense",
     "disagreement",
     "firing_sample",
+    "post_point",
     "result_of",
     "sample_time",
     "summary",
@@ -272,6 +275,22 @@ class Track:
         return self.segments
 
 
+def post_point(
+    flow: Flow, ev: Point, r: float, z: FloatArray, Phi: FloatArray, delta: Any, t_ref: float
+) -> Point:
+    """The loop's point just after x̂ jumps at r, from the event point ``ev``: where the
+    plant's x has not moved (r = t_k), V and its rounding bound are the event point's own.
+    x̂ jumps, x does not; a second evaluation of xᵀPx sums in another order (the detector's
+    batches and its single points do), and on a state where xᵀPx cancels that rounding is
+    as large as the certificate's margin: the event, certified below V_d by that margin,
+    could then never be left (the finite trigger fired at one instant for ever)."""
+    p = flow.point(r, z, Phi, delta, t_ref)
+    n = flow.n
+    if r == ev.t and np.array_equal(z[:n], ev.z[:n]):
+        p.V, p.Vr = ev.V, ev.Vr
+    return p
+
+
 def with_w(z: FloatArray, w: FloatArray, n: int) -> FloatArray:
     """z with its exosystem state replaced by w (a disturbance breakpoint)."""
     z = z.copy()
@@ -482,6 +501,27 @@ def underflow_message(design: Design, t: float) -> str:
     )
 
 
+def bound_range_end(design: Design, t_ref: float) -> tuple[float, str]:
+    """Where the common bound of the transmission at ``t_ref`` (or t0) leaves the range a
+    run follows (its ν-term reaches :data:`~bitrate_etc.bounds.NU_TERM_MAX`), and the
+    message of the ``binary64_range`` stop there (``inf``: never)."""
+    tau, what = design.coding.range_end()
+    t = t_ref + tau
+    if not math.isfinite(t):
+        return math.inf, ""
+    # p_k of (20) at least: 2^p >= eps = d_e / (c sqrt(V_d)), d_e at least the nu-term
+    bits = math.log2(NU_TERM_MAX) - math.log2(design.c) - 0.5 * math.log2(design.Vd(t))
+    return t, (
+        f"{what} reaches 2^500 at t = {t:.9g}, {tau:.6g} s after the last transmission "
+        f"or t0 (t = {t_ref:.9g}), and the trigger has not fired: past 2^500 the bound "
+        "times sqrt(V_d) in the trigger, and its square in the modal ||d||_2, can leave "
+        f"binary64's range, and a packet would need about {bits:.0f} bits per coordinate "
+        "(eps = d_e / (c sqrt(V_d))); the run stops here (a smaller `disturbance.nu`, "
+        '`simulation.trigger = "bounded"`, whose channel condition fires on that bound, '
+        "or a shorter horizon keeps it in range)"
+    )
+
+
 _PHASE_ORDER = {"pre": 0, "post": 1, "flow": 2}
 _PHASE_NAMES = np.array(["pre", "post", "flow"], dtype=object)
 
@@ -621,11 +661,16 @@ def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
     worst_rows = float(traj.b[i])
     ev_b = max((tx.b for tx in loop.txs), default=0.0)
     worst = max(worst_rows, ev_b)
-    ok = worst_rows <= 1.0 + TOL_V and ev_b <= 1.0
+    # a row's V = row_sums((x P) * x) is within its rounding bound (2n roundings per
+    # term) of the exact x'Px: the detector keeps that exact value below V_d
+    P = loop.design.P
+    Vr = quadratic_form_rounding(traj.x, np.abs(P), 2 * P.shape[0])
+    over = traj.b > 1.0 + TOL_V + Vr / traj.Vd
+    ok = not bool(over.any()) and ev_b <= 1.0
     first = None
     if not ok:
         events = [tx.t for tx in loop.txs if tx.b > 1.0]
-        first = _first_time(traj.t, traj.b > 1.0 + TOL_V, *events)
+        first = _first_time(traj.t, over, *events)
     return Monitor(
         "performance",
         "V(x(t)) <= V_d(t) (Theorems IV.3, IV.7, V.4)",
@@ -635,7 +680,8 @@ def _performance(loop: LoopState, traj: Trajectory) -> Monitor:
         TOL_V,
         float(traj.t[i]),
         f"V/V_d reached {worst:.17g} at t = {float(traj.t[i]):.9g} "
-        f"(limit 1, tolerance {TOL_V:g} on grid rows, 0 at events)",
+        f"(limit 1, tolerance {TOL_V:g} plus the rounding bound of x'Px on grid rows, "
+        "0 at events)",
         first,
     )
 

@@ -32,10 +32,12 @@ from .kernel import (
     LoopState,
     Stop,
     Track,
+    bound_range_end,
     check_T_M_resolution,
     checked_event_rtol,
     disagreement,
     firing_sample,
+    post_point,
     result_of,
     sample_time,
     underflow_message,
@@ -383,16 +385,26 @@ class SensorSampling:
         track, p, h = loop.track, found.point, self.period
         r = track.t  # the last reception (ν = 0: no disturbance breakpoints)
         t_s = sample_time(r, firing_sample(r, p.t, h, self.lookahead), h)
-        last = loop.txs[-1].t if loop.txs else None
-        if last is not None and min(t_s, p.t) <= last:
+        # the sensor's grid restarts at the last packet's reception r_k = t_k + Δ_k: a
+        # crossing within one period (+ lookahead) of it makes the sensor fire at r_k. With
+        # Δ_k = 0 that is the instant it sent; with Δ_k > 0 it is progress unless the last
+        # packet carried no bits (the modal scheme's allocation for an early sample): then
+        # nothing the trigger sees has changed, and it fires every Δ_k for ever
+        last = loop.txs[-1] if loop.txs else None
+        if last is not None and min(t_s, p.t) <= r and (r <= last.t or last.bits == 0):
+            when = (
+                f"the transmission at t = {last.t:.9g}"
+                if r <= last.t
+                else f"the reception at r = {r:.9g} of the packet sent at t = {last.t:.9g}, "
+                "which carried 0 bits"
+            )
             raise Stop(
                 "sensor_period",
                 "the sensor samples x often enough to fire before each crossing",
                 f"the trigger crosses again at t = {p.t:.9g}, within `simulation.sensor_period` "
-                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of the transmission at "
-                f"t = {last:.9g}: the sampled sensor would fire again at the instant it just "
-                "sent, and no later sample is certified; lower `simulation.sensor_period` "
-                "below the loop's inter-transmission times",
+                f"+ `sensor_lookahead` = {h + self.lookahead:.6g} s of {when}: the sampled "
+                "sensor would fire again at that instant, and no later sample is certified; "
+                "lower `simulation.sensor_period` below the loop's inter-transmission times",
                 r,
                 (track.z, track.Phi),
             )
@@ -422,18 +434,23 @@ def next_event(loop: Loop) -> Found | None:
     Raises
     ------
     Stop
-        ``binary64_range`` where V_d of (7) leaves binary64's range before the horizon;
+        ``binary64_range`` where V_d of (7) leaves binary64's range before the horizon, or
+        the common bound's ν-term before the next event
+        (:func:`~bitrate_etc.kernel.bound_range_end`);
         ``transmission_cap`` at an event beyond ``loop.max_transmissions``.
     """
     track = loop.track
     while True:
-        t_end = min(track.next_break, loop.run_to)
+        t_range, range_message = bound_range_end(loop.design, track.t_ref)
+        t_end = min(track.next_break, loop.run_to, t_range)
         found, last, steps = scan(
             loop.flow, loop.conds, loop.point, track.delta, track.t_ref, t_end, rtol=loop.event_rtol
         )
         loop.steps += steps
         if found is not None:
             break
+        if t_end >= t_range:  # the common bound would leave binary64's range
+            raise Stop("binary64_range", RANGE_RULE, range_message, last.t, (last.z, last.Phi))
         if t_end >= loop.run_to:
             if loop.run_to < loop.horizon:  # V_d would leave binary64's range
                 raise Stop(
@@ -499,4 +516,4 @@ def _receive(loop: Loop, ev: Point, packet: bytes, r_k: float) -> None:
     Phi_post = flow.eA(r_k - t_k) if r_k > t_k else np.eye(n)
     track.restart(r_k, z_post, Phi_post, enc.delta, enc.t_ref)
     loop.jumps.append(Jump(r_k, z_r, z_post, de_pre, enc.de(r_k)))
-    loop.point = flow.point(r_k, z_post, Phi_post, track.delta, track.t_ref)
+    loop.point = post_point(flow, ev, r_k, z_post, Phi_post, track.delta, track.t_ref)

@@ -347,4 +347,3 @@ class SimulationResult:
         if path is not None:
             Path(path).write_text(text + "\n", encoding="utf-8")
         return text
-

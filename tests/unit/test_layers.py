@@ -267,7 +267,6 @@ def test_no_import_cycles() -> None:
     )
 
 
-
 def test_no_import_cycles_with_the_typing_imports() -> None:
     """Neither through the ``if TYPE_CHECKING:`` imports: a module names in annotations only
     the types of the layers below it (the design record below its building and the coding
@@ -279,6 +278,7 @@ def test_no_import_cycles_with_the_typing_imports() -> None:
     )
     assert "bitrate_etc.design" in g["bitrate_etc.coding.modal"]  # the TYPE_CHECKING one
     assert "bitrate_etc.build" not in g["bitrate_etc.design"]
+
 
 def test_no_public_name_shadows_a_submodule() -> None:
     """A public attribute of ``bitrate_etc`` that is not a module must not carry the name
