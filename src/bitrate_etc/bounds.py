@@ -35,6 +35,7 @@ __all__ = [
     "btilde_coefficients",
     "dbtilde_dtau",
     "expA_inf",
+    "expm1_over",
     "gamma1",
     "gamma2",
     "gamma2_tilde",
@@ -111,7 +112,7 @@ class LemmaConstants:
         return float(np.max(np.sum(np.abs(self.A), axis=1))) + self.beta / 2.0
 
 
-def _expm1_over(rate: float, tau: float) -> float:
+def expm1_over(rate: float, tau: float) -> float:
     """(e^{rate τ} − 1) / rate, with its limit τ at rate = 0 (and where rate τ is below
     any rounding: a subnormal product would give 0 / rate)."""
     if abs(rate * tau) < 1e-300:
@@ -141,7 +142,7 @@ def nu_term(nu: float, rate: float, tau: float) -> float:
         return 0.0
     x = rate * tau
     if x <= 700.0:
-        return nu * _expm1_over(rate, tau)
+        return nu * expm1_over(rate, tau)
     try:
         return math.exp(x + math.log(nu) - math.log(rate))
     except OverflowError:  # the term itself is beyond binary64
@@ -187,8 +188,8 @@ def btilde_coefficients(k: LemmaConstants, tau: float) -> tuple[float, float, fl
     emw = math.exp(-w * tau)
     a_b = emw
     # W/(w+θ) (e^{(w+θ)τ} − 1) e^{−wτ} = W/(w+θ) (e^{θτ} − e^{−wτ})
-    a_eps = W * emw * _expm1_over(w + theta, tau)
-    a_0 = emw * ((k.c1 - k.c2) * _expm1_over(w, tau) + k.c2 * _expm1_over(w + k.normA, tau))
+    a_eps = W * emw * expm1_over(w + theta, tau)
+    a_0 = emw * ((k.c1 - k.c2) * expm1_over(w, tau) + k.c2 * expm1_over(w + k.normA, tau))
     return a_b, a_eps, a_0
 
 
@@ -246,7 +247,7 @@ def alpha(k: LemmaConstants, tau: float) -> float:
     """α(τ) = ν (e^{‖A‖τ} − 1) / (c ‖A‖ √V0) of Corollary V.6 (0 without disturbance)."""
     if k.nu == 0.0:
         return 0.0
-    return k.nu * _expm1_over(k.normA, tau) / (k.c * math.sqrt(k.V0))
+    return k.nu * expm1_over(k.normA, tau) / (k.c * math.sqrt(k.V0))
 
 
 def hbar_ch(k: LemmaConstants, tau: float, b0: float, eps0: float, psi0: float) -> float:
@@ -276,8 +277,8 @@ def phi(k: LemmaConstants, tau: float, phi0: float) -> float:
 def _phi(k: LemmaConstants, tau: float, phi0: float) -> float:
     r0 = rho_T(k, 0.0)
     bracket = (
-        k.W * r0 * _expm1_over(k.theta, tau)
-        + (k.c2 * _expm1_over(k.normA, tau) if k.c2 else 0.0)
+        k.W * r0 * expm1_over(k.theta, tau)
+        + (k.c2 * expm1_over(k.normA, tau) if k.c2 else 0.0)
         + (k.c1 - k.c2) * tau
     )
     phi1 = phi0 + phi0 * r0 * k.c3 * bracket

@@ -493,3 +493,16 @@ def test_disturbed_scalar_design_accounts_for_nu() -> None:
     assert eta > 0
     assert m.rho > tm.residual_ratio(lam=m.lam, theta=m.theta, V0=d.V0, L=1e-3, ell=1e-3)
     assert m.tau_min == pytest.approx(tm.min_inter_event_time(m.rho, m.lam, m.theta, eta))
+
+
+def test_expm1_over_is_the_bounds_one_and_never_overflows() -> None:
+    """The timing scheme's disturbance gain is :func:`bitrate_etc.bounds.expm1_over` (one
+    coding): +inf beyond binary64 (rate·s > 709), not an OverflowError; its limit s at 0."""
+    import math
+
+    from bitrate_etc import bounds as bd
+
+    assert tm.expm1_over(800.0, 1.0) == math.inf
+    assert tm.expm1_over(0.0, 2.0) == 2.0
+    for rate, s in ((1.5, 0.3), (-2.0, 4.0), (1e-9, 1.0)):
+        assert tm.expm1_over(rate, s) == bd.expm1_over(rate, s) == math.expm1(rate * s) / rate

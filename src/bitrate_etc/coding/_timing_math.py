@@ -137,11 +137,10 @@ def expm1_over(rate: float, s: float) -> float:
     Returns
     -------
     float
-        ∫₀^s e^{rate·u} du, the gain of a bounded disturbance over s seconds (§3).
+        ∫₀^s e^{rate·u} du, the gain of a bounded disturbance over s seconds (§3); +inf
+        where it is beyond binary64 (:func:`bitrate_etc.bounds.expm1_over`).
     """
-    if rate == 0.0:
-        return s
-    return math.expm1(rate * s) / rate
+    return bd.expm1_over(rate, s)  # one coding: +inf beyond binary64, never an OverflowError
 
 
 def eps_bar(design: Any) -> float:
