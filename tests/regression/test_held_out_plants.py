@@ -46,7 +46,7 @@ def test_phi_and_T_star_beyond_binary64_are_infinite() -> None:
     k = be.design_from_experiment(be.load_experiment(scenario_path("inst-p12"))).constants
     assert bd.phi(k, 200.0, 2.0**-12) == math.inf  # was nan: 0 * inf with c2 = 0
     assert bd.phi(k, 1e4, 2.0**-12) == math.inf
-    assert bd._expm1_over(k.theta, 1e4) == math.inf
+    assert bd.expm1_over(k.theta, 1e4) == math.inf
     assert 0.0 < bd.T_star(k) < math.inf
 
 
