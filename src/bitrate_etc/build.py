@@ -36,7 +36,8 @@ from .design import SIM_TM_FACTOR, Design, TMRule, TriggerKind
 from .errors import InvalidExperiment
 from .experiment import Experiment
 from .plant import Plant, design_gain
-from .schemes import SCHEMES, adapt, scheme_names
+from .schemes import SCHEMES, adapt
+from .schemes import entry as scheme_entry
 
 __all__ = ["build_design", "choose_T_M", "design_from_experiment", "paper_design"]
 
@@ -182,18 +183,13 @@ def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
     Raises
     ------
     InvalidExperiment
-        ``quantizer.kind`` names no registered scheme (:func:`bitrate_etc.schemes.scheme_names`).
+        ``quantizer.kind`` names no registered scheme (:func:`bitrate_etc.schemes.entry`).
     InfeasibleDesign
         An assumption or condition of the paper fails, naming the parameter, the rule and
         the numbers.
     """
     kind = exp.quantizer.kind
-    if kind not in scheme_names():
-        raise InvalidExperiment(
-            f"`quantizer.kind` = {kind!r}: unknown coding scheme; registered: "
-            + ", ".join(repr(s) for s in scheme_names()),
-            parameter="quantizer.kind",
-        )
+    scheme_entry(kind)  # an unknown scheme is refused before any computation
     if exp.channel.delay in UNKNOWN_DELAYS or exp.simulation.trigger == "threshold":
         design = _threshold_design(exp, strict)
     elif kind == "hypercube":
@@ -287,8 +283,7 @@ def _threshold_design(exp: Experiment, strict: bool) -> Design:
     paper's design is built with the finite trigger's checks and an instantaneous channel
     (no Delta(p) exists), then given the unknown-delay channel and adapted."""
     kind, ch, trig = exp.quantizer.kind, exp.channel, exp.simulation.trigger
-    entry = SCHEMES[kind]
-    if not entry.threshold:
+    if not scheme_entry(kind).threshold:
         which = [n for n, e in SCHEMES.items() if e.threshold]
         raise InvalidExperiment(
             f'`quantizer.kind` = "{kind}" has no thresholds of its own: `simulation.trigger '

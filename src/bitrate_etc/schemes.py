@@ -20,7 +20,7 @@ from .errors import InvalidExperiment
 if TYPE_CHECKING:
     from .design import Design
 
-__all__ = ["SCHEMES", "SchemeEntry", "adapt", "register", "scheme_names"]
+__all__ = ["SCHEMES", "SchemeEntry", "adapt", "entry", "register", "scheme_names"]
 
 
 @dataclass(frozen=True)
@@ -56,16 +56,27 @@ def scheme_names() -> tuple[str, ...]:
     return tuple(SCHEMES)
 
 
-def adapt(name: str, design: Design, *, strict: bool = True) -> Design:
-    """The design of scheme ``name`` from the paper's ``design``."""
-    entry = SCHEMES.get(name)
-    if entry is None:
+def entry(name: str) -> SchemeEntry:
+    """The registered scheme ``name``.
+
+    Raises
+    ------
+    InvalidExperiment
+        No scheme is registered under ``name`` (naming ``quantizer.kind``).
+    """
+    found = SCHEMES.get(name)
+    if found is None:
         raise InvalidExperiment(
             f"`quantizer.kind` = {name!r} is not a coding scheme; use one of "
             + ", ".join(repr(s) for s in SCHEMES),
             parameter="quantizer.kind",
         )
-    return entry.design(design, strict=strict)
+    return found
+
+
+def adapt(name: str, design: Design, *, strict: bool = True) -> Design:
+    """The design of scheme ``name`` from the paper's ``design``."""
+    return entry(name).design(design, strict=strict)
 
 
 def _paper(design: Design, *, strict: bool = True) -> Design:

@@ -120,3 +120,25 @@ def test_numbers_are_strict(line: str, words: list[str]) -> None:
         loads_experiment(MINIMAL + f"[channel]\n{line}\n")
     for w in words:
         assert w in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "updates",
+    [
+        {"quantizer.kind": "nope"},
+        {
+            "quantizer.kind": "nope",
+            "simulation.trigger": "threshold",
+            "channel.delay": "uniform",
+            "channel.delay_bound": 0.001,
+        },
+    ],
+)
+def test_an_unknown_scheme_is_refused_where_the_design_is_built(updates: dict) -> None:  # type: ignore[type-arg]
+    """The schema sits below the schemes' registry: a file naming no registered scheme
+    loads, and building its design refuses it naming ``quantizer.kind`` (on the paper's
+    path and on the threshold schemes' path alike, from one check: schemes.entry)."""
+    exp = be.load_experiment(scenario_path("inst-p12")).with_updates(updates)
+    with pytest.raises(InvalidExperiment, match=r"`quantizer.kind` = 'nope' is not a coding") as e:
+        be.design_from_experiment(exp)
+    assert e.value.parameter == "quantizer.kind"
