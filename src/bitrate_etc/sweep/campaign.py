@@ -125,6 +125,18 @@ def _real_form(eigs: list[complex]) -> np.ndarray:
     return J
 
 
+def _in_random_basis(rng: np.random.Generator, J: np.ndarray) -> np.ndarray:
+    """A = S J S⁻¹ in a random modal basis S = U Σ Vᵀ (U, V orthogonal) of condition number
+    κ = 3, or 100 for a fifth of the plants (both generators draw it so)."""
+    n = J.shape[0]
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    kappa = 100.0 if rng.random() < 0.2 else 3.0
+    S = U @ np.diag(np.geomspace(1.0, kappa, n) if n > 1 else [1.0]) @ V.T
+    A: np.ndarray = S @ J @ np.linalg.inv(S)
+    return A
+
+
 def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, Any]:
     """One random experiment (a mapping in the experiment-file schema) without its trigger
     and quantizer, which the campaign sets.
@@ -136,12 +148,7 @@ def random_experiment(rng: np.random.Generator, *, n_max: int = 6) -> dict[str, 
     m = int(rng.integers(1, min(3, n) + 1))
     eigs = _eigenvalues(rng, n)
     J = _real_form(eigs)
-    # a modal basis S = U Σ Vᵀ with condition number κ: 3, or 100 for some plants
-    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
-    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
-    kappa = 100.0 if rng.random() < 0.2 else 3.0
-    S = U @ np.diag(np.geomspace(1.0, kappa, n) if n > 1 else [1.0]) @ V.T
-    A = S @ J @ np.linalg.inv(S)
+    A = _in_random_basis(rng, J)
     B = rng.normal(size=(n, m))
     if rng.random() < 0.15:  # nearly uncontrollable: B almost orthogonal to a left eigenvector
         w, vl = np.linalg.eig(A.T)
@@ -281,11 +288,7 @@ def wide_experiment(rng: np.random.Generator, *, n_max: int = 8) -> dict[str, An
         i += k
     if not np.any(np.linalg.eigvals(J).real >= 0.0):  # something to stabilize
         J[0, 0] = abs(J[0, 0]) + 0.05
-    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
-    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
-    kappa = 100.0 if rng.random() < 0.2 else 3.0
-    S = U @ np.diag(np.geomspace(1.0, kappa, n) if n > 1 else [1.0]) @ V.T
-    A = S @ J @ np.linalg.inv(S)
+    A = _in_random_basis(rng, J)
     B = rng.normal(size=(n, m))
     if rng.random() < 0.25:  # bad units: entries of A and B spanning 1e-3..1e3
         d = 10.0 ** rng.uniform(-1.5, 1.5, size=n)
