@@ -12,10 +12,9 @@ imports the loop, the design and numpy/scipy then. Subpackages (``bitrate_etc.sw
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from ._lazy import attach
 from ._version import __version__ as __version__
 
 #: public name -> the module that defines it
@@ -44,22 +43,8 @@ _EXPORTS: dict[str, str] = {
     "simulate_periodic": "timetriggered",
 }
 
-__all__ = ["__version__", *sorted(_EXPORTS)]
-
-
-def __getattr__(name: str) -> Any:
-    """A public name of :data:`__all__` or a subpackage, imported at its first use."""
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value  # the next lookup is a plain attribute
-        return value
-    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
-        return importlib.import_module(f".{name}", __name__)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, _names = attach(__name__, _EXPORTS, globals())
+__all__ = ["__version__", *_names]
 
 
 if TYPE_CHECKING:  # what type checkers and IDEs see: the same names, imported eagerly

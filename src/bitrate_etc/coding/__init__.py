@@ -4,13 +4,16 @@ format and the encoder / decoder endpoints (the registry of schemes by name is
 
 The names below load at their first use, as the top-level package's do: importing one
 module of the package (``coding.base``, ``coding.quantizer``) runs this ``__init__``, and
-the endpoints, which sit above the design record, must not come with it.
+the endpoints, which sit above the design record, must not come with it. The function
+``endpoints`` is not among them: ``bitrate_etc.coding.endpoints`` is its module, which a
+lazy name of the same name would shadow only until the module is imported.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import attach
 
 #: public name -> the module of this package that defines it
 _EXPORTS: dict[str, str] = {
@@ -25,28 +28,11 @@ _EXPORTS: dict[str, str] = {
     "NoAllocation": "base",
     "Packet": "wire",
     "SharedKnowledge": "endpoints",
-    "endpoints": "endpoints",  # the function (it shadows the module's name, as before)
     "pack_fields": "wire",
     "unpack_fields": "wire",
 }
 
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    """A public name, or a module of this package, imported at its first use."""
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = attach(__name__, _EXPORTS, globals())
 
 
 # what type checkers see: the names below the design record (the endpoints' names, which
