@@ -32,7 +32,7 @@ from .channel import (
 from .checks import run_checks
 from .coding.hypercube import HypercubeScheme
 from .coding.quantizer import GUARD
-from .design import SIM_TM_FACTOR, Design, TMRule, TriggerKind
+from .design import Design, TMRule, TriggerKind
 from .errors import InvalidExperiment
 from .experiment import Experiment
 from .plant import Plant, design_gain
@@ -40,6 +40,9 @@ from .schemes import SCHEMES, adapt
 from .schemes import entry as scheme_entry
 
 __all__ = ["build_design", "choose_T_M", "design_from_experiment", "paper_design"]
+
+#: Section VI: T_M = 0.8 min{Γ1(1,1), T, T*} (:func:`choose_T_M`)
+SIM_TM_FACTOR = 0.8
 
 
 def build_design(

@@ -27,11 +27,9 @@ from .plant import Plant
 if TYPE_CHECKING:
     from .experiment import Experiment
 
-__all__ = ["SIM_TM_FACTOR", "Check", "Design", "TMRule", "TriggerKind"]
+__all__ = ["Check", "Design", "TMRule", "TriggerKind"]
 
 TriggerKind = Literal["finite", "bounded", "delayed", "threshold"]
-#: Section VI: T_M = 0.8 min{Γ1(1,1), T, T*}
-SIM_TM_FACTOR = 0.8
 #: ``channel.T_M`` rules: ``"paper"`` is Section VI's 0.8 min{Γ1(1,1), T, T*};
 #: ``"auto"`` is that value when it meets every condition on T_M, else 0.8 times the
 #: largest T_M that meets them (see :func:`~bitrate_etc.build.choose_T_M`)
