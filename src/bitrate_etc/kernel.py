@@ -2,10 +2,12 @@
 stop of a run before its horizon, the event tolerance, the agreement of the two ends, the
 dense output, the run-time monitors and the result.
 
-:mod:`bitrate_etc.loop` (the paper's triggers, ``bitrate_etc.simulate``),
-:mod:`bitrate_etc.threshold_loop` (schemes with their own thresholds over a channel of
-unknown delay) and :mod:`bitrate_etc.network.runtime` (the loop over processes) drive it;
-a loop's state extends :class:`LoopState`.
+:func:`bitrate_etc.loop.next_event` is the one event loop; a loop's state extends
+:class:`LoopState`, whose abstract methods are what the loop asks of its ends:
+:class:`bitrate_etc.loop.Loop` (the paper's triggers) and
+:class:`bitrate_etc.threshold_loop.ThresholdLoop` (schemes with their own thresholds over a
+channel of unknown delay). :mod:`bitrate_etc.network.runtime` drives the paper's loop over
+processes.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from .checks import t_m_cap_lift
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
 from .errors import GuaranteeViolated, InfeasibleDesign, InvalidExperiment
-from .events import RTOL, Flow
+from .events import RTOL, Flow, Found, ThresholdFound
 from .flow import LinearFlow, Point
 from .policies import policy_name
 from .result import Jump, Monitor, SimulationResult, Status, Summary, Trajectory, Transmission
@@ -365,6 +367,17 @@ class LoopState(ABC):
         The send time of every transmission, for loops whose packets can wait for the
         channel (the threshold loop: a packet formed while another is in flight is sent at
         that one's reception); empty: every packet is sent at its t_k.
+    seed : int or None
+        The seed of the run's random draws (the disturbance's, the channel's delays),
+        recorded in the result.
+
+    Notes
+    -----
+    The abstract members are what :func:`bitrate_etc.loop.next_event`, the one event loop,
+    asks of a scheme's ends: whether the trigger is watched (:attr:`listening`), when the
+    next packet in flight arrives (:attr:`arrival`), the certified detector to a time
+    (:meth:`scan`), the sensor at an event (:meth:`transmit`) and the controller at a
+    reception (:meth:`receive`).
     """
 
     design: Design
@@ -380,6 +393,7 @@ class LoopState(ABC):
     sync: Worst = field(default_factory=lambda: Worst(limit=TOL_SYNC))
     plant_gaps: list[tuple[float, float, float]] = field(default_factory=list)
     sent: tuple[float, ...] = ()
+    seed: int | None = None
 
     def see_plant_gap(self, x: FloatArray, xe: FloatArray, xhat: FloatArray, t: float) -> None:
         """At a reception t: the plant's controller state x − x_e against the decoder's x̂,
@@ -410,6 +424,52 @@ class LoopState(ABC):
     def sensor_period(self) -> float | None:
         """The sampled sensor's period h (``None``: the sensor sees x continuously)."""
         return None
+
+    @property
+    def run_to(self) -> float:
+        """The end of the detection: the horizon, or earlier where V_d of (7) leaves
+        binary64's range (:func:`underflow_time`)."""
+        return min(self.horizon, underflow_time(self.design))
+
+    # the ends' side of the one event loop (bitrate_etc.loop.next_event) -----------------
+    @property
+    @abstractmethod
+    def listening(self) -> bool:
+        """The trigger is watched now (Theorem V.4's is not while its packet flies)."""
+
+    @property
+    @abstractmethod
+    def arrival(self) -> float:
+        """The reception time of the next packet in flight (``inf``: none)."""
+
+    @abstractmethod
+    def scan(self, t_end: float) -> tuple[Found | ThresholdFound | None, Point, int]:
+        """The certified detector from :attr:`point` to ``t_end``: (the first event or
+        ``None``, the last certified point, the steps taken)."""
+
+    def fire(self, found: Found | ThresholdFound) -> Found | ThresholdFound:
+        """The event the sensor acts on, given the detector's (the same one, unless the
+        sensor sees x at samples only)."""
+        return found
+
+    @abstractmethod
+    def transmit(self, found: Found | ThresholdFound) -> None:
+        """The sensor at the event: its packet, sent or queued; the loop moves to it."""
+
+    @abstractmethod
+    def receive(self) -> None:
+        """The packet in flight reaches the controller at :attr:`arrival` (bytes only):
+        x̂ jumps, the sensor learns of it, the loop moves to the jump."""
+
+    @property
+    def count(self) -> int:
+        """The transmissions so far (the transmission cap counts them)."""
+        return len(self.txs)
+
+    def close(self) -> tuple[Callable[[Any, Trajectory], Monitor | None], ...]:
+        """At the end of the run: complete :attr:`txs` and :attr:`sent`; the loop's own
+        monitors, judged after :data:`MONITORS`."""
+        return ()
 
 
 def result_of(

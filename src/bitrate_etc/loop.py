@@ -1,8 +1,13 @@
-"""The event loop: flow → find the event → encode → channel → decode, with monitors.
+"""The event loop of every scheme: flow → find the event → encode → channel → decode,
+with monitors.
 
-The sensor side (trigger and :class:`~bitrate_etc.coding.Encoder`) reads the plant
-state; the controller side (:class:`~bitrate_etc.coding.Decoder`) gets the packet
-bytes only, and its x̂ is what drives the plant (u = K x̂). Between receptions the loop
+:func:`next_event` and :func:`run` are the one loop; what it asks of a scheme's two ends
+is the abstract side of :class:`~bitrate_etc.kernel.LoopState`, which :class:`Loop` (the
+paper's triggers) and :class:`~bitrate_etc.threshold_loop.ThresholdLoop` (schemes with
+their own thresholds) implement. The sensor side (trigger and
+:class:`~bitrate_etc.coding.Encoder`) reads the plant state; the controller side
+(:class:`~bitrate_etc.coding.Decoder`) gets the packet bytes only, and its x̂ is what
+drives the plant (u = K x̂). Between receptions the loop
 is propagated exactly (:mod:`bitrate_etc.flow`) and events are found by the certified
 detector of :mod:`bitrate_etc.events`; the coding scheme (``design.coding``) decides the
 bits and the packets. :func:`simulate` is the public entry point (``bitrate_etc.simulate``).
@@ -24,7 +29,7 @@ from .conditions import Condition
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance, ZeroDisturbance, disturbance_from_spec
 from .errors import InvalidExperiment
-from .events import RTOL, Flow, Found, scan
+from .events import Flow, Found, ThresholdFound, scan
 from .experiment import Experiment
 from .flow import LinearFlow, Point
 from .kernel import (
@@ -41,16 +46,15 @@ from .kernel import (
     result_of,
     sample_time,
     underflow_message,
-    underflow_time,
 )
 from .network.nodes import ControllerNode, SensorNode
 from .numerical import NumericalFlow
 from .policies import check_spec
 from .result import Jump, SimulationResult, Transmission
-from .threshold_loop import run_threshold
+from .threshold_loop import start_threshold_loop
 from .triggers import conditions_for
 
-__all__ = ["Loop", "SensorSampling", "next_event", "simulate", "start_loop"]
+__all__ = ["Loop", "SensorSampling", "next_event", "run", "simulate", "start_loop"]
 
 
 def simulate(
@@ -150,19 +154,45 @@ def simulate(
             parameter="simulation.grid",
         )
     cap = 100_000 if max_transmissions is None else int(max_transmissions)
-    run = (design, disturbance, bits, float(horizon), int(grid), seed, throw, title, cap)
-    if design.coding.threshold_trigger:  # the scheme's own thresholds (contract item 9)
-        if sensor_period is not None:
-            raise InvalidExperiment(
-                "`simulation.sensor_period`: sampled sensing covers the paper's triggers only",
-                parameter="simulation.sensor_period",
-            )
-        with single_threaded_blas():
-            return run_threshold(*run, checked_event_rtol(event_rtol))
-    check_T_M_resolution(design, float(horizon), checked_event_rtol(event_rtol))
-    sampling = SensorSampling.of(sensor_period, sensor_lookahead, design, disturbance)
-    with single_threaded_blas():
-        return _run(*run, checked_event_rtol(event_rtol), sampling)
+    rtol = checked_event_rtol(event_rtol)
+    loop: LoopState
+    with single_threaded_blas():  # the loop's matrices are tiny
+        if design.coding.threshold_trigger:  # the scheme's own thresholds (contract item 9)
+            if sensor_period is not None:
+                raise InvalidExperiment(
+                    "`simulation.sensor_period`: sampled sensing covers the paper's triggers only",
+                    parameter="simulation.sensor_period",
+                )
+            loop = start_threshold_loop(design, disturbance, bits, float(horizon), cap, rtol, seed)
+        else:
+            check_T_M_resolution(design, float(horizon), rtol)
+            sampling = SensorSampling.of(sensor_period, sensor_lookahead, design, disturbance)
+            loop = start_loop(design, disturbance, bits, float(horizon), cap, rtol)
+            loop.sampling = sampling
+            loop.seed = seed
+        return run(loop, disturbance, bits, int(grid), throw, title)
+
+
+def run(
+    loop: LoopState,
+    dist: Disturbance | CallableDisturbance,
+    bits: Any,
+    grid: int,
+    throw: bool,
+    title: str,
+) -> SimulationResult:
+    """The one event loop of every scheme, from ``loop`` at t0: find the event
+    (:func:`next_event`, which takes in the receptions and the disturbance resets on the
+    way), let the sensor transmit, until the horizon or a stop; then the judged result
+    (:func:`~bitrate_etc.kernel.result_of`)."""
+    stop: Stop | None = None
+    try:
+        while (found := next_event(loop)) is not None:
+            loop.transmit(found)
+    except Stop as exc:
+        stop = exc
+    monitors = loop.close()
+    return result_of(loop, stop, dist, bits, grid, loop.seed, throw, title, monitors)
 
 
 @dataclass(kw_only=True)
@@ -182,9 +212,6 @@ class Loop(LoopState):
         decoder (Algorithm 2).
     conds : tuple of Condition
         The trigger conditions of the design ((19), (23) or (28)).
-    run_to : float
-        The end of the detection: the horizon, or earlier where V_d of (7) leaves
-        binary64's range (:func:`~bitrate_etc.kernel.underflow_time`).
     sampling : SensorSampling or None
         Sampled sensing (``None``: the sensor sees x continuously).
     """
@@ -192,8 +219,10 @@ class Loop(LoopState):
     sensor: SensorNode
     controller: ControllerNode
     conds: tuple[Condition, ...]
-    run_to: float
     sampling: SensorSampling | None = None
+    #: the packet in flight: the event point, the packet and its reception r_k
+    #: (``inf``: in flight at the horizon)
+    pending: tuple[Point, bytes, float] | None = None
 
     @property
     def out_of_box(self) -> list[tuple[int, float]]:
@@ -210,34 +239,44 @@ class Loop(LoopState):
         """The sampled sensor's period h (``None``: the sensor sees x continuously)."""
         return None if self.sampling is None else self.sampling.period
 
+    @property
+    def listening(self) -> bool:
+        """The trigger is watched unless a packet flies: Theorem V.4 triggers again from
+        r_k on, and with Δ_k = 0 the packet is taken in at its t_k."""
+        return self.pending is None
 
-def _run(
-    design: Design,
-    dist: Disturbance | CallableDisturbance,
-    bits: Any,
-    horizon: float,
-    grid: int,
-    seed: int | None,
-    throw: bool,
-    title: str,
-    max_transmissions: int = 100_000,
-    event_rtol: float = RTOL,
-    sampling: SensorSampling | None = None,
-) -> SimulationResult:
-    """flow → find the event → encode → channel → decode, until the horizon or a stop."""
-    loop = start_loop(design, dist, bits, horizon, max_transmissions, event_rtol)
-    loop.sampling = sampling
-    stop: Stop | None = None
-    try:
-        while (found := next_event(loop)) is not None:
-            tx, packet = _transmit(loop, found)
-            loop.txs.append(tx)
-            if tx.r is None:  # in flight at the horizon
-                break
-            _receive(loop, found.point, packet, tx.r)
-    except Stop as exc:
-        stop = exc
-    return result_of(loop, stop, dist, bits, grid, seed, throw, title)
+    @property
+    def arrival(self) -> float:
+        return math.inf if self.pending is None else self.pending[2]
+
+    def scan(self, t_end: float) -> tuple[Found | None, Point, int]:
+        """The first certified crossing of the trigger's conditions before ``t_end``
+        (:func:`bitrate_etc.events.scan`)."""
+        track = self.track
+        return scan(
+            self.flow, self.conds, self.point, track.delta, track.t_ref, t_end,
+            rtol=self.event_rtol,
+        )  # fmt: skip
+
+    def fire(self, found: Found | ThresholdFound) -> Found | ThresholdFound:
+        """With sampled sensing, the sample the sensor fires at
+        (:meth:`SensorSampling.fire`)."""
+        assert isinstance(found, Found)
+        return found if self.sampling is None else self.sampling.fire(self, found)
+
+    def transmit(self, found: Found | ThresholdFound) -> None:
+        """The sensor at the event: its measurement of x_e(t_k^-) and V, its DATA frame,
+        in flight until r_k."""
+        assert isinstance(found, Found)
+        tx, packet = _transmit(self, found)
+        self.txs.append(tx)
+        self.pending = (found.point, packet, math.inf if tx.r is None else tx.r)
+
+    def receive(self) -> None:
+        assert self.pending is not None
+        ev, packet, r_k = self.pending
+        self.pending = None
+        _receive(self, ev, packet, r_k)
 
 
 def start_loop(
@@ -312,7 +351,6 @@ def start_loop(
         conds=conditions_for(design),
         point=flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref),
         horizon=horizon,
-        run_to=min(horizon, underflow_time(design)),
         max_transmissions=max_transmissions,
         event_rtol=event_rtol,
     )
@@ -415,21 +453,25 @@ class SensorSampling:
         return Found(point=point, reason=found.reason, steps=found.steps)
 
 
-def next_event(loop: Loop) -> Found | None:
+def next_event(loop: LoopState) -> Found | ThresholdFound | None:
     """Move the loop to its next event: the first certified crossing of the trigger
-    (:func:`bitrate_etc.events.scan`, never a late one), across the disturbance resets;
-    with sampled sensing, the sample the sensor fires at.
+    (the ends' :meth:`~bitrate_etc.kernel.LoopState.scan`, never a late one), taking in on
+    the way every reception (:meth:`~bitrate_etc.kernel.LoopState.receive`) and every
+    disturbance reset; with sampled sensing, the sample the sensor fires at. This is the
+    event loop of every scheme (:func:`run`), and the plant's detector in the network
+    runtime.
 
     Parameters
     ----------
-    loop : Loop
-        The loop at its last reception (or t0); its ``point``, ``track`` and ``steps``
-        move on.
+    loop : LoopState
+        The loop at its last event, reception or t0; its ``point``, ``track`` and
+        ``steps`` move on.
 
     Returns
     -------
-    Found or None
-        The event (its point and the trigger's reason); ``None`` at the horizon.
+    Found or ThresholdFound or None
+        The event (its point and the trigger's reason or the threshold); ``None`` at the
+        horizon, or with a packet in flight at the horizon.
 
     Raises
     ------
@@ -440,33 +482,41 @@ def next_event(loop: Loop) -> Found | None:
         ``transmission_cap`` at an event beyond ``loop.max_transmissions``.
     """
     track = loop.track
+    run_to = loop.run_to
     while True:
+        t_c = loop.arrival
+        if not loop.listening:  # coast to the reception
+            if not t_c <= loop.horizon:  # in flight at the horizon
+                return None
+            loop.receive()
+            continue
         t_range, range_message = bound_range_end(loop.design, track.t_ref)
-        t_end = min(track.next_break, loop.run_to, t_range)
-        found, last, steps = scan(
-            loop.flow, loop.conds, loop.point, track.delta, track.t_ref, t_end, rtol=loop.event_rtol
-        )
+        t_end = min(t_c, track.next_break, run_to, t_range)
+        found, last, steps = loop.scan(t_end)
         loop.steps += steps
         if found is not None:
             break
+        loop.point = last
+        if t_end == t_c:
+            loop.receive()
+            continue
         if t_end >= t_range:  # the common bound would leave binary64's range
             raise Stop("binary64_range", RANGE_RULE, range_message, last.t, (last.z, last.Phi))
-        if t_end >= loop.run_to:
-            if loop.run_to < loop.horizon:  # V_d would leave binary64's range
+        if t_end >= run_to:
+            if run_to < loop.horizon:  # V_d would leave binary64's range
                 raise Stop(
                     "binary64_range",
                     RANGE_RULE,
-                    underflow_message(loop.design, loop.run_to),
-                    loop.run_to,
+                    underflow_message(loop.design, run_to),
+                    run_to,
                     (last.z, last.Phi),
                 )
             return None
         track.reset_disturbance(last.z, last.Phi)
         loop.point = loop.flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
-    if loop.sampling is not None:
-        found = loop.sampling.fire(loop, found)
+    found = loop.fire(found)
     ev = found.point
-    if len(loop.txs) >= loop.max_transmissions:
+    if loop.count >= loop.max_transmissions:
         raise Stop(
             "transmission_cap",
             "the run reaches its horizon",

@@ -1,5 +1,6 @@
-"""The event loop of a coding scheme with its own thresholds (contract item 9 of
-:class:`~bitrate_etc.coding.base.CodingScheme`) over a channel of unknown delay.
+"""The ends of a coding scheme with its own thresholds (contract item 9 of
+:class:`~bitrate_etc.coding.base.CodingScheme`) over a channel of unknown delay, in the
+one event loop of :mod:`bitrate_etc.loop`.
 
 The first packet at t0; then the certified detector finds the first crossing of an armed
 threshold (:func:`~bitrate_etc.events.scan_thresholds`), the sensor forms its packet,
@@ -9,13 +10,14 @@ acknowledgement of the one in flight; Δ_k is drawn when a packet is sent
 from the bytes and t_c alone, jumps x̂, and the acknowledgement gives t_c to the sensor's
 replica. With a reception clock of finite resolution (``[channel] clock_tick``) t_c is the
 clock's first tick at or after the arrival (:meth:`~bitrate_etc.channel.UnknownDelay.reading`).
-The flow, the history, the dense output, the monitors and the result are the kernel's
-(:mod:`bitrate_etc.kernel`).
+The loop (:func:`bitrate_etc.loop.next_event`), the flow, the history, the dense output,
+the monitors and the result are those of the paper's triggers (:mod:`bitrate_etc.kernel`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,12 +29,12 @@ from .coding.base import ThresholdCoding, ThresholdDecoder, ThresholdSensor
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
 from .errors import InfeasibleDesign, InvalidExperiment
-from .events import scan_thresholds
+from .events import Found, ThresholdFound, scan_thresholds
 from .flow import LinearFlow, Point
-from .kernel import TOL_XE, LoopState, Stop, Track, Worst, result_of
-from .result import Jump, Monitor, SimulationResult, Trajectory, Transmission
+from .kernel import TOL_XE, LoopState, Track, Worst
+from .result import Jump, Monitor, Trajectory, Transmission
 
-__all__ = ["run_threshold"]
+__all__ = ["ThresholdLoop", "start_threshold_loop", "threshold_residual"]
 
 
 @dataclass
@@ -54,13 +56,32 @@ class _Record:
 
 
 @dataclass(kw_only=True)
-class _ThresholdLoop(LoopState):
-    """What the threshold path carries: the kernel's
-    :class:`~bitrate_etc.kernel.LoopState`, the scheme's two ends and the residual and
-    window measures of :func:`threshold_residual`."""
+class ThresholdLoop(LoopState):
+    """The ends of a scheme with its own thresholds in the one event loop
+    (:func:`bitrate_etc.loop.next_event`): the kernel's
+    :class:`~bitrate_etc.kernel.LoopState`, the scheme's two ends, the channel's FIFO and
+    the residual and window measures of :func:`threshold_residual`.
+
+    :func:`start_threshold_loop` makes it at t0, with the first packet in flight.
+
+    Attributes
+    ----------
+    sensor, decoder : ThresholdSensor, ThresholdDecoder
+        The scheme's two ends.
+    draw : callable
+        Δ_k of packet k (:meth:`~bitrate_etc.channel.UnknownDelay.sampler`, seeded).
+    records : list of _Record
+        Every packet formed, in order.
+    queue, flying : list of _Record
+        The packets waiting for the channel (FIFO), and the one in flight (at most one).
+    """
 
     sensor: ThresholdSensor
     decoder: ThresholdDecoder
+    draw: Callable[[int], float]
+    records: list[_Record] = field(default_factory=list)
+    queue: list[_Record] = field(default_factory=list)
+    flying: list[_Record] = field(default_factory=list)
     residual: Worst = field(default_factory=Worst)
     window: Worst = field(default_factory=Worst)
 
@@ -74,27 +95,112 @@ class _ThresholdLoop(LoopState):
         """The packets the decoder received, in order."""
         return tuple(self.decoder.received)
 
+    @property
+    def listening(self) -> bool:
+        """Always: the thresholds are watched while a packet flies (its successor queues)."""
+        return True
 
-def run_threshold(
+    @property
+    def arrival(self) -> float:
+        return self.flying[0].r if self.flying else math.inf
+
+    @property
+    def count(self) -> int:
+        return len(self.records)
+
+    def scan(self, t_end: float) -> tuple[ThresholdFound | None, Point, int]:
+        """The first certified crossing of an armed threshold before ``t_end``
+        (:func:`~bitrate_etc.events.scan_thresholds`)."""
+        track, scheme = self.track, self.design.coding
+        assert isinstance(scheme, ThresholdCoding)
+        return scan_thresholds(
+            self.flow, scheme, self.sensor.armed(), self.point, track.delta,
+            track.t_ref, t_end, rtol=self.event_rtol,
+        )  # fmt: skip
+
+    def send(self, rec: _Record, t_s: float) -> None:
+        """Sent at t_s, it arrives Δ_k later and is taken in at the reception clock's
+        reading of that time (the arrival itself without a clock tick): the decoder decodes
+        it, the controller applies x̂ and the acknowledgement leaves then."""
+        channel = self.design.channel
+        assert isinstance(channel, UnknownDelay)
+        rec.sent = t_s
+        rec.r = channel.reading(t_s + self.draw(rec.k - 1), self.design.t0)
+        self.flying.append(rec)
+
+    def transmit(self, found: Found | ThresholdFound) -> None:
+        """The sensor's packet at the crossing, sent at once if the channel is free, else
+        queued behind the one in flight."""
+        assert isinstance(found, ThresholdFound)
+        p, n = found.point, self.design.n
+        pkt = self.sensor.crossed(found.index, p.t, p.z[n : 2 * n])
+        rec = _threshold_record(self, len(self.records) + 1, p, pkt, (found.index,), "")
+        self.records.append(rec)
+        if self.flying:
+            self.queue.append(rec)
+        else:
+            self.send(rec, p.t)
+        self.point = p
+
+    def receive(self) -> None:
+        rec = self.flying.pop()
+        _threshold_receive(self, rec)
+        if self.queue:
+            self.send(self.queue.pop(0), rec.r)
+
+    def close(self) -> tuple[Callable[[Any, Trajectory], Monitor | None], ...]:
+        """The transmissions of every packet formed (reception ``None`` past the horizon),
+        their send times, and the :func:`threshold_residual` monitor."""
+        for rec in self.records:
+            r = rec.r if math.isfinite(rec.r) and rec.r <= self.horizon else None
+            self.txs.append(
+                Transmission(
+                    k=rec.k,
+                    t=rec.t,
+                    r=r,
+                    p=rec.p,
+                    p_lower=0,
+                    bits=rec.bits,
+                    header_bits=0,
+                    reason=rec.reason,
+                    payload=rec.packet.hex(),
+                    packet=rec.packet.hex(),
+                    b=rec.b,
+                    eps_minus=rec.eps,
+                    de_minus=rec.de,
+                    Vd=rec.Vd,
+                )
+            )
+        self.sent = tuple(rec.sent for rec in self.records)
+        return (threshold_residual,)
+
+
+def start_threshold_loop(
     design: Design,
     dist: Disturbance | CallableDisturbance,
     bits: Any,
     horizon: float,
-    grid: int,
-    seed: int | None,
-    throw: bool,
-    title: str,
     max_transmissions: int,
     event_rtol: float,
-) -> SimulationResult:
+    seed: int | None,
+) -> ThresholdLoop:
     """The loop of a scheme with its own thresholds (contract item 9) over a channel of
-    unknown delay: the first packet at t0; then the certified detector finds the first
-    crossing of an armed threshold (:func:`~bitrate_etc.events.scan_thresholds`), the
-    sensor forms its packet, which is sent at once if the channel is free and otherwise
-    waits (FIFO) for the acknowledgement of the one in flight; Δ_k is drawn when a packet
-    is sent (:meth:`~bitrate_etc.channel.UnknownDelay.sampler`, seeded), and at its
+    unknown delay at t0, with its first packet (the scheme's zoom) sent: then the certified
+    detector finds the first crossing of an armed threshold, the sensor forms its packet,
+    which is sent at once if the channel is free and otherwise waits (FIFO) for the
+    acknowledgement of the one in flight; Δ_k is drawn when a packet is sent, and at its
     reception the decoder, from the bytes and t_c alone, jumps x̂; the acknowledgement
-    gives t_c to the sensor's replica."""
+    gives t_c to the sensor's replica.
+
+    ``seed`` seeds the delays (drawn and recorded when ``None`` with uniform delays).
+
+    Raises
+    ------
+    InvalidExperiment
+        A channel of known delay, or a callable disturbance.
+    InfeasibleDesign
+        More packets than ``max_transmissions`` may be sent before the horizon.
+    """
     scheme = design.coding
     if not isinstance(scheme, ThresholdCoding) or not isinstance(design.channel, UnknownDelay):
         raise InvalidExperiment(
@@ -121,112 +227,33 @@ def run_threshold(
         )
     if seed is None and design.channel.pattern == "uniform":
         seed = int(np.random.default_rng().integers(2**32))  # recorded in the result
-    draw = design.channel.sampler(seed)
     flow = LinearFlow(design, dist)
     breaks = [(tb, wb) for tb, wb in dist.breakpoints if design.t0 < tb < horizon]
     n, t0 = design.n, design.t0
     z0 = np.concatenate([design.x0, design.x0 - design.xhat0, dist.w0])
     delta0 = scheme.initial(design.de0)
     eye = np.eye(n)
-    track = Track(flow, breaks, t0, z0, eye, delta0, t0)
-    loop = _ThresholdLoop(
+    loop = ThresholdLoop(
         design=design,
         flow=flow,
-        track=track,
+        track=Track(flow, breaks, t0, z0, eye, delta0, t0),
         sensor=scheme.threshold_sensor(),
         decoder=scheme.threshold_decoder(),
+        draw=design.channel.sampler(seed),
         horizon=horizon,
         max_transmissions=max_transmissions,
         event_rtol=event_rtol,
         point=flow.point(t0, z0, eye, delta0, t0),
+        seed=seed,
     )
-    records: list[_Record] = []
-    queue: list[_Record] = []
-    flying: list[_Record] = []  # at most one
-
-    channel = design.channel
-
-    def send(rec: _Record, t_s: float) -> None:
-        """Sent at t_s, it arrives Δ_k later and is taken in at the reception clock's
-        reading of that time (the arrival itself without a clock tick): the decoder decodes
-        it, the controller applies x̂ and the acknowledgement leaves then."""
-        rec.sent = t_s
-        rec.r = channel.reading(t_s + draw(rec.k - 1), t0)
-        flying.append(rec)
-
     zoom = loop.sensor.start(t0, z0[n : 2 * n])
-    records.append(_threshold_record(loop, 1, loop.point, zoom, (), "zoom"))
-    send(records[0], t0)
-    stop: Stop | None = None
-    try:
-        while True:
-            t_c = flying[0].r if flying else math.inf
-            t_end = min(t_c, horizon, track.next_break)
-            found, last, steps = scan_thresholds(
-                flow, scheme, loop.sensor.armed(), loop.point, track.delta, track.t_ref, t_end,
-                rtol=event_rtol,
-            )  # fmt: skip
-            loop.steps += steps
-            if found is not None:
-                p = found.point
-                if len(records) >= max_transmissions:
-                    raise Stop(
-                        "transmission_cap",
-                        "the run reaches its horizon",
-                        f"the run stopped at simulation.max_transmissions = "
-                        f"{max_transmissions} transmissions, at t = {p.t:.9g} before the "
-                        f"horizon {horizon}; raise it to run on",
-                        p.t,
-                        (p.z, p.Phi),
-                    )
-                pkt = loop.sensor.crossed(found.index, p.t, p.z[n : 2 * n])
-                rec = _threshold_record(loop, len(records) + 1, p, pkt, (found.index,), "")
-                records.append(rec)
-                if flying:
-                    queue.append(rec)
-                else:
-                    send(rec, p.t)
-                loop.point = p
-                continue
-            loop.point = last
-            if flying and t_end == t_c:
-                rec = flying.pop()
-                _threshold_receive(loop, rec)
-                if queue:
-                    send(queue.pop(0), t_c)
-                continue
-            if t_end >= horizon:
-                break
-            track.reset_disturbance(last.z, last.Phi)
-            loop.point = flow.point(track.t, track.z, track.Phi, track.delta, track.t_ref)
-    except Stop as exc:
-        stop = exc
-    for rec in records:
-        r = rec.r if math.isfinite(rec.r) and rec.r <= horizon else None
-        loop.txs.append(
-            Transmission(
-                k=rec.k,
-                t=rec.t,
-                r=r,
-                p=rec.p,
-                p_lower=0,
-                bits=rec.bits,
-                header_bits=0,
-                reason=rec.reason,
-                payload=rec.packet.hex(),
-                packet=rec.packet.hex(),
-                b=rec.b,
-                eps_minus=rec.eps,
-                de_minus=rec.de,
-                Vd=rec.Vd,
-            )
-        )
-    loop.sent = tuple(rec.sent for rec in records)
-    return result_of(loop, stop, dist, bits, grid, seed, throw, title, (threshold_residual,))
+    loop.records.append(_threshold_record(loop, 1, loop.point, zoom, (), "zoom"))
+    loop.send(loop.records[0], t0)
+    return loop
 
 
 def _threshold_record(
-    loop: _ThresholdLoop, k: int, p: Point, packet: bytes, alloc: tuple[int, ...], reason: str
+    loop: ThresholdLoop, k: int, p: Point, packet: bytes, alloc: tuple[int, ...], reason: str
 ) -> _Record:
     d = loop.design
     scheme = d.coding
@@ -246,7 +273,7 @@ def _threshold_record(
     )
 
 
-def _threshold_receive(loop: _ThresholdLoop, rec: _Record) -> None:
+def _threshold_receive(loop: ThresholdLoop, rec: _Record) -> None:
     """The packet reaches the controller at t_c = rec.r (bytes only), x̂ jumps, the
     acknowledgement gives t_c to the sensor, the loop goes on from the jump."""
     d, flow, track, pt = loop.design, loop.flow, loop.track, loop.point
@@ -278,7 +305,7 @@ def _threshold_receive(loop: _ThresholdLoop, rec: _Record) -> None:
     loop.point = post
 
 
-def threshold_residual(loop: _ThresholdLoop, traj: Trajectory) -> Monitor:
+def threshold_residual(loop: ThresholdLoop, traj: Trajectory) -> Monitor:
     """After every reception, r_g(t_c^+) is at most the scheme's residual bound, and the
     event lies in the decoder's window."""
     res, win = loop.residual, loop.window

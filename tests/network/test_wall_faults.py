@@ -156,8 +156,9 @@ def test_wall_clock_injected_frames_are_all_refused(key_file: str) -> None:
 def _requests_answered_at_once(run) -> None:  # type: ignore[no-untyped-def]
     """Each RESYNC_REQUEST the sensor took is answered by the next frame it sends, a RESYNC
     echoing it (sent before the next DATA frame's event, whether a frame was in flight or
-    not), sampled on the encoder's grid t_s = r_j + m h at or after the request's arrival and
-    the plant's last jump before it."""
+    not), sampled on the encoder's grid t_s = r_j + m h at or after the request's arrival (or
+    before it, by a RESYNC whose sample was awaited when it arrived) and the plant's last
+    jump before it."""
     sensor = run.sensor
     txs = sensor["transmissions"]
     h = sensor["sensor_period"]
@@ -167,7 +168,10 @@ def _requests_answered_at_once(run) -> None:  # type: ignore[no-untyped-def]
         tx = txs[q["seq"] - 1]
         assert tx["k"] == q["seq"] and tx["reason"].startswith("resync") and tx["t"] == q["t_s"]
         assert all(x["t"] <= q["at"] for x in txs[: q["seq"] - 1]), (q, txs)
-        assert q["at"] <= q["t_s"] <= q["sent"] == sensor["sends"][str(q["seq"])][0]
+        # at or after the request's arrival, unless it arrived while the sample of a RESYNC
+        # the sensor had begun on its own was waited for: that RESYNC answers it
+        assert q["at"] <= q["t_s"] or (q["during_sample"] and q["t_s"] <= q["at"]), q
+        assert q["at"] <= q["sent"] and q["t_s"] <= q["sent"] == sensor["sends"][str(q["seq"])][0]
         later = [x["t"] for x in txs[q["seq"] :] if not x["reason"].startswith("resync")]
         assert all(q["sent"] < t for t in later)
         jumps = [float(u["a"]) for u in sensor["plant_applied"] if float(u["a"]) <= q["at"]]

@@ -282,6 +282,7 @@ class PlantCore:
             return None
         if found is None:
             return None
+        assert isinstance(found, Found)  # the paper's triggers
         self.found = found
         self._state_at_event = (delta, float(t_ref))
         self.events += 1

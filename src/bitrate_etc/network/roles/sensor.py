@@ -262,6 +262,8 @@ class _WallSensor:
         self.late: list[dict[str, Any]] = []
         self.acked = 0
         self.since = spec.design.t0  # the plant's last jump: no sample before it
+        #: a RESYNC's sample being waited for (its t_s; None: none)
+        self.sampling: float | None = None
         self.ended = False
 
     def outcome(self, msg: dict[str, Any], what: str) -> None:
@@ -276,7 +278,12 @@ class _WallSensor:
             return False
         self.outcome(msg, "answered")
         idle = self.sensor.pending is None
-        self.requests.append({"nonce": nonce, "at": self.node.now(), "idle": idle})
+        # taken while a RESYNC's sample is waited for, that RESYNC answers it: its t_s
+        # was chosen before the request arrived
+        during = self.sampling is not None
+        self.requests.append(
+            {"nonce": nonce, "at": self.node.now(), "idle": idle, "during_sample": during}
+        )
         return True
 
     def idle_frame(self, msg: dict[str, Any]) -> bool:
@@ -330,7 +337,11 @@ class _WallSensor:
         if t_s > self.spec.horizon:
             return None
         sid = self.ask_sample(t_s, "resync", k=self.acked, delta=enc.delta, t_ref=enc.t_ref)
-        ev = await self.wait_for("event", sid=sid)
+        self.sampling = t_s
+        try:
+            ev = await self.wait_for("event", sid=sid)
+        finally:
+            self.sampling = None
         assert ev is not None
         echo = sensor.asked or 0  # a request taken while the sample was waited for too
         frame = _resync_frame(self.node, sensor, t_s, ev, echo)
