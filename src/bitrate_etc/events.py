@@ -13,7 +13,9 @@ rounding):
 
 * smooth part s = αV + κV_d: convex Taylor bounds from both ends, with the exact
   s(t_a), s'(t_a), s(t_b), s'(t_b) and a bound L ≥ sup |s''| built from V'', V''' at both
-  ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖² (μ the log-norm of M);
+  ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖² (μ the log-norm of M), or the
+  same in the norm of M's real eigenvector basis where that is smaller
+  (:class:`~bitrate_etc.flow.ModalWeight`: a large gain puts μ far above M's eigenvalues);
 * d_e part: D ≥ sup d_e on the step, with sup ‖e^{A(t−t_k)}‖∞ bounded by the smaller of
   √(‖Φ_a‖∞ ‖Φ_b‖∞) e^{‖A‖∞ h/2} and, exact flow with the hypercube, an interpolation
   bound: each entry of Φ is within h²/8 sup |Φ''| of its chord, the row sums of |chord|
@@ -309,6 +311,8 @@ def _certify_batch_terms(
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
     K4h = hc.k4 * B.z2[:-1]
+    if flow.weight is not None:  # the smaller of the two bounds of sup |V''''|
+        K4h = np.minimum(K4h, hc.k4w * B.w2[:-1])
     d2 = np.abs(B.d2V)
     ad3 = np.abs(B.d3V)
     if hc.scalar:

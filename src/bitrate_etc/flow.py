@@ -45,7 +45,7 @@ from .disturbance import Disturbance
 if TYPE_CHECKING:
     from .design import Design
 
-__all__ = ["Batch", "LinearFlow", "Point"]
+__all__ = ["Batch", "LinearFlow", "ModalWeight", "Point"]
 
 LEVELS = 60  # dyadic levels: h_top / 2^59 is below 2e-18 h_top
 BATCH = 32  # points of one vectorized batch of dyadic steps (a power of 2)
@@ -67,6 +67,17 @@ def _taylor_reach() -> list[float]:
 
 
 _REACH = _taylor_reach()
+
+
+def _exp(x: float) -> float:
+    """e^x, +inf beyond binary64 (a bound that large certifies nothing, and says so)."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
+def _exps(x: float | FloatArray) -> float | FloatArray:
+    """:func:`_exp` of a float or an array."""
+    with np.errstate(over="ignore"):
+        return np.exp(x)
 
 
 def _taylor_degree(x: float) -> int:
@@ -102,6 +113,9 @@ class Point:
     #: (:func:`~bitrate_etc._linalg.quadratic_form_rounding`): the certificate's margin
     #: covers it, so that the exact V of the state stays below V_d (0: not computed)
     Vr: float = 0.0
+    #: ‖W z‖², z in the weighted norm of :class:`ModalWeight` (inf: not computed; the
+    #: bound of V'''' then uses ``z2`` alone)
+    w2: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -116,6 +130,7 @@ class StepFactors:
     interp: bool  # q = ‖A²‖∞ h² / 8 < 1/2 on every step: the interpolation bound applies
     q_ratio: float | FloatArray  # q / (1 − q)
     k4: float | FloatArray  # ‖H4‖ e^{2 max(μ, 0) h} h² / 8
+    k4w: float | FloatArray  # the same in the weighted norm (ModalWeight), times w2
 
 
 @dataclass(slots=True)
@@ -137,6 +152,7 @@ class Batch:
     h: float | FloatArray  # the steps' lengths (one float when they are equal)
     hc: StepFactors
     Vr: FloatArray  # the rounding bound of V (Point.Vr)
+    w2: FloatArray  # ‖W z‖² (Point.w2)
 
     def point(self, i: int) -> Point:
         return Point(
@@ -152,7 +168,97 @@ class Batch:
             de=float(self.de[i]),
             d3V=float(self.d3V[i]),
             Vr=float(self.Vr[i]),
+            w2=float(self.w2[i]),
         )
+
+
+@dataclass(frozen=True)
+class ModalWeight:
+    """A norm ‖W z‖ in which M is nearly normal, for the bound of V'''' on a step.
+
+    The certificate bounds sup |V''''| = sup |zᵀ H4 z| on a step from z(t_a). In the
+    2-norm that is ‖H4‖ e^{2 μ h} ‖z(t_a)‖², μ the log-norm of M; where M is far from
+    normal (a large gain K couples x and x_e) μ is orders of magnitude above the real
+    parts of M's eigenvalues and the bound is useless beyond tiny steps. With T the real
+    eigenvector basis of M (unit columns; 2×2 blocks [[a, b], [−b, a]] for complex
+    pairs) and w = T⁻¹ z exactly, V'''' = wᵀ (Tᵀ H4 T) w and d‖w‖²/dt = 2 wᵀ (T⁻¹ M T) w,
+    so sup |V''''| ≤ ``H4`` e^{2 max(``mu``, 0) h} ‖w(t_a)‖², with ``mu`` ≥ the log-norm
+    of T⁻¹ M T (close to the largest real part of M's eigenvalues). ``W`` is the computed
+    inverse of T; with F = W T − I, T⁻¹ M T = (I + F)⁻¹ W M T and ‖T⁻¹ z‖ ≤
+    ‖W z‖ / (1 − ‖F‖): the constants below include those and the products' rounding, so
+    that the bound holds of the exact quantities. The certificate takes the smaller of
+    the two bounds at every point (either is rigorous).
+
+    Attributes
+    ----------
+    W : ndarray
+        The weight (N × N).
+    mu : float
+        An upper bound of the log-norm of T⁻¹ M T.
+    H4 : float
+        An upper bound of ‖Tᵀ H4 T‖₂, times the factor by which the computed ‖W z‖² may
+        fall short of ‖T⁻¹ z‖².
+    norm : float
+        An upper bound of ‖T⁻¹ M T‖₂: the time scale of the flow in this norm.
+    """
+
+    W: FloatArray
+    mu: float
+    H4: float
+    norm: float
+
+    @classmethod
+    def of(cls, M: FloatArray, H4: FloatArray) -> ModalWeight | None:
+        """The weight of M's real eigenvector basis, or ``None`` where that basis is not
+        available to working precision (a defective or nearly defective M: ‖F‖ > 1e-6)."""
+        N = M.shape[0]
+        eps = float(np.finfo(float).eps)
+        try:
+            lam, S = np.linalg.eig(M)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(S)):
+            return None
+        cols = []
+        for i, lv in enumerate(lam):
+            if abs(lv.imag) <= 1e-12 * max(1.0, abs(lv)):
+                cols.append(S[:, i].real)
+            elif lv.imag > 0.0:
+                cols += [S[:, i].real, S[:, i].imag]
+        if len(cols) != N:
+            return None
+        T = np.column_stack(cols)
+        norms = np.linalg.norm(T, axis=0)
+        if not np.all(norms > 0.0):
+            return None
+        T = T / norms
+        try:
+            W = np.linalg.inv(T)
+        except np.linalg.LinAlgError:
+            return None
+        aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
+        # F = W T − I, computed with an error below N eps |W||T|
+        f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
+        if not f <= 1e-6:
+            return None
+        X = W @ M @ T
+        x_err = 2.0 * N * eps * float(np.linalg.norm(aW @ aM @ aT, 2))  # the products
+        normX = float(np.linalg.norm(X, 2)) * (1.0 + 1e-12) + x_err
+        # T⁻¹ M T = X + ((I + F)⁻¹ − I) X: within ‖X‖ f / (1 − f) of X
+        far = normX * f / (1.0 - f) + x_err
+        mu = float(np.max(np.linalg.eigvalsh(0.5 * (X + X.T)))) + 4.0 * eps * normX + far
+        Y = T.T @ H4 @ T
+        y_err = 2.0 * N * eps * float(np.linalg.norm(aT.T @ np.abs(H4) @ aT, 2))
+        h4 = float(np.linalg.norm(Y, 2)) * (1.0 + 1e-12) + y_err
+        # ‖T⁻¹ z‖² ≤ (‖W z‖ / (1 − f))², and ‖W z‖ is computed within
+        # N eps ‖|W|‖ ‖z‖ ≤ N eps ‖|W|‖ ‖T‖ (1 + f) ‖T⁻¹ z‖ of itself
+        r = N * eps * float(np.linalg.norm(aW, 2) * np.linalg.norm(T, 2)) * (1.0 + f)
+        if not r < 1e-3:
+            return None
+        shortfall = 1.0 / ((1.0 - f) * (1.0 - r)) ** 2
+        if not (math.isfinite(mu) and math.isfinite(h4) and math.isfinite(normX)):
+            return None
+        return cls(W, mu, h4 * shortfall, normX + far)
 
 
 class LinearFlow:
@@ -194,7 +300,7 @@ class LinearFlow:
         fac = factorization(M)
         self._fac = fac
 
-        def make_facts() -> tuple[float, float, float, float, FloatArray]:
+        def make_facts() -> tuple[float, float, float, float, FloatArray, ModalWeight | None]:
             H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
             pw_list = [np.eye(N)]
             for _ in range(_TAYLOR_MAX):
@@ -205,10 +311,13 @@ class LinearFlow:
                 float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))),
                 float(np.linalg.norm(M, 2)),
                 np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
+                ModalWeight.of(M, H4),
             )
 
         facts = fac.slot(("facts", P.tobytes()), make_facts)
-        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow = facts
+        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weight = facts
+        #: the weighted norm of the bound of V'''' (None: the 2-norm alone)
+        self.weight = weight
         self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
@@ -220,8 +329,12 @@ class LinearFlow:
         #: the batched detector applies (a capability of the scheme)
         self.batched = self.scheme.batched
         self.best = best_spec(design)
-        scale = max(normM, 1e-3)
-        self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
+        # the ladder's top step: 16 / ‖M‖, but at least one time unit of the flow in the
+        # norm where it is nearly normal (a large gain makes ‖M‖ overstate its speed)
+        top = 16.0 / max(normM, 1e-3)
+        if weight is not None:
+            top = max(top, 1.0 / max(weight.norm, 1e-3))
+        self.h_top = 2.0 ** math.floor(math.log2(top))
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
         # factorization, shared by every flow of the same loop
         self._key = (n, self.h_top)
@@ -483,9 +596,13 @@ class LinearFlow:
 
     def sup_V2(self, a: Point, b: Point, h: float) -> float:
         """sup |V''| on [t_a, t_b] ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2 bounded
-        from V'' and V''' at both ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖²."""
-        sup_z2 = math.exp(2.0 * max(self.mu, 0.0) * h) * a.z2
-        K4h = self.norm_H4 * sup_z2 * h * h / 8.0
+        from V'' and V''' at both ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖²,
+        or its weighted form (:class:`ModalWeight`) where that is smaller."""
+        sup4 = self.norm_H4 * _exp(2.0 * max(self.mu, 0.0) * h) * a.z2
+        w = self.weight
+        if w is not None:  # the smaller of the two bounds of sup |V''''| (ModalWeight)
+            sup4 = min(sup4, w.H4 * _exp(2.0 * max(w.mu, 0.0) * h) * a.w2)
+        K4h = sup4 * h * h / 8.0
         return max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
 
     def batch(
@@ -536,7 +653,17 @@ class LinearFlow:
         de[0] = a.de
         Vr = quadratic_form_rounding(Z[:, :n], self._absP, self._V_terms)
         Vr[0] = a.Vr
-        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr)
+        w2 = self._w2s(Z)
+        w2[0] = a.w2
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr, w2)
+
+    def _w2s(self, Z: FloatArray) -> FloatArray:
+        """‖W z‖² of every row of Z (:class:`ModalWeight`; inf without a weight)."""
+        if self.weight is None:
+            return np.full(Z.shape[0], math.inf)
+        WZ = Z @ self.weight.W.T
+        out: FloatArray = np.einsum("ij,ij->i", WZ, WZ)
+        return out
 
     def _step_factors(
         self, j: int, count: int, tail: int
@@ -559,7 +686,12 @@ class LinearFlow:
                 exp_half=np.exp(0.5 * self.normA_inf * h),
                 interp=interp,
                 q_ratio=qf / (1.0 - qf) if interp else qf,
-                k4=self.norm_H4 * np.exp(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,
+                k4=self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,
+                k4w=(
+                    0.0 * h
+                    if self.weight is None
+                    else self.weight.H4 * _exps(2.0 * max(self.weight.mu, 0.0) * h) * h * h / 8.0
+                ),
             )
             hit = self._factors[key] = (h, hc)
         return hit
@@ -594,7 +726,15 @@ class LinearFlow:
             aux=aux,
             imax=imax,
             Vr=float(quadratic_form_rounding(z[: self.n], self._absP, self._V_terms)),
+            w2=self._w2(z),
         )
+
+    def _w2(self, z: FloatArray) -> float:
+        """‖W z‖² (:class:`ModalWeight`; inf without a weight)."""
+        if self.weight is None:
+            return math.inf
+        wz = self.weight.W @ z
+        return float(wz @ wz)
 
 
 def best_spec(design: Design) -> BestSpec | None:

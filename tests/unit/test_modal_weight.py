@@ -1,0 +1,141 @@
+"""The weighted bound of V'''' on a step (:class:`bitrate_etc.flow.ModalWeight`).
+
+The certificate bounds sup |V''''| over a step from the state at its start. In the
+2-norm the bound grows like e^{2 μ h}, μ the log-norm of M, which a large gain puts orders
+of magnitude above M's eigenvalues; in the norm of M's real eigenvector basis it grows
+with those. Both must bound the true V'''' = zᵀ H4 z along the exact flow: checked here on
+a fine grid of every step, in 50-digit arithmetic (mpmath), for random plants with large
+gains and for a held-out plant of the reliability examples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mpmath as mp
+import numpy as np
+import pytest
+
+import bitrate_etc as be
+from bitrate_etc.disturbance import ZeroDisturbance
+from bitrate_etc.flow import LinearFlow, ModalWeight
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+def _H4(flow: LinearFlow) -> np.ndarray:
+    M = flow.M
+    H3 = M.T @ flow.H + flow.H @ M
+    H3 = 0.5 * (H3 + H3.T)
+    return M.T @ H3 + H3 @ M
+
+
+def _exact_sup_V4(flow: LinearFlow, z0: np.ndarray, h: float, points: int = 64) -> float:
+    """max |zᵀ H4 z| on a grid of [0, h], z = e^{Mτ} z0 in 50 digits (mpmath's expm)."""
+    mp.mp.dps = 50
+    M = mp.matrix(flow.M.tolist())
+    H4 = mp.matrix(_H4(flow).tolist())
+    z = mp.matrix(z0.tolist())
+    best = mp.mpf(0)
+    for k in range(points + 1):
+        zt = mp.expm(M * (mp.mpf(h) * k / points)) * z
+        best = max(best, abs((zt.T * H4 * zt)[0]))
+    return float(best)
+
+
+def _flows() -> list[LinearFlow]:
+    out = []
+    for name in ("bounded-3state", "finite-4state"):
+        exp = be.load_experiment(ROOT / "examples" / "reliability" / f"{name}.toml")
+        d = be.design_from_experiment(exp)
+        out.append(LinearFlow(d, ZeroDisturbance(d.n)))
+    return out
+
+
+@pytest.mark.parametrize("flow", _flows(), ids=["bounded-3state", "finite-4state"])
+def test_the_weighted_bound_holds_and_is_far_tighter(flow: LinearFlow) -> None:
+    w = flow.weight
+    assert w is not None
+    # the gain makes the log-norm of M thousands of times the real parts of its eigenvalues
+    absc = float(np.max(np.linalg.eigvals(flow.M).real))
+    assert flow.mu > 500 * absc and w.mu < 1.5 * max(absc, 0.0) + 1e-6
+    rng = np.random.default_rng(5)
+    for h in (flow.h_top / 8, flow.h_top / 64):
+        for _ in range(3):
+            z0 = rng.standard_normal(flow.N)
+            wz = w.W @ z0
+            weighted = w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz)
+            plain = flow.norm_H4 * math.exp(min(2 * max(flow.mu, 0.0) * h, 700)) * float(z0 @ z0)
+            true = _exact_sup_V4(flow, z0, h)
+            assert true <= weighted
+            # on steps of the ladder's top levels e^{2 μ h} makes the 2-norm bound useless
+            # (on short steps from a state with large weighted norm the 2-norm bound may be
+            # the smaller: the certificate takes the smaller of the two)
+            if h == flow.h_top / 8:
+                assert weighted < 1e-3 * plain
+
+
+def test_the_ladder_top_follows_the_weighted_norm() -> None:
+    """16/‖M‖ would make the top step thousands of times shorter than the flow's time
+    scale; with the weight it is at least one time unit of the nearly normal flow."""
+    for flow in _flows():
+        assert flow.weight is not None
+        normM = float(np.linalg.norm(flow.M, 2))
+        assert flow.h_top >= 0.5 / flow.weight.norm > 20 * 16 / normM
+
+
+def test_random_large_gains_are_bounded() -> None:
+    """Random stabilizable plants with large gains: the weighted bound holds on every
+    sampled step from a random state."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(6):
+        n = int(rng.integers(2, 4))
+        A = rng.standard_normal((n, n))
+        B = rng.standard_normal((n, 1))
+        K = -rng.uniform(50, 500) * rng.standard_normal((1, n))
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = A + B @ K
+        M[:n, n:] = -(B @ K)
+        M[n:, n:] = A
+        P = np.eye(n)
+        H4 = _forms_H4(M, P, n)
+        w = ModalWeight.of(M, H4)
+        if w is None:
+            continue
+        for h in (1e-3, 1e-2):
+            z0 = rng.standard_normal(2 * n)
+            wz = w.W @ z0
+            bound = w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz)
+            assert _sup_V4(M, H4, z0, h) <= bound
+            checked += 1
+    assert checked >= 6
+
+
+def _forms_H4(M: np.ndarray, P: np.ndarray, n: int) -> np.ndarray:
+    N = M.shape[0]
+    C = np.zeros((n, N))
+    C[:, :n] = np.eye(n)
+    CM = C @ M
+    Hh = C.T @ P @ CM @ M
+    H = 2.0 * CM.T @ P @ CM + Hh + Hh.T
+    H = 0.5 * (H + H.T)
+    H3 = M.T @ H + H @ M
+    H3 = 0.5 * (H3 + H3.T)
+    return M.T @ H3 + H3 @ M
+
+
+def _sup_V4(M: np.ndarray, H4: np.ndarray, z0: np.ndarray, h: float, points: int = 48) -> float:
+    mp.mp.dps = 50
+    Mm, Hm, z = mp.matrix(M.tolist()), mp.matrix(H4.tolist()), mp.matrix(z0.tolist())
+    best = mp.mpf(0)
+    for k in range(points + 1):
+        zt = mp.expm(Mm * (mp.mpf(h) * k / points)) * z
+        best = max(best, abs((zt.T * Hm * zt)[0]))
+    return float(best)
+
+
+def test_a_defective_flow_has_no_weight() -> None:
+    """A Jordan block: no eigenvector basis to working precision, the 2-norm bound alone."""
+    M = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    assert ModalWeight.of(M, np.eye(3)) is None
