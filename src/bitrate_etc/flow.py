@@ -210,7 +210,7 @@ class ModalWeight:
     @classmethod
     def of(cls, M: FloatArray, H4: FloatArray) -> ModalWeight | None:
         """The weight of M's real eigenvector basis, or ``None`` where that basis is not
-        available to working precision (a defective or nearly defective M: ‖F‖ > 1e-6)."""
+        available to working precision (a defective or nearly defective M: ‖F‖ > 1e-4)."""
         N = M.shape[0]
         eps = float(np.finfo(float).eps)
         try:
@@ -239,7 +239,7 @@ class ModalWeight:
         aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
         # F = W T − I, computed with an error below N eps |W||T|
         f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
-        if not f <= 1e-6:
+        if not f <= 1e-4:
             return None
         X = W @ M @ T
         x_err = 2.0 * N * eps * float(np.linalg.norm(aW @ aM @ aT, 2))  # the products

@@ -73,6 +73,17 @@ class ModalForm:
                 out[g] = float(np.linalg.norm(Y[a:b, a:b], 2))
         return out
 
+    def block_norms_rows(self, Phis: FloatArray) -> FloatArray:
+        """:meth:`block_norms` of every Φ of a stack (R, n, n): an (R, G) array."""
+        Y = self.Tinv @ Phis @ self.T
+        out = np.empty((Phis.shape[0], self.G))
+        for g, (a, b) in enumerate(self.blocks):
+            if b - a == 1:
+                out[:, g] = np.abs(Y[:, a, a])
+            else:
+                out[:, g] = np.linalg.norm(Y[:, a:b, a:b], 2, axis=(1, 2))
+        return out
+
     def block_expm_norms(self, tau: float) -> FloatArray:
         """‖e^{J_g τ}‖₂ computed from the blocks themselves."""
         out = np.empty(self.G)

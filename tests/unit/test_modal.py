@@ -102,6 +102,68 @@ def test_allocation_respects_the_budget_and_best_is_monotone() -> None:
     assert sch.best(d * 1.5, 12) >= reached
 
 
+def _greedy_reference(sch: ModalScheme, d, target, budget, weights=None, fill=False):  # type: ignore[no-untyped-def]
+    """The greedy allocation written plainly: every block's next step recomputed in every
+    round (the scheme keeps each block's next step until the block takes it)."""
+    from bitrate_etc.coding.modal import P_MAX
+    from bitrate_etc.coding.quantizer import post_bound
+
+    G = sch.G
+    wl = [1.0] * G if weights is None else [float(v) for v in weights]
+    dl = [float(v) for v in d]
+    alloc, spent = [0] * G, 0
+    sq = [(wl[g] * dl[g]) ** 2 for g in range(G)]
+    total = sum(sq)
+    lim = math.inf if budget is None else budget
+    t2 = (target / sch.scale) ** 2 if target < math.inf else math.inf
+    while True:
+        if not fill and total <= t2:
+            return tuple(alloc), sch.scale * math.sqrt(max(total, 0.0))
+        best = (-1, 0.0, 0, 0.0)
+        for g in range(G):
+            if sq[g] == 0.0:
+                continue
+            p0 = alloc[g]
+            p1 = p0 + 1 if p0 > 0 else sch._first[g]
+            if p1 > P_MAX:
+                continue
+            cost = sch._m_int[g] * (p1 - p0)
+            if spent + cost > lim:
+                continue
+            new = post_bound(sch._sqrt_m_list[g] * wl[g] * dl[g], p1)
+            gain = (sq[g] - new * new) / cost
+            if gain > best[1]:
+                best = (g, gain, cost, new)
+        g, _gain, cost, new = best
+        if g < 0:
+            reached = sch.scale * math.sqrt(max(total, 0.0))
+            return (tuple(alloc), reached) if fill or total <= t2 else (None, reached)
+        alloc[g] = alloc[g] + 1 if alloc[g] > 0 else sch._first[g]
+        spent += cost
+        sq[g] = new * new
+        total = sum(sq)
+
+
+@pytest.mark.parametrize("name", sorted(PLANTS))
+def test_greedy_equals_its_plain_reference(name: str) -> None:
+    """Same allocations and numerators, bit for bit, with and without budget, weights and
+    fill, on random bounds (ties included: equal bounds in several blocks)."""
+    A = np.array(PLANTS[name])
+    sch = ModalScheme(modal_form(A), 0.0, A.shape[0])
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        d = rng.uniform(1e-6, 10.0, sch.G)
+        if rng.random() < 0.2:
+            d[:] = d[0]
+        w = rng.uniform(0.5, 3.0, sch.G) if rng.random() < 0.5 else None
+        budget = None if rng.random() < 0.3 else int(rng.integers(0, 90))
+        fill = bool(rng.random() < 0.5)
+        target = 0.0 if fill else sch.numerator(d) * float(rng.uniform(1e-6, 1.2))
+        assert sch.greedy(d, target, budget, w, fill=fill) == _greedy_reference(
+            sch, d, target, budget, w, fill
+        )
+
+
 def test_packet_round_trip_and_layout() -> None:
     sizes = (2, 1, 1)
     pkt = ModalPacket(alloc=(3, 0, 5), indices=(5, 7, 17))

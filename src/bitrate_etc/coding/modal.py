@@ -243,34 +243,47 @@ class ModalScheme(CodingScheme):
         spent = 0
         lim = math.inf if budget is None else budget
         t2 = (target / self.scale) ** 2 if target < math.inf else math.inf
+        # each block's next step (its gain per bit, cost and new bound; None: no step),
+        # which changes only when the block takes it
+        nxt = [self._next_step(g, 0, sq[g], sm[g] * wl[g] * dl[g], first, ml) for g in range(G)]
         while True:
             if not fill and total <= t2:
                 return tuple(alloc), self.scale * math.sqrt(max(total, 0.0))
-            best_g, best_gain, best_cost, best_new = -1, 0.0, 0, 0.0
+            best_g, best_gain = -1, 0.0
             for g in range(G):
-                if sq[g] == 0.0:
+                step = nxt[g]
+                if step is None or spent + step[1] > lim:
                     continue
-                p0 = alloc[g]
-                p1 = p0 + 1 if p0 > 0 else first[g]
-                if p1 > P_MAX:
-                    continue
-                cost = ml[g] * (p1 - p0)
-                if spent + cost > lim:
-                    continue
-                new = post_bound(sm[g] * wl[g] * dl[g], p1)
-                gain = (sq[g] - new * new) / cost
-                if gain > best_gain:
-                    best_g, best_gain, best_cost, best_new = g, gain, cost, new
+                if step[0] > best_gain:
+                    best_g, best_gain = g, step[0]
             if best_g < 0:
                 reached = self.scale * math.sqrt(max(total, 0.0))
                 if fill or total <= t2:
                     return tuple(alloc), reached
                 return None, reached
             g = best_g
+            _gain, cost, new = nxt[g]  # type: ignore[misc]
             alloc[g] = alloc[g] + 1 if alloc[g] > 0 else first[g]
-            spent += best_cost
-            sq[g] = best_new * best_new
+            spent += cost
+            sq[g] = new * new
             total = sum(sq)
+            nxt[g] = self._next_step(g, alloc[g], sq[g], sm[g] * wl[g] * dl[g], first, ml)
+
+    @staticmethod
+    def _next_step(
+        g: int, p0: int, sq: float, scaled: float, first: Sequence[int], ml: Sequence[int]
+    ) -> tuple[float, int, float] | None:
+        """Block g's next greedy step from p0 bits per coordinate: (the decrease of
+        (w_g d_g)² per bit, its cost in bits, the block's new bound), or None when the
+        block's bound is 0 or it is at P_MAX. ``scaled`` = √m_g w_g d_g."""
+        if sq == 0.0:
+            return None
+        p1 = p0 + 1 if p0 > 0 else first[g]
+        if p1 > P_MAX:
+            return None
+        cost = ml[g] * (p1 - p0)
+        new = post_bound(scaled, p1)
+        return (sq - new * new) / cost, cost, new
 
     def best(self, d: FloatArray, budget: int, weights: FloatArray | None = None) -> float:
         """The smallest weighted numerator any allocation of ``budget`` bits reaches."""
@@ -341,15 +354,30 @@ class ModalScheme(CodingScheme):
         up = self.best(dsup, best.budget, best.weights) if best is not None else 0.0
         return self.numerator(dsup), up
 
+    def rows_bounds(
+        self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
+    ) -> FloatArray:
+        """:meth:`bounds` on every output row, as an (R, G) array: the rows of segment s
+        (``counts[s]`` of them) from its δ_s, their Φ and τ."""
+        n = self.form.T.shape[0]
+        D = self.form.block_norms_rows(np.asarray(Phis, dtype=float).reshape(-1, n, n))
+        i = 0
+        for delta, m in zip(deltas, counts, strict=True):
+            D[i : i + m] *= np.asarray(delta, dtype=float)
+            i += m
+        if self.has_nu:
+            for r, ta in enumerate(np.asarray(taus, dtype=float).tolist()):
+                D[r] += self.dist(ta)
+        if self.G > 1:  # _floored, row by row
+            D = np.maximum(D, self.leak[None, :] * D.max(axis=1, keepdims=True))
+        return D
+
     def rows_numerator(
         self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
     ) -> FloatArray:
-        rows, i = [], 0
-        for delta, m in zip(deltas, counts, strict=True):
-            for P, ta in zip(Phis[i : i + m], taus[i : i + m], strict=True):
-                rows.append(self.numerator(self.bounds(self.form.block_norms(P), delta, float(ta))))
-            i += m
-        return np.array(rows, dtype=float)
+        D = self.rows_bounds(Phis, deltas, counts, taus)
+        out: FloatArray = self.scale * np.sqrt(np.einsum("ij,ij->i", D, D))
+        return out
 
     def channel_condition(self, cond: PostCondition, pbar: int) -> Condition:
         """The channel condition with ε_best of the greedy allocation in its own term."""
@@ -439,13 +467,8 @@ class ModalScheme(CodingScheme):
     ) -> FloatArray:
         """‖x_e‖∞ ≤ max_i Σ_g ‖T_(i,g)‖₂ d_g(t): x_e = T ξ with ‖ξ_g‖₂ ≤ d_g, and
         |x_e,i| ≤ Σ_g ‖T_(i,g)‖₂ ‖ξ_g‖₂ (Cauchy-Schwarz on row i of T, block g's columns)."""
-        out = np.empty(len(taus))
-        i = 0
-        for delta, c in zip(deltas, counts, strict=True):
-            for r in range(i, i + c):
-                d = self.bounds(self.form.block_norms(Phis[r]), delta, float(taus[r]))
-                out[r] = float(np.max(self.T_rows @ d))
-            i += c
+        D = self.rows_bounds(Phis, deltas, counts, taus)
+        out: FloatArray = (D @ self.T_rows.T).max(axis=1) if len(D) else np.empty(0)
         return out
 
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:
