@@ -922,7 +922,8 @@ def zoom_allocation(
         M = [env(md, pg, scale) for md, pg in zip(modes, p, strict=True)]
         if not all(math.isfinite(v) for v in M):
             return math.inf
-        return box_norm(form.T, form.blocks, M)
+        with np.errstate(over="ignore"):  # a box beyond binary64 is inf: above any target
+            return box_norm(form.T, form.blocks, M)
 
     p = [0] * G
     cur = phi(p)
