@@ -311,8 +311,8 @@ def _certify_batch_terms(
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
     K4h = hc.k4 * B.z2[:-1]
-    if flow.weight is not None:  # the smaller of the two bounds of sup |V''''|
-        K4h = np.minimum(K4h, hc.k4w * B.w2[:-1])
+    for i, k4w in enumerate(hc.k4w):  # the smallest bound of sup |V''''| (ModalWeight)
+        K4h = np.minimum(K4h, k4w * B.w2[i, :-1])
     d2 = np.abs(B.d2V)
     ad3 = np.abs(B.d3V)
     if hc.scalar:

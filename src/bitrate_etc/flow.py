@@ -113,9 +113,9 @@ class Point:
     #: (:func:`~bitrate_etc._linalg.quadratic_form_rounding`): the certificate's margin
     #: covers it, so that the exact V of the state stays below V_d (0: not computed)
     Vr: float = 0.0
-    #: ‖W z‖², z in the weighted norm of :class:`ModalWeight` (inf: not computed; the
-    #: bound of V'''' then uses ``z2`` alone)
-    w2: float = math.inf
+    #: ‖W z‖² in the norm of each of the flow's :class:`ModalWeight` s (empty: the bound
+    #: of V'''' uses ``z2`` alone)
+    w2: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -130,7 +130,7 @@ class StepFactors:
     interp: bool  # q = ‖A²‖∞ h² / 8 < 1/2 on every step: the interpolation bound applies
     q_ratio: float | FloatArray  # q / (1 − q)
     k4: float | FloatArray  # ‖H4‖ e^{2 max(μ, 0) h} h² / 8
-    k4w: float | FloatArray  # the same in the weighted norm (ModalWeight), times w2
+    k4w: tuple[float | FloatArray, ...]  # the same in each weighted norm, times its w2
 
 
 @dataclass(slots=True)
@@ -152,7 +152,7 @@ class Batch:
     h: float | FloatArray  # the steps' lengths (one float when they are equal)
     hc: StepFactors
     Vr: FloatArray  # the rounding bound of V (Point.Vr)
-    w2: FloatArray  # ‖W z‖² (Point.w2)
+    w2: FloatArray  # ‖W z‖² per weight (rows) and point (Point.w2)
 
     def point(self, i: int) -> Point:
         return Point(
@@ -168,7 +168,7 @@ class Batch:
             de=float(self.de[i]),
             d3V=float(self.d3V[i]),
             Vr=float(self.Vr[i]),
-            w2=float(self.w2[i]),
+            w2=tuple(self.w2[:, i].tolist()),
         )
 
 
@@ -179,15 +179,17 @@ class ModalWeight:
     The certificate bounds sup |V''''| = sup |zᵀ H4 z| on a step from z(t_a). In the
     2-norm that is ‖H4‖ e^{2 μ h} ‖z(t_a)‖², μ the log-norm of M; where M is far from
     normal (a large gain K couples x and x_e) μ is orders of magnitude above the real
-    parts of M's eigenvalues and the bound is useless beyond tiny steps. With T the real
-    eigenvector basis of M (unit columns; 2×2 blocks [[a, b], [−b, a]] for complex
-    pairs) and w = T⁻¹ z exactly, V'''' = wᵀ (Tᵀ H4 T) w and d‖w‖²/dt = 2 wᵀ (T⁻¹ M T) w,
-    so sup |V''''| ≤ ``H4`` e^{2 max(``mu``, 0) h} ‖w(t_a)‖², with ``mu`` ≥ the log-norm
-    of T⁻¹ M T (close to the largest real part of M's eigenvalues). ``W`` is the computed
-    inverse of T; with F = W T − I, T⁻¹ M T = (I + F)⁻¹ W M T and ‖T⁻¹ z‖ ≤
-    ‖W z‖ / (1 − ‖F‖): the constants below include those and the products' rounding, so
-    that the bound holds of the exact quantities. The certificate takes the smaller of
-    the two bounds at every point (either is rigorous).
+    parts of M's eigenvalues and the bound is useless beyond tiny steps. With a basis T
+    and w = T⁻¹ z exactly, V'''' = wᵀ (Tᵀ H4 T) w and d‖w‖²/dt = 2 wᵀ (T⁻¹ M T) w, so
+    sup |V''''| ≤ ``H4`` e^{2 max(``mu``, 0) h} ‖w(t_a)‖², with ``mu`` ≥ the log-norm of
+    T⁻¹ M T. Two bases (:meth:`all_of`): the Cholesky factor of a Lyapunov solution
+    (:meth:`lyapunov`: ``mu`` ≤ α, a little above the eigenvalues' real parts, and a
+    moderate condition number) and the real eigenvector basis (:meth:`eigen`: ``mu`` at
+    the eigenvalues' real parts, but ill-conditioned where M is far from normal). ``W``
+    is the computed inverse of T; with F = W T − I, T⁻¹ M T = (I + F)⁻¹ W M T and
+    ‖T⁻¹ z‖ ≤ ‖W z‖ / (1 − ‖F‖): the constants include those and the products'
+    rounding, so that the bound holds of the exact quantities. The certificate takes the
+    smallest of the bounds at every point (each is rigorous).
 
     Attributes
     ----------
@@ -208,11 +210,39 @@ class ModalWeight:
     norm: float
 
     @classmethod
-    def of(cls, M: FloatArray, H4: FloatArray) -> ModalWeight | None:
+    def all_of(cls, M: FloatArray, H4: FloatArray) -> tuple[ModalWeight, ...]:
+        """The weights of :meth:`lyapunov` and :meth:`eigen` that exist: neither is
+        better on every plant (a large gain with an ill-conditioned eigenvector basis
+        favours the first, a moderate one the second), and the certificate takes the
+        smallest of their bounds and of the 2-norm's at every point."""
+        return tuple(w for w in (cls.lyapunov(M, H4), cls.eigen(M, H4)) if w is not None)
+
+    @classmethod
+    def lyapunov(cls, M: FloatArray, H4: FloatArray) -> ModalWeight | None:
+        """The norm of X, (M − αI)ᵀ X + X (M − αI) = −I with α above the real parts of
+        M's eigenvalues (α = max(a, 0) + max(1, |a|) / 2, a the largest real part): in it
+        d‖z‖²_X/dt ≤ 2α ‖z‖²_X, and X stays far better conditioned than an eigenvector
+        basis where M is far from normal. W is X's Cholesky factor (X = Wᵀ W)."""
+        from scipy.linalg import cholesky, solve_continuous_lyapunov
+
+        N = M.shape[0]
+        try:
+            a = float(np.max(np.linalg.eigvals(M).real))
+            alpha = max(a, 0.0) + 0.5 * max(1.0, abs(a))
+            X = solve_continuous_lyapunov((M - alpha * np.eye(N)).T, -np.eye(N))
+            W = cholesky(0.5 * (X + X.T))  # upper: X = Wᵀ W
+            T = np.linalg.inv(W)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(T))):
+            return None
+        return cls.from_basis(M, H4, T, W)
+
+    @classmethod
+    def eigen(cls, M: FloatArray, H4: FloatArray) -> ModalWeight | None:
         """The weight of M's real eigenvector basis, or ``None`` where that basis is not
         available to working precision (a defective or nearly defective M: ‖F‖ > 1e-4)."""
         N = M.shape[0]
-        eps = float(np.finfo(float).eps)
         try:
             lam, S = np.linalg.eig(M)
         except np.linalg.LinAlgError:
@@ -236,6 +266,16 @@ class ModalWeight:
             W = np.linalg.inv(T)
         except np.linalg.LinAlgError:
             return None
+        return cls.from_basis(M, H4, T, W)
+
+    @classmethod
+    def from_basis(
+        cls, M: FloatArray, H4: FloatArray, T: FloatArray, W: FloatArray
+    ) -> ModalWeight | None:
+        """The weight ‖W z‖ of the basis T (w = T⁻¹ z exactly), W ≈ T⁻¹ as computed: the
+        constants bound the exact quantities (``None`` where W T is 1e-4 away from I)."""
+        N = M.shape[0]
+        eps = float(np.finfo(float).eps)
         aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
         # F = W T − I, computed with an error below N eps |W||T|
         f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
@@ -300,7 +340,7 @@ class LinearFlow:
         fac = factorization(M)
         self._fac = fac
 
-        def make_facts() -> tuple[float, float, float, float, FloatArray, ModalWeight | None]:
+        def make_facts() -> tuple[float, float, float, float, FloatArray, tuple[ModalWeight, ...]]:
             H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
             pw_list = [np.eye(N)]
             for _ in range(_TAYLOR_MAX):
@@ -311,13 +351,15 @@ class LinearFlow:
                 float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))),
                 float(np.linalg.norm(M, 2)),
                 np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
-                ModalWeight.of(M, H4),
+                ModalWeight.all_of(M, H4),
             )
 
         facts = fac.slot(("facts", P.tobytes()), make_facts)
-        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weight = facts
-        #: the weighted norm of the bound of V'''' (None: the 2-norm alone)
-        self.weight = weight
+        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weights = facts
+        #: the weighted norms of the bound of V'''' (none: the 2-norm alone)
+        self.weights: tuple[ModalWeight, ...] = weights
+        # every weight's W stacked, so that one product gives all the ‖W z‖
+        self._W_all = np.vstack([w.W for w in weights]) if weights else np.zeros((0, N))
         self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
@@ -332,8 +374,8 @@ class LinearFlow:
         # the ladder's top step: 16 / ‖M‖, but at least one time unit of the flow in the
         # norm where it is nearly normal (a large gain makes ‖M‖ overstate its speed)
         top = 16.0 / max(normM, 1e-3)
-        if weight is not None:
-            top = max(top, 1.0 / max(weight.norm, 1e-3))
+        for w in weights:
+            top = max(top, 1.0 / max(w.norm, 1e-3))
         self.h_top = 2.0 ** math.floor(math.log2(top))
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
         # factorization, shared by every flow of the same loop
@@ -599,9 +641,8 @@ class LinearFlow:
         from V'' and V''' at both ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖²,
         or its weighted form (:class:`ModalWeight`) where that is smaller."""
         sup4 = self.norm_H4 * _exp(2.0 * max(self.mu, 0.0) * h) * a.z2
-        w = self.weight
-        if w is not None:  # the smaller of the two bounds of sup |V''''| (ModalWeight)
-            sup4 = min(sup4, w.H4 * _exp(2.0 * max(w.mu, 0.0) * h) * a.w2)
+        for w, w2 in zip(self.weights, a.w2, strict=True):  # the smallest bound (ModalWeight)
+            sup4 = min(sup4, w.H4 * _exp(2.0 * max(w.mu, 0.0) * h) * w2)
         K4h = sup4 * h * h / 8.0
         return max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
 
@@ -654,15 +695,13 @@ class LinearFlow:
         Vr = quadratic_form_rounding(Z[:, :n], self._absP, self._V_terms)
         Vr[0] = a.Vr
         w2 = self._w2s(Z)
-        w2[0] = a.w2
+        w2[:, 0] = a.w2
         return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr, w2)
 
     def _w2s(self, Z: FloatArray) -> FloatArray:
-        """‖W z‖² of every row of Z (:class:`ModalWeight`; inf without a weight)."""
-        if self.weight is None:
-            return np.full(Z.shape[0], math.inf)
-        WZ = Z @ self.weight.W.T
-        out: FloatArray = np.einsum("ij,ij->i", WZ, WZ)
+        """‖W z‖² of every row of Z for every weight: (weights, rows)."""
+        WZ = (Z @ self._W_all.T).reshape(Z.shape[0], len(self.weights), self.N)
+        out: FloatArray = np.einsum("ikj,ikj->ki", WZ, WZ)
         return out
 
     def _step_factors(
@@ -687,10 +726,8 @@ class LinearFlow:
                 interp=interp,
                 q_ratio=qf / (1.0 - qf) if interp else qf,
                 k4=self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,
-                k4w=(
-                    0.0 * h
-                    if self.weight is None
-                    else self.weight.H4 * _exps(2.0 * max(self.weight.mu, 0.0) * h) * h * h / 8.0
+                k4w=tuple(
+                    w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights
                 ),
             )
             hit = self._factors[key] = (h, hc)
@@ -729,12 +766,12 @@ class LinearFlow:
             w2=self._w2(z),
         )
 
-    def _w2(self, z: FloatArray) -> float:
-        """‖W z‖² (:class:`ModalWeight`; inf without a weight)."""
-        if self.weight is None:
-            return math.inf
-        wz = self.weight.W @ z
-        return float(wz @ wz)
+    def _w2(self, z: FloatArray) -> tuple[float, ...]:
+        """‖W z‖² for every weight (:class:`ModalWeight`)."""
+        if not self.weights:
+            return ()
+        wz = (self._W_all @ z).reshape(len(self.weights), self.N)
+        return tuple(np.einsum("kj,kj->k", wz, wz).tolist())
 
 
 def best_spec(design: Design) -> BestSpec | None:

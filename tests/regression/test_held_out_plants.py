@@ -110,3 +110,16 @@ def test_sampled_sensor_never_fires_at_each_reception() -> None:
     assert [m.name for m in r.monitors if not m.ok] == ["sensor_period"]
     assert r.summary.count == 3 and r.transmissions[-1].bits == 0
     assert "the reception at r = " in r.message and "simulation.sensor_period" in r.message
+
+
+def test_timing_zoom_at_binary64_resolution_is_refused() -> None:
+    """The zoom packet needed 52 bits per coordinate: the rounding of the modal
+    coordinates exceeded its cells, the first event came at once and the residual after
+    the decoder's jump read 2.8e8 times its bound (a violation). Refused now, naming the
+    scheme, with the numbers (examples/reliability/timing-precision-3state.toml)."""
+    exp = be.load_experiment(ROOT / "examples" / "reliability" / "timing-precision-3state.toml")
+    rule = r"binary64 leaves in the block.s coordinates"
+    with pytest.raises(InfeasibleDesign, match=rule) as info:
+        be.design_from_experiment(exp)
+    assert info.value.parameter == "quantizer.kind"
+    assert "9.39e-13" in str(info.value)  # the cells, with the numbers

@@ -53,35 +53,37 @@ def _flows() -> list[LinearFlow]:
 
 
 @pytest.mark.parametrize("flow", _flows(), ids=["bounded-3state", "finite-4state"])
-def test_the_weighted_bound_holds_and_is_far_tighter(flow: LinearFlow) -> None:
-    w = flow.weight
-    assert w is not None
-    # the gain makes the log-norm of M thousands of times the real parts of its eigenvalues
+def test_the_weighted_bounds_hold_and_are_far_tighter(flow: LinearFlow) -> None:
+    assert len(flow.weights) == 2  # the Lyapunov and the eigenvector weights
+    # the gain makes the log-norm of M hundreds of times the real parts of its eigenvalues
     absc = float(np.max(np.linalg.eigvals(flow.M).real))
-    assert flow.mu > 500 * absc and w.mu < 1.5 * max(absc, 0.0) + 1e-6
+    assert flow.mu > 500 * absc
+    for w in flow.weights:
+        assert w.mu <= max(absc, 0.0) + max(1.0, abs(absc))  # alpha for the Lyapunov one
     rng = np.random.default_rng(5)
     for h in (flow.h_top / 8, flow.h_top / 64):
         for _ in range(3):
             z0 = rng.standard_normal(flow.N)
-            wz = w.W @ z0
-            weighted = w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz)
             plain = flow.norm_H4 * math.exp(min(2 * max(flow.mu, 0.0) * h, 700)) * float(z0 @ z0)
             true = _exact_sup_V4(flow, z0, h)
-            assert true <= weighted
-            # on steps of the ladder's top levels e^{2 μ h} makes the 2-norm bound useless
-            # (on short steps from a state with large weighted norm the 2-norm bound may be
-            # the smaller: the certificate takes the smaller of the two)
+            bounds = []
+            for w in flow.weights:
+                wz = w.W @ z0
+                bounds.append(w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz))
+                assert true <= bounds[-1]
+            # on the ladder's top levels e^{2 mu h} makes the 2-norm bound useless (on short
+            # steps the 2-norm bound may be the smallest: the certificate takes the smallest)
             if h == flow.h_top / 8:
-                assert weighted < 1e-3 * plain
+                assert min(bounds) < 1e-3 * plain
 
 
 def test_the_ladder_top_follows_the_weighted_norm() -> None:
-    """16/‖M‖ would make the top step thousands of times shorter than the flow's time
-    scale; with the weight it is at least one time unit of the nearly normal flow."""
+    """16/‖M‖ would make the top step far shorter than the flow's time scale; with the
+    weights it is at least one time unit of the flow in the norm where it is slowest."""
     for flow in _flows():
-        assert flow.weight is not None
         normM = float(np.linalg.norm(flow.M, 2))
-        assert flow.h_top >= 0.5 / flow.weight.norm > 20 * 16 / normM
+        slowest = min(w.norm for w in flow.weights)
+        assert flow.h_top >= 0.5 / slowest > 20 * 16 / normM
 
 
 def test_random_large_gains_are_bounded() -> None:
@@ -100,16 +102,14 @@ def test_random_large_gains_are_bounded() -> None:
         M[n:, n:] = A
         P = np.eye(n)
         H4 = _forms_H4(M, P, n)
-        w = ModalWeight.of(M, H4)
-        if w is None:
-            continue
-        for h in (1e-3, 1e-2):
-            z0 = rng.standard_normal(2 * n)
-            wz = w.W @ z0
-            bound = w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz)
-            assert _sup_V4(M, H4, z0, h) <= bound
-            checked += 1
-    assert checked >= 6
+        for w in ModalWeight.all_of(M, H4):
+            for h in (1e-3, 1e-2):
+                z0 = rng.standard_normal(2 * n)
+                wz = w.W @ z0
+                bound = w.H4 * math.exp(2 * max(w.mu, 0.0) * h) * float(wz @ wz)
+                assert _sup_V4(M, H4, z0, h) <= bound
+                checked += 1
+    assert checked >= 12
 
 
 def _forms_H4(M: np.ndarray, P: np.ndarray, n: int) -> np.ndarray:
@@ -135,7 +135,10 @@ def _sup_V4(M: np.ndarray, H4: np.ndarray, z0: np.ndarray, h: float, points: int
     return float(best)
 
 
-def test_a_defective_flow_has_no_weight() -> None:
-    """A Jordan block: no eigenvector basis to working precision, the 2-norm bound alone."""
+def test_a_defective_flow_has_no_eigenvector_weight() -> None:
+    """A Jordan block: no eigenvector basis to working precision; the Lyapunov weight
+    exists, with a rate above the eigenvalue."""
     M = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
-    assert ModalWeight.of(M, np.eye(3)) is None
+    assert ModalWeight.eigen(M, np.eye(3)) is None
+    w = ModalWeight.lyapunov(M, np.eye(3))
+    assert w is not None and 1.0 < w.mu <= 1.5 + 1e-9

@@ -48,6 +48,7 @@ __all__ = [
     "check_envelope",
     "check_initial_condition",
     "check_lemma_derivative",
+    "check_precision",
     "check_residuals",
     "check_timing_code",
     "check_zoom_capture",
@@ -1286,6 +1287,62 @@ def check_residuals(td: TimingDesign) -> tuple[TimingCheck, ...]:
     )
 
 
+#: how many times binary64's rounding of a block's modal coordinates the smallest error the
+#: scheme must resolve in that block has to be (the flow's and the decoder's few roundings
+#: each reach the block amplified by ‖(|T⁻¹| |T|)_g‖)
+PRECISION_FACTOR = 2.0**8
+
+
+def check_precision(td: TimingDesign) -> tuple[TimingCheck, ...]:
+    """The errors the scheme must resolve are above binary64's rounding (docs/numerics.md).
+
+    The loop forms x_e after a jump as the difference of numbers of the size of the error
+    before it, and the modal coordinates z = T⁻¹ x_e of the result carry that rounding,
+    eps |x_e| componentwise, amplified in block g by ℓ_g = ‖(|T⁻¹| |T|)_g‖₂
+    (:func:`~bitrate_etc.coding.modal.leak_factors`). So block g can be resolved to about
+    eps ℓ_g ‖z‖ only: at the zoom packet's reception the cell half-width d0_g 2^{-p_g}
+    against ‖z(t0)‖ ≤ √(Σ m_g d0_g²); after an event's jump the residual ρ_max,g J_g
+    against the blocks at their thresholds, √(Σ m_g J_g²) (all J_g scale with √V_d).
+    Each must be :data:`PRECISION_FACTOR` times the floor: a design whose zoom needs
+    nearly all of binary64's 53 bits (or whose residual bound is below the rounding of
+    the modal transform) would start a block above its threshold, its first event
+    immediate, and the decoder's jump would leave a residual far above ρ_max."""
+    from .modal import leak_factors
+
+    eps = float(np.finfo(float).eps)
+    leak = leak_factors(td.form)
+    z0 = math.sqrt(sum(m.size * m.d0 * m.d0 for m in td.modes))
+    jz = math.sqrt(sum(m.size * m.j * m.j for m in td.active))
+    out = []
+    for m in td.active:
+        floor_g = PRECISION_FACTOR * eps * float(leak[m.block])
+        need = math.inf
+        what = ""
+        if m.zoom_bits:
+            rel = math.ldexp(m.d0, -m.zoom_bits) / z0
+            need, what = rel, f"the zoom cells' half-width {math.ldexp(m.d0, -m.zoom_bits):.3g}"
+        rel_res = m.rho_max * m.j / jz if jz > 0 else math.inf
+        if rel_res < need:
+            need, what = rel_res, f"the residual bound rho_max J_g = {m.rho_max:.3g} J_g"
+        out.append(
+            TimingCheck(
+                f"timing_precision_{m.block}",
+                "binary64 precision (docs/numerics.md)",
+                need,
+                floor_g,
+                ">=",
+                need >= floor_g,
+                f"block {m.block}: {what} is {need:.3g} of the modal error's size, below "
+                f"{PRECISION_FACTOR:g} eps ||(|T^-1||T|)_g|| = {floor_g:.3g}, the rounding "
+                "binary64 leaves in the block's coordinates: the scheme cannot resolve it "
+                "(a smaller initial box `initial.de0_factor`, a larger `channel.delay_bound`, "
+                "or the paper's triggers over a known delay with `quantizer.kind = "
+                '"modal"`)',
+            )
+        )
+    return tuple(out)
+
+
 def check_timing_code(td: TimingDesign) -> tuple[TimingCheck, ...]:
     """(N − 1) δ ≥ L_max: the cell index modulo N is unique in every window (§4)."""
     out = []
@@ -1356,6 +1413,7 @@ def design_checks(design: Any, td: TimingDesign) -> tuple[TimingCheck, ...]:
         check_envelope(td),
         *check_zoom_capture(td),
         *check_residuals(td),
+        *check_precision(td),
         *check_timing_code(td),
         *check_passive(td),
         check_rate(td),

@@ -72,6 +72,7 @@ _PARAMETERS = {
     "timing_envelope": "performance.V0",
     "timing_passive": "performance.beta",
     "timing_zoom_capture": "initial.de0",
+    "timing_precision": "quantizer.kind",
 }
 
 
