@@ -16,6 +16,7 @@ scanned on a sub-grid before the root is refined, and the first sign change is t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -420,7 +421,21 @@ def gamma2_tilde(k: LemmaConstants, b0: float, eps0: float, psi0: float) -> floa
 
 
 def T_star(k: LemmaConstants) -> float:
-    """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A))."""
+    """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A)).
+
+    A root search over φ: kept with the factorization of A (its
+    :meth:`~bitrate_etc._linalg.Factorization.slot`, keyed by the other constants), so the
+    designs of one plant that differ only in x(t0) (an ensemble, a sweep over x0) find it
+    once; with the modal scheme's ``growth`` it is computed each time."""
+    if k.growth is not None:
+        return _T_star(k)
+    rest = [getattr(k, f.name) for f in dataclasses.fields(k) if f.name not in ("A", "growth")]
+    key = ("T_star", *rest)
+    value: float = factorization(k.A).slot(key, lambda: _T_star(k))
+    return value
+
+
+def _T_star(k: LemmaConstants) -> float:
     phi0 = 2.0 ** (-k.pbar)
 
     def f(tau: float) -> float:

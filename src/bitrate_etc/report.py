@@ -35,7 +35,7 @@ import numpy as np
 from . import plots
 from ._version import __version__
 from .environment import numerical_environment
-from .experiment import loads_experiment
+from .experiment import Experiment, loads_experiment
 from .export import FIGURE_SUFFIXES, atomic_dir, simulation_owned, write_simulation
 from .loop import simulate
 from .paper import (
@@ -456,9 +456,14 @@ def run_scenarios(
     event_rtol: float | None = None,
     member: Member | None = None,
     step: int = 0,
+    experiments: Mapping[str, Experiment] | None = None,
 ) -> dict[str, Any]:
     """Simulate every Section VI scenario from its shipped experiment file (at one
-    ``member`` of the ensemble, or at ``event_rtol``, or as shipped)."""
+    ``member`` of the ensemble, or at ``event_rtol``, or as shipped); ``experiments``: the
+    files parsed already (:func:`scenario_experiments`), for a caller that runs many
+    members."""
+    if experiments is None:
+        experiments = scenario_experiments()
     out: dict[str, SimulationResult] = {}
     total = len(SCENARIOS) if total is None else total
     if member is not None:
@@ -469,11 +474,19 @@ def run_scenarios(
     for i, sc in enumerate(SCENARIOS):
         if progress is not None:
             progress(step + i, total, f"simulating {sc.name}{where}")
-        exp = loads_experiment(scenario_text(sc.name), source=f"examples/paper/{sc.name}.toml")
+        exp = experiments[sc.name]
         if member is not None and member.moves_x0:
             exp = exp.with_updates({"initial.x0": member.x0(exp.initial.x0)})
         out[sc.name] = simulate(exp, event_rtol=event_rtol)
     return out
+
+
+def scenario_experiments() -> dict[str, Experiment]:
+    """Every Section VI scenario's shipped experiment file, parsed."""
+    return {
+        sc.name: loads_experiment(scenario_text(sc.name), source=f"examples/paper/{sc.name}.toml")
+        for sc in SCENARIOS
+    }
 
 
 @dataclass(frozen=True)
@@ -519,7 +532,8 @@ class Ensemble:
 def summarize_members(members: Sequence[Member]) -> list[MemberSummary]:
     """The summaries of every scenario's runs at each of ``members`` (importable by name:
     the task :func:`run_ensemble` gives its workers)."""
-    return [MemberSummary.of(run_scenarios(member=m)) for m in members]
+    exps = scenario_experiments()
+    return [MemberSummary.of(run_scenarios(member=m, experiments=exps)) for m in members]
 
 
 def run_ensemble(
@@ -552,8 +566,9 @@ def run_ensemble(
     rest = members[1:]
     with open_executor(workers) as handle:
         if handle.executor is None or len(rest) < 2:
+            exps = scenario_experiments()
             for i, m in enumerate(rest, start=1):
-                res = run_scenarios(progress, total, member=m, step=i * per)
+                res = run_scenarios(progress, total, member=m, step=i * per, experiments=exps)
                 summaries.append(MemberSummary.of(res))
             if meanwhile is not None:
                 meanwhile(default)
