@@ -22,6 +22,7 @@ __all__ = [
     "as_matrix",
     "expm_small",
     "factorization",
+    "gamma_k",
     "inf_norm",
     "inf_norm_row",
     "inf_norms",
@@ -301,7 +302,13 @@ def quadratic_form_rounding(X: FloatArray, absP: FloatArray, terms: int) -> Floa
     entries (5.7e5 at an event of a campaign plant with κ(P) = 4e7: V off by 3.6e-11
     relative, docs/numerics.md). The event detector's margin and the performance monitor's
     tolerance on grid rows both take it."""
-    ku = terms * 2.0**-53
     ax = np.abs(X)
     amp = row_sums((ax @ absP) * ax)
-    return np.asarray(amp * (ku / (1.0 - ku)))
+    return np.asarray(amp * gamma_k(terms))
+
+
+def gamma_k(k: int) -> float:
+    """γ_k = k u / (1 − k u), u = 2^-53: the relative rounding of a sum of k terms or a
+    product of k factors in binary64 (Higham, §3.1)."""
+    ku = k * 2.0**-53
+    return ku / (1.0 - ku)

@@ -630,7 +630,10 @@ def scan_thresholds(
         last = sigma >= remaining
         if last:
             sigma = remaining
-        zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
+        if isinstance(flow, LinearFlow):  # e^{Mσ} from its Taylor polynomial where short
+            zb, Phib = flow.advance(a.z, a.Phi, flow.step(sigma))
+        else:
+            zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
         tb = t_end if last else a.t + sigma
         b = flow.point(tb, zb, Phib, delta, t_ref)
         steps += 1

@@ -35,9 +35,9 @@ from ._linalg import (
     FloatArray,
     Memo,
     factorization,
+    gamma_k,
     inf_norm_row,
     inf_norms,
-    quadratic_form_rounding,
 )
 from .coding.base import BestSpec
 from .disturbance import Disturbance
@@ -198,16 +198,21 @@ class ModalWeight:
     mu : float
         An upper bound of the log-norm of T⁻¹ M T.
     H4 : float
-        An upper bound of ‖Tᵀ H4 T‖₂, times the factor by which the computed ‖W z‖² may
-        fall short of ‖T⁻¹ z‖².
+        An upper bound of ‖Tᵀ H4 T‖₂, times 1 / (1 − ‖F‖)², by which ‖W z‖² may fall
+        short of ‖T⁻¹ z‖².
     norm : float
         An upper bound of ‖T⁻¹ M T‖₂: the time scale of the flow in this norm.
+    G, G_err : ndarray, float
+        The quadratic form WᵀW as computed, and the bound of its evaluation's error
+        relative to ‖z‖²: ‖W z‖² ≤ zᵀ G z (as computed) + ``G_err`` ‖z‖².
     """
 
     W: FloatArray
     mu: float
     H4: float
     norm: float
+    G: FloatArray
+    G_err: float
 
     @classmethod
     def all_of(cls, M: FloatArray, H4: FloatArray) -> tuple[ModalWeight, ...]:
@@ -290,15 +295,21 @@ class ModalWeight:
         Y = T.T @ H4 @ T
         y_err = 2.0 * N * eps * float(np.linalg.norm(aT.T @ np.abs(H4) @ aT, 2))
         h4 = float(np.linalg.norm(Y, 2)) * (1.0 + 1e-12) + y_err
-        # ‖T⁻¹ z‖² ≤ (‖W z‖ / (1 − f))², and ‖W z‖ is computed within
-        # N eps ‖|W|‖ ‖z‖ ≤ N eps ‖|W|‖ ‖T‖ (1 + f) ‖T⁻¹ z‖ of itself
-        r = N * eps * float(np.linalg.norm(aW, 2) * np.linalg.norm(T, 2)) * (1.0 + f)
-        if not r < 1e-3:
+        # ‖T⁻¹ z‖² ≤ ‖W z‖² / (1 − f)², and ‖W z‖² = zᵀ (WᵀW) z is evaluated as the
+        # quadratic form of G = fl(WᵀW): within γ_{N²+1} |z|ᵀ|G||z| + γ_N |z|ᵀ|W|ᵀ|W||z|
+        # ≤ G_err ‖z‖² of the exact value (the computed ‖z‖² within γ_{N²+1} of its own)
+        G = W.T @ W
+        G_err = (
+            gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G), 2))
+            + gamma_k(N) * float(np.linalg.norm(aW, 2)) ** 2
+        ) * (1.0 + 4.0 * gamma_k(N * N + 1))
+        # a basis so ill-conditioned that the rounding of W z reaches 1e-3 of it cannot help
+        if not N * eps * float(np.linalg.norm(aW, 2) * np.linalg.norm(T, 2)) < 1e-3:
             return None
-        shortfall = 1.0 / ((1.0 - f) * (1.0 - r)) ** 2
+        shortfall = 1.0 / (1.0 - f) ** 2
         if not (math.isfinite(mu) and math.isfinite(h4) and math.isfinite(normX)):
             return None
-        return cls(W, mu, h4 * shortfall, normX + far)
+        return cls(W, mu, h4 * shortfall, normX + far, G, G_err)
 
 
 class LinearFlow:
@@ -358,8 +369,8 @@ class LinearFlow:
         self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weights = facts
         #: the weighted norms of the bound of V'''' (none: the 2-norm alone)
         self.weights: tuple[ModalWeight, ...] = weights
-        # every weight's W stacked, so that one product gives all the ‖W z‖
-        self._W_all = np.vstack([w.W for w in weights]) if weights else np.zeros((0, N))
+        #: each weight's G_err (the rounding of ‖W z‖² relative to ‖z‖²)
+        self._G_err = np.array([w.G_err for w in weights])
         self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
@@ -397,12 +408,18 @@ class LinearFlow:
         self._hks: dict[int, FloatArray] = {}
         # the quadratic forms of V and its first three derivatives and the squared norm
         G0 = C.T @ P @ C
-        forms = [G0, self.G1, self.H, H3, np.eye(N)]
+        # and the weights' ‖W z‖² (ModalWeight): one product z ⊗ z against all of them
+        forms = [G0, self.G1, self.H, H3, np.eye(N), *(w.G for w in weights)]
         # V = (z ⊗ z)·vec(G0): a product z_i z_j, its product with P_ij and the sum of the
         # n² nonzero terms (adding G0's exact zeros rounds nothing)
         self._absP = np.abs(P)
         self._V_terms = n * n + 1
         self._Q5 = np.array([f.ravel() for f in forms]).T
+        # |x|ᵀ|P||x| = |z ⊗ z|·vec(|P| on the x block): the amplitude of V's rounding
+        absG0 = np.zeros((N, N))
+        absG0[:n, :n] = self._absP
+        self._absG0 = absG0.ravel()
+        self._Vr_factor = gamma_k(self._V_terms)
 
     # ------------------------------------------------------------------ exponentials
     def _expm(self, tau: float) -> FloatArray:
@@ -673,14 +690,16 @@ class LinearFlow:
             np.matmul(P2, Z[count], out=Z[count + 1 :].reshape(-1))
             np.matmul(PA2, Ph[count], out=Ph[count + 1 :].reshape(-1, n))
             np.add(t[count], self._hk(j - 1)[1 : tail + 1], out=t[count + 1 :])
-        # V, its first three derivatives and the squared norm: z ⊗ z against the forms
-        F = ((Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1) @ self._Q5).T
+        # V, its first three derivatives, the squared norm and the weights' ‖W z‖²: z ⊗ z
+        # against the forms
+        ZZ = (Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1)
+        F = (ZZ @ self._Q5).T
         Phi_inf = inf_norms(Ph)
         Vd = np.exp((t - d.t0) * -d.beta)
         Vd *= d.Vd0 - d.V0
         Vd += d.V0
         # index 0 keeps the start point's own values (the ones it was certified with)
-        F[:, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
+        F[:5, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
         Phi_inf[0], Vd[0] = a.Phi_inf, a.Vd
         grow: FloatArray | None = None
         if self.nu:
@@ -692,17 +711,13 @@ class LinearFlow:
         else:
             de = Phi_inf * delta
         de[0] = a.de
-        Vr = quadratic_form_rounding(Z[:, :n], self._absP, self._V_terms)
+        # the rounding bound of V (_linalg.quadratic_form_rounding's, from z ⊗ z)
+        Vr = (np.abs(ZZ) @ self._absG0) * self._Vr_factor
         Vr[0] = a.Vr
-        w2 = self._w2s(Z)
-        w2[:, 0] = a.w2
+        w2 = F[5:] + self._G_err[:, None] * F[4]
+        if self.weights:
+            w2[:, 0] = a.w2
         return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr, w2)
-
-    def _w2s(self, Z: FloatArray) -> FloatArray:
-        """‖W z‖² of every row of Z for every weight: (weights, rows)."""
-        WZ = (Z @ self._W_all.T).reshape(Z.shape[0], len(self.weights), self.N)
-        out: FloatArray = np.einsum("ikj,ikj->ki", WZ, WZ)
-        return out
 
     def _step_factors(
         self, j: int, count: int, tail: int
@@ -744,7 +759,8 @@ class LinearFlow:
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: Any, t_ref: float) -> Point:
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
-        V, dV, d2V, d3V, z2 = (np.multiply.outer(z, z).reshape(-1) @ self._Q5).tolist()
+        zz = np.multiply.outer(z, z).reshape(-1)
+        V, dV, d2V, d3V, z2, *w2 = (zz @ self._Q5).tolist()
         Phi_inf, imax = inf_norm_row(Phi)  # the row: the slopes' d/dt ‖Φ‖∞
         de, best, aux = self.scheme.point_values(Phi, Phi_inf, delta, t - t_ref, self.best)
         return Point(
@@ -762,16 +778,10 @@ class LinearFlow:
             de_best=best,
             aux=aux,
             imax=imax,
-            Vr=float(quadratic_form_rounding(z[: self.n], self._absP, self._V_terms)),
-            w2=self._w2(z),
+            # the rounding bound of V (_linalg.quadratic_form_rounding's, from z ⊗ z)
+            Vr=float(np.abs(zz) @ self._absG0) * self._Vr_factor,
+            w2=tuple(v + e * z2 for v, e in zip(w2, self._G_err.tolist(), strict=True)),
         )
-
-    def _w2(self, z: FloatArray) -> tuple[float, ...]:
-        """‖W z‖² for every weight (:class:`ModalWeight`)."""
-        if not self.weights:
-            return ()
-        wz = (self._W_all @ z).reshape(len(self.weights), self.N)
-        return tuple(np.einsum("kj,kj->k", wz, wz).tolist())
 
 
 def best_spec(design: Design) -> BestSpec | None:
