@@ -84,6 +84,10 @@ def examples_table(repeat: int) -> list[tuple[str, int, float, int]]:
             n = len(exp.plant.A)
             if n > 6:
                 continue
+            try:
+                be.design_from_experiment(exp)
+            except be.InfeasibleDesign:  # an example of a refusal: nothing to time
+                continue
             t, r = _median_time(lambda exp=exp: be.simulate(exp), repeat)
             rows.append((f"{folder}/{path.name}", n, t, r.summary.count))  # type: ignore[attr-defined]
     return rows
