@@ -151,17 +151,32 @@ def test_greedy_equals_its_plain_reference(name: str) -> None:
     A = np.array(PLANTS[name])
     sch = ModalScheme(modal_form(A), 0.0, A.shape[0])
     rng = np.random.default_rng(7)
-    for _ in range(200):
+    skipped = []
+    inner = sch._skip_periods
+
+    def counting(*args):  # type: ignore[no-untyped-def]
+        before = args[3]
+        after = inner(*args)
+        skipped.append(after > before)
+        return after
+
+    sch._skip_periods = counting  # type: ignore[method-assign]
+    for _ in range(400):
         d = rng.uniform(1e-6, 10.0, sch.G)
         if rng.random() < 0.2:
             d[:] = d[0]
+        elif rng.random() < 0.2:  # bounds far apart: a block joins the rounds late
+            d[0] *= 1e-9
+        elif rng.random() < 0.5:  # bounds a few octaves apart: blocks join one by one
+            d = 2.0 ** rng.uniform(0.0, 10.0, sch.G)
         w = rng.uniform(0.5, 3.0, sch.G) if rng.random() < 0.5 else None
-        budget = None if rng.random() < 0.3 else int(rng.integers(0, 90))
+        budget = None if rng.random() < 0.2 else int(rng.integers(0, 400))
         fill = bool(rng.random() < 0.5)
         target = 0.0 if fill else sch.numerator(d) * float(rng.uniform(1e-6, 1.2))
         assert sch.greedy(d, target, budget, w, fill=fill) == _greedy_reference(
             sch, d, target, budget, w, fill
         )
+    assert sum(skipped) > 20  # the whole rounds were taken at once, to the same allocation
 
 
 def test_packet_round_trip_and_layout() -> None:

@@ -268,6 +268,57 @@ class ModalScheme(CodingScheme):
             sq[g] = new * new
             total = sum(sq)
             nxt[g] = self._next_step(g, alloc[g], sq[g], sm[g] * wl[g] * dl[g], first, ml)
+            if fill:
+                spent = self._skip_periods(alloc, sq, nxt, spent, lim, wl, dl)
+                total = sum(sq)
+
+    def _skip_periods(
+        self,
+        alloc: list[int],
+        sq: list[float],
+        nxt: list[tuple[float, int, float] | None],
+        spent: int,
+        lim: float,
+        wl: Sequence[float],
+        dl: Sequence[float],
+    ) -> int:
+        """The greedy's next whole rounds of steps at once, the same steps it would take
+        one by one; returns the bits spent after them.
+
+        After its first step a block's bound with p bits per coordinate is 2^-p times one
+        number and its gain per bit 4^-p times another (post_bound scales by a power of
+        two, exactly in binary64's normal range). Take the blocks whose gain is above a
+        quarter of the largest, all past their first step: each is the best exactly once
+        in every round of steps, in one order, and a round divides each one's gain by 4.
+        The rounds go on, as the greedy's own steps, while every other block's gain stays
+        below theirs, within the budget, P_MAX and the normal range."""
+        live = [g for g in range(self.G) if nxt[g] is not None]
+        if not live:
+            return spent
+        gain = {g: nxt[g][0] for g in live}  # type: ignore[index]
+        top = max(gain.values())
+        cycle = [g for g in live if gain[g] > 0.25 * top]
+        if any(alloc[g] == 0 for g in cycle):
+            return spent
+        low = min(gain[g] for g in cycle)
+        rest = max((gain[g] for g in live if g not in cycle), default=0.0)
+        per = sum(self._m_int[g] for g in cycle)
+        rounds = int((lim - spent) // per) if math.isfinite(lim) else P_MAX
+        rounds = min(rounds, min(P_MAX - 1 - alloc[g] for g in cycle))
+        # every bound, gain and square stays above 2^-900 (exact scaling, no subnormals)
+        tiny = min(low, min(sq[g] for g in cycle))
+        rounds = min(rounds, max(0, (math.frexp(tiny)[1] + 900) // 2 - 1))
+        # round r (from 0) picks from the cycle while rest < low / 4^r
+        while rounds > 0 and not rest < math.ldexp(low, -2 * (rounds - 1)):
+            rounds = min(rounds - 1, max(0, (math.frexp(low)[1] - math.frexp(rest)[1]) // 2 + 1))
+        if rounds < 1:
+            return spent
+        for g in cycle:
+            alloc[g] += rounds
+            sq[g] = math.ldexp(sq[g], -2 * rounds)
+            scaled = self._sqrt_m_list[g] * wl[g] * dl[g]
+            nxt[g] = self._next_step(g, alloc[g], sq[g], scaled, self._first, self._m_int)
+        return spent + rounds * per
 
     @staticmethod
     def _next_step(
