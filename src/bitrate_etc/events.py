@@ -21,7 +21,10 @@ rounding):
   bound: each entry of Φ is within h²/8 sup |Φ''| of its chord, the row sums of |chord|
   are convex, and Φ'' = A²Φ, so with q = ‖A²‖∞ h²/8 < 1/2,
   sup ‖Φ‖∞ ≤ max(‖Φ_a‖, ‖Φ_b‖) + q (‖Φ_a‖ + ‖Φ_b‖)/(1 − q); the ν-term is taken at t_b
-  (it increases);
+  (it increases). Where ‖Φ‖∞ falls over the step the same argument gives an affine bound
+  that falls, chord + q (‖Φ_a‖ + ‖Φ_b‖)/(1 − q) (:meth:`~bitrate_etc.flow.LinearFlow.phi_falling`),
+  whose product with √V_d is convex: at t_b it does not carry ‖Φ_a‖ over, which near a
+  crossing had limited the refinement's steps to a fraction of the gap (a linear approach);
 * √V_d: ≤ √V_d(t_a) (the step-by-step walk), or, exact flow with the hypercube, below its
   chord (V_d = V0 + C e^{−βτ} makes √V_d convex: (√V_d)'' ∝ (V_d − V0)(V_d + V0) ≥ 0),
   so that (γ/c) D √V_d is below an affine function, which the smooth part's convex
@@ -303,11 +306,21 @@ def _certify_batch_terms(
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
     Dphi = np.sqrt(Pa * Pb) * hc.exp_half
+    Da = Db = None
     if hc.interp:
-        Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + hc.q_ratio * (Pa + Pb))
+        R = hc.q_ratio * (Pa + Pb)
+        # where ‖Φ‖∞ falls, the affine bound of LinearFlow.phi_falling at both ends
+        falling = (Pb < Pa) & (Pa + R <= Dphi)
+        Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + R)
+        if falling.any():
+            Da = np.where(falling, Pa + R, Dphi) * delta
+            Db = np.where(falling, Pb + R, Dphi) * delta
     D = Dphi * delta
+    if Da is None or Db is None:
+        Da = Db = D
     if B.grow is not None:
-        D += B.grow[1:]
+        D = D + B.grow[1:]
+        Da, Db = Da + B.grow[1:], Db + B.grow[1:]
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
     K4h = hc.k4 * B.z2[:-1]
@@ -323,9 +336,8 @@ def _certify_batch_terms(
     Vd0 = B.Vd - V0
     q = (co.alpha * supV2 + co.kappa_b2 * Vd0[:-1]) * hc.h2_8
     ds = co.alpha * B.dV - co.kappa_b * Vd0
-    cD = co.cg * D
-    la = cD * root[:-1]
-    lb = cD * root[1:]
+    la = co.cg * Da * root[:-1]
+    lb = co.cg * Db * root[1:]
     dl = (lb - la) / h
     sa = s[:, :-1] + la
     sb = s[:, 1:] + lb
@@ -372,13 +384,20 @@ def _certify(
     the first that is not. With D ≥ sup d_e on the step (:meth:`LinearFlow.phi_sup` and the
     increasing ν-term at t_b) and √V_d convex (V_d = V0 + C e^{−βτ}: (√V_d)'' ∝
     (V_d − V0)(V_d + V0) ≥ 0), (γ/c) d_e √V_d is below the chord of (γ/c) D √V_d, an affine
-    function that the smooth part's convex Taylor bound takes in (:meth:`smooth_sup`)."""
-    D = flow.phi_sup(a.Phi_inf, b.Phi_inf, h) * delta + (b.de - b.Phi_inf * delta)
+    function that the smooth part's convex Taylor bound takes in (:meth:`smooth_sup`).
+    Where ‖Φ‖∞ falls over the step, D is an affine bound that falls
+    (:meth:`LinearFlow.phi_falling`), whose product with √V_d is convex too."""
+    grow = b.de - b.Phi_inf * delta  # the ν-term at t_b (it increases)
+    falling = flow.phi_falling(a.Phi_inf, b.Phi_inf, h)
+    if falling is None:  # D ≥ sup d_e on the step, at both ends
+        Da = Db = flow.phi_sup(a.Phi_inf, b.Phi_inf, h) * delta + grow
+    else:  # an affine bound of d_e that falls (LinearFlow.phi_falling)
+        Da, Db = falling[0] * delta + grow, falling[1] * delta + grow
     ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
     supV2 = flow.sup_V2(a, b, h)  # the same for every condition
     for i, k in enumerate(conds):
         cg = k.gamma / c
-        la, lb = cg * D * ra, cg * D * rb
+        la, lb = cg * Da * ra, cg * Db * rb
         s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
         if not s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN is refused too

@@ -282,6 +282,11 @@ class ModalWeight:
         N = M.shape[0]
         eps = float(np.finfo(float).eps)
         aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
+        normW = float(np.linalg.norm(aW, 2))
+        # a basis so ill-conditioned that the rounding of W z reaches 1e-3 of it cannot help
+        # (nor, beyond binary64, can it be used at all)
+        if not N * eps * normW * float(np.linalg.norm(T, 2)) < 1e-3:
+            return None
         # F = W T − I, computed with an error below N eps |W||T|
         f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
         if not f <= 1e-4:
@@ -300,14 +305,11 @@ class ModalWeight:
         # ≤ G_err ‖z‖² of the exact value (the computed ‖z‖² within γ_{N²+1} of its own)
         G = W.T @ W
         G_err = (
-            gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G), 2))
-            + gamma_k(N) * float(np.linalg.norm(aW, 2)) ** 2
+            gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G), 2)) + gamma_k(N) * normW * normW
         ) * (1.0 + 4.0 * gamma_k(N * N + 1))
-        # a basis so ill-conditioned that the rounding of W z reaches 1e-3 of it cannot help
-        if not N * eps * float(np.linalg.norm(aW, 2) * np.linalg.norm(T, 2)) < 1e-3:
-            return None
         shortfall = 1.0 / (1.0 - f) ** 2
-        if not (math.isfinite(mu) and math.isfinite(h4) and math.isfinite(normX)):
+        finite = (mu, h4 * shortfall, normX + far, G_err)
+        if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
             return None
         return cls(W, mu, h4 * shortfall, normX + far, G, G_err)
 
@@ -504,6 +506,28 @@ class LinearFlow:
         if q < 0.5:
             return min(old, max(Pa, Pb) + q * (Pa + Pb) / (1.0 - q))
         return old
+
+    def phi_falling(self, Pa: float, Pb: float, h: float) -> tuple[float, float] | None:
+        """Where ‖Φ‖∞ falls over the step (‖Φ_b‖ < ‖Φ_a‖): (E_a, E_b), the ends of an
+        affine upper bound of ‖Φ(t)‖∞ on it; ``None`` elsewhere.
+
+        The interpolation argument of :meth:`phi_sup` bounds every row sum pointwise by its
+        convex chord, (1 − s) ‖Φ_a‖ + s ‖Φ_b‖ at t = t_a + s h, plus the remainder
+        R = q (‖Φ_a‖ + ‖Φ_b‖) / (1 − q); so E = chord + R. A falling E times the falling,
+        convex √V_d is convex, hence below its own chord: the d_e term of the trigger is
+        bounded by the line through E_a √V_d(t_a) and E_b √V_d(t_b), which near a crossing
+        is far tighter at t_b than the constant sup (it does not carry ‖Φ_a‖ to t_b).
+        Returned only where E_a is at most the other bound of :meth:`phi_sup`, so that E
+        is below it on the whole step."""
+        if not Pb < Pa:
+            return None
+        q = self.normA2_inf * h * h / 8.0
+        if not q < 0.5:
+            return None
+        R = q * (Pa + Pb) / (1.0 - q)
+        if not Pa + R <= math.sqrt(Pa * Pb) * math.exp(0.5 * self.normA_inf * h):
+            return None
+        return Pa + R, Pb + R
 
     def advance(
         self, z: FloatArray, Phi: FloatArray, E: FloatArray

@@ -142,3 +142,60 @@ def test_a_defective_flow_has_no_eigenvector_weight() -> None:
     assert ModalWeight.eigen(M, np.eye(3)) is None
     w = ModalWeight.lyapunov(M, np.eye(3))
     assert w is not None and 1.0 < w.mu <= 1.5 + 1e-9
+
+
+def test_falling_phi_bound_holds_pointwise() -> None:
+    """LinearFlow.phi_falling: where ‖e^{A t}‖∞ falls over a step, the affine bound is
+    above it at every point of the step, and its product with √V_d stays below the chord
+    of that product (the certificate's use of it)."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    flows = []
+    for path in ("tutorial/oscillator-delayed.toml", "paper/inst-p12.toml"):
+        d = be.design_from_experiment(be.load_experiment(ROOT / "examples" / path))
+        flows.append(LinearFlow(d, ZeroDisturbance(d.n)))
+    # a stable, lightly damped plant: ‖e^{At}‖∞ falls on most steps
+    A = np.array([[-0.3, 2.0], [-2.0, -0.3]])
+    B = np.array([[0.0], [1.0]])
+    stable = be.build_design(
+        be.Plant(A, B),
+        np.array([[0.0, -0.5]]),
+        np.eye(2),
+        x0=[1.0, 1.0],
+        beta_fraction=0.5,
+        strict=False,
+    )
+    flows.append(LinearFlow(stable, ZeroDisturbance(2)))
+    for flow in flows:
+        d = flow.design
+        A = d.A
+        for _ in range(200):
+            t_a = float(rng.uniform(0.0, 20.0))
+            h = float(rng.uniform(0.01, 1.0)) * flow.h_top
+            Pa = float(np.abs(expm(A * t_a)).sum(axis=1).max())
+            Pb = float(np.abs(expm(A * (t_a + h))).sum(axis=1).max())
+            ends = flow.phi_falling(Pa, Pb, h)
+            if ends is None:
+                continue
+            Ea, Eb = ends
+            ra, rb = math.sqrt(d.Vd(t_a)), math.sqrt(d.Vd(t_a + h))
+            for s in np.linspace(0.0, 1.0, 33):
+                t = t_a + s * h
+                P = float(np.abs(expm(A * t)).sum(axis=1).max())
+                E = (1 - s) * Ea + s * Eb
+                assert P <= E * (1 + 1e-12)
+                assert E * math.sqrt(d.Vd(t)) <= ((1 - s) * Ea * ra + s * Eb * rb) * (1 + 1e-12)
+            checked += 1
+    assert checked >= 10
+
+
+def test_a_basis_beyond_binary64_is_no_weight() -> None:
+    """An eigenvector basis whose inverse has entries near binary64's limit (a wide
+    campaign plant, seed 2044, raised OverflowError squaring its norm): no weight, no
+    error."""
+    T = np.array([[1.0, 1.0], [0.0, 1e-200]])
+    W = np.linalg.inv(T)
+    M = np.array([[1.0, 0.0], [0.0, 2.0]])
+    assert ModalWeight.from_basis(M, np.eye(2), T, W) is None
