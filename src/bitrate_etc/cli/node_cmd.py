@@ -40,6 +40,12 @@ def node_command(
     standby: bool = typer.Option(
         False, "--standby", help="Controller, with --rejoin: warm up, take over on 'go' (stdin)."
     ),
+    halt_after: int = typer.Option(
+        None,
+        "--halt-after",
+        help="Controller: stop (SIGSTOP) once N frames are decoded, for a kill at exactly N "
+        "(the launcher's --kill-controller-after).",
+    ),
     session: str = typer.Option(
         None,
         "--session",
@@ -95,5 +101,6 @@ def node_command(
         lookahead=net.lookahead,
         actuator=net.actuator,
         slot_policy=net.slot_policy,
+        halt_after=halt_after,
     )
     run_node(opts)

@@ -825,7 +825,12 @@ class _Launch:
         handshake: t0 once every process is ready."""
         o = self.opts
         for role in self.roles:
-            self.procs[role] = self.start(role)
+            if role == "controller" and o.kill_controller_after is not None:
+                # it stops itself at the count, so that the kill below comes at exactly it
+                halt = ("--halt-after", str(o.kill_controller_after))
+                self.procs[role] = self.start(role, *halt)
+            else:
+                self.procs[role] = self.start(role)
         if o.kill_controller_after is not None and o.restart == "standby":
             pipe = subprocess.PIPE
             self.standby = self.start(

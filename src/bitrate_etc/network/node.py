@@ -155,6 +155,9 @@ class NodeOptions:
         channel whose Δ covers the real latency; the trajectory of the model).
     slot_policy : the slot protocol's choice of slot (:func:`choose_slot`): ``"latest"`` or
         ``"earliest"``.
+    halt_after : a controller that stops itself (SIGSTOP) once it has journalled this many
+        decoded frames, so that the launcher's SIGKILL (``kill_controller_after``) finds it
+        at exactly that count however fast the run goes (None: it does not).
     """
 
     role: str
@@ -180,6 +183,7 @@ class NodeOptions:
     lookahead: float | None = None
     actuator: str = "arrival"
     slot_policy: str = "latest"
+    halt_after: int | None = None
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -208,6 +212,14 @@ class NodeOptions:
             raise NetworkUsageError(
                 f"`--slot-policy` = {self.slot_policy!r} must be {' or '.join(SLOT_POLICIES)}",
                 parameter="--slot-policy",
+            )
+        if self.halt_after is not None and not (
+            self.role == "controller" and self.halt_after >= 1 and not self.rejoin
+        ):
+            raise NetworkUsageError(
+                f"`--halt-after` = {self.halt_after!r} is a first controller's count of "
+                f"decoded frames (>= 1); role = {self.role!r}, rejoin = {self.rejoin!r}",
+                parameter="--halt-after",
             )
         if self.standby and not (self.rejoin and self.role == "controller"):
             raise NetworkUsageError(

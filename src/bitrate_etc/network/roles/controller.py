@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import signal
 import time
 import zlib
 from pathlib import Path
@@ -31,6 +33,14 @@ from ..recovery import SlotRule
 from ..runtime import EndpointState, to_plain
 
 __all__ = ["controller_wall_report", "run_controller"]
+
+
+def halt_at(halt_after: int | None, journalled: int) -> None:
+    """``--halt-after`` N: once the N-th decoded frame is journalled, this process stops
+    itself (SIGSTOP) for the launcher's SIGKILL, which then finds it at exactly N decoded
+    frames however fast the run goes (the launcher polls the journal)."""
+    if halt_after is not None and journalled == halt_after:
+        os.kill(os.getpid(), signal.SIGSTOP)
 
 
 class _Handler(Protocol):
@@ -98,6 +108,7 @@ class _VirtualController:
             spec.design, key=opts.key, recovery=rec, horizon=spec.horizon, rejoin=opts.rejoin
         )
         self.journal = None if opts.report is None else Path(opts.report + ".journal")
+        self.journalled = 0
         self.injected: dict[str, int] = {}
         self.last_time = spec.design.t0
         self.updates = 0
@@ -154,6 +165,8 @@ class _VirtualController:
         if self.journal is not None:
             with open(self.journal, "a", encoding="utf-8") as f:
                 f.write(json.dumps(to_plain(line)) + "\n")
+            self.journalled += 1
+            halt_at(self.node.opts.halt_after, self.journalled)
 
     async def finish(self) -> dict[str, Any]:
         journal, controller = self.journal, self.controller
@@ -256,6 +269,7 @@ class _WallRecoveryController:
         )
         report = opts.report
         self.journal = None if report is None else Path(report + ".journal")
+        self.journalled = 0
         self.events = None if report is None else Path(report + ".events")
         self.logged = 0
         self.channel = node.peers["channel"]
@@ -272,6 +286,9 @@ class _WallRecoveryController:
                 return
         with open(path, "a", encoding="utf-8") as f:
             f.write(json.dumps(to_plain(line)) + "\n")
+        if path == self.journal:
+            self.journalled += 1
+            halt_at(self.node.opts.halt_after, self.journalled)
 
     def start(self) -> None:
         node, rejoin = self.node, self.node.opts.rejoin
