@@ -649,8 +649,10 @@ def scan_thresholds(
         last = sigma >= remaining
         if last:
             sigma = remaining
-        if isinstance(flow, LinearFlow):  # e^{Mσ} from its Taylor polynomial where short
-            zb, Phib = flow.advance(a.z, a.Phi, flow.step(sigma))
+            zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
+        elif isinstance(flow, LinearFlow):  # a step at most σ from the cached exponentials
+            sigma, E = flow.step_at_most(sigma)
+            zb, Phib = flow.advance(a.z, a.Phi, E)
         else:
             zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
         tb = t_end if last else a.t + sigma

@@ -450,6 +450,21 @@ class LinearFlow:
     def h(self, j: int) -> float:
         return math.ldexp(self.h_top, -j)
 
+    def step_at_most(self, sigma: float) -> tuple[float, FloatArray]:
+        """A step σ' ≤ σ and e^{Mσ'}, without a new matrix exponential: σ itself with its
+        Taylor polynomial where ‖Mσ‖∞ is small (:meth:`step`), else k h_j from the
+        ladder's cached powers, h_j the level with σ/32 < h_j ≤ σ/16 (so σ' ≥ 16/17 σ; at
+        most 32 h_top). For detectors that may shorten the steps they propose."""
+        if self.normM_inf * sigma <= _REACH[_TAYLOR_MAX] and self._taylor_ok:
+            return sigma, self.step(sigma)
+        j = min(max(0, math.ceil(math.log2(16.0 * self.h_top / sigma))), LEVELS - 1)
+        while j < LEVELS - 1 and 16.0 * self.h(j) > sigma:
+            j += 1
+        k = min(BATCH, max(1, int(sigma // self.h(j))))
+        while k > 1 and k * self.h(j) > sigma:
+            k -= 1
+        return k * self.h(j), self.powers(j)[k]
+
     def powers(self, j: int) -> FloatArray:
         """e^{M k h_j}, k = 0..BATCH, stacked: products of e^{M h_j} (BATCH roundings at most)."""
         P = self._pow[j]
