@@ -221,7 +221,7 @@ def _scan_batched(
                 worst = _certify(flow, conds, a, b, remaining, delta, c)
                 reason = conds[worst].reason
                 return Found(point=a, reason=reason, steps=steps), a, steps
-            j = max(j + 1, _level_below(flow, t_end - a.t))
+            j = max(j + 1, flow.level_below(t_end - a.t))
             grow_ok = False
             continue
         tail = 0
@@ -257,7 +257,7 @@ def _scan_batched(
             steps += k
             if found is not None:
                 return found, a, steps
-            j = max(j + 1, _level_below(flow, b.t - a.t))
+            j = max(j + 1, flow.level_below(b.t - a.t))
         else:
             if h <= rtol * max(1.0, abs(a.t)) or j + 1 >= LEVELS:
                 reason = conds[int(np.argmax(bad[:, f]))].reason
@@ -306,20 +306,17 @@ def _certify_batch_terms(
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
     Dphi = np.sqrt(Pa * Pb) * hc.exp_half
-    Da = Db = None
+    Ea = Eb = Dphi  # the bound of ‖Φ‖∞ at each end of each step
     if hc.interp:
         R = hc.q_ratio * (Pa + Pb)
         # where ‖Φ‖∞ falls, the affine bound of LinearFlow.phi_falling at both ends
         falling = (Pb < Pa) & (Pa + R <= Dphi)
         Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + R)
+        Ea = Eb = Dphi
         if falling.any():
-            Da = np.where(falling, Pa + R, Dphi) * delta
-            Db = np.where(falling, Pb + R, Dphi) * delta
-    D = Dphi * delta
-    if Da is None or Db is None:
-        Da = Db = D
+            Ea, Eb = np.where(falling, Pa + R, Dphi), np.where(falling, Pb + R, Dphi)
+    Da, Db = Ea * delta, Eb * delta
     if B.grow is not None:
-        D = D + B.grow[1:]
         Da, Db = Da + B.grow[1:], Db + B.grow[1:]
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
@@ -359,16 +356,6 @@ def _rows_any(X: NDArray[np.bool_]) -> NDArray[np.bool_]:
     for row in X[1:]:
         out |= row
     return out
-
-
-def _level_below(flow: LinearFlow, h: float) -> int:
-    """The smallest level j with h_j ≤ h (capped to the ladder)."""
-    if h <= 0.0:
-        return LEVELS - 1
-    j = max(0, math.ceil(math.log2(flow.h_top / h)))
-    while j < LEVELS - 1 and flow.h(j) > h:
-        j += 1
-    return min(j, LEVELS - 1)
 
 
 def _certify(
@@ -602,7 +589,7 @@ class ThresholdFound:
 
 
 def scan_thresholds(
-    flow: Flow,
+    flow: LinearFlow,
     coding: ThresholdCoding,
     armed: FloatArray,
     start: Point,
@@ -650,11 +637,9 @@ def scan_thresholds(
         if last:
             sigma = remaining
             zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
-        elif isinstance(flow, LinearFlow):  # a step at most σ from the cached exponentials
+        else:  # a step at most σ from the cached exponentials
             sigma, E = flow.step_at_most(sigma)
             zb, Phib = flow.advance(a.z, a.Phi, E)
-        else:
-            zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
         tb = t_end if last else a.t + sigma
         b = flow.point(tb, zb, Phib, delta, t_ref)
         steps += 1

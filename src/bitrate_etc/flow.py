@@ -457,13 +457,20 @@ class LinearFlow:
         most 32 h_top). For detectors that may shorten the steps they propose."""
         if self.normM_inf * sigma <= _REACH[_TAYLOR_MAX] and self._taylor_ok:
             return sigma, self.step(sigma)
-        j = min(max(0, math.ceil(math.log2(16.0 * self.h_top / sigma))), LEVELS - 1)
-        while j < LEVELS - 1 and 16.0 * self.h(j) > sigma:
-            j += 1
+        j = self.level_below(sigma / 16.0)
         k = min(BATCH, max(1, int(sigma // self.h(j))))
         while k > 1 and k * self.h(j) > sigma:
             k -= 1
         return k * self.h(j), self.powers(j)[k]
+
+    def level_below(self, h: float) -> int:
+        """The smallest level j with h_j ≤ h (capped to the ladder)."""
+        if h <= 0.0:
+            return LEVELS - 1
+        j = max(0, math.ceil(math.log2(self.h_top / h)))
+        while j < LEVELS - 1 and self.h(j) > h:
+            j += 1
+        return min(j, LEVELS - 1)
 
     def powers(self, j: int) -> FloatArray:
         """e^{M k h_j}, k = 0..BATCH, stacked: products of e^{M h_j} (BATCH roundings at most)."""

@@ -76,6 +76,7 @@ class ThresholdLoop(LoopState):
         The packets waiting for the channel (FIFO), and the one in flight (at most one).
     """
 
+    flow: LinearFlow  # the exact flow: the thresholds need it
     sensor: ThresholdSensor
     decoder: ThresholdDecoder
     draw: Callable[[int], float]

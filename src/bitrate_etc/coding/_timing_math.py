@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from .. import bounds as bd
 from ..checks import Check
 from ..modal import ModalForm, modal_form
+from .modal import leak_factors
 
 __all__ = [
     "LN2",
@@ -1307,8 +1308,6 @@ def check_precision(td: TimingDesign) -> tuple[TimingCheck, ...]:
     nearly all of binary64's 53 bits (or whose residual bound is below the rounding of
     the modal transform) would start a block above its threshold, its first event
     immediate, and the decoder's jump would leave a residual far above ρ_max."""
-    from .modal import leak_factors
-
     eps = float(np.finfo(float).eps)
     leak = leak_factors(td.form)
     z0 = math.sqrt(sum(m.size * m.d0 * m.d0 for m in td.modes))
