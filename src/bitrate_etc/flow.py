@@ -9,8 +9,11 @@ so z(t + τ) = e^{Mτ} z(t) with M = [[Ā, −BK, E], [0, A, E], [0, 0, S]]; the
 state is x̂ = x − x_e. V comes from x and the quantizer gets x_e, each kept to its own
 relative precision however the quantization box compares with the state (x − x̂ formed
 from two nearly equal numbers would lose the digits of a small box; x_e + x̂ those of a
-small state inside a large box). The middle block of e^{Mτ} is e^{Aτ}, which also
-propagates Φ(t) = e^{A(t − t_k)} for the hypercube bound
+small state inside a large box). Since x̂ obeys dx̂/dt = Ā x̂ alone, the x rows of e^{Mτ}
+are [e^{Āτ}, e^{Aτ} − e^{Āτ}, W(τ)] with W(τ) the x_e rows' own w block; every e^{Mτ} the
+flow forms by expm or by products keeps that identity (:meth:`LinearFlow._tie`). The
+middle block of e^{Mτ} is e^{Aτ}, which also propagates Φ(t) = e^{A(t − t_k)} for the
+hypercube bound
 d_e(t) = ‖Φ(t)‖∞ δ_k + ν/‖A‖ (e^{‖A‖(t−t_k)} − 1) of (26a).
 
 :class:`LinearFlow` factors the matrix exponentials once per loop: a ladder of
@@ -431,12 +434,28 @@ class LinearFlow:
         error of the size of x, not of x_e); and the x block is e^{Āτ} of its own block
         (M is block upper triangular), not a part of the whole: over a long step of an
         unstable A the coupling block grows like e^{Aτ}, and its rounding, mixed into
-        e^{Āτ}, put the plant's x̂ = x − x_e 1e-3 of x away from the decoder's e^{Āτ} x̂."""
+        e^{Āτ}, put the plant's x̂ = x − x_e 1e-3 of x away from the decoder's e^{Āτ} x̂;
+        the x rows' other blocks follow from these two (:meth:`_tie`)."""
         n = self.n
-        E = expm(self.M * tau)
-        E[n:, :n] = 0.0
+        E = np.zeros((self.N, self.N))
         E[n:, n:] = expm(self.M[n:, n:] * tau)
         E[:n, :n] = expm(self.M[:n, :n] * tau)
+        return self._tie(E)
+
+    def _tie(self, E: FloatArray) -> FloatArray:
+        """e^{Mτ} (or a stack of them) with the x rows' other blocks set from the exact
+        identity: x̂ = x − x_e obeys dx̂/dt = Ā x̂ alone, so
+
+            e^{Mτ} = [[e^{Āτ}, e^{Aτ} − e^{Āτ}, W(τ)], [0, e^{Aτ}, W(τ)], [0, 0, e^{Sτ}]],
+
+        the coupling block the difference of the two diagonal blocks and the x rows' w
+        block the x_e rows' own. Each is then exact to the rounding of its blocks' entries:
+        scipy's expm of the whole M, and products of its powers, round the coupling with
+        the size of ‖B K‖ τ (3e-8 of x over one ladder step of a gain ‖K‖ = 1e4, 4e-5 by
+        t = 1.1 s, ``examples/reliability/large-gain-3state.toml``). In place; returned."""
+        n = self.n
+        E[..., :n, n : 2 * n] = E[..., n : 2 * n, n : 2 * n] - E[..., :n, :n]
+        E[..., :n, 2 * n :] = E[..., n : 2 * n, 2 * n :]
         return E
 
     def step_matrix(self, j: int) -> FloatArray:
@@ -480,7 +499,7 @@ class LinearFlow:
             out = [np.eye(self.N)]
             for _ in range(BATCH):
                 out.append(E @ out[-1])
-            P = np.array(out)
+            P = self._tie(np.array(out))
             self._pow[j] = P
         return P
 
@@ -621,7 +640,7 @@ class LinearFlow:
             for _ in range(L - 1):
                 pw.append(E @ pw[-1])
             # (e^{M r h})ᵀ side by side: rows (k, column of Y) times columns (r, state)
-            PrT = np.ascontiguousarray(np.array(pw).transpose(2, 0, 1).reshape(N, L * N))
+            PrT = np.ascontiguousarray(self._tie(np.array(pw)).transpose(2, 0, 1).reshape(N, L * N))
             EL = self._expm(L * h) if L > 1 else E
             return PrT, EL, [np.eye(N)]
 
@@ -629,7 +648,7 @@ class LinearFlow:
         PrT, EL, chunk_pows = hit
         C = -(-max(counts) // L)  # chunks of the longest segment
         while len(chunk_pows) < C:  # (e^{MLh})^c, only as many as a segment needs
-            chunk_pows.append(EL @ chunk_pows[-1])
+            chunk_pows.append(self._tie(EL @ chunk_pows[-1]))
         Pc = np.array(chunk_pows[:C]).reshape(C * N, N)
         # each segment's first row, then its chunk starts, (chunk, column of Y, state):
         # one product per segment
