@@ -1,7 +1,11 @@
 """A/B: ``simulate`` of this tree against another revision, in one process.
 
 Run: ``python benchmarks/bench_ab.py REV`` (REV a git revision of this repository, e.g.
-the commit before a change). The other revision's ``src/bitrate_etc`` is exported with
+the commit before a change), or ``python benchmarks/bench_ab.py REV --examples`` for every
+experiment file under ``examples/`` (but the sweeps and the network's) instead of the paper's
+five scenarios, each read by both revisions from this tree and run whole
+(``simulate(experiment)``, the design included; a file the revision cannot read is
+skipped). The other revision's ``src/bitrate_etc`` is exported with
 ``git archive`` into a temporary folder and imported under another package name (the
 package imports itself only relatively), so both run in this process, on the same machine
 state, in interleaved rounds; each runs the scenario files of its own revision. Reported:
@@ -83,5 +87,47 @@ def main(rev: str, rounds: int = 7) -> None:
     print(f"all scenarios: this tree takes {total:.2f} x the time of {rev}")
 
 
+def examples(rev: str, rounds: int = 5) -> None:
+    import bitrate_etc as new
+
+    old = _import_revision(rev)
+    mods = {"new": new, "old": old}
+    rows = []
+    files = sorted((ROOT / "examples").glob("*/*.toml"))  # examples/paper is a link
+    for path in files:
+        rel = path.relative_to(ROOT / "examples")
+        if rel.parts[0] in ("sweeps", "network"):
+            continue
+        text = path.read_text(encoding="utf-8")
+        try:
+            exps = {k: m.loads_experiment(text) for k, m in mods.items()}  # type: ignore[attr-defined]
+            for k, m in mods.items():
+                m.simulate(exps[k])  # type: ignore[attr-defined]
+        except Exception as exc:  # a file one revision refuses: not comparable
+            print(f"skipped {rel}: {type(exc).__name__}")
+            continue
+        times: dict[str, list[float]] = {"new": [], "old": []}
+        counts = {}
+        for i in range(rounds):
+            for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
+                t0 = time.perf_counter()
+                r = mods[k].simulate(exps[k])  # type: ignore[attr-defined]
+                times[k].append(time.perf_counter() - t0)
+                counts[k] = r.summary.count
+        mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
+        rows.append((str(rel), mo, mn, mn / mo, counts["old"], counts["new"]))
+    print(f"{'example':<44} {'REV ms':>8} {'this ms':>8} {'ratio':>6}  transmissions REV/this")
+    for name, mo, mn, ratio, co, cn in rows:
+        print(f"{name:<44} {1e3 * mo:8.1f} {1e3 * mn:8.1f} {ratio:6.2f}  {co}/{cn}")
+    total = sum(r[2] for r in rows) / sum(r[1] for r in rows)
+    geo = statistics.geometric_mean([r[3] for r in rows])
+    print(f"all examples: this tree takes {total:.2f} x the time of {rev} (geometric mean of")
+    print(f"the ratios {geo:.2f})")
+
+
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "HEAD")
+    args = [a for a in sys.argv[1:] if a != "--examples"]
+    if "--examples" in sys.argv[1:]:
+        examples(args[0] if args else "HEAD")
+    else:
+        main(args[0] if args else "HEAD")
