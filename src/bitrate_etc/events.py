@@ -33,21 +33,22 @@ rounding):
 The two tightened bounds are second order in h (the others are first order), which the
 Newton steps below need to approach a crossing quadratically.
 
-**The exact flow with the hypercube** (:class:`~bitrate_etc.flow.LinearFlow` with a
-scheme of the ``batched`` capability, whose N is d_e of (26a); an optimisation of the
-step-by-step walk below, with the same certificate on arrays): the forward walk
-certifies up to 32 dyadic steps h_j = h_top / 2^j per numpy
-batch (the powers e^{M k h_j} are cached with the ladder; the first batch of a walk goes on
-with 32 steps twice as long). When a step fires (g(t_b) ≥ 0 for some condition), the
-crossing is approached from the last certified point p by certified steps of any length σ
-(e^{Mσ} from its Taylor polynomial, truncated below rounding): σ is the root of a
-quadratic model g + g' σ + K σ² = −4·margin of each condition at p (g' exact; K an
-estimate of the curvature and of the certificate's overhead), so the gap shrinks about
-quadratically; after a step that fires or is refused the next is at most half as long (and
-a fired one inflates K fourfold). The event is placed at p once a step of length
-``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL`
-= 1e-12): about four and a half evaluations per event. If the model does not converge in 40 steps,
-the dyadic walk takes over from p.
+**The exact flow with the hypercube** (:class:`~bitrate_etc.flow.LinearFlow` with a scheme
+of the ``batched`` capability, whose N is d_e of (26a); an optimisation of the
+step-by-step walk below, with the same certificate on arrays): the forward walk certifies
+up to 32 dyadic steps h_j = h_top / 2^j per numpy batch (the powers e^{M k h_j} are cached
+with the ladder; a walk's first batch, and every batch after a certified one, goes on with
+32 steps twice as long, so that a quiet stretch is crossed in steps that grow fourfold per
+batch, up to 2^8 times the ladder's natural scale, :data:`~bitrate_etc.flow.HEADROOM`).
+When a step fires (g(t_b) ≥ 0 for some condition), the crossing is approached from the
+last certified point p by certified steps of any length σ (e^{Mσ} from its Taylor
+polynomial, truncated below rounding): σ is the root of a quadratic model g + g' σ + K σ²
+= −4·margin of each condition at p (g' exact; K an estimate of the curvature and of the
+certificate's overhead), so the gap shrinks about quadratically; after a step that fires
+or is refused the next is at most half as long (and a fired one inflates K fourfold). The
+event is placed at p once a step of length ``rtol`` max(1, |t|) from p fires, or cannot be
+certified (``rtol`` = :data:`RTOL` = 1e-12): about four and a half evaluations per event.
+If the model does not converge in 40 steps, the dyadic walk takes over from p.
 
 **The other schemes and the numerical flow** keep the step-by-step dyadic walk: a step that
 fires or is not certified is halved (a secant of max g skips levels on fired steps) until
@@ -78,7 +79,7 @@ from numpy.typing import NDArray
 from ._linalg import FloatArray, inf_norm_row, row_max
 from .coding.base import BestSpec, CodingScheme, ThresholdCoding
 from .conditions import Condition, Reason
-from .flow import BATCH, LEVELS, Batch, LinearFlow, Point
+from .flow import BATCH, HEADROOM, LEVELS, Batch, LinearFlow, Point
 
 if TYPE_CHECKING:
     from .design import Design
@@ -117,7 +118,9 @@ class Flow(Protocol):
     def smooth_sup(self, alpha: float, kappa: float, a: Point, b: Point, h: float) -> float: ...
 
 
-_J0 = 5
+#: the level a walk starts at: 2^-5 of the ladder's natural scale (flow.HEADROOM levels
+#: below its top)
+_J0 = 5 + HEADROOM
 #: Event time tolerance relative to max(1, |t|), for every path (100 x inside the 1e-10 asked).
 RTOL = 1e-12
 _SAFETY = 1e-13  # relative margin on the certificate, far above rounding
@@ -195,7 +198,6 @@ def _scan_batched(
     a = start
     j = _J0
     grow_ok = True
-    first = True
     steps = 0
     while True:
         remaining = t_end - a.t
@@ -225,14 +227,14 @@ def _scan_batched(
             grow_ok = False
             continue
         tail = 0
-        if first and j > 0 and count == BATCH:
-            # the first batch of a walk goes on with BATCH steps twice as long: the loop
-            # right after an event needs short steps, later ones do not
+        if grow_ok and j > 0 and count == BATCH:
+            # a batch after a certified one (or a walk's first) goes on with BATCH steps
+            # twice as long: the loop right after an event needs short steps, and a quiet
+            # stretch is crossed in steps that grow fourfold per batch
             t_mid = a.t + count * h
             tail = min(BATCH, int((t_end - t_mid) // (2.0 * h)))
             while tail > 0 and t_mid + tail * 2.0 * h > t_end:
                 tail -= 1
-        first = False
         B = flow.batch(a, j, count, delta, t_ref, tail)
         steps += count + tail
         ok, gmax, bad = _certify_batch(flow, coef, B, B.h, delta)
@@ -541,7 +543,7 @@ def _scan_single(
                 if k.gamma_best:
                     de_term += (k.gamma_best / c) * best_sup * root_a
                 scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
-                if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) >= 0.0:
+                if not s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN too
                     certified = False
                     worst = i
                     break

@@ -50,7 +50,11 @@ if TYPE_CHECKING:
 
 __all__ = ["Batch", "LinearFlow", "ModalWeight", "Point"]
 
-LEVELS = 60  # dyadic levels: h_top / 2^59 is below 2e-18 h_top
+#: levels of the ladder above its natural scale (16 / ‖M‖, or one time unit of the flow in
+#: a norm where it is nearly normal): a quiet stretch is walked in steps up to 2^HEADROOM
+#: times that scale when the certificate accepts them (every step is still certified)
+HEADROOM = 8
+LEVELS = 60 + HEADROOM  # dyadic levels: the natural scale / 2^59 is below 2e-18 of it
 BATCH = 32  # points of one vectorized batch of dyadic steps (a power of 2)
 _TAYLOR_MAX = 24  # highest degree of the Taylor polynomial of e^{Mσ}
 
@@ -387,12 +391,13 @@ class LinearFlow:
         #: the batched detector applies (a capability of the scheme)
         self.batched = self.scheme.batched
         self.best = best_spec(design)
-        # the ladder's top step: 16 / ‖M‖, but at least one time unit of the flow in the
-        # norm where it is nearly normal (a large gain makes ‖M‖ overstate its speed)
+        # the ladder's natural scale: 16 / ‖M‖, but at least one time unit of the flow in
+        # the norm where it is nearly normal (a large gain makes ‖M‖ overstate its speed);
+        # its top is HEADROOM levels above
         top = 16.0 / max(normM, 1e-3)
         for w in weights:
             top = max(top, 1.0 / max(w.norm, 1e-3))
-        self.h_top = 2.0 ** math.floor(math.log2(top))
+        self.h_top = 2.0 ** (math.floor(math.log2(top)) + HEADROOM)
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
         # factorization, shared by every flow of the same loop
         self._key = (n, self.h_top)
@@ -468,6 +473,12 @@ class LinearFlow:
 
     def h(self, j: int) -> float:
         return math.ldexp(self.h_top, -j)
+
+    @property
+    def h_scale(self) -> float:
+        """The ladder's natural scale, :data:`HEADROOM` levels below its top: 16 / ‖M‖, or
+        one time unit of the flow in a norm where it is nearly normal."""
+        return self.h(HEADROOM)
 
     def step_at_most(self, sigma: float) -> tuple[float, FloatArray]:
         """A step σ' ≤ σ and e^{Mσ'}, without a new matrix exponential: σ itself with its

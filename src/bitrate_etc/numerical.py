@@ -27,7 +27,7 @@ from ._linalg import FloatArray, quadratic_form_rounding
 from .coding.base import BestSpec
 from .design import Design
 from .disturbance import CallableDisturbance
-from .flow import Point
+from .flow import HEADROOM, Point
 
 __all__ = ["NumericalFlow"]
 
@@ -69,7 +69,7 @@ class NumericalFlow:
         self.mu = float(np.max(np.linalg.eigvalsh(0.5 * (M0 + M0.T))))
         self.nu = float(dist.nu)
         scale = max(float(np.linalg.norm(M0, 2)), 1e-3)
-        self.h_top = 2.0 ** math.floor(math.log2(16.0 / scale))
+        self.h_top = 2.0 ** (math.floor(math.log2(16.0 / scale)) + HEADROOM)  # as LinearFlow
         self._eA: dict[float, FloatArray] = {}
         self.evaluations = 0
 

@@ -43,7 +43,7 @@ from bitrate_etc.coding import HypercubeScheme
 from bitrate_etc.design import Design
 from bitrate_etc.disturbance import ZeroDisturbance
 from bitrate_etc.events import RTOL, Found, scan
-from bitrate_etc.flow import LinearFlow, Point
+from bitrate_etc.flow import HEADROOM, LinearFlow, Point
 from bitrate_etc.triggers import Condition
 
 #: a real number of either backend: float (grids) or Decimal (the reference)
@@ -984,7 +984,7 @@ class PolyFlow:
         self.lam = lam
         self.t_o = t_o
         self.normA_inf = abs(lam)
-        self.h_top = 0.5
+        self.h_top = math.ldexp(0.5, HEADROOM)  # a natural scale of 0.5 (flow.HEADROOM)
         # d_e = ‖Φ‖∞ δ of the paper's scheme for Φ = e^{λτ} (ν = 0)
         self.scheme = HypercubeScheme(np.array([[lam]]), 0.0)
 

@@ -18,7 +18,7 @@ import pytest
 
 import bitrate_etc as be
 from bitrate_etc.disturbance import ZeroDisturbance
-from bitrate_etc.flow import BATCH, LinearFlow
+from bitrate_etc.flow import BATCH, HEADROOM, LinearFlow
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -56,7 +56,7 @@ def _identity_gap(flow: LinearFlow, E: np.ndarray) -> float:
 def test_steps_powers_and_rows_keep_xhat_zero_to_rounding(name: str) -> None:
     flow = _flow(name)
     N = flow.N
-    for j in range(6):
+    for j in range(HEADROOM, HEADROOM + 6):  # from the ladder's natural scale down
         # with the coupling block of expm(M h): up to 2.8e6 and 1.5e9 times the floor
         assert _identity_gap(flow, flow.step_matrix(j)) < 4 * N, (name, j)
         assert _identity_gap(flow, flow.powers(j)[BATCH]) < 4 * N, (name, j)
@@ -75,7 +75,7 @@ def test_the_large_gain_step_is_exact_to_rounding() -> None:
     flow = _flow("reliability/large-gain-3state.toml")
     n, x0 = flow.n, flow.design.x0
     z0 = np.concatenate([x0, x0])
-    for j in range(3):
+    for j in range(HEADROOM, HEADROOM + 3):
         exact = _exact(flow.M, flow.h(j)) @ z0
         err = np.max(np.abs((flow.step_matrix(j) @ z0)[:n] - exact[:n])) / np.max(np.abs(x0))
         assert err < 1e-11, j

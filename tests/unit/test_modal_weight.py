@@ -61,7 +61,7 @@ def test_the_weighted_bounds_hold_and_are_far_tighter(flow: LinearFlow) -> None:
     for w in flow.weights:
         assert w.mu <= max(absc, 0.0) + max(1.0, abs(absc))  # alpha for the Lyapunov one
     rng = np.random.default_rng(5)
-    for h in (flow.h_top / 8, flow.h_top / 64):
+    for h in (flow.h_scale / 8, flow.h_scale / 64):
         for _ in range(3):
             z0 = rng.standard_normal(flow.N)
             plain = flow.norm_H4 * math.exp(min(2 * max(flow.mu, 0.0) * h, 700)) * float(z0 @ z0)
@@ -73,7 +73,7 @@ def test_the_weighted_bounds_hold_and_are_far_tighter(flow: LinearFlow) -> None:
                 assert true <= bounds[-1]
             # on the ladder's top levels e^{2 mu h} makes the 2-norm bound useless (on short
             # steps the 2-norm bound may be the smallest: the certificate takes the smallest)
-            if h == flow.h_top / 8:
+            if h == flow.h_scale / 8:
                 assert min(bounds) < 1e-3 * plain
 
 
@@ -83,7 +83,7 @@ def test_the_ladder_top_follows_the_weighted_norm() -> None:
     for flow in _flows():
         normM = float(np.linalg.norm(flow.M, 2))
         slowest = min(w.norm for w in flow.weights)
-        assert flow.h_top >= 0.5 / slowest > 20 * 16 / normM
+        assert flow.h_scale >= 0.5 / slowest > 20 * 16 / normM
 
 
 def test_random_large_gains_are_bounded() -> None:
@@ -173,7 +173,7 @@ def test_falling_phi_bound_holds_pointwise() -> None:
         A = d.A
         for _ in range(200):
             t_a = float(rng.uniform(0.0, 20.0))
-            h = float(rng.uniform(0.01, 1.0)) * flow.h_top
+            h = float(rng.uniform(0.01, 1.0)) * flow.h_scale
             Pa = float(np.abs(expm(A * t_a)).sum(axis=1).max())
             Pb = float(np.abs(expm(A * (t_a + h))).sum(axis=1).max())
             ends = flow.phi_falling(Pa, Pb, h)
