@@ -291,11 +291,23 @@ def _certify_batch(
     binary64 (d_e = inf) makes some terms inf · 0 = NaN: every comparison below refuses a
     NaN, so those steps are not certified and no warning is raised for them."""
     with np.errstate(invalid="ignore", over="ignore"):
-        return _certify_batch_terms(flow, co, B, h, delta)
+        ok, gmax, bad = _certify_batch_terms(flow, co, B, h, delta)
+        if flow.blocks is None or B.hc.blk_growth is None or ok.all():
+            return ok, gmax, bad
+        f = int(np.argmin(ok))
+        if gmax[f + 1] >= 0.0:  # the first step that is not certified fires: found
+            return ok, gmax, bad
+        # refused without firing: once more with the block-by-block bound of V''''
+        return _certify_batch_terms(flow, co, B, h, delta, blocks=True)
 
 
 def _certify_batch_terms(
-    flow: LinearFlow, co: _Coef, B: Batch, h: float | FloatArray, delta: float
+    flow: LinearFlow,
+    co: _Coef,
+    B: Batch,
+    h: float | FloatArray,
+    delta: float,
+    blocks: bool = False,
 ) -> tuple[NDArray[np.bool_], FloatArray, NDArray[np.bool_]]:
     """The body of :func:`_certify_batch`."""
     d = flow.design
@@ -325,6 +337,10 @@ def _certify_batch_terms(
     K4h = hc.k4 * B.z2[:-1]
     for i, k4w in enumerate(hc.k4w):  # the smallest bound of sup |V''''| (ModalWeight)
         K4h = np.minimum(K4h, k4w * B.w2[i, :-1])
+    bb = flow.blocks
+    if blocks and bb is not None and hc.blk_growth is not None:  # block by block
+        v2 = bb.v2_rows(B.Z[:-1], B.z2[:-1])
+        K4h = np.minimum(K4h, bb.sup4_rows(v2, hc.blk_growth, hc.blk_c) * hc.h2_8)
     d2 = np.abs(B.d2V)
     ad3 = np.abs(B.d3V)
     if hc.scalar:
@@ -384,13 +400,22 @@ def _certify(
         Da, Db = falling[0] * delta + grow, falling[1] * delta + grow
     ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
     supV2 = flow.sup_V2(a, b, h)  # the same for every condition
-    for i, k in enumerate(conds):
+    i = 0
+    while i < len(conds):
+        k = conds[i]
         cg = k.gamma / c
         la, lb = cg * Da * ra, cg * Db * rb
         s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
-        if not s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN is refused too
+        if s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
+            i += 1
+            continue
+        # refused (NaN too): once more with the block-by-block bound of V'''' where it is
+        # smaller (the bound falls with sup |V''|, α ≥ 0: the conditions before i hold)
+        tighter = flow.sup_V2(a, b, h, blocks=True) if flow.blocks is not None else supV2
+        if not tighter < supV2:
             return i
+        supV2 = tighter
     return -1
 
 
@@ -537,16 +562,31 @@ def _scan_single(
             certified = True
             de_sup, best_sup = scheme.step_sup(a, b, delta, tb - t_ref, h, flow.best)
             root_a = math.sqrt(a.Vd)
-            for i, k in enumerate(conds):
-                s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
+            # the exact flow's bound of V'''' block by block (BlockBound), asked for only
+            # once a condition is refused without it
+            supV2: float | None = None
+            blocks = isinstance(flow, LinearFlow) and flow.blocks is not None
+            i = 0
+            while i < len(conds):
+                k = conds[i]
+                if supV2 is None:
+                    s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
+                else:
+                    s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)  # type: ignore[call-arg]
                 de_term = (k.gamma / c) * de_sup * root_a
                 if k.gamma_best:
                     de_term += (k.gamma_best / c) * best_sup * root_a
                 scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
-                if not s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN too
-                    certified = False
-                    worst = i
-                    break
+                if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
+                    i += 1
+                    continue
+                if blocks and supV2 is None:  # refused (NaN too): once more, block by block
+                    supV2 = flow.sup_V2(a, b, h, blocks=True)  # type: ignore[attr-defined]
+                    if supV2 < flow.sup_V2(a, b, h):  # type: ignore[attr-defined]
+                        continue
+                certified = False
+                worst = i
+                break
         if certified:
             a = b
             if last:

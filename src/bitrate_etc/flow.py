@@ -138,6 +138,10 @@ class StepFactors:
     q_ratio: float | FloatArray  # q / (1 − q)
     k4: float | FloatArray  # ‖H4‖ e^{2 max(μ, 0) h} h² / 8
     k4w: tuple[float | FloatArray, ...]  # the same in each weighted norm, times its w2
+    #: the block bound's e^{μ_g⁺ h} (m × 1 or m × steps) and e^{μ⁺_max h}(e^{ē h} − 1)
+    #: (:meth:`BlockBound.sup4_rows`; None without a block bound)
+    blk_growth: FloatArray | None = None
+    blk_c: float | FloatArray = 0.0
 
 
 @dataclass(slots=True)
@@ -321,6 +325,165 @@ class ModalWeight:
         return cls(W, mu, h4 * shortfall, normX + far, G, G_err)
 
 
+@dataclass(frozen=True)
+class BlockBound:
+    """sup |V''''| on a step, block by block in M's real block-diagonal form.
+
+    With y = T⁻¹ z in the basis T of M's real block-diagonal form
+    (:func:`~bitrate_etc.modal.modal_form`: one column per real eigenvalue, the real and
+    imaginary parts of one eigenvector per complex pair, an orthonormal basis of the
+    invariant subspace per cluster of close eigenvalues), J = T⁻¹ M T is block diagonal and
+    each block's norm r_g = ‖y_g‖ grows at the rate of its own eigenvalue: r_g' ≤ μ_g r_g +
+    Σ_{h≠g} ‖J_gh‖ r_h, μ_g the log-norm of J_gg (the real part of its eigenvalue; the
+    off-diagonal blocks are rounding). By comparison with the nonnegative Q⁺ = diag(μ_g⁺) +
+    (‖J_gh‖), r(t) ≤ e^{Q⁺h} r(t_a) on the step, and e^{Q⁺h} ≤ diag(e^{μ_g⁺ h}) + c 𝟙𝟙ᵀ with
+    c = e^{μ⁺_max h}(e^{ē h} − 1), ē ≥ ‖Q⁺ − diag‖∞ (the Duhamel formula). Then |V''''| =
+    |yᵀ Y y| ≤ uᵀ B u, Y = Tᵀ H4 T, B_gh ≥ ‖Y_gh‖₂ and
+    u_g = e^{μ_g⁺ h} r_g + c max_k r_k. The one scalar weight of :class:`ModalWeight`
+    spends the fast blocks' size on the slow ones: where the state lies in slow modes and
+    M has fast ones (``examples/reliability/modal-cancel-5state.toml``) that bound is
+    1e8 to 1e12 times the true V'''' on its trajectory and this one 1 to 6e4 times.
+
+    Every constant bounds the exact quantity: W is the computed inverse of T with
+    F = W T − I, so ‖(T⁻¹ z)_g‖ ≤ ‖(W z)_g‖ + ``spill`` ‖W z‖, spill = ‖F‖ / (1 − ‖F‖);
+    the blocks of J are those of the computed W M T within its rounding and spill ‖W M T‖;
+    B includes the rounding of Tᵀ H4 T and of H4 itself (formed from M and P in four
+    levels of products), and ‖(W z)_g‖² is evaluated as zᵀ G_g z within ``G_err`` ‖z‖².
+
+    Attributes
+    ----------
+    blocks : tuple of tuple of int
+        The basis columns of each block.
+    G : ndarray
+        The blocks' quadratic forms W_gᵀ W_g as computed (m × N × N).
+    G_err : ndarray
+        Their evaluation error relative to ‖z‖² (m).
+    spill : float
+        ‖F‖ / (1 − ‖F‖).
+    mu : ndarray
+        Upper bounds of the blocks' log-norms, floored at 0 (μ_g⁺, m).
+    e_off : float
+        ē, an upper bound of the largest row sum of the off-diagonal block norms of J.
+    B : ndarray
+        Upper bounds of ‖(Tᵀ H4 T)_gh‖₂ (m × m).
+    """
+
+    blocks: tuple[tuple[int, ...], ...]
+    G: FloatArray
+    G_err: FloatArray
+    spill: float
+    mu: FloatArray
+    e_off: float
+    B: FloatArray
+
+    @classmethod
+    def of(cls, M: FloatArray, H4: FloatArray, H4_abs: FloatArray) -> BlockBound | None:
+        """The bound of M's real block-diagonal form (``None`` where that form is not
+        available to working precision: :func:`~bitrate_etc.modal.modal_form` refuses it,
+        ‖F‖ > 1e-4, or its rounding reaches 1e-3).
+        ``H4_abs`` bounds the entries of H4's formation (their error is below
+        γ_{8N+16} of it)."""
+        from .errors import InfeasibleDesign
+        from .modal import modal_form
+
+        N = M.shape[0]
+        eps = float(np.finfo(float).eps)
+        try:  # clusters of close eigenvalues are one block, with a well-conditioned basis
+            form = modal_form(M)
+        except (InfeasibleDesign, np.linalg.LinAlgError, ValueError):
+            return None
+        T, W = form.T, form.Tinv
+        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(W))):
+            return None
+        blocks = [tuple(range(lo, hi)) for lo, hi in form.blocks]
+        aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
+        normW = float(np.linalg.norm(aW, 2))
+        if not N * eps * normW * float(np.linalg.norm(T, 2)) < 1e-3:
+            return None
+        f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
+        if not f <= 1e-4:
+            return None
+        spill = f / (1.0 - f) * (1.0 + 1e-12)
+        # J = (I + F)⁻¹ X, X = W M T exactly; X̂ = fl(W M T) within x_err entrywise
+        X = W @ M @ T
+        x_err = 2.0 * gamma_k(N) * (aW @ aM @ aT)
+        nX = float(np.linalg.norm(X, 2)) * (1.0 + 1e-12) + float(np.linalg.norm(x_err))
+        far = spill * nX  # ‖J − X‖₂ ≤ ‖F‖/(1 − ‖F‖) ‖X‖
+        m = len(blocks)
+        mu = np.empty(m)
+        off = np.zeros((m, m))
+        for g, bg in enumerate(blocks):
+            for k, bk in enumerate(blocks):
+                Xgk = X[np.ix_(bg, bk)]
+                err = float(np.linalg.norm(x_err[np.ix_(bg, bk)])) + far
+                if g == k:
+                    sym = 0.5 * (Xgk + Xgk.T)
+                    top = float(np.max(np.linalg.eigvalsh(sym)))
+                    mu[g] = max(top + 4.0 * eps * float(np.linalg.norm(Xgk)) + err, 0.0)
+                else:
+                    off[g, k] = float(np.linalg.norm(Xgk)) * (1.0 + 1e-12) + err
+        e_off = float(np.max(off.sum(axis=1))) * (1.0 + 1e-12)
+        # Y = Tᵀ H4 T: the computed product within 2 γ_N |T|ᵀ|H4||T|, and H4 itself within
+        # γ_{8N+16} H4_abs of the exact form of M and P
+        Y = T.T @ H4 @ T
+        Y_err = aT.T @ (2.0 * gamma_k(N) * np.abs(H4) + gamma_k(8 * N + 16) * H4_abs) @ aT
+        B = np.empty((m, m))
+        for g, bg in enumerate(blocks):
+            for k, bk in enumerate(blocks):
+                B[g, k] = (
+                    float(np.linalg.norm(Y[np.ix_(bg, bk)], 2))
+                    + float(np.linalg.norm(Y_err[np.ix_(bg, bk)]))
+                ) * (1.0 + 1e-12)
+        G = np.empty((m, N, N))
+        G_err = np.empty(m)
+        for g, bg in enumerate(blocks):
+            Wg = W[list(bg), :]
+            G[g] = Wg.T @ Wg
+            nWg = float(np.linalg.norm(np.abs(Wg), 2))
+            G_err[g] = (
+                gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G[g]), 2)) + gamma_k(N) * nWg * nWg
+            ) * (1.0 + 4.0 * gamma_k(N * N + 1))
+        finite = [spill, e_off, *mu.tolist(), *B.ravel().tolist(), *G_err.tolist()]
+        if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
+            return None
+        return cls(tuple(blocks), G, G_err, spill, mu, e_off, B)
+
+    @property
+    def forms(self) -> FloatArray:
+        """The blocks' forms as columns (N² × m), for (z ⊗ z) products."""
+        return self.G.reshape(len(self.blocks), -1).T
+
+    def v2(self, z: FloatArray, z2: float) -> list[float]:
+        """Upper bounds of ‖(W z)_g‖² of every block at z (z2 = ‖z‖² as computed)."""
+        zz = np.multiply.outer(z, z).reshape(-1)
+        return ((zz @ self.forms) + self.G_err * z2).tolist()
+
+    def v2_rows(self, Z: FloatArray, z2: FloatArray) -> FloatArray:
+        """:meth:`v2` of the rows of Z (m × rows)."""
+        ZZ = (Z[:, :, None] * Z[:, None, :]).reshape(Z.shape[0], -1)
+        out: FloatArray = (ZZ @ self.forms).T + self.G_err[:, None] * z2
+        return out
+
+    def sup4(self, v2: list[float], h: float) -> float:
+        """The bound of sup |V''''| on a step of length h from a point whose blocks'
+        ‖(W z)_g‖² bounds are ``v2`` (:meth:`v2`)."""
+        total = math.sqrt(sum(v2))
+        r = [math.sqrt(v) + self.spill * total for v in v2]
+        mu = self.mu.tolist()
+        c = _exp(max(mu) * h) * math.expm1(self.e_off * h) * max(r)
+        u = [_exp(m * h) * rg + c for m, rg in zip(mu, r, strict=True)]
+        Bu = (self.B @ np.array(u)).tolist()
+        return float(sum(a * b for a, b in zip(u, Bu, strict=True))) * (1.0 + 1e-12)
+
+    def sup4_rows(self, v2: FloatArray, growth: FloatArray, c: float | FloatArray) -> FloatArray:
+        """:meth:`sup4` on arrays: ``v2`` (m × steps), ``growth`` e^{μ_g⁺ h} (m × 1 or
+        m × steps) and ``c`` e^{μ⁺_max h}(e^{ē h} − 1) (a float or per step)."""
+        r = np.sqrt(v2) + self.spill * np.sqrt(v2.sum(axis=0))
+        u = growth * r + c * r.max(axis=0)
+        out: FloatArray = np.einsum("gs,gs->s", u, self.B @ u) * (1.0 + 1e-12)
+        return out
+
+
 class LinearFlow:
     """The augmented linear flow of one design and one exosystem disturbance."""
 
@@ -360,8 +523,16 @@ class LinearFlow:
         fac = factorization(M)
         self._fac = fac
 
-        def make_facts() -> tuple[float, float, float, float, FloatArray, tuple[ModalWeight, ...]]:
+        def make_facts() -> tuple[
+            float, float, float, float, FloatArray, tuple[ModalWeight, ...], BlockBound | None
+        ]:
             H4 = M.T @ H3 + H3 @ M  # V'''' = z'H4 z
+            # the same four levels of products on absolute values: H4's formation error is
+            # below γ_{8N+16} of it (BlockBound)
+            aM, aP, aCM = np.abs(M), np.abs(P), np.abs(CM)
+            Habs = 2.0 * aCM.T @ aP @ aCM + 2.0 * np.abs(C).T @ aP @ (aCM @ aM)
+            H3abs = aM.T @ Habs + Habs @ aM
+            H4abs = aM.T @ H3abs + H3abs @ aM
             pw_list = [np.eye(N)]
             for _ in range(_TAYLOR_MAX):
                 pw_list.append(M @ pw_list[-1])
@@ -372,10 +543,13 @@ class LinearFlow:
                 float(np.linalg.norm(M, 2)),
                 np.array(pw_list).reshape(_TAYLOR_MAX + 1, N * N),
                 ModalWeight.all_of(M, H4),
+                BlockBound.of(M, H4, H4abs),
             )
 
         facts = fac.slot(("facts", P.tobytes()), make_facts)
-        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weights = facts
+        self.norm_H3, self.norm_H4, self.mu, normM, self._Mpow, weights, blocks = facts
+        #: the block-by-block bound of V'''' (None: M's eigenvector basis is not usable)
+        self.blocks: BlockBound | None = blocks
         #: the weighted norms of the bound of V'''' (none: the 2-norm alone)
         self.weights: tuple[ModalWeight, ...] = weights
         #: each weight's G_err (the rounding of ‖W z‖² relative to ‖z‖²)
@@ -413,9 +587,15 @@ class LinearFlow:
         # degree whose truncation error is below 1e-17 relative (see :meth:`step`)
         self.normM_inf = float(np.max(np.sum(np.abs(M), axis=1)))
         self._cache = Memo(self._expm, 8192)
-        self._powA: dict[int, FloatArray] = {}
-        self._factors: dict[tuple[int, int, int], tuple[float | FloatArray, StepFactors]] = {}
-        self._hks: dict[int, FloatArray] = {}
+        # per level: the x_e blocks of the powers, the steps' times k h_j, and per batch
+        # shape the certificate's factors of the steps' lengths (functions of M, P and the
+        # ladder alone: kept with the factorization, at most LEVELS, LEVELS and
+        # LEVELS (BATCH + 1)^2 entries, shared by every run of the loop)
+        self._powA: dict[int, FloatArray] = fac.slot(("powA", *self._key), dict)
+        self._hks: dict[int, FloatArray] = fac.slot(("hks", *self._key), dict)
+        self._factors: dict[tuple[int, int, int], tuple[float | FloatArray, StepFactors]] = (
+            fac.slot(("factors", P.tobytes(), *self._key), dict)
+        )
         # the quadratic forms of V and its first three derivatives and the squared norm
         G0 = C.T @ P @ C
         # and the weights' ‖W z‖² (ModalWeight): one product z ⊗ z against all of them
@@ -729,15 +909,22 @@ class LinearFlow:
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
 
-    def sup_V2(self, a: Point, b: Point, h: float) -> float:
+    def sup_V2(self, a: Point, b: Point, h: float, blocks: bool = False) -> float:
         """sup |V''| on [t_a, t_b] ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2 bounded
         from V'' and V''' at both ends and sup |V''''| ≤ ‖H4‖ e^{2 max(μ,0) h} ‖z(t_a)‖²,
-        or its weighted form (:class:`ModalWeight`) where that is smaller."""
+        or its weighted form (:class:`ModalWeight`) where that is smaller, and with
+        ``blocks`` the block-by-block one (:class:`BlockBound`; the certificates ask for it
+        only where a step is refused without it: it costs more, and is needed only where
+        the state lies in slow modes of a fast M)."""
         sup4 = self.norm_H4 * _exp(2.0 * max(self.mu, 0.0) * h) * a.z2
         for w, w2 in zip(self.weights, a.w2, strict=True):  # the smallest bound (ModalWeight)
             sup4 = min(sup4, w.H4 * _exp(2.0 * max(w.mu, 0.0) * h) * w2)
         K4h = sup4 * h * h / 8.0
-        return max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h) + K4h
+        base = max(abs(a.d2V) + 0.5 * abs(a.d3V) * h, abs(b.d2V) + 0.5 * abs(b.d3V) * h)
+        # block by block (BlockBound) where the V'''' term is the larger part
+        if blocks and self.blocks is not None and K4h > base:
+            K4h = min(K4h, self.blocks.sup4(self.blocks.v2(a.z, a.z2), h) * h * h / 8.0)
+        return base + K4h
 
     def batch(
         self, a: Point, j: int, count: int, delta: float, t_ref: float, tail: int = 0
@@ -820,9 +1007,21 @@ class LinearFlow:
                 k4w=tuple(
                     w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights
                 ),
+                **self._block_factors(h),
             )
             hit = self._factors[key] = (h, hc)
         return hit
+
+    def _block_factors(self, h: float | FloatArray) -> dict[str, Any]:
+        """The block bound's factors of the steps' lengths (:class:`StepFactors`)."""
+        bb = self.blocks
+        if bb is None:
+            return {}
+        with np.errstate(over="ignore"):  # beyond binary64: inf, which certifies nothing
+            hs = np.asarray(h, dtype=float).reshape(1, -1)
+            growth = np.exp(bb.mu[:, None] * hs)
+            c = np.exp(float(np.max(bb.mu)) * hs[0]) * np.expm1(bb.e_off * hs[0])
+        return {"blk_growth": growth, "blk_c": float(c[0]) if np.ndim(h) == 0 else c}
 
     def _hk(self, j: int) -> FloatArray:
         """h_j k, k = 0..BATCH (exact: h_j is a power of 2)."""
