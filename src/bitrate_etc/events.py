@@ -30,7 +30,15 @@ rounding):
   so that (γ/c) D √V_d is below an affine function, which the smooth part's convex
   Taylor bound takes in unchanged (an affine term does not change L).
 
-The two tightened bounds are second order in h (the others are first order), which the
+* where a step is refused with these, two tighter bounds are tried before it is refused
+  (each costs more, and is needed only there): sup |V''''| block by block in M's real
+  block-diagonal form (:class:`~bitrate_etc.flow.BlockBound`: a state in slow modes of a
+  fast M), and d_e √V_d below the quadratic D(t) c(t), D the affine bound chord + R of
+  ‖Φ‖∞ (rising or falling) plus the chord of the convex ν-term, c the chord of √V_d
+  (:meth:`~bitrate_etc.flow.LinearFlow.de_product`: where the box grows while V falls,
+  the sup-based bound has no slope at t_b and over-reaches by about |s'| h / 2).
+
+The tightened bounds are second order in h (the others are first order), which the
 Newton steps below need to approach a crossing quadratically.
 
 **The exact flow with the hypercube** (:class:`~bitrate_etc.flow.LinearFlow` with a scheme
@@ -44,11 +52,13 @@ When a step fires (g(t_b) ≥ 0 for some condition), the crossing is approached 
 last certified point p by certified steps of any length σ (e^{Mσ} from its Taylor
 polynomial, truncated below rounding): σ is the root of a quadratic model g + g' σ + K σ²
 = −4·margin of each condition at p (g' exact; K an estimate of the curvature and of the
-certificate's overhead), so the gap shrinks about quadratically; after a step that fires
-or is refused the next is at most half as long (and a fired one inflates K fourfold). The
-event is placed at p once a step of length ``rtol`` max(1, |t|) from p fires, or cannot be
-certified (``rtol`` = :data:`RTOL` = 1e-12): about four and a half evaluations per event.
-If the model does not converge in 40 steps, the dyadic walk takes over from p.
+certificate's overhead), so the gap shrinks about quadratically; within 4 margins of the
+crossing σ is half the model's way to g = 0 (the margin of V's rounding can be thousands
+of tolerances wide); after a step that fires or is refused the next is at most half as
+long (and a fired one inflates K fourfold). The event is placed at p once a step of length
+``rtol`` max(1, |t|) from p fires, or cannot be certified (``rtol`` = :data:`RTOL` =
+1e-12): about four and a half evaluations per event. If the model does not converge in 40
+steps, the dyadic walk takes over from p.
 
 **The other schemes and the numerical flow** keep the step-by-step dyadic walk: a step that
 fires or is not certified is halved (a secant of max g skips levels on fired steps) until
@@ -413,10 +423,39 @@ def _certify(
         # refused (NaN too): once more with the block-by-block bound of V'''' where it is
         # smaller (the bound falls with sup |V''|, α ≥ 0: the conditions before i hold)
         tighter = flow.sup_V2(a, b, h, blocks=True) if flow.blocks is not None else supV2
-        if not tighter < supV2:
-            return i
-        supV2 = tighter
+        if tighter < supV2:
+            supV2 = tighter
+            continue
+        return i if _certify_rising(flow, conds[i:], a, b, h, delta, c, supV2) else -1
     return -1
+
+
+def _certify_rising(
+    flow: LinearFlow,
+    conds: tuple[Condition, ...],
+    a: Point,
+    b: Point,
+    h: float,
+    delta: float,
+    c: float,
+    supV2: float,
+) -> bool:
+    """True if some condition is refused with the d_e term bounded by the quadratic of
+    :meth:`LinearFlow.de_product` too (the second bound of :func:`_certify`, tried where
+    the first refuses: where the box grows while V falls it keeps its slope at t_b)."""
+    prod = flow.de_product(a, b, h, delta)
+    if prod is None:
+        return True
+    pa, pb, (dpa, dpb, curv) = prod
+    for k in conds:
+        cg = k.gamma / c
+        la, lb = cg * pa, cg * pb
+        slopes = (cg * dpa, cg * dpb, cg * curv)
+        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2, slopes)
+        scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
+        if not s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN is refused too
+            return True
+    return False
 
 
 _NEWTON_MAX = 40
@@ -486,14 +525,21 @@ def _refine(
         for k, (g1, K) in zip(conds, _slopes(flow, conds, p, delta, t_ref, c), strict=True):
             de_term = (k.gamma / c) * p.de * root
             g = k.alpha * p.V + k.kappa * p.Vd + de_term
-            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 margin
-            g += 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
-            if g >= 0.0:  # p is within the margin of the crossing: try the tolerance
+            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 margin; within
+            # it, at half the way to the predicted crossing (g = 0), so that the gap halves
+            # per step rather than closing by the tolerance (a margin of V's rounding can be
+            # thousands of tolerance steps wide)
+            m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+            near = g + m4 >= 0.0
+            if not near:
+                g += m4
+            elif g >= 0.0:  # p is at the crossing: try the tolerance
                 sigma = 0.0
                 break
             K *= boost
             den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
-            sigma = min(sigma, -2.0 * g / den if den > 0.0 else math.inf)
+            root_k = -2.0 * g / den if den > 0.0 else math.inf
+            sigma = min(sigma, 0.5 * root_k if near else root_k)
         if not sigma < hi:
             sigma = 0.5 * hi
         sigma = max(min(sigma, cap), tol)

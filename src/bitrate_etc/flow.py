@@ -886,12 +886,14 @@ class LinearFlow:
         la: float = 0.0,
         lb: float = 0.0,
         supV2: float | None = None,
+        slopes: tuple[float, float, float] | None = None,
     ) -> float:
         """An upper bound of s + ℓ on [t_a, t_b] (h = t_b − t_a), s = α V + κ V_d and ℓ
-        the affine function with ℓ(t_a) = la, ℓ(t_b) = lb (ℓ'' = 0: same L).
+        the affine function with ℓ(t_a) = la, ℓ(t_b) = lb (ℓ'' = 0: same L), or with
+        ``slopes`` = (ℓ'(t_a), ℓ'(t_b), sup |ℓ''|) a C² one (:meth:`de_product`).
 
-        Convex Taylor bounds from both ends with L ≥ sup |s''|, where sup |V''| is
-        :meth:`sup_V2` (``supV2``, when the caller has it already) and
+        Convex Taylor bounds from both ends with L ≥ sup |s''| (+ sup |ℓ''|), where
+        sup |V''| is :meth:`sup_V2` (``supV2``, when the caller has it already) and
         |V_d''| ≤ β² (V_d(t_a) − V0).
         """
         d = self.design
@@ -903,11 +905,41 @@ class LinearFlow:
         sb = alpha * b.V + kappa * b.Vd
         dsa = alpha * a.dV - kappa * beta * (a.Vd - V0)
         dsb = alpha * b.dV - kappa * beta * (b.Vd - V0)
-        if la or lb:
+        if slopes is not None:
+            dla, dlb, curv = slopes
+            sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dla, dsb + dlb
+            L += curv
+        elif la or lb:
             dl = (lb - la) / h
             sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
         q = L * h * h / 8.0
         return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
+
+    def de_product(
+        self, a: Point, b: Point, h: float, delta: float
+    ) -> tuple[float, float, tuple[float, float, float]] | None:
+        """d_e √V_d on a step below a quadratic, wherever ‖Φ‖∞ goes: (its values at both
+        ends, (its slopes at both ends, |its second derivative|)) for :meth:`smooth_sup`;
+        ``None`` where the interpolation bound does not apply (q ≥ 1/2).
+
+        ‖Φ(t)‖∞ is below chord + R (the argument of :meth:`phi_falling`, rising or
+        falling), the ν-term ν (e^{‖A‖τ} − 1)/‖A‖ below its chord (it is convex), so d_e is
+        below an affine D(t); √V_d is below its chord c(t) (convex); both are positive, so
+        d_e √V_d ≤ D c, a quadratic. Where d_e rises while V falls (a channel event driven by
+        the growth of the box), the constant sup of :meth:`phi_sup` with the ν-term at t_b
+        gives the bound no slope at t_b and over-reaches by about |s'| h / 2 there: near a
+        crossing the refinement then halves the gap every two steps (a linear approach,
+        40 steps on paper/delayed-disturbed). Multiplied by γ/c by the caller."""
+        Pa, Pb = a.Phi_inf, b.Phi_inf
+        q = self.normA2_inf * h * h / 8.0
+        if not q < 0.5:
+            return None
+        R = q * (Pa + Pb) / (1.0 - q)
+        Da = (Pa + R) * delta + (a.de - Pa * delta)  # the ν-term at each end
+        Db = (Pb + R) * delta + (b.de - Pb * delta)
+        ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
+        dD, dc = (Db - Da) / h, (rb - ra) / h
+        return Da * ra, Db * rb, (dD * ra + Da * dc, dD * rb + Db * dc, abs(2.0 * dD * dc))
 
     def sup_V2(self, a: Point, b: Point, h: float, blocks: bool = False) -> float:
         """sup |V''| on [t_a, t_b] ≤ (|V''(t_a)| + |V''(t_b)| + h sup |V'''|) / 2 bounded

@@ -199,3 +199,43 @@ def test_a_basis_beyond_binary64_is_no_weight() -> None:
     W = np.linalg.inv(T)
     M = np.array([[1.0, 0.0], [0.0, 2.0]])
     assert ModalWeight.from_basis(M, np.eye(2), T, W) is None
+
+
+@pytest.mark.parametrize(
+    "path", ["paper/delayed-disturbed.toml", "tutorial/oscillator-delayed.toml"]
+)
+def test_de_product_bound_holds_pointwise(path: str) -> None:
+    """LinearFlow.de_product: on a step, d_e(t) √V_d(t) with the exact ‖e^{Aτ}‖∞ and the
+    ν-term is below the quadratic D(t) c(t) at every point, where ‖Φ‖∞ rises (the
+    unstable delayed-disturbed plant, ν > 0) and where it falls (the oscillator), and the
+    slopes and curvature returned are that quadratic's."""
+    from scipy.linalg import expm
+
+    d = be.design_from_experiment(be.load_experiment(ROOT / "examples" / path))
+    flow = LinearFlow(d, ZeroDisturbance(d.n))
+    rng = np.random.default_rng(8)
+    A, delta, t_ref = d.A, 0.3, 0.0
+    z = np.zeros(flow.N)
+
+    def at(t: float) -> object:
+        return flow.point(t, z, expm(A * (t - t_ref)), delta, t_ref)
+
+    checked = 0
+    for _ in range(60):
+        t_a = float(rng.uniform(0.0, 3.0))
+        h = float(rng.uniform(0.001, 0.5)) * flow.h_scale
+        a, b = at(t_a), at(t_a + h)
+        prod = flow.de_product(a, b, h, delta)  # type: ignore[arg-type]
+        if prod is None:
+            continue
+        pa, pb, (dpa, dpb, curv) = prod
+        # the quadratic through the ends with those end slopes has that curvature
+        assert abs((dpb - dpa) / h) == pytest.approx(curv, rel=1e-6, abs=1e-9 * abs(pa))
+        assert pa + 0.5 * (dpa + dpb) * h == pytest.approx(pb, rel=1e-9)  # and its ends
+        for s in np.linspace(0.0, 1.0, 17):
+            t = t_a + s * h
+            p = at(t)
+            quad = pa + dpa * (s * h) + 0.5 * ((dpb - dpa) / h) * (s * h) ** 2
+            assert p.de * math.sqrt(p.Vd) <= quad * (1 + 1e-12) + 1e-15 * abs(pa)
+        checked += 1
+    assert checked >= 40
