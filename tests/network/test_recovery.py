@@ -212,7 +212,9 @@ def test_restarted_controller_asks_and_accepts_only_its_nonce() -> None:
     wrong = sensor.resync(ev.t, ev.x, ev.V, ev.Vd, echo=(nonce + 1) % 2**32)
     assert fresh.on_frame(wrong, ev.t + 2e-3).xhat is None
     with pytest.raises(FrameCRCError):
-        sensor.on_frame(got.ack[:-5] + b"x" + got.ack[-4:])
+        # one byte of the random nonce flipped (a byte set to b"x" left the frame as it
+        # was whenever the nonce held 0x78 there, 1 run in 256)
+        sensor.on_frame(got.ack[:-5] + bytes([got.ack[-5] ^ 0xFF]) + got.ack[-4:])
     right = sensor.resync(ev.t + 1e-3, ev.x, ev.V, ev.Vd, echo=nonce)
     ok = fresh.on_frame(right, ev.t + 3e-3)
     assert ok.xhat is not None and fresh.nonce is None
