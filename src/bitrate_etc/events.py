@@ -108,6 +108,8 @@ class Flow(Protocol):
     batched: bool
     scheme: CodingScheme
     best: BestSpec | None
+    #: the coarsest level of the ladder a walk may use
+    j_min: int
 
     def h(self, j: int) -> float: ...
 
@@ -237,7 +239,7 @@ def _scan_batched(
             grow_ok = False
             continue
         tail = 0
-        if grow_ok and j > 0 and count == BATCH:
+        if grow_ok and j > flow.j_min and count == BATCH:
             # a batch after a certified one (or a walk's first) goes on with BATCH steps
             # twice as long: the loop right after an event needs short steps, and a quiet
             # stretch is crossed in steps that grow fourfold per batch
@@ -253,7 +255,7 @@ def _scan_batched(
             if tail:
                 j -= 1
                 count = tail
-            if grow_ok and j > 0 and count == BATCH:
+            if grow_ok and j > flow.j_min and count == BATCH:
                 j -= 1
             grow_ok = True
             continue
@@ -637,7 +639,7 @@ def _scan_single(
             a = b
             if last:
                 return None, a, steps
-            if grow_ok and j > 0:
+            if grow_ok and j > flow.j_min:
                 j -= 1
             grow_ok = True
             continue
@@ -709,7 +711,7 @@ def scan_thresholds(
         idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
         return ThresholdFound(point=a, index=idx, steps=0), a, 0
     cap = math.inf
-    limit = 4.0 * flow.h(0)
+    limit = 4.0 * flow.h(flow.j_min)
     while True:
         remaining = t_end - a.t
         if remaining <= 0.0:

@@ -81,6 +81,11 @@ def _exp(x: float) -> float:
     return math.exp(x) if x < 709.0 else math.inf
 
 
+def _expm1(x: float) -> float:
+    """e^x − 1, +inf beyond binary64."""
+    return math.expm1(x) if x < 709.0 else math.inf
+
+
 def _exps(x: float | FloatArray) -> float | FloatArray:
     """:func:`_exp` of a float or an array."""
     with np.errstate(over="ignore"):
@@ -470,7 +475,7 @@ class BlockBound:
         total = math.sqrt(sum(v2))
         r = [math.sqrt(v) + self.spill * total for v in v2]
         mu = self.mu.tolist()
-        c = _exp(max(mu) * h) * math.expm1(self.e_off * h) * max(r)
+        c = _exp(max(mu) * h) * _expm1(self.e_off * h) * max(r)
         u = [_exp(m * h) * rg + c for m, rg in zip(mu, r, strict=True)]
         Bu = (self.B @ np.array(u)).tolist()
         return float(sum(a * b for a, b in zip(u, Bu, strict=True))) * (1.0 + 1e-12)
@@ -572,6 +577,17 @@ class LinearFlow:
         for w in weights:
             top = max(top, 1.0 / max(w.norm, 1e-3))
         self.h_top = 2.0 ** (math.floor(math.log2(top)) + HEADROOM)
+        #: the coarsest level a walk may use: the headroom above the natural scale reaches
+        #: only as far as every batch's exponentials e^{M k h_j}, k ≤ BATCH, stay far inside
+        #: binary64 (:meth:`growth_log` ≤ 200; the natural scale itself is always allowed)
+        self.j_min = HEADROOM
+        logs = fac.slot(
+            ("cond", P.tobytes()),
+            lambda: tuple(float(np.log(np.linalg.cond(w.W))) for w in weights),
+        )
+        self._cond_logs: tuple[float, ...] = logs
+        while self.j_min > 0 and self.growth_log(BATCH * self.h(self.j_min - 1)) <= 200.0:
+            self.j_min -= 1
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
         # factorization, shared by every flow of the same loop
         self._key = (n, self.h_top)
@@ -654,6 +670,15 @@ class LinearFlow:
     def h(self, j: int) -> float:
         return math.ldexp(self.h_top, -j)
 
+    def growth_log(self, tau: float) -> float:
+        """An upper bound of ln ‖e^{Mτ}‖₂ (τ ≥ 0): μ⁺ τ with μ the log-norm of M, or
+        ln κ(W) + μ_W⁺ τ in the norm of each :class:`ModalWeight` (‖e^{Mτ}‖₂ ≤ κ(W)
+        ‖e^{Mτ}‖_W), the smallest."""
+        out = max(self.mu, 0.0) * tau
+        for w, lc in zip(self.weights, self._cond_logs, strict=True):
+            out = min(out, lc + max(w.mu, 0.0) * tau)
+        return out
+
     @property
     def h_scale(self) -> float:
         """The ladder's natural scale, :data:`HEADROOM` levels below its top: 16 / ‖M‖, or
@@ -674,10 +699,10 @@ class LinearFlow:
         return k * self.h(j), self.powers(j)[k]
 
     def level_below(self, h: float) -> int:
-        """The smallest level j with h_j ≤ h (capped to the ladder)."""
+        """The smallest level j with h_j ≤ h (capped to the ladder's levels j_min .. LEVELS − 1)."""
         if h <= 0.0:
             return LEVELS - 1
-        j = max(0, math.ceil(math.log2(self.h_top / h)))
+        j = max(self.j_min, math.ceil(math.log2(self.h_top / h)))
         while j < LEVELS - 1 and self.h(j) > h:
             j += 1
         return min(j, LEVELS - 1)
@@ -733,7 +758,7 @@ class LinearFlow:
         Φ'' = A²Φ, so with q = ‖A²‖∞ h²/8 < 1,
         sup ‖Φ‖∞ ≤ max(‖Φ_a‖, ‖Φ_b‖) + q (‖Φ_a‖ + ‖Φ_b‖) / (1 − q).
         """
-        old = math.sqrt(Pa * Pb) * math.exp(0.5 * self.normA_inf * h)
+        old = math.sqrt(Pa * Pb) * _exp(0.5 * self.normA_inf * h)
         q = self.normA2_inf * h * h / 8.0
         if q < 0.5:
             return min(old, max(Pa, Pb) + q * (Pa + Pb) / (1.0 - q))
@@ -757,7 +782,7 @@ class LinearFlow:
         if not q < 0.5:
             return None
         R = q * (Pa + Pb) / (1.0 - q)
-        if not Pa + R <= math.sqrt(Pa * Pb) * math.exp(0.5 * self.normA_inf * h):
+        if not Pa + R <= math.sqrt(Pa * Pb) * _exp(0.5 * self.normA_inf * h):
             return None
         return Pa + R, Pb + R
 
@@ -1032,7 +1057,7 @@ class LinearFlow:
                 scalar=not tail,
                 half=0.5 * h,
                 h2_8=h * h / 8.0,
-                exp_half=np.exp(0.5 * self.normA_inf * h),
+                exp_half=_exps(0.5 * self.normA_inf * h),
                 interp=interp,
                 q_ratio=qf / (1.0 - qf) if interp else qf,
                 k4=self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,

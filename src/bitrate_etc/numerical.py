@@ -27,7 +27,7 @@ from ._linalg import FloatArray, quadratic_form_rounding
 from .coding.base import BestSpec
 from .design import Design
 from .disturbance import CallableDisturbance
-from .flow import HEADROOM, Point
+from .flow import BATCH, HEADROOM, Point
 
 __all__ = ["NumericalFlow"]
 
@@ -70,6 +70,10 @@ class NumericalFlow:
         self.nu = float(dist.nu)
         scale = max(float(np.linalg.norm(M0, 2)), 1e-3)
         self.h_top = 2.0 ** (math.floor(math.log2(16.0 / scale)) + HEADROOM)  # as LinearFlow
+        # the coarsest level: as LinearFlow.j_min, with ‖e^{M0 τ}‖₂ ≤ e^{μ⁺ τ}
+        self.j_min = HEADROOM
+        while self.j_min > 0 and max(self.mu, 0.0) * BATCH * self.h(self.j_min - 1) <= 200.0:
+            self.j_min -= 1
         self._eA: dict[float, FloatArray] = {}
         self.evaluations = 0
 

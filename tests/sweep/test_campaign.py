@@ -121,3 +121,19 @@ def test_small_wide_campaign_has_no_violation_no_error(tmp_path: Path) -> None:
     table = outcome_table(runs)
     for o in table:
         assert o.violation == o.error == o.internal_error == 0, outcome_markdown(table)
+
+
+def test_a_plant_with_wide_rows_takes_long_steps_without_overflow() -> None:
+    """Campaign seed 2052, wide families: the last step to the horizon at the ladder's
+    coarsest level took e^(||A||inf h / 2) through math.exp (OverflowError, an internal
+    error); now such a bound is +inf and certifies nothing, with no warning either."""
+    import warnings
+
+    import bitrate_etc as be
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = be.simulate(be.load_experiment(EXAMPLES / "wide-rows-8state.toml"))
+    assert r.status == "success", r.message
+    assert all(m.ok for m in r.monitors)
+    assert r.trajectory.t[-1] == r.horizon

@@ -985,6 +985,7 @@ class PolyFlow:
         self.t_o = t_o
         self.normA_inf = abs(lam)
         self.h_top = math.ldexp(0.5, HEADROOM)  # a natural scale of 0.5 (flow.HEADROOM)
+        self.j_min = 0
         # d_e = ‖Φ‖∞ δ of the paper's scheme for Φ = e^{λτ} (ν = 0)
         self.scheme = HypercubeScheme(np.array([[lam]]), 0.0)
 

@@ -80,7 +80,8 @@ class HypercubeScheme(CodingScheme):
     ) -> tuple[float, float]:
         """sup ‖Φ‖∞ ≤ √(‖Φ_a‖∞ ‖Φ_b‖∞) e^{‖A‖∞ h/2} on the step; the ν-term increases,
         so its value at t_b bounds it."""
-        Phi_sup = math.sqrt(a.Phi_inf * b.Phi_inf) * math.exp(0.5 * self.normA_inf * h)
+        x = 0.5 * self.normA_inf * h  # +inf beyond binary64: such a bound certifies nothing
+        Phi_sup = math.sqrt(a.Phi_inf * b.Phi_inf) * (math.exp(x) if x < 709.0 else math.inf)
         return Phi_sup * delta + (b.de - b.Phi_inf * delta), 0.0
 
     def rows_numerator(

@@ -197,8 +197,9 @@ class ModalScheme(CodingScheme):
         """Upper bounds of d_g over a step [τ_b − h, τ_b] from the block norms at both ends:
         ‖e^{J_g τ}‖ ≤ min(‖e^{J_g τ_a}‖ e^{μ_g⁺ h}, ‖e^{J_g τ_b}‖ e^{μ₂(−J_g)⁺ h}); the ν-term
         increases in τ, so its value at τ_b bounds it."""
-        up_a = gna * np.exp(np.maximum(self.mu_g, 0.0) * h)
-        up_b = gnb * np.exp(np.maximum(self.mu_neg, 0.0) * h)
+        with np.errstate(over="ignore"):  # +inf beyond binary64: it certifies nothing
+            up_a = gna * np.exp(np.maximum(self.mu_g, 0.0) * h)
+            up_b = gnb * np.exp(np.maximum(self.mu_neg, 0.0) * h)
         return _floored(np.minimum(up_a, up_b) * delta + self.dist(tau_b), self.leak)
 
     # ------------------------------------------------------------------ quantization
