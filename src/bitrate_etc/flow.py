@@ -188,6 +188,32 @@ class Batch:
         )
 
 
+def _inverse_error(T: FloatArray, W: FloatArray) -> float | None:
+    """‖F‖₂ bounded from above, F = W T − I for a basis T and its computed inverse W (the
+    product's own rounding below N eps |W||T|); ``None`` where the basis cannot help: the
+    rounding of W z reaches 1e-3 of it (or W is beyond binary64), or ‖F‖ > 1e-4."""
+    N = T.shape[0]
+    eps = float(np.finfo(float).eps)
+    aT, aW = np.abs(T), np.abs(W)
+    if not N * eps * float(np.linalg.norm(aW, 2)) * float(np.linalg.norm(T, 2)) < 1e-3:
+        return None
+    f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
+    return f if f <= 1e-4 else None
+
+
+def _gram(W: FloatArray) -> tuple[FloatArray, float]:
+    """G = fl(WᵀW) of the rows W and G_err: ‖W z‖² = zᵀ (WᵀW) z, evaluated as the quadratic
+    form of G, is within γ_{N²+1} |z|ᵀ|G||z| + γ_N |z|ᵀ|W|ᵀ|W||z| ≤ G_err ‖z‖² of the exact
+    value (the computed ‖z‖² within γ_{N²+1} of its own)."""
+    N = W.shape[1]
+    G = W.T @ W
+    nW = float(np.linalg.norm(np.abs(W), 2))
+    G_err = (gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G), 2)) + gamma_k(N) * nW * nW) * (
+        1.0 + 4.0 * gamma_k(N * N + 1)
+    )
+    return G, G_err
+
+
 @dataclass(frozen=True)
 class ModalWeight:
     """A norm ‖W z‖ in which M is nearly normal, for the bound of V'''' on a step.
@@ -297,16 +323,10 @@ class ModalWeight:
         constants bound the exact quantities (``None`` where W T is 1e-4 away from I)."""
         N = M.shape[0]
         eps = float(np.finfo(float).eps)
+        f = _inverse_error(T, W)
+        if f is None:
+            return None
         aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
-        normW = float(np.linalg.norm(aW, 2))
-        # a basis so ill-conditioned that the rounding of W z reaches 1e-3 of it cannot help
-        # (nor, beyond binary64, can it be used at all)
-        if not N * eps * normW * float(np.linalg.norm(T, 2)) < 1e-3:
-            return None
-        # F = W T − I, computed with an error below N eps |W||T|
-        f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
-        if not f <= 1e-4:
-            return None
         X = W @ M @ T
         x_err = 2.0 * N * eps * float(np.linalg.norm(aW @ aM @ aT, 2))  # the products
         normX = float(np.linalg.norm(X, 2)) * (1.0 + 1e-12) + x_err
@@ -316,13 +336,8 @@ class ModalWeight:
         Y = T.T @ H4 @ T
         y_err = 2.0 * N * eps * float(np.linalg.norm(aT.T @ np.abs(H4) @ aT, 2))
         h4 = float(np.linalg.norm(Y, 2)) * (1.0 + 1e-12) + y_err
-        # ‖T⁻¹ z‖² ≤ ‖W z‖² / (1 − f)², and ‖W z‖² = zᵀ (WᵀW) z is evaluated as the
-        # quadratic form of G = fl(WᵀW): within γ_{N²+1} |z|ᵀ|G||z| + γ_N |z|ᵀ|W|ᵀ|W||z|
-        # ≤ G_err ‖z‖² of the exact value (the computed ‖z‖² within γ_{N²+1} of its own)
-        G = W.T @ W
-        G_err = (
-            gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G), 2)) + gamma_k(N) * normW * normW
-        ) * (1.0 + 4.0 * gamma_k(N * N + 1))
+        # ‖T⁻¹ z‖² ≤ ‖W z‖² / (1 − f)², ‖W z‖² evaluated as zᵀ G z within G_err ‖z‖²
+        G, G_err = _gram(W)
         shortfall = 1.0 / (1.0 - f) ** 2
         finite = (mu, h4 * shortfall, normX + far, G_err)
         if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
@@ -401,13 +416,10 @@ class BlockBound:
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(W))):
             return None
         blocks = [tuple(range(lo, hi)) for lo, hi in form.blocks]
+        f = _inverse_error(T, W)
+        if f is None:
+            return None
         aT, aW, aM = np.abs(T), np.abs(W), np.abs(M)
-        normW = float(np.linalg.norm(aW, 2))
-        if not N * eps * normW * float(np.linalg.norm(T, 2)) < 1e-3:
-            return None
-        f = float(np.linalg.norm(W @ T - np.eye(N), 2) + N * eps * np.linalg.norm(aW @ aT, 2))
-        if not f <= 1e-4:
-            return None
         spill = f / (1.0 - f) * (1.0 + 1e-12)
         # J = (I + F)⁻¹ X, X = W M T exactly; X̂ = fl(W M T) within x_err entrywise
         X = W @ M @ T
@@ -442,12 +454,7 @@ class BlockBound:
         G = np.empty((m, N, N))
         G_err = np.empty(m)
         for g, bg in enumerate(blocks):
-            Wg = W[list(bg), :]
-            G[g] = Wg.T @ Wg
-            nWg = float(np.linalg.norm(np.abs(Wg), 2))
-            G_err[g] = (
-                gamma_k(N * N + 1) * float(np.linalg.norm(np.abs(G[g]), 2)) + gamma_k(N) * nWg * nWg
-            ) * (1.0 + 4.0 * gamma_k(N * N + 1))
+            G[g], G_err[g] = _gram(W[list(bg), :])
         finite = [spill, e_off, *mu.tolist(), *B.ravel().tolist(), *G_err.tolist()]
         if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
             return None
