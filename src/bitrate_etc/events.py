@@ -412,24 +412,43 @@ def _certify(
         Da, Db = falling[0] * delta + grow, falling[1] * delta + grow
     ra, rb = math.sqrt(a.Vd), math.sqrt(b.Vd)
     supV2 = flow.sup_V2(a, b, h)  # the same for every condition
+    tightened = flow.blocks is None
     i = 0
     while i < len(conds):
         k = conds[i]
         cg = k.gamma / c
-        la, lb = cg * Da * ra, cg * Db * rb
-        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2)
-        scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
-        if s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
+        if _holds(flow, k, a, b, h, cg * Da * ra, cg * Db * rb, supV2):
             i += 1
             continue
         # refused (NaN too): once more with the block-by-block bound of V'''' where it is
         # smaller (the bound falls with sup |V''|, α ≥ 0: the conditions before i hold)
-        tighter = flow.sup_V2(a, b, h, blocks=True) if flow.blocks is not None else supV2
-        if tighter < supV2:
-            supV2 = tighter
-            continue
+        if not tightened:
+            tightened = True
+            tighter = flow.sup_V2(a, b, h, blocks=True)
+            if tighter < supV2:
+                supV2 = tighter
+                continue
         return i if _certify_rising(flow, conds[i:], a, b, h, delta, c, supV2) else -1
     return -1
+
+
+def _holds(
+    flow: LinearFlow,
+    k: Condition,
+    a: Point,
+    b: Point,
+    h: float,
+    la: float,
+    lb: float,
+    supV2: float,
+    slopes: tuple[float, float, float] | None = None,
+) -> bool:
+    """Condition k's upper bound over the step, with the d_e term ℓ (its values ``la``,
+    ``lb`` at both ends and, for a non-affine ℓ, ``slopes``: :meth:`LinearFlow.smooth_sup`),
+    is below −margin (NaN is refused)."""
+    s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2, slopes)
+    scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
+    return s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0
 
 
 def _certify_rising(
@@ -451,11 +470,7 @@ def _certify_rising(
     pa, pb, (dpa, dpb, curv) = prod
     for k in conds:
         cg = k.gamma / c
-        la, lb = cg * pa, cg * pb
-        slopes = (cg * dpa, cg * dpb, cg * curv)
-        s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, la, lb, supV2, slopes)
-        scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + la
-        if not s_up + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:  # NaN is refused too
+        if not _holds(flow, k, a, b, h, cg * pa, cg * pb, supV2, (cg * dpa, cg * dpb, cg * curv)):
             return True
     return False
 
@@ -610,17 +625,19 @@ def _scan_single(
             certified = True
             de_sup, best_sup = scheme.step_sup(a, b, delta, tb - t_ref, h, flow.best)
             root_a = math.sqrt(a.Vd)
-            # the exact flow's bound of V'''' block by block (BlockBound), asked for only
-            # once a condition is refused without it
-            supV2: float | None = None
-            blocks = isinstance(flow, LinearFlow) and flow.blocks is not None
+            # the exact flow's bound of sup |V''|, the same for every condition, and its
+            # bound of V'''' block by block (BlockBound), asked for only once a condition
+            # is refused without it
+            exact = flow if isinstance(flow, LinearFlow) else None
+            supV2 = exact.sup_V2(a, b, h) if exact is not None else None
+            tightened = exact is None or exact.blocks is None
             i = 0
             while i < len(conds):
                 k = conds[i]
-                if supV2 is None:
+                if exact is None:
                     s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
                 else:
-                    s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)  # type: ignore[call-arg]
+                    s_up = exact.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)
                 de_term = (k.gamma / c) * de_sup * root_a
                 if k.gamma_best:
                     de_term += (k.gamma_best / c) * best_sup * root_a
@@ -628,9 +645,12 @@ def _scan_single(
                 if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
                     i += 1
                     continue
-                if blocks and supV2 is None:  # refused (NaN too): once more, block by block
-                    supV2 = flow.sup_V2(a, b, h, blocks=True)  # type: ignore[attr-defined]
-                    if supV2 < flow.sup_V2(a, b, h):  # type: ignore[attr-defined]
+                # refused (NaN too): once more, block by block
+                if not tightened and exact is not None and supV2 is not None:
+                    tightened = True
+                    tighter = exact.sup_V2(a, b, h, blocks=True)
+                    if tighter < supV2:
+                        supV2 = tighter
                         continue
                 certified = False
                 worst = i
