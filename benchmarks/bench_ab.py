@@ -23,6 +23,7 @@ import sys
 import tarfile
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,29 @@ def _design(mod: Any, exp: Any) -> Any:
     return build(exp) if build is not None else mod.Design.from_experiment(exp)
 
 
+def _row(name: str, runs: dict[str, Callable[[], Any]], rounds: int) -> tuple[Any, ...]:
+    """(name, REV's median s, this tree's, their ratio, REV's transmissions, this tree's):
+    ``runs`` ("new", "old") each one simulation, in interleaved rounds (the order alternates)."""
+    times: dict[str, list[float]] = {"new": [], "old": []}
+    counts = {}
+    for i in range(rounds):
+        for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
+            t0 = time.perf_counter()
+            r = runs[k]()
+            times[k].append(time.perf_counter() - t0)
+            counts[k] = r.summary.count
+    mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
+    return (name, mo, mn, mn / mo, counts["old"], counts["new"])
+
+
+def _print(rows: list[tuple[Any, ...]], label: str, width: int, counted: str) -> float:
+    """The table of :func:`_row` rows; returns this tree's total time over REV's."""
+    print(f"{label:<{width}} {'REV ms':>8} {'this ms':>8} {'ratio':>6}  {counted} REV/this")
+    for name, mo, mn, ratio, co, cn in rows:
+        print(f"{name:<{width}} {1e3 * mo:8.1f} {1e3 * mn:8.1f} {ratio:6.2f}  {co}/{cn}")
+    return sum(r[2] for r in rows) / sum(r[1] for r in rows)
+
+
 def main(rev: str, rounds: int = 7) -> None:
     import bitrate_etc as new
 
@@ -69,21 +93,16 @@ def main(rev: str, rounds: int = 7) -> None:
         exps = {"new": new.load_experiment(path), "old": old.loads_experiment(old_text)}  # type: ignore[attr-defined]
         mods = {"new": new, "old": old}
         designs = {k: _design(mods[k], exps[k]) for k in mods}
-        times: dict[str, list[float]] = {"new": [], "old": []}
-        counts = {}
-        for i in range(rounds):
-            for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
-                sim = exps[k].simulation
-                t0 = time.perf_counter()
-                r = mods[k].simulate(designs[k], horizon=sim.horizon, grid=sim.grid, bits=sim.bits)  # type: ignore[attr-defined]
-                times[k].append(time.perf_counter() - t0)
-                counts[k] = r.summary.count
-        mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
-        rows.append((name, mo, mn, mn / mo, counts["old"], counts["new"]))
-    print(f"{'scenario':<20} {'REV ms':>8} {'this ms':>8} {'ratio':>6}  events REV/this")
-    for name, mo, mn, ratio, co, cn in rows:
-        print(f"{name:<20} {1e3 * mo:8.1f} {1e3 * mn:8.1f} {ratio:6.2f}  {co}/{cn}")
-    total = sum(r[2] for r in rows) / sum(r[1] for r in rows)
+        runs = {
+            k: (
+                lambda m=mods[k], d=designs[k], sim=exps[k].simulation: m.simulate(  # type: ignore[attr-defined]
+                    d, horizon=sim.horizon, grid=sim.grid, bits=sim.bits
+                )
+            )
+            for k in mods
+        }
+        rows.append(_row(name, runs, rounds))
+    total = _print(rows, "scenario", 20, "events")
     print(f"all scenarios: this tree takes {total:.2f} x the time of {rev}")
 
 
@@ -106,20 +125,9 @@ def examples(rev: str, rounds: int = 5) -> None:
         except Exception as exc:  # a file one revision refuses: not comparable
             print(f"skipped {rel}: {type(exc).__name__}")
             continue
-        times: dict[str, list[float]] = {"new": [], "old": []}
-        counts = {}
-        for i in range(rounds):
-            for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
-                t0 = time.perf_counter()
-                r = mods[k].simulate(exps[k])  # type: ignore[attr-defined]
-                times[k].append(time.perf_counter() - t0)
-                counts[k] = r.summary.count
-        mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
-        rows.append((str(rel), mo, mn, mn / mo, counts["old"], counts["new"]))
-    print(f"{'example':<44} {'REV ms':>8} {'this ms':>8} {'ratio':>6}  transmissions REV/this")
-    for name, mo, mn, ratio, co, cn in rows:
-        print(f"{name:<44} {1e3 * mo:8.1f} {1e3 * mn:8.1f} {ratio:6.2f}  {co}/{cn}")
-    total = sum(r[2] for r in rows) / sum(r[1] for r in rows)
+        runs = {k: (lambda m=mods[k], e=exps[k]: m.simulate(e)) for k in mods}  # type: ignore[attr-defined]
+        rows.append(_row(str(rel), runs, rounds))
+    total = _print(rows, "example", 44, "transmissions")
     geo = statistics.geometric_mean([r[3] for r in rows])
     print(f"all examples: this tree takes {total:.2f} x the time of {rev} (geometric mean of")
     print(f"the ratios {geo:.2f})")
