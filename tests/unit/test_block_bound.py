@@ -3,7 +3,7 @@
 It must bound the exact sup |V''''| over a step from the state at its start: checked here
 against V'''' = 2 x''''ᵀP x + 8 x'''ᵀP x' + 6 x''ᵀP x'' of the exact flow x(t) = C e^{Mt} z
 in 50-digit arithmetic (mpmath; H4 is not used, so its own formation error is tested
-too) on a grid of each step, for random plants with large gains, states in slow modes of
+too) on a grid of each step, for random pole placements, states in slow modes of
 a fast M, and the plants of the reliability examples. Where the state lies in slow modes
 it is orders of magnitude tighter than the scalar weights of
 :class:`~bitrate_etc.flow.ModalWeight`.
@@ -17,6 +17,7 @@ from pathlib import Path
 import mpmath as mp
 import numpy as np
 import pytest
+from scipy.signal import place_poles
 
 import bitrate_etc as be
 from bitrate_etc.disturbance import ZeroDisturbance
@@ -88,7 +89,9 @@ def test_the_block_bound_holds_on_the_examples(path: str) -> None:
             assert _exact_sup_V4(flow, z0, h) <= _bound(flow, z0, h)
 
 
-def test_the_block_bound_holds_for_random_large_gains() -> None:
+def test_the_block_bound_holds_for_random_pole_placements() -> None:
+    """Random plants, their poles placed at random: the bound holds from random states and
+    from states in slow modes."""
     rng = np.random.default_rng(19)
     checked = 0
     for _ in range(8):
@@ -99,11 +102,7 @@ def test_the_block_bound_holds_for_random_large_gains() -> None:
         try:
             design = be.build_design(
                 be.Plant(A, B),
-                -np.array(
-                    __import__("scipy.signal", fromlist=["place_poles"])
-                    .place_poles(A, B, poles)
-                    .gain_matrix
-                ),
+                -np.array(place_poles(A, B, poles).gain_matrix),
                 np.eye(n),
                 x0=rng.standard_normal(n).tolist(),
                 beta_fraction=0.5,
