@@ -247,6 +247,8 @@ class ModalWeight:
     G, G_err : ndarray, float
         The quadratic form WᵀW as computed, and the bound of its evaluation's error
         relative to ‖z‖²: ‖W z‖² ≤ zᵀ G z (as computed) + ``G_err`` ‖z‖².
+    log_cond : float
+        ln κ₂(W): ‖e^{Mτ}‖₂ ≤ κ₂(W) ‖e^{Mτ}‖_W (:meth:`LinearFlow.growth_log`).
     """
 
     W: FloatArray
@@ -255,6 +257,7 @@ class ModalWeight:
     norm: float
     G: FloatArray
     G_err: float
+    log_cond: float
 
     @classmethod
     def all_of(cls, M: FloatArray, H4: FloatArray) -> tuple[ModalWeight, ...]:
@@ -342,7 +345,8 @@ class ModalWeight:
         finite = (mu, h4 * shortfall, normX + far, G_err)
         if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
             return None
-        return cls(W, mu, h4 * shortfall, normX + far, G, G_err)
+        log_cond = float(np.log(np.linalg.cond(W)))
+        return cls(W, mu, h4 * shortfall, normX + far, G, G_err, log_cond)
 
 
 @dataclass(frozen=True)
@@ -588,11 +592,6 @@ class LinearFlow:
         #: only as far as every batch's exponentials e^{M k h_j}, k ≤ BATCH, stay far inside
         #: binary64 (:meth:`growth_log` ≤ 200; the natural scale itself is always allowed)
         self.j_min = HEADROOM
-        logs = fac.slot(
-            ("cond", P.tobytes()),
-            lambda: tuple(float(np.log(np.linalg.cond(w.W))) for w in weights),
-        )
-        self._cond_logs: tuple[float, ...] = logs
         while self.j_min > 0 and self.growth_log(BATCH * self.h(self.j_min - 1)) <= 200.0:
             self.j_min -= 1
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
@@ -682,8 +681,8 @@ class LinearFlow:
         ln κ(W) + μ_W⁺ τ in the norm of each :class:`ModalWeight` (‖e^{Mτ}‖₂ ≤ κ(W)
         ‖e^{Mτ}‖_W), the smallest."""
         out = max(self.mu, 0.0) * tau
-        for w, lc in zip(self.weights, self._cond_logs, strict=True):
-            out = min(out, lc + max(w.mu, 0.0) * tau)
+        for w in self.weights:
+            out = min(out, w.log_cond + max(w.mu, 0.0) * tau)
         return out
 
     @property
