@@ -28,6 +28,7 @@ derivatives on an interval (used to certify that no crossing is skipped).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -57,6 +58,17 @@ HEADROOM = 8
 LEVELS = 60 + HEADROOM  # dyadic levels: the natural scale / 2^59 is below 2e-18 of it
 BATCH = 32  # points of one vectorized batch of dyadic steps (a power of 2)
 _TAYLOR_MAX = 24  # highest degree of the Taylor polynomial of e^{Mσ}
+
+
+def coarsest_level(h: Callable[[int], float], growth_log: Callable[[float], float]) -> int:
+    """The coarsest ladder level j ≥ 0 a walk may use: the headroom above the natural scale
+    (level HEADROOM) reaches only as far as a batch's longest exponential e^{M BATCH h_j}
+    keeps ``growth_log`` (an upper bound of ln ‖e^{Mτ}‖₂) at most 200, far inside binary64;
+    the natural scale itself is always allowed."""
+    j = HEADROOM
+    while j > 0 and growth_log(BATCH * h(j - 1)) <= 200.0:
+        j -= 1
+    return j
 
 
 def _taylor_reach() -> list[float]:
@@ -588,12 +600,8 @@ class LinearFlow:
         for w in weights:
             top = max(top, 1.0 / max(w.norm, 1e-3))
         self.h_top = 2.0 ** (math.floor(math.log2(top)) + HEADROOM)
-        #: the coarsest level a walk may use: the headroom above the natural scale reaches
-        #: only as far as every batch's exponentials e^{M k h_j}, k ≤ BATCH, stay far inside
-        #: binary64 (:meth:`growth_log` ≤ 200; the natural scale itself is always allowed)
-        self.j_min = HEADROOM
-        while self.j_min > 0 and self.growth_log(BATCH * self.h(self.j_min - 1)) <= 200.0:
-            self.j_min -= 1
+        #: the coarsest level a walk may use (:func:`coarsest_level`)
+        self.j_min = coarsest_level(self.h, self.growth_log)
         # the dyadic ladder and its powers depend on M (and n) only: kept with its
         # factorization, shared by every flow of the same loop
         self._key = (n, self.h_top)

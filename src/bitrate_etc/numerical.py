@@ -27,7 +27,7 @@ from ._linalg import FloatArray, quadratic_form_rounding
 from .coding.base import BestSpec
 from .design import Design
 from .disturbance import CallableDisturbance
-from .flow import BATCH, HEADROOM, Point
+from .flow import HEADROOM, Point, coarsest_level
 
 __all__ = ["NumericalFlow"]
 
@@ -71,9 +71,7 @@ class NumericalFlow:
         scale = max(float(np.linalg.norm(M0, 2)), 1e-3)
         self.h_top = 2.0 ** (math.floor(math.log2(16.0 / scale)) + HEADROOM)  # as LinearFlow
         # the coarsest level: as LinearFlow.j_min, with ‖e^{M0 τ}‖₂ ≤ e^{μ⁺ τ}
-        self.j_min = HEADROOM
-        while self.j_min > 0 and max(self.mu, 0.0) * BATCH * self.h(self.j_min - 1) <= 200.0:
-            self.j_min -= 1
+        self.j_min = coarsest_level(self.h, lambda tau: max(self.mu, 0.0) * tau)
         self._eA: dict[float, FloatArray] = {}
         self.evaluations = 0
 
