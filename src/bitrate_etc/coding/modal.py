@@ -81,8 +81,12 @@ def leak_factors(form: ModalForm) -> FloatArray:
 
 def _floored(d: FloatArray, leak: FloatArray) -> FloatArray:
     """The block bounds with block g at least ``leak[g]`` (LEAK times its
-    :func:`leak_factors`) times the largest."""
-    return np.maximum(d, leak * float(np.max(d))) if d.size > 1 else d
+    :func:`leak_factors`) times the largest: of one point (1-D), or of every row (R × G)."""
+    if d.shape[-1] <= 1:
+        return d
+    if d.ndim == 1:
+        return np.maximum(d, leak * float(np.max(d)))
+    return np.maximum(d, leak * d.max(axis=-1, keepdims=True))
 
 
 @dataclass(frozen=True)
@@ -420,9 +424,7 @@ class ModalScheme(CodingScheme):
         if self.has_nu:
             for r, ta in enumerate(np.asarray(taus, dtype=float).tolist()):
                 D[r] += self.dist(ta)
-        if self.G > 1:  # _floored, row by row
-            D = np.maximum(D, self.leak[None, :] * D.max(axis=1, keepdims=True))
-        return D
+        return _floored(D, self.leak)
 
     def rows_numerator(
         self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
