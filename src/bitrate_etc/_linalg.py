@@ -242,7 +242,8 @@ def inf_norm(M: FloatArray) -> float:
     if M.ndim == 1:
         if M.size <= 16:  # without numpy's reduction machinery
             vals = [abs(v) for v in M.tolist()]
-            return math.nan if any(v != v for v in vals) else (max(vals) if vals else 0.0)
+            total = sum(vals)  # NaN iff some entry is (the terms are ≥ 0)
+            return math.nan if total != total else (max(vals) if vals else 0.0)
         return float(np.max(np.abs(M))) if M.size else 0.0
     return inf_norm_row(M)[0]
 
@@ -252,7 +253,8 @@ def inf_norm_row(M: FloatArray) -> tuple[float, int]:
     row sum is NaN."""
     if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
         sums = [sum(map(abs, row)) for row in M.tolist()]
-        if any(v != v for v in sums):
+        total = sum(sums)  # NaN iff some row sum is (the sums are ≥ 0)
+        if total != total:
             return math.nan, -1
         top = float(max(sums))
         return top, sums.index(top)

@@ -178,7 +178,8 @@ class Design:
 
     def Vd(self, t: float) -> float:
         """V_d(t) = (V_d(t0) − V0) e^{−β(t − t0)} + V0, eq. (7)."""
-        return (self.Vd0 - self.V0) * math.exp(-self.beta * (t - self.t0)) + self.V0
+        k = self.constants
+        return (self.Vd0 - k.V0) * math.exp(-k.beta * (t - self.t0)) + k.V0
 
     def eps(self, de: float, t: float) -> float:
         """ε(t) = d_e(t) / (c √V_d(t)), eq. (16)."""
