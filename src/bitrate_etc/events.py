@@ -86,6 +86,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from . import jit
 from ._linalg import FloatArray, inf_norm_row, row_max
 from .coding.base import BestSpec, CodingScheme, ThresholdCoding
 from .conditions import Condition, Reason
@@ -507,6 +508,20 @@ def _slopes(
     return out
 
 
+@dataclass(slots=True)
+class _Newton:
+    """The state of :func:`_refine`: the last certified point p, a time where some
+    condition is known to have fired (and which), the steps taken, the curvature's
+    inflation after a step that fired and the cap after a refused one."""
+
+    p: Point
+    t_hi: float
+    hits: list[int]
+    steps: int = 0
+    boost: float = 1.0  # inflates the model's curvature after a step that fired
+    cap: float = math.inf  # after a refused step: at most half of it from the same point
+
+
 def _refine(
     flow: LinearFlow,
     conds: tuple[Condition, ...],
@@ -523,64 +538,97 @@ def _refine(
     the crossing shrinks about quadratically). The event is placed at the last certified
     point p once a step of at most the tolerance from p fires (or cannot be certified).
 
+    The iterations are :func:`_newton_iteration`'s; where :mod:`bitrate_etc.jit` applies,
+    its compiled loop takes them while they are on its common path and hands each other
+    one to the reference (the same arithmetic either way).
+
     Returns (event, p, steps), or (None, p, steps) to hand back to the dyadic walk from
     the certified p when the model does not converge."""
     c = flow.design.c
-    p = a
-    t_hi = b.t  # a time where some condition is known to have fired
-    hits = [i for i, v in enumerate(vb) if v >= 0.0]
-    steps = 0
-    boost = 1.0  # inflates the model's curvature after a step that fired
-    cap = math.inf  # after a refused step: at most half of it from the same point
-    for _ in range(_NEWTON_MAX):
-        tol = rtol * max(1.0, abs(p.t))
-        hi = t_hi - p.t
-        if hi <= tol:
-            return Found(point=p, reason=_reason(conds, hits), steps=steps), p, steps
-        root = math.sqrt(p.Vd)
-        sigma = math.inf
-        for k, (g1, K) in zip(conds, _slopes(flow, conds, p, delta, t_ref, c), strict=True):
-            de_term = (k.gamma / c) * p.de * root
-            g = k.alpha * p.V + k.kappa * p.Vd + de_term
-            # aim below the certificate's safety margin: g(t_p + u) ≈ −4 margin; within
-            # it, at half the way to the predicted crossing (g = 0), so that the gap halves
-            # per step rather than closing by the tolerance (a margin of V's rounding can be
-            # thousands of tolerance steps wide)
-            m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
-            near = g + m4 >= 0.0
-            if not near:
-                g += m4
-            elif g >= 0.0:  # p is at the crossing: try the tolerance
-                sigma = 0.0
+    s = _Newton(p=a, t_hi=b.t, hits=[i for i, v in enumerate(vb) if v >= 0.0])
+    fd = jit.data(flow)
+    it = 0
+    while it < _NEWTON_MAX:
+        if fd is not None:
+            r = jit.refine(
+                fd, conds, s.p, s.t_hi, s.hits, s.steps, s.boost, s.cap, it, delta, t_ref,
+                rtol, _NEWTON_MAX, _SAFETY,
+            )  # fmt: skip
+            s.p, s.t_hi, s.hits, s.steps, s.boost, s.cap = (
+                r.p, r.t_hi, r.hits, r.steps, r.boost, r.cap
+            )  # fmt: skip
+            if r.found:
+                return Found(point=s.p, reason=_reason(conds, s.hits), steps=s.steps), s.p, s.steps
+            it = r.iteration
+            if it >= _NEWTON_MAX:
                 break
-            K *= boost
-            den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
-            root_k = -2.0 * g / den if den > 0.0 else math.inf
-            sigma = min(sigma, 0.5 * root_k if near else root_k)
-        if not sigma < hi:
-            sigma = 0.5 * hi
-        sigma = max(min(sigma, cap), tol)
-        zb, Phib = flow.advance(p.z, p.Phi, flow.step(sigma))
-        q = flow.point(p.t + sigma, zb, Phib, delta, t_ref)
-        steps += 1
-        vq = _values(conds, q, c)
-        if max(vq) >= 0.0:
-            t_hi = q.t
-            hits = [i for i, v in enumerate(vq) if v >= 0.0]
-            if sigma <= tol:
-                return Found(point=p, reason=_reason(conds, hits), steps=steps), p, steps
-            boost *= 4.0
-            cap = 0.5 * sigma
-            continue
-        worst = _certify(flow, conds, p, q, sigma, delta, c)
-        if worst < 0:
-            p = q
-            cap = math.inf
-            continue
+        done = _newton_iteration(flow, conds, s, delta, t_ref, rtol, c)
+        if done is not None:
+            return done, s.p, s.steps
+        it += 1
+    return None, s.p, s.steps
+
+
+def _newton_iteration(
+    flow: LinearFlow,
+    conds: tuple[Condition, ...],
+    s: _Newton,
+    delta: float,
+    t_ref: float,
+    rtol: float,
+    c: float,
+) -> Found | None:
+    """One iteration of :func:`_refine` on its state ``s`` (updated in place): the event
+    where it is found, else None."""
+    p = s.p
+    tol = rtol * max(1.0, abs(p.t))
+    hi = s.t_hi - p.t
+    if hi <= tol:
+        return Found(point=p, reason=_reason(conds, s.hits), steps=s.steps)
+    root = math.sqrt(p.Vd)
+    sigma = math.inf
+    for k, (g1, K) in zip(conds, _slopes(flow, conds, p, delta, t_ref, c), strict=True):
+        de_term = (k.gamma / c) * p.de * root
+        g = k.alpha * p.V + k.kappa * p.Vd + de_term
+        # aim below the certificate's safety margin: g(t_p + u) ≈ −4 margin; within
+        # it, at half the way to the predicted crossing (g = 0), so that the gap halves
+        # per step rather than closing by the tolerance (a margin of V's rounding can be
+        # thousands of tolerance steps wide)
+        m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+        near = g + m4 >= 0.0
+        if not near:
+            g += m4
+        elif g >= 0.0:  # p is at the crossing: try the tolerance
+            sigma = 0.0
+            break
+        K *= s.boost
+        den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
+        root_k = -2.0 * g / den if den > 0.0 else math.inf
+        sigma = min(sigma, 0.5 * root_k if near else root_k)
+    if not sigma < hi:
+        sigma = 0.5 * hi
+    sigma = max(min(sigma, s.cap), tol)
+    zb, Phib = flow.advance(p.z, p.Phi, flow.step(sigma))
+    q = flow.point(p.t + sigma, zb, Phib, delta, t_ref)
+    s.steps += 1
+    vq = _values(conds, q, c)
+    if max(vq) >= 0.0:
+        s.t_hi = q.t
+        s.hits = [i for i, v in enumerate(vq) if v >= 0.0]
         if sigma <= tol:
-            return Found(point=p, reason=conds[worst].reason, steps=steps), p, steps
-        cap = 0.5 * sigma
-    return None, p, steps
+            return Found(point=p, reason=_reason(conds, s.hits), steps=s.steps)
+        s.boost *= 4.0
+        s.cap = 0.5 * sigma
+        return None
+    worst = _certify(flow, conds, p, q, sigma, delta, c)
+    if worst < 0:
+        s.p = q
+        s.cap = math.inf
+        return None
+    if sigma <= tol:
+        return Found(point=p, reason=conds[worst].reason, steps=s.steps)
+    s.cap = 0.5 * sigma
+    return None
 
 
 def _scan_single(

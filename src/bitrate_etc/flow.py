@@ -27,6 +27,7 @@ derivatives on an interval (used to certify that no crossing is skipped).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -106,10 +107,7 @@ def _exps(x: float | FloatArray) -> float | FloatArray:
 
 def _taylor_degree(x: float) -> int:
     """The least degree m ≥ 1 whose Taylor remainder is below rounding at ‖Mσ‖∞ = x."""
-    m = 1
-    while _REACH[m] < x:
-        m += 1
-    return m
+    return bisect.bisect_left(_REACH, x, lo=1)
 
 
 @dataclass(slots=True)
@@ -582,6 +580,7 @@ class LinearFlow:
         self.weights: tuple[ModalWeight, ...] = weights
         #: each weight's G_err (the rounding of ‖W z‖² relative to ‖z‖²)
         self._G_err = np.array([w.G_err for w in weights])
+        self._G_err_list = tuple(w.G_err for w in weights)
         self._taylor_ok = bool(np.all(np.isfinite(self._Mpow)))  # M^24 may overflow
         # one product gives P C z, C M z, H z and H3 z (the point's quadratic forms)
         self._stack = np.vstack([self.PC, CM, self.H, H3])
@@ -640,6 +639,9 @@ class LinearFlow:
         absG0[:n, :n] = self._absP
         self._absG0 = absG0.ravel()
         self._Vr_factor = gamma_k(self._V_terms)
+        #: what :mod:`bitrate_etc.jit` keeps of this flow for its compiled refinement, set
+        #: at the flow's first refinement (its packed data, or ``jit.UNUSED``)
+        self.compiled: Any = None
 
     # ------------------------------------------------------------------ exponentials
     def _expm(self, tau: float) -> FloatArray:
@@ -1102,6 +1104,34 @@ class LinearFlow:
         return hk
 
     # ------------------------------------------------------------------ evaluation
+    def kernel_inputs(self) -> dict[str, Any]:
+        """What :meth:`step` (its Taylor polynomial) and :meth:`point` compute with, for
+        the compiled refinement (:mod:`bitrate_etc.jit`), which evaluates them in the same
+        order: the stacked powers M^k (``Mpow``; ``taylor_ok``: finite), the degrees'
+        reach (``reach``), the forms of V, its derivatives and the weights (``Q5``, in its
+        own layout), V's rounding (``absG0``, ``Vr_factor``), the weights' ``G_err``,
+        ``H4`` and ``mu``, and the certificate's norms."""
+        return {
+            "Mpow": self._Mpow,
+            "taylor_ok": self._taylor_ok,
+            "reach": np.array(_REACH, dtype=float),
+            "reach_max": _REACH[_TAYLOR_MAX],
+            "Q5": self._Q5,
+            "absG0": self._absG0,
+            "Vr_factor": self._Vr_factor,
+            "G_err": np.array(self._G_err_list, dtype=float),
+            "wH4": np.array([w.H4 for w in self.weights], dtype=float),
+            "wmu": np.array([w.mu for w in self.weights], dtype=float),
+            "A": np.ascontiguousarray(self.A, dtype=float),
+            "nu": self.nu,
+            "normA": self.normA,
+            "normA_inf": self.normA_inf,
+            "normA2_inf": self.normA2_inf,
+            "normM_inf": self.normM_inf,
+            "norm_H4": self.norm_H4,
+            "mu": self.mu,
+        }
+
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: Any, t_ref: float) -> Point:
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
@@ -1126,7 +1156,7 @@ class LinearFlow:
             imax=imax,
             # the rounding bound of V (_linalg.quadratic_form_rounding's, from z ⊗ z)
             Vr=float(np.abs(zz) @ self._absG0) * self._Vr_factor,
-            w2=tuple(v + e * z2 for v, e in zip(w2, self._G_err.tolist(), strict=True)),
+            w2=tuple(v + e * z2 for v, e in zip(w2, self._G_err_list, strict=True)),
         )
 
 

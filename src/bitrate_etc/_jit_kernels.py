@@ -1,0 +1,335 @@
+"""numba kernels of :mod:`bitrate_etc.jit` (imported at their first use only: this
+module imports numba). Each function mirrors one function of the reference, named in its
+docstring, operation for operation: Python's ``max(a, b)`` is ``b if b > a else a`` here
+(:func:`_pmax`), its ``min`` likewise, so that NaN goes where the reference sends it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: the positions of jit.FlowData.cst
+(
+    C_C, C_BETA, C_V0, C_VD0, C_T0, C_NU, C_NORMA, C_NORMA_INF, C_NORMA2_INF,
+    C_NORMM_INF, C_NORM_H4, C_MU, C_VR_FACTOR, C_REACH_MAX,
+) = range(14)  # fmt: skip
+#: the positions of the refinement's state vector (refine_loop's ``st``): the point's
+#: fields (the first P_FIELDS), then the loop's
+(
+    S_T, S_V, S_DV, S_D2V, S_D3V, S_Z2, S_PHI_INF, S_VD, S_DE, S_IMAX, S_VR,
+    S_T_HI, S_STEPS, S_BOOST, S_CAP, S_IT,
+) = range(16)  # fmt: skip
+STATE = 16
+P_FIELDS = 11
+
+_NU_LOG_DOMAIN = 700.0  # bounds.nu_term's switch to the log domain (handed back)
+#: why refine_loop handed the refinement back: it did not (found, or no iteration left);
+#: a NaN row sum of Φ; a ν-term near the log domain; a step beyond the Taylor
+#: polynomial's reach; a step the certificate's first bound refuses
+HAND_NONE, HAND_NAN, HAND_NU, HAND_EXPM, HAND_REFUSED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True, inline="always")
+def _pmax(a: float, b: float) -> float:
+    """Python's max(a, b)."""
+    return b if b > a else a
+
+
+@njit(cache=True, inline="always")
+def _pmin(a: float, b: float) -> float:
+    """Python's min(a, b)."""
+    return b if b < a else a
+
+
+@njit(cache=True, inline="always")
+def _exp(x: float) -> float:
+    """flow._exp."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
+@njit(cache=True)
+def _inf_norm_row(M: np.ndarray) -> tuple[float, int]:
+    """_linalg.inf_norm_row for matrices of at most 8 rows and columns."""
+    rows = M.shape[0]
+    sums = np.empty(rows)
+    total = 0.0
+    for i in range(rows):
+        s = 0.0
+        for j in range(M.shape[1]):
+            s += abs(M[i, j])
+        sums[i] = s
+        total += s
+    if total != total:
+        return math.nan, -1
+    top = sums[0]
+    for i in range(1, rows):
+        top = _pmax(top, sums[i])
+    for i in range(rows):
+        if sums[i] == top:
+            return top, i
+    return top, -1
+
+
+@njit(cache=True)
+def _nu_term(nu: float, rate: float, tau: float) -> float:
+    """bounds.nu_term below its log-domain threshold (the caller hands back beyond)."""
+    if nu == 0.0:
+        return 0.0
+    x = rate * tau
+    if abs(x) < 1e-300:
+        return nu * tau
+    return nu * (math.expm1(x) / rate)
+
+
+@njit(cache=True)
+def _point(
+    t: float, z: np.ndarray, Phi: np.ndarray, delta: float, t_ref: float,
+    cst: np.ndarray, Q5: np.ndarray, absG0: np.ndarray, G_err: np.ndarray,
+    out: np.ndarray, w2: np.ndarray,
+) -> None:  # fmt: skip
+    """flow.LinearFlow.point of the hypercube scheme: ``out`` gets (t, V, dV, d2V, d3V,
+    z2, Phi_inf, Vd, de, imax, Vr), ``w2`` the weights' ‖W z‖² bounds."""
+    N = z.shape[0]
+    zz = np.empty(N * N)
+    for i in range(N):
+        for j in range(N):
+            zz[i * N + j] = z[i] * z[j]
+    vals = zz @ Q5
+    z2 = vals[4]
+    for i in range(w2.shape[0]):
+        w2[i] = vals[5 + i] + G_err[i] * z2
+    Phi_inf, imax = _inf_norm_row(Phi)
+    de = Phi_inf * delta + _nu_term(cst[C_NU], cst[C_NORMA], t - t_ref)
+    Vd = (cst[C_VD0] - cst[C_V0]) * math.exp(-cst[C_BETA] * (t - cst[C_T0])) + cst[C_V0]
+    Vr = np.abs(zz) @ absG0 * cst[C_VR_FACTOR]
+    out[S_T], out[S_V], out[S_DV], out[S_D2V] = t, vals[0], vals[1], vals[2]
+    out[S_D3V] = vals[3]
+    out[S_Z2], out[S_PHI_INF], out[S_VD], out[S_DE] = z2, Phi_inf, Vd, de
+    out[S_IMAX], out[S_VR] = imax, Vr
+
+
+@njit(cache=True, inline="always")
+def _margin(scale: float, alpha: float, Vr: float, safety: float) -> float:
+    """events._margin."""
+    return _pmax(safety * scale, 2.0 * abs(alpha) * Vr)
+
+
+@njit(cache=True)
+def _smooth_sup(
+    alpha: float, kappa: float, a: np.ndarray, b: np.ndarray, h: float, la: float,
+    lb: float, supV2: float, beta: float, V0: float,
+) -> float:  # fmt: skip
+    """flow.LinearFlow.smooth_sup with an affine ℓ and ``supV2`` given."""
+    L = alpha * supV2 + abs(kappa) * beta * beta * (a[S_VD] - V0)
+    sa = alpha * a[S_V] + kappa * a[S_VD]
+    sb = alpha * b[S_V] + kappa * b[S_VD]
+    dsa = alpha * a[S_DV] - kappa * beta * (a[S_VD] - V0)
+    dsb = alpha * b[S_DV] - kappa * beta * (b[S_VD] - V0)
+    if la != 0.0 or lb != 0.0:  # Python's truth of floats (NaN is true)
+        dl = (lb - la) / h
+        sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
+    q = L * h * h / 8.0
+    out = _pmax(sa, sa + 0.5 * dsa * h + q)
+    out = _pmax(out, sb)
+    return _pmax(out, sb - 0.5 * dsb * h + q)
+
+
+@njit(cache=True)
+def _certified(
+    a: np.ndarray, b: np.ndarray, wa: np.ndarray, h: float, delta: float, cd: np.ndarray,
+    cst: np.ndarray, wH4: np.ndarray, wmu: np.ndarray, safety: float,
+) -> bool:  # fmt: skip
+    """events._certify's first bound (flow.phi_falling or flow.phi_sup, flow.sup_V2
+    without the block bound, events._holds per condition): True where every condition
+    holds; False where one is refused (the reference then tries its other bounds)."""
+    c, beta, V0 = cst[C_C], cst[C_BETA], cst[C_V0]
+    nA, nA2 = cst[C_NORMA_INF], cst[C_NORMA2_INF]
+    Pa, Pb = a[S_PHI_INF], b[S_PHI_INF]
+    grow = b[S_DE] - b[S_PHI_INF] * delta
+    # LinearFlow.phi_falling
+    falling = False
+    Ea = Eb = 0.0
+    if Pb < Pa:
+        q = nA2 * h * h / 8.0
+        if q < 0.5:
+            R = q * (Pa + Pb) / (1.0 - q)
+            if Pa + R <= math.sqrt(Pa * Pb) * _exp(0.5 * nA * h):
+                falling = True
+                Ea, Eb = Pa + R, Pb + R
+    if falling:
+        Da, Db = Ea * delta + grow, Eb * delta + grow
+    else:  # LinearFlow.phi_sup
+        old = math.sqrt(Pa * Pb) * _exp(0.5 * nA * h)
+        q = nA2 * h * h / 8.0
+        sup = _pmin(old, _pmax(Pa, Pb) + q * (Pa + Pb) / (1.0 - q)) if q < 0.5 else old
+        Da = Db = sup * delta + grow
+    ra, rb = math.sqrt(a[S_VD]), math.sqrt(b[S_VD])
+    # LinearFlow.sup_V2 without blocks
+    sup4 = cst[C_NORM_H4] * _exp(2.0 * _pmax(cst[C_MU], 0.0) * h) * a[S_Z2]
+    for i in range(wH4.shape[0]):
+        sup4 = _pmin(sup4, wH4[i] * _exp(2.0 * _pmax(wmu[i], 0.0) * h) * wa[i])
+    K4h = sup4 * h * h / 8.0
+    base = _pmax(abs(a[S_D2V]) + 0.5 * abs(a[S_D3V]) * h, abs(b[S_D2V]) + 0.5 * abs(b[S_D3V]) * h)
+    supV2 = base + K4h
+    Vr = _pmax(a[S_VR], b[S_VR])
+    for i in range(cd.shape[0]):
+        alpha, kappa, gamma = cd[i, 0], cd[i, 1], cd[i, 2]
+        cg = gamma / c
+        la, lb = cg * Da * ra, cg * Db * rb
+        s_up = _smooth_sup(alpha, kappa, a, b, h, la, lb, supV2, beta, V0)
+        scale = abs(alpha * a[S_V]) + abs(kappa * a[S_VD]) + la
+        if not s_up + _margin(scale, alpha, Vr, safety) < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def refine_loop(
+    st: np.ndarray, z: np.ndarray, Phi: np.ndarray, w2: np.ndarray, hit: np.ndarray,
+    cd: np.ndarray, delta: float, t_ref: float, rtol: float, newton_max: int, safety: float,
+    cst: np.ndarray, Mpow: np.ndarray, Q5: np.ndarray, absG0: np.ndarray, A: np.ndarray,
+    wH4: np.ndarray, wmu: np.ndarray, G_err: np.ndarray, reach: np.ndarray,
+) -> tuple[bool, int, bool, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """events._refine's iterations (with events._slopes, events._values, flow.step,
+    flow.advance, flow.point) while they take the common path; see jit.refine.
+
+    Returns (found, why, moved, z, Φ, w2) with the point's scalars and the loop's state in
+    ``st`` and the conditions that fired in ``hit``; ``moved``: p is not the start."""
+    N = z.shape[0]
+    n = Phi.shape[0]
+    nc = cd.shape[0]
+    c, beta, V0 = cst[C_C], cst[C_BETA], cst[C_V0]
+    nu, normA = cst[C_NU], cst[C_NORMA]
+    p = st[:P_FIELDS].copy()
+    q = np.empty(P_FIELDS)
+    wq = np.empty_like(w2)
+    g1s = np.empty(nc)
+    Ks = np.empty(nc)
+    vq = np.empty(nc)
+    moved = False
+    t_hi, steps, boost, cap = st[S_T_HI], st[S_STEPS], st[S_BOOST], st[S_CAP]
+    it = int(st[S_IT])
+    found = False
+    why = HAND_NONE
+    while it < newton_max:
+        t = p[S_T]
+        tol = rtol * _pmax(1.0, abs(t))
+        hi = t_hi - t
+        if hi <= tol:
+            found = True
+            break
+        root = math.sqrt(p[S_VD])
+        # events._slopes
+        r = int(p[S_IMAX])
+        if r < 0:
+            r = _inf_norm_row(Phi)[1]
+            if r < 0:
+                why = HAND_NAN
+                break
+        ArPhi = A[r] @ Phi
+        dPhi = 0.0
+        for j in range(n):
+            dPhi += math.copysign(1.0, Phi[r, j]) * ArPhi[j]
+        if nu != 0.0:
+            xg = normA * (t - t_ref)
+            if xg > _NU_LOG_DOMAIN:
+                why = HAND_NU
+                break
+            dgrow = nu * math.exp(xg)
+        else:
+            dgrow = 0.0
+        dde = dPhi * delta + dgrow
+        dVd = -beta * (p[S_VD] - V0)
+        d2Vd = beta * beta * (p[S_VD] - V0)
+        for i in range(nc):
+            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            g1s[i] = (
+                alpha * p[S_DV] + kappa * dVd + cg * (dde * root + p[S_DE] * dVd / (2.0 * root))
+            )
+            L = alpha * abs(p[S_D2V]) + abs(kappa) * d2Vd
+            s2 = abs(alpha * p[S_D2V] + kappa * d2Vd)
+            e2 = cg * root * delta * p[S_PHI_INF] * cst[C_NORMA2_INF]
+            Ks[i] = 0.5 * s2 + 0.25 * L + 0.75 * e2 + 1e-300
+        # the step the model proposes (events._refine)
+        sigma = math.inf
+        for i in range(nc):
+            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            de_term = cg * p[S_DE] * root
+            g = alpha * p[S_V] + kappa * p[S_VD] + de_term
+            m4 = 4.0 * _margin(
+                abs(alpha * p[S_V]) + abs(kappa * p[S_VD]) + de_term, alpha, p[S_VR],
+                safety,
+            )  # fmt: skip
+            near = g + m4 >= 0.0
+            if not near:
+                g += m4
+            elif g >= 0.0:
+                sigma = 0.0
+                break
+            K = Ks[i] * boost
+            g1 = g1s[i]
+            den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
+            root_k = -2.0 * g / den if den > 0.0 else math.inf
+            sigma = _pmin(sigma, 0.5 * root_k if near else root_k)
+        if not sigma < hi:
+            sigma = 0.5 * hi
+        sigma = _pmax(_pmin(sigma, cap), tol)
+        # flow.step: the Taylor polynomial (beyond its reach the reference's expm)
+        x = cst[C_NORMM_INF] * abs(sigma)
+        if x > cst[C_REACH_MAX]:
+            why = HAND_EXPM
+            break
+        m = 1
+        while reach[m] < x:
+            m += 1
+        coef = np.empty(m + 1)
+        coef[0] = 1.0
+        cc = 1.0
+        for k in range(1, m + 1):
+            cc = cc * sigma / k
+            coef[k] = cc
+        E = (coef @ Mpow[: m + 1]).reshape(N, N)
+        # flow.advance
+        zq = E @ z
+        Phiq = np.ascontiguousarray(E[n : 2 * n, n : 2 * n]) @ Phi
+        tq = t + sigma
+        if nu != 0.0 and normA * (tq - t_ref) > _NU_LOG_DOMAIN:
+            why = HAND_NU
+            break
+        _point(tq, zq, Phiq, delta, t_ref, cst, Q5, absG0, G_err, q, wq)
+        # events._values
+        vmax = 0.0
+        root_q = math.sqrt(q[S_VD])
+        for i in range(nc):
+            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            vq[i] = alpha * q[S_V] + kappa * q[S_VD] + cg * q[S_DE] * root_q
+            vmax = vq[i] if i == 0 else _pmax(vmax, vq[i])
+        if vmax >= 0.0:
+            steps += 1
+            t_hi = tq
+            for i in range(nc):
+                hit[i] = vq[i] >= 0.0
+            if sigma <= tol:
+                found = True
+                it += 1
+                break
+            boost *= 4.0
+            cap = 0.5 * sigma
+            it += 1
+            continue
+        if not _certified(p, q, w2, sigma, delta, cd, cst, wH4, wmu, safety):
+            why = HAND_REFUSED
+            break
+        steps += 1
+        p[:] = q
+        z, Phi = zq, Phiq
+        w2 = wq.copy()
+        moved = True
+        cap = math.inf
+        it += 1
+    st[:P_FIELDS] = p
+    st[S_T_HI], st[S_STEPS], st[S_BOOST], st[S_CAP] = t_hi, steps, boost, cap
+    st[S_IT] = it
+    return found, why, moved, z, Phi, w2

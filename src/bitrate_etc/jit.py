@@ -1,0 +1,208 @@
+"""The certified detector's refinement compiled with numba: the same arithmetic as
+:func:`bitrate_etc.events._refine`, in the same order, without Python's per-operation cost.
+
+:mod:`bitrate_etc.events` is the reference. The compiled loop
+(:func:`bitrate_etc._jit_kernels.refine_loop`) takes the refinement's common path only: a
+step proposed by the quadratic model, its point of the exact flow (the Taylor polynomial of
+:meth:`~bitrate_etc.flow.LinearFlow.step`, :meth:`~bitrate_etc.flow.LinearFlow.point` of
+the hypercube scheme), and either the values at the new point fire or the first bound of
+:func:`~bitrate_etc.events._certify` accepts the step. Anything else (a step that bound
+refuses, whose other bounds are the reference's to try; a step beyond the Taylor
+polynomial's reach; a ν-term near the log domain's threshold of
+:func:`~bitrate_etc.bounds.nu_term`) hands that iteration to the reference
+(:func:`~bitrate_etc.events._newton_iteration`) with the state the compiled loop reached,
+and the compiled loop resumes after it: the iterations are those the reference would have
+taken alone. Every operation is the reference's, in its order (IEEE binary64 without
+fast-math, Python's ``max``/``min`` on NaN, the same BLAS products on arrays of the same
+layout), so a run is the same bit for bit with or without it (``tests/unit/test_jit.py``
+compares the two on every example and on random plants).
+
+It is used where numba imports and the environment variable ``BITRATE_ETC_JIT`` is not
+``0`` when a flow first refines an event. numba caches the compiled code on disk
+(``cache=True``, beside the module or in numba's cache folder): its compilation, a few
+seconds, is paid by the first run after an installation.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ._linalg import FloatArray
+from .flow import Point
+
+if TYPE_CHECKING:
+    from .conditions import Condition
+    from .flow import LinearFlow
+
+__all__ = ["FlowData", "Refined", "data", "enabled", "refine"]
+
+#: :attr:`LinearFlow.compiled <bitrate_etc.flow.LinearFlow.compiled>` of a flow the
+#: compiled refinement does not serve
+UNUSED = "unused"
+
+
+def enabled() -> bool:
+    """The compiled refinement is used: numba imports and ``BITRATE_ETC_JIT`` is not ``0``."""
+    if os.environ.get("BITRATE_ETC_JIT", "1") == "0":
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass(frozen=True, eq=False)
+class FlowData:
+    """What the compiled refinement needs of one :class:`~bitrate_etc.flow.LinearFlow`,
+    packed once per flow: its arrays, and its scalars in ``cst`` (the positions
+    ``C_*`` of :mod:`bitrate_etc._jit_kernels`)."""
+
+    cst: FloatArray
+    Mpow: FloatArray
+    Q5: FloatArray
+    absG0: FloatArray
+    A: FloatArray
+    wH4: FloatArray
+    wmu: FloatArray
+    G_err: FloatArray
+    reach: FloatArray
+
+
+#: why the compiled loop handed a refinement back (:data:`Refined.handed`), by the
+#: kernel's HAND_* codes
+HANDED = (None, "nan", "nu-term", "expm", "refused")
+
+
+@dataclass(frozen=True)
+class Refined:
+    """The state of a refinement after the compiled iterations (:func:`refine`).
+
+    Attributes
+    ----------
+    found : bool
+        The event is at ``p`` (a step of at most the tolerance from p fired, or the
+        crossing is known to be within it), for the conditions ``hits``.
+    p, t_hi, hits, steps, boost, cap :
+        Otherwise the state of :func:`~bitrate_etc.events._refine` at the start of
+        ``iteration``, the first the reference must take (``newton_max``: none is left).
+    handed : str or None
+        Why the compiled loop stopped short: ``"refused"`` (a step the certificate's
+        first bound refuses), ``"expm"`` (a step beyond the Taylor polynomial),
+        ``"nu-term"`` (near the log domain of the ν-term), ``"nan"``; ``None``: it did not.
+    """
+
+    found: bool
+    p: Point
+    t_hi: float
+    hits: list[int]
+    steps: int
+    boost: float
+    cap: float
+    iteration: int
+    handed: str | None
+
+
+def data(flow: LinearFlow) -> FlowData | None:
+    """The packed data of ``flow`` (made at the first call, kept by the flow), or ``None``
+    where the compiled refinement is not used: not :func:`enabled`, not the hypercube's
+    batched path (``flow.batched``), n > 8 (where :func:`~bitrate_etc._linalg.inf_norm_row`
+    sums with numpy, in numpy's order) or no Taylor polynomial (M^k overflows)."""
+    fd = flow.compiled
+    if fd is None:
+        fd = UNUSED
+        if flow.batched and flow.n <= 8 and enabled():
+            inputs = flow.kernel_inputs()
+            if inputs["taylor_ok"]:
+                fd = _pack(flow, inputs)
+        flow.compiled = fd
+    return None if fd is UNUSED else fd
+
+
+def _pack(flow: LinearFlow, f: dict[str, Any]) -> FlowData:
+    from . import _jit_kernels as K
+
+    d = flow.design
+    k = d.constants
+    cst = np.empty(K.C_REACH_MAX + 1)
+    cst[K.C_C], cst[K.C_BETA], cst[K.C_V0], cst[K.C_VD0], cst[K.C_T0] = (
+        d.c, k.beta, k.V0, d.Vd0, d.t0,
+    )  # fmt: skip
+    cst[K.C_NU], cst[K.C_NORMA], cst[K.C_NORMA_INF] = f["nu"], f["normA"], f["normA_inf"]
+    cst[K.C_NORMA2_INF], cst[K.C_NORMM_INF] = f["normA2_inf"], f["normM_inf"]
+    cst[K.C_NORM_H4], cst[K.C_MU], cst[K.C_VR_FACTOR] = f["norm_H4"], f["mu"], f["Vr_factor"]
+    cst[K.C_REACH_MAX] = f["reach_max"]
+    names = ("Mpow", "Q5", "absG0", "A", "wH4", "wmu", "G_err", "reach")
+    return FlowData(cst=cst, **{name: f[name] for name in names})
+
+
+def refine(
+    fd: FlowData,
+    conds: tuple[Condition, ...],
+    p: Point,
+    t_hi: float,
+    hits: list[int],
+    steps: int,
+    boost: float,
+    cap: float,
+    iteration: int,
+    delta: float,
+    t_ref: float,
+    rtol: float,
+    newton_max: int,
+    safety: float,
+) -> Refined:
+    """The iterations of :func:`~bitrate_etc.events._refine` from its state at the start
+    of iteration ``iteration`` (``p``, ``t_hi``, ``hits``, ``steps``, ``boost``, ``cap``:
+    ``events._Newton``) while they take the common path, up to ``newton_max``;
+    ``safety``: the certificate's relative margin (``events._SAFETY``).
+
+    See :class:`Refined`."""
+    from . import _jit_kernels as K
+
+    n = p.Phi.shape[0]
+    st = np.empty(K.STATE)
+    st[K.S_T], st[K.S_V], st[K.S_DV], st[K.S_D2V], st[K.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
+    st[K.S_Z2], st[K.S_PHI_INF], st[K.S_VD], st[K.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
+    st[K.S_IMAX], st[K.S_VR], st[K.S_T_HI] = p.imax, p.Vr, t_hi
+    st[K.S_STEPS], st[K.S_BOOST], st[K.S_CAP], st[K.S_IT] = steps, boost, cap, iteration
+    cd = np.array([[k.alpha, k.kappa, k.gamma] for k in conds], dtype=float)
+    hit = np.zeros(len(conds), dtype=np.bool_)
+    hit[hits] = True
+    found, why, moved, z, Phi, w2 = K.refine_loop(
+        st, np.ascontiguousarray(p.z), np.ascontiguousarray(p.Phi),
+        np.array(p.w2, dtype=float), hit, cd, delta, t_ref, rtol, newton_max, safety,
+        fd.cst, fd.Mpow, fd.Q5, fd.absG0, fd.A, fd.wH4, fd.wmu, fd.G_err, fd.reach,
+    )  # fmt: skip
+    if moved:
+        p = Point(
+            t=float(st[K.S_T]),
+            z=z,
+            Phi=Phi.reshape(n, n),
+            V=float(st[K.S_V]),
+            dV=float(st[K.S_DV]),
+            d2V=float(st[K.S_D2V]),
+            z2=float(st[K.S_Z2]),
+            Phi_inf=float(st[K.S_PHI_INF]),
+            Vd=float(st[K.S_VD]),
+            de=float(st[K.S_DE]),
+            d3V=float(st[K.S_D3V]),
+            imax=int(st[K.S_IMAX]),
+            Vr=float(st[K.S_VR]),
+            w2=tuple(w2.tolist()),
+        )
+    return Refined(
+        found=bool(found),
+        p=p,
+        t_hi=float(st[K.S_T_HI]),
+        hits=[i for i in range(len(conds)) if hit[i]],
+        steps=int(st[K.S_STEPS]),
+        boost=float(st[K.S_BOOST]),
+        cap=float(st[K.S_CAP]),
+        iteration=int(st[K.S_IT]),
+        handed=HANDED[why],
+    )

@@ -1,0 +1,137 @@
+"""The compiled refinement (bitrate_etc.jit) against its reference (events._refine): the
+same runs bit for bit, on every example the batched detector serves and on random plants,
+with the hand-backs to the reference exercised."""
+
+from __future__ import annotations
+
+import collections
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import bitrate_etc as be
+from bitrate_etc import jit
+from bitrate_etc.experiment import parse_experiment
+from bitrate_etc.sweep.campaign import CampaignSpec, campaign_runs
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = sorted(
+    p
+    for folder in ("paper", "compare", "reliability", "tutorial")
+    for p in (ROOT / "examples" / folder).glob("*.toml")
+    if "precision" not in p.name  # a refusal: nothing to run
+)
+
+
+def _fingerprint(res: be.SimulationResult) -> tuple[Any, ...]:
+    return (
+        [(t.t, t.bits, t.payload) for t in res.transmissions],
+        res.trajectory.x.tobytes(),
+        res.summary.steps,
+        str(res.status),
+        [(m.name, m.ok, m.worst) for m in res.monitors],
+    )
+
+
+@pytest.fixture
+def calls(monkeypatch: pytest.MonkeyPatch) -> collections.Counter[str]:
+    """How the compiled refinement's calls ended (``found`` or why it handed back)."""
+    out: collections.Counter[str] = collections.Counter()
+    real = jit.refine
+
+    def counted(*args: Any, **kwargs: Any) -> jit.Refined:
+        r = real(*args, **kwargs)
+        out["found" if r.found else str(r.handed)] += 1
+        return r
+
+    monkeypatch.setattr(jit, "refine", counted)
+    return out
+
+
+def _both(monkeypatch: pytest.MonkeyPatch, run: Any) -> tuple[Any, Any]:
+    monkeypatch.setenv("BITRATE_ETC_JIT", "0")
+    reference = run()
+    monkeypatch.delenv("BITRATE_ETC_JIT")
+    return reference, run()
+
+
+def test_the_switch() -> None:
+    assert jit.enabled()  # numba is a dependency
+
+
+def test_the_switch_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("BITRATE_ETC_JIT", "0")
+    assert not jit.enabled()
+    exp = be.load_experiment(ROOT / "examples" / "paper" / "inst-p12.toml")
+    from bitrate_etc.build import design_from_experiment
+    from bitrate_etc.disturbance import ZeroDisturbance
+    from bitrate_etc.flow import LinearFlow
+
+    flow = LinearFlow(design_from_experiment(exp), ZeroDisturbance(2))
+    assert jit.data(flow) is None and flow.compiled == jit.UNUSED
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: f"{p.parent.name}/{p.stem}")
+def test_every_example_is_the_reference_bit_for_bit(
+    path: Path, monkeypatch: pytest.MonkeyPatch, calls: collections.Counter[str]
+) -> None:
+    exp = be.load_experiment(path)
+    reference, compiled = _both(monkeypatch, lambda: _fingerprint(be.simulate(exp)))
+    assert compiled == reference
+
+
+def test_the_examples_use_it_and_hand_back(
+    monkeypatch: pytest.MonkeyPatch, calls: collections.Counter[str]
+) -> None:
+    """The compiled loop finds events, and hands steps beyond its Taylor polynomial and
+    steps its first bound refuses to the reference, then resumes (each kind is seen)."""
+    for name in ("paper/inst-p12", "paper/delayed-disturbed", "reliability/finite-late-3state"):
+        be.simulate(be.load_experiment(ROOT / "examples" / f"{name}.toml"))
+    assert calls["found"] > 0 and calls["refused"] > 0 and calls["expm"] > 0, calls
+
+
+def test_random_plants_are_the_reference_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch, calls: collections.Counter[str]
+) -> None:
+    runs = campaign_runs(CampaignSpec(seed=2061, plants=12, horizon=6.0, families="wide"))
+
+    def all_runs() -> list[Any]:
+        out: list[Any] = []
+        for i, run in enumerate(runs):
+            try:
+                res = be.simulate(parse_experiment({"title": "jit", **run}), seed=i)
+            except be.BitrateEtcError as exc:
+                out.append(type(exc).__name__)
+                continue
+            out.append(_fingerprint(res))
+        return out
+
+    reference, compiled = _both(monkeypatch, all_runs)
+    assert compiled == reference
+    assert calls["found"] > 10, calls
+
+
+def test_the_point_fields_are_the_flows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled loop's certified points are LinearFlow.point's, field for field."""
+    from bitrate_etc import events
+
+    seen: list[tuple[Any, Any]] = []
+    real = events._refine
+
+    def check(flow: Any, conds: Any, a: Any, b: Any, *rest: Any) -> Any:
+        out = real(flow, conds, a, b, *rest)
+        p = out[1]
+        if p is not a:
+            q = flow.point(p.t, p.z, p.Phi, rest[1], rest[2])
+            seen.append((p, q))
+        return out
+
+    monkeypatch.setattr(events, "_refine", check)
+    be.simulate(be.load_experiment(ROOT / "examples" / "paper" / "delayed-disturbed.toml"))
+    assert len(seen) > 5
+    for p, q in seen:
+        for f in ("t", "V", "dV", "d2V", "d3V", "z2", "Phi_inf", "Vd", "de", "imax", "Vr", "w2"):
+            assert getattr(p, f) == getattr(q, f), f
+        assert np.array_equal(p.z, q.z) and np.array_equal(p.Phi, q.Phi)
