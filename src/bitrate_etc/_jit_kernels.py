@@ -10,25 +10,58 @@ import math
 import numpy as np
 from numba import njit
 
-#: the positions of jit.FlowData.cst
-(
-    C_C, C_BETA, C_V0, C_VD0, C_T0, C_NU, C_NORMA, C_NORMA_INF, C_NORMA2_INF,
-    C_NORMM_INF, C_NORM_H4, C_MU, C_VR_FACTOR, C_REACH_MAX,
-) = range(14)  # fmt: skip
-#: the positions of the refinement's state vector (refine_loop's ``st``): the point's
-#: fields (the first P_FIELDS), then the loop's
-(
-    S_T, S_V, S_DV, S_D2V, S_D3V, S_Z2, S_PHI_INF, S_VD, S_DE, S_IMAX, S_VR,
-    S_T_HI, S_STEPS, S_BOOST, S_CAP, S_IT,
-) = range(16)  # fmt: skip
-STATE = 16
-P_FIELDS = 11
+from ._jit_layout import (
+    C_BETA,
+    C_C,
+    C_MU,
+    C_NORM_H4,
+    C_NORMA,
+    C_NORMA2_INF,
+    C_NORMA_INF,
+    C_NORMM_INF,
+    C_NU,
+    C_REACH_MAX,
+    C_T0,
+    C_V0,
+    C_VD0,
+    C_VR_FACTOR,
+    CO_ABS_KAPPA,
+    CO_ALPHA,
+    CO_CG,
+    CO_KAPPA,
+    CO_KAPPA_B,
+    CO_KAPPA_B2,
+    F_EXP_HALF,
+    F_H,
+    F_H2_8,
+    F_HALF,
+    F_K4,
+    F_Q_RATIO,
+    HAND_EXPM,
+    HAND_NAN,
+    HAND_NONE,
+    HAND_NU,
+    HAND_REFUSED,
+    P_FIELDS,
+    S_BOOST,
+    S_CAP,
+    S_D2V,
+    S_D3V,
+    S_DE,
+    S_DV,
+    S_IMAX,
+    S_IT,
+    S_PHI_INF,
+    S_STEPS,
+    S_T,
+    S_T_HI,
+    S_V,
+    S_VD,
+    S_VR,
+    S_Z2,
+)
 
 _NU_LOG_DOMAIN = 700.0  # bounds.nu_term's switch to the log domain (handed back)
-#: why refine_loop handed the refinement back: it did not (found, or no iteration left);
-#: a NaN row sum of Φ; a ν-term near the log domain; a step beyond the Taylor
-#: polynomial's reach; a step the certificate's first bound refuses
-HAND_NONE, HAND_NAN, HAND_NU, HAND_EXPM, HAND_REFUSED = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, inline="always")
@@ -333,3 +366,89 @@ def refine_loop(
     st[S_T_HI], st[S_STEPS], st[S_BOOST], st[S_CAP] = t_hi, steps, boost, cap
     st[S_IT] = it
     return found, why, moved, z, Phi, w2
+
+
+@njit(cache=True, inline="always")
+def _npmax(a: float, b: float) -> float:
+    """numpy's maximum(a, b): NaN propagates."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit(cache=True, inline="always")
+def _npmin(a: float, b: float) -> float:
+    """numpy's minimum(a, b): NaN propagates."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@njit(cache=True)
+def batch_bounds(
+    V: np.ndarray, dV: np.ndarray, d2V: np.ndarray, d3V: np.ndarray, z2: np.ndarray,
+    w2: np.ndarray, Vd: np.ndarray, de: np.ndarray, Phi_inf: np.ndarray, grow: np.ndarray,
+    Vr: np.ndarray, fac: np.ndarray, k4w: np.ndarray, interp: bool, co: np.ndarray,
+    delta: float, V0: float, safety: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """events._batch_bounds without the block bound, element by element in numpy's
+    order: the batch's points (V .. Vr; ``grow`` empty where ν = 0), the steps' factors
+    ``fac`` (rows F_*: StepFactors.per_step) and ``k4w`` (a row per weight), the
+    conditions' coefficients ``co`` (rows CO_*: events._Coef.rows). Returns (gmax, ub)
+    as the reference does."""
+    m = V.shape[0] - 1  # steps
+    nc = co.shape[1]
+    nw = w2.shape[0]
+    gmax = np.empty(m + 1)
+    root = np.empty(m + 1)
+    s = np.empty((nc, m + 1))
+    for j in range(m + 1):
+        root[j] = math.sqrt(Vd[j])
+        for i in range(nc):
+            s[i, j] = co[CO_ALPHA, i] * V[j] + co[CO_KAPPA, i] * Vd[j]
+            g = s[i, j] + co[CO_CG, i] * (de[j] * root[j])
+            gmax[j] = g if i == 0 else _npmax(gmax[j], g)
+    ub = np.empty((nc, m))
+    for j in range(m):
+        Pa, Pb = Phi_inf[j], Phi_inf[j + 1]
+        Dphi = math.sqrt(Pa * Pb) * fac[F_EXP_HALF, j]
+        Ea = Eb = Dphi
+        if interp:
+            R = fac[F_Q_RATIO, j] * (Pa + Pb)
+            falling = (Pb < Pa) and (Pa + R <= Dphi)
+            Dphi = _npmin(Dphi, _npmax(Pa, Pb) + R)
+            Ea = Eb = Dphi
+            if falling:
+                Ea, Eb = Pa + R, Pb + R
+        Da, Db = Ea * delta, Eb * delta
+        if grow.shape[0] > 0:
+            Da, Db = Da + grow[j + 1], Db + grow[j + 1]
+        K4h = fac[F_K4, j] * z2[j]
+        for i in range(nw):
+            K4h = _npmin(K4h, k4w[i, j] * w2[i, j])
+        half = fac[F_HALF, j]
+        supV2 = _npmax(abs(d2V[j]) + half * abs(d3V[j]), abs(d2V[j + 1]) + half * abs(d3V[j + 1]))
+        supV2 = supV2 + K4h
+        Vd0a, Vd0b = Vd[j] - V0, Vd[j + 1] - V0
+        h, h2_8 = fac[F_H, j], fac[F_H2_8, j]
+        Vrmax = _npmax(Vr[j], Vr[j + 1])
+        for i in range(nc):
+            alpha, kappa_b = co[CO_ALPHA, i], co[CO_KAPPA_B, i]
+            q = (alpha * supV2 + co[CO_KAPPA_B2, i] * Vd0a) * h2_8
+            dsa = alpha * dV[j] - kappa_b * Vd0a
+            dsb = alpha * dV[j + 1] - kappa_b * Vd0b
+            la = co[CO_CG, i] * Da * root[j]
+            lb = co[CO_CG, i] * Db * root[j + 1]
+            dl = (lb - la) / h
+            sa = s[i, j] + la
+            sb = s[i, j + 1] + lb
+            up = _npmax(
+                _npmax(sa, sa + half * (dsa + dl) + q), _npmax(sb, sb - half * (dsb + dl) + q)
+            )
+            scale = alpha * abs(V[j]) + co[CO_ABS_KAPPA, i] * Vd[j] + la
+            ub[i, j] = up + _npmax(safety * scale, 2.0 * abs(alpha) * Vrmax)
+    return gmax, ub

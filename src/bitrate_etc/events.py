@@ -87,6 +87,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import jit
+from ._jit_layout import (
+    CO_ABS_KAPPA,
+    CO_ALPHA,
+    CO_CG,
+    CO_KAPPA,
+    CO_KAPPA_B,
+    CO_KAPPA_B2,
+    COEF_ROWS,
+)
 from ._linalg import FloatArray, inf_norm_row, row_max
 from .coding.base import BestSpec, CodingScheme, ThresholdCoding
 from .conditions import Condition, Reason
@@ -292,6 +301,15 @@ class _Coef:
         self.abs_kappa = np.abs(self.kappa)
         self.kappa_b = self.kappa * beta  # κ β
         self.kappa_b2 = self.abs_kappa * beta * beta  # |κ| β²
+        #: the same as rows, a column per condition (the compiled certificate's layout,
+        #: :mod:`bitrate_etc._jit_layout` CO_*)
+        self.rows = np.empty((COEF_ROWS, len(conds)))
+        for r, col in (
+            (CO_ALPHA, self.alpha), (CO_KAPPA, self.kappa), (CO_CG, self.cg),
+            (CO_ABS_KAPPA, self.abs_kappa), (CO_KAPPA_B, self.kappa_b),
+            (CO_KAPPA_B2, self.kappa_b2),
+        ):  # fmt: skip
+            self.rows[r] = col[:, 0]
 
 
 def _certify_batch(
@@ -322,9 +340,28 @@ def _certify_batch_terms(
     delta: float,
     blocks: bool = False,
 ) -> tuple[NDArray[np.bool_], FloatArray, NDArray[np.bool_]]:
-    """The body of :func:`_certify_batch`."""
+    """The body of :func:`_certify_batch`: the decisions from :func:`_batch_bounds`."""
+    gmax, ub = _batch_bounds(flow, co, B, h, delta, blocks)
+    bad: NDArray[np.bool_] = ~(ub < 0.0)  # NaN is refused too
+    ok: NDArray[np.bool_] = (gmax[1:] < 0.0) & ~_rows_any(bad)
+    return ok, gmax, bad
+
+
+def _batch_bounds(
+    flow: LinearFlow,
+    co: _Coef,
+    B: Batch,
+    h: float | FloatArray,
+    delta: float,
+    blocks: bool = False,
+) -> tuple[FloatArray, FloatArray]:
+    """(max g per point, each condition's upper bound over each step plus its margin:
+    certified where negative), compiled where :mod:`bitrate_etc.jit` applies and the
+    block bound is not asked for (the same arithmetic, element by element)."""
     d = flow.design
     V0 = d.V0
+    if not blocks and jit.data(flow) is not None:
+        return jit.batch_bounds(co.rows, B, delta, V0, _SAFETY)
     hc = B.hc
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
@@ -376,9 +413,7 @@ def _certify_batch_terms(
     scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
     # _margin on arrays: the rounding bound of V at either end of each step
     margin = np.maximum(_SAFETY * scale, 2.0 * np.abs(co.alpha) * np.maximum(B.Vr[:-1], B.Vr[1:]))
-    bad: NDArray[np.bool_] = ~(up + margin < 0.0)  # NaN is refused too
-    ok: NDArray[np.bool_] = (gmax[1:] < 0.0) & ~_rows_any(bad)
-    return ok, gmax, bad
+    return gmax, up + margin
 
 
 def _rows_any(X: NDArray[np.bool_]) -> NDArray[np.bool_]:

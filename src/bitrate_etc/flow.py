@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.linalg import expm
 
+from ._jit_layout import F_EXP_HALF, F_H, F_H2_8, F_HALF, F_K4, F_Q_RATIO, STEP_ROWS
 from ._linalg import (
     FloatArray,
     Memo,
@@ -157,6 +158,10 @@ class StepFactors:
     #: (:meth:`BlockBound.sup4_rows`; None without a block bound)
     blk_growth: FloatArray | None = None
     blk_c: float | FloatArray = 0.0
+    #: half, h2_8, exp_half, q_ratio, k4 and h as rows, a column per step (the compiled
+    #: certificate's layout, :mod:`bitrate_etc._jit_layout` F_*), and k4w a row per weight
+    per_step: FloatArray | None = None
+    k4w_rows: FloatArray | None = None
 
 
 @dataclass(slots=True)
@@ -1069,18 +1074,28 @@ class LinearFlow:
                 h = np.concatenate((np.full(count, hj), np.full(tail, 2.0 * hj)))
             qf = self.normA2_inf * h * h / 8.0
             interp = bool(np.max(qf) < 0.5)
+            half, h2_8 = 0.5 * h, h * h / 8.0
+            exp_half = _exps(0.5 * self.normA_inf * h)
+            q_ratio = qf / (1.0 - qf) if interp else qf
+            k4 = self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0
+            k4w = tuple(w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights)
+            per_step = np.empty((STEP_ROWS, count + tail))
+            per_step[F_HALF], per_step[F_H2_8], per_step[F_EXP_HALF] = half, h2_8, exp_half
+            per_step[F_Q_RATIO], per_step[F_K4], per_step[F_H] = q_ratio, k4, h
+            k4w_rows = np.empty((len(k4w), count + tail))
+            k4w_rows[:] = np.asarray(k4w, dtype=float).reshape(len(k4w), -1) if k4w else 0.0
             hc = StepFactors(
                 scalar=not tail,
-                half=0.5 * h,
-                h2_8=h * h / 8.0,
-                exp_half=_exps(0.5 * self.normA_inf * h),
+                half=half,
+                h2_8=h2_8,
+                exp_half=exp_half,
                 interp=interp,
-                q_ratio=qf / (1.0 - qf) if interp else qf,
-                k4=self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0,
-                k4w=tuple(
-                    w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights
-                ),
+                q_ratio=q_ratio,
+                k4=k4,
+                k4w=k4w,
                 **self._block_factors(h),
+                per_step=per_step,
+                k4w_rows=k4w_rows,
             )
             hit = self._factors[key] = (h, hc)
         return hit

@@ -1,5 +1,7 @@
-"""The certified detector's refinement compiled with numba: the same arithmetic as
-:func:`bitrate_etc.events._refine`, in the same order, without Python's per-operation cost.
+"""The certified detector's inner loops compiled with numba: the refinement of
+:func:`bitrate_etc.events._refine` and the batched certificate's bounds of
+:func:`bitrate_etc.events._batch_bounds`, with the reference's arithmetic in its order,
+without Python's per-operation cost.
 
 :mod:`bitrate_etc.events` is the reference. The compiled loop
 (:func:`bitrate_etc._jit_kernels.refine_loop`) takes the refinement's common path only: a
@@ -12,13 +14,17 @@ polynomial's reach; a ν-term near the log domain's threshold of
 :func:`~bitrate_etc.bounds.nu_term`) hands that iteration to the reference
 (:func:`~bitrate_etc.events._newton_iteration`) with the state the compiled loop reached,
 and the compiled loop resumes after it: the iterations are those the reference would have
-taken alone. Every operation is the reference's, in its order (IEEE binary64 without
-fast-math, Python's ``max``/``min`` on NaN, the same BLAS products on arrays of the same
+taken alone. The batched certificate's bounds are compiled whole
+(:func:`bitrate_etc._jit_kernels.batch_bounds`, element by element), but for their retry
+with the block-by-block bound of the fourth derivative of V
+(:class:`~bitrate_etc.flow.BlockBound`), which stays the reference's. Every operation is
+the reference's, in its order (IEEE binary64 without fast-math, Python's ``max``/``min``
+and numpy's ``maximum``/``minimum`` on NaN, the same BLAS products on arrays of the same
 layout), so a run is the same bit for bit with or without it (``tests/unit/test_jit.py``
-compares the two on every example and on random plants).
+compares the two on every example and on random plants, and the bounds batch by batch).
 
 It is used where numba imports and the environment variable ``BITRATE_ETC_JIT`` is not
-``0`` when a flow first refines an event. numba caches the compiled code on disk
+``0`` when a flow first certifies a batch. numba caches the compiled code on disk
 (``cache=True``, beside the module or in numba's cache folder): its compilation, a few
 seconds, is paid by the first run after an installation.
 """
@@ -31,14 +37,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import _jit_layout as L
 from ._linalg import FloatArray
 from .flow import Point
 
 if TYPE_CHECKING:
     from .conditions import Condition
-    from .flow import LinearFlow
+    from .flow import Batch, LinearFlow
 
-__all__ = ["FlowData", "Refined", "data", "enabled", "refine"]
+__all__ = ["FlowData", "Refined", "batch_bounds", "data", "enabled", "refine"]
 
 #: :attr:`LinearFlow.compiled <bitrate_etc.flow.LinearFlow.compiled>` of a flow the
 #: compiled refinement does not serve
@@ -124,18 +131,16 @@ def data(flow: LinearFlow) -> FlowData | None:
 
 
 def _pack(flow: LinearFlow, f: dict[str, Any]) -> FlowData:
-    from . import _jit_kernels as K
-
     d = flow.design
     k = d.constants
-    cst = np.empty(K.C_REACH_MAX + 1)
-    cst[K.C_C], cst[K.C_BETA], cst[K.C_V0], cst[K.C_VD0], cst[K.C_T0] = (
+    cst = np.empty(L.CST)
+    cst[L.C_C], cst[L.C_BETA], cst[L.C_V0], cst[L.C_VD0], cst[L.C_T0] = (
         d.c, k.beta, k.V0, d.Vd0, d.t0,
     )  # fmt: skip
-    cst[K.C_NU], cst[K.C_NORMA], cst[K.C_NORMA_INF] = f["nu"], f["normA"], f["normA_inf"]
-    cst[K.C_NORMA2_INF], cst[K.C_NORMM_INF] = f["normA2_inf"], f["normM_inf"]
-    cst[K.C_NORM_H4], cst[K.C_MU], cst[K.C_VR_FACTOR] = f["norm_H4"], f["mu"], f["Vr_factor"]
-    cst[K.C_REACH_MAX] = f["reach_max"]
+    cst[L.C_NU], cst[L.C_NORMA], cst[L.C_NORMA_INF] = f["nu"], f["normA"], f["normA_inf"]
+    cst[L.C_NORMA2_INF], cst[L.C_NORMM_INF] = f["normA2_inf"], f["normM_inf"]
+    cst[L.C_NORM_H4], cst[L.C_MU], cst[L.C_VR_FACTOR] = f["norm_H4"], f["mu"], f["Vr_factor"]
+    cst[L.C_REACH_MAX] = f["reach_max"]
     names = ("Mpow", "Q5", "absG0", "A", "wH4", "wmu", "G_err", "reach")
     return FlowData(cst=cst, **{name: f[name] for name in names})
 
@@ -165,11 +170,11 @@ def refine(
     from . import _jit_kernels as K
 
     n = p.Phi.shape[0]
-    st = np.empty(K.STATE)
-    st[K.S_T], st[K.S_V], st[K.S_DV], st[K.S_D2V], st[K.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
-    st[K.S_Z2], st[K.S_PHI_INF], st[K.S_VD], st[K.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
-    st[K.S_IMAX], st[K.S_VR], st[K.S_T_HI] = p.imax, p.Vr, t_hi
-    st[K.S_STEPS], st[K.S_BOOST], st[K.S_CAP], st[K.S_IT] = steps, boost, cap, iteration
+    st = np.empty(L.STATE)
+    st[L.S_T], st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
+    st[L.S_Z2], st[L.S_PHI_INF], st[L.S_VD], st[L.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
+    st[L.S_IMAX], st[L.S_VR], st[L.S_T_HI] = p.imax, p.Vr, t_hi
+    st[L.S_STEPS], st[L.S_BOOST], st[L.S_CAP], st[L.S_IT] = steps, boost, cap, iteration
     cd = np.array([[k.alpha, k.kappa, k.gamma] for k in conds], dtype=float)
     hit = np.zeros(len(conds), dtype=np.bool_)
     hit[hits] = True
@@ -180,29 +185,50 @@ def refine(
     )  # fmt: skip
     if moved:
         p = Point(
-            t=float(st[K.S_T]),
+            t=float(st[L.S_T]),
             z=z,
             Phi=Phi.reshape(n, n),
-            V=float(st[K.S_V]),
-            dV=float(st[K.S_DV]),
-            d2V=float(st[K.S_D2V]),
-            z2=float(st[K.S_Z2]),
-            Phi_inf=float(st[K.S_PHI_INF]),
-            Vd=float(st[K.S_VD]),
-            de=float(st[K.S_DE]),
-            d3V=float(st[K.S_D3V]),
-            imax=int(st[K.S_IMAX]),
-            Vr=float(st[K.S_VR]),
+            V=float(st[L.S_V]),
+            dV=float(st[L.S_DV]),
+            d2V=float(st[L.S_D2V]),
+            z2=float(st[L.S_Z2]),
+            Phi_inf=float(st[L.S_PHI_INF]),
+            Vd=float(st[L.S_VD]),
+            de=float(st[L.S_DE]),
+            d3V=float(st[L.S_D3V]),
+            imax=int(st[L.S_IMAX]),
+            Vr=float(st[L.S_VR]),
             w2=tuple(w2.tolist()),
         )
     return Refined(
         found=bool(found),
         p=p,
-        t_hi=float(st[K.S_T_HI]),
+        t_hi=float(st[L.S_T_HI]),
         hits=[i for i in range(len(conds)) if hit[i]],
-        steps=int(st[K.S_STEPS]),
-        boost=float(st[K.S_BOOST]),
-        cap=float(st[K.S_CAP]),
-        iteration=int(st[K.S_IT]),
+        steps=int(st[L.S_STEPS]),
+        boost=float(st[L.S_BOOST]),
+        cap=float(st[L.S_CAP]),
+        iteration=int(st[L.S_IT]),
         handed=HANDED[why],
     )
+
+
+_NO_GROWTH = np.zeros(0)
+
+
+def batch_bounds(
+    co_rows: FloatArray, B: Batch, delta: float, V0: float, safety: float
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`~bitrate_etc.events._batch_bounds` of a batch without the block bound,
+    compiled (:func:`bitrate_etc._jit_kernels.batch_bounds`): (max g per point, each
+    condition's bound plus margin per step), the reference's values."""
+    from . import _jit_kernels as K
+
+    hc = B.hc
+    assert hc.per_step is not None and hc.k4w_rows is not None
+    grow = _NO_GROWTH if B.grow is None else B.grow
+    out: tuple[FloatArray, FloatArray] = K.batch_bounds(
+        B.V, B.dV, B.d2V, B.d3V, B.z2, B.w2, B.Vd, B.de, B.Phi_inf, grow, B.Vr,
+        hc.per_step, hc.k4w_rows, hc.interp, co_rows, delta, V0, safety,
+    )  # fmt: skip
+    return out

@@ -135,3 +135,51 @@ def test_the_point_fields_are_the_flows(monkeypatch: pytest.MonkeyPatch) -> None
         for f in ("t", "V", "dV", "d2V", "d3V", "z2", "Phi_inf", "Vd", "de", "imax", "Vr", "w2"):
             assert getattr(p, f) == getattr(q, f), f
         assert np.array_equal(p.z, q.z) and np.array_equal(p.Phi, q.Phi)
+
+
+def _reference_bounds(flow: Any, co: Any, B: Any, delta: float) -> Any:
+    from bitrate_etc import events
+
+    kept = flow.compiled
+    flow.compiled = jit.UNUSED
+    try:
+        return events._batch_bounds(flow, co, B, B.h, delta)
+    finally:
+        flow.compiled = kept
+
+
+def _same(x: Any, y: Any) -> bool:
+    return all(np.array_equal(a, b, equal_nan=True) for a, b in zip(x, y, strict=True))
+
+
+def test_the_batch_bounds_are_the_reference_on_every_batch(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Every batch of a few runs (both shapes: equal steps, and a tail of doubled ones),
+    and the same batches with a box beyond binary64 (d_e = inf: the NaN terms the
+    reference refuses): max g and every condition's bound, value for value."""
+    import dataclasses
+
+    from bitrate_etc import events
+
+    seen: list[int] = []
+    real = events._batch_bounds
+
+    def check(flow: Any, co: Any, B: Any, h: Any, delta: float, blocks: bool = False) -> Any:
+        out = real(flow, co, B, h, delta, blocks)
+        if not blocks and jit.data(flow) is not None:
+            assert _same(out, _reference_bounds(flow, co, B, delta))
+            far = np.arange(len(B.de)) > 2
+            broken = dataclasses.replace(
+                B, de=np.where(far, np.inf, B.de), Phi_inf=np.where(far, np.inf, B.Phi_inf)
+            )
+            compiled = jit.batch_bounds(co.rows, broken, delta, flow.design.V0, events._SAFETY)
+            assert _same(compiled, _reference_bounds(flow, co, broken, delta))
+            assert not (compiled[1][:, 2:] < 0.0).any()  # refused, NaN or not
+            seen.append(int(B.hc.scalar))
+        return out
+
+    monkeypatch.setattr(events, "_batch_bounds", check)
+    for name in ("paper/delayed-disturbed", "compare/real-3", "reliability/finite-late-3state"):
+        be.simulate(be.load_experiment(ROOT / "examples" / f"{name}.toml"))
+    assert seen.count(1) >= 3 and seen.count(0) >= 10, seen

@@ -308,7 +308,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("build",),
     ("network", "network.frame", "network.nodes", "network.emulator", "network.clock",
      "network.udp", "network.errors"),
-    ("flow", "numerical", "_jit_kernels", "jit", "events", "kernel", "loop", "threshold_loop",
+    ("_jit_layout", "flow", "numerical", "_jit_kernels", "jit", "events", "kernel", "loop", "threshold_loop",
      "timetriggered"),
     ("comparison", "report", "paper", "plots", "export", "sweep", "examples",
      "network.runtime", "network.node", "network.roles", "network.processes", "network.launcher",
