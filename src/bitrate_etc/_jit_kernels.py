@@ -12,7 +12,6 @@ from numba import njit
 
 from ._jit_layout import (
     C_BETA,
-    C_C,
     C_MU,
     C_NORM_H4,
     C_NORMA,
@@ -171,13 +170,13 @@ def _smooth_sup(
 
 @njit(cache=True)
 def _certified(
-    a: np.ndarray, b: np.ndarray, wa: np.ndarray, h: float, delta: float, cd: np.ndarray,
+    a: np.ndarray, b: np.ndarray, wa: np.ndarray, h: float, delta: float, co: np.ndarray,
     cst: np.ndarray, wH4: np.ndarray, wmu: np.ndarray, safety: float,
 ) -> bool:  # fmt: skip
     """events._certify's first bound (flow.phi_falling or flow.phi_sup, flow.sup_V2
     without the block bound, events._holds per condition): True where every condition
     holds; False where one is refused (the reference then tries its other bounds)."""
-    c, beta, V0 = cst[C_C], cst[C_BETA], cst[C_V0]
+    beta, V0 = cst[C_BETA], cst[C_V0]
     nA, nA2 = cst[C_NORMA_INF], cst[C_NORMA2_INF]
     Pa, Pb = a[S_PHI_INF], b[S_PHI_INF]
     grow = b[S_DE] - b[S_PHI_INF] * delta
@@ -207,9 +206,8 @@ def _certified(
     base = _pmax(abs(a[S_D2V]) + 0.5 * abs(a[S_D3V]) * h, abs(b[S_D2V]) + 0.5 * abs(b[S_D3V]) * h)
     supV2 = base + K4h
     Vr = _pmax(a[S_VR], b[S_VR])
-    for i in range(cd.shape[0]):
-        alpha, kappa, gamma = cd[i, 0], cd[i, 1], cd[i, 2]
-        cg = gamma / c
+    for i in range(co.shape[1]):
+        alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
         la, lb = cg * Da * ra, cg * Db * rb
         s_up = _smooth_sup(alpha, kappa, a, b, h, la, lb, supV2, beta, V0)
         scale = abs(alpha * a[S_V]) + abs(kappa * a[S_VD]) + la
@@ -221,7 +219,7 @@ def _certified(
 @njit(cache=True)
 def refine_loop(
     st: np.ndarray, z: np.ndarray, Phi: np.ndarray, w2: np.ndarray, hit: np.ndarray,
-    cd: np.ndarray, delta: float, t_ref: float, rtol: float, newton_max: int, safety: float,
+    co: np.ndarray, delta: float, t_ref: float, rtol: float, newton_max: int, safety: float,
     cst: np.ndarray, Mpow: np.ndarray, Q5: np.ndarray, absG0: np.ndarray, A: np.ndarray,
     wH4: np.ndarray, wmu: np.ndarray, G_err: np.ndarray, reach: np.ndarray,
 ) -> tuple[bool, int, bool, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
@@ -232,8 +230,8 @@ def refine_loop(
     ``st`` and the conditions that fired in ``hit``; ``moved``: p is not the start."""
     N = z.shape[0]
     n = Phi.shape[0]
-    nc = cd.shape[0]
-    c, beta, V0 = cst[C_C], cst[C_BETA], cst[C_V0]
+    nc = co.shape[1]
+    beta, V0 = cst[C_BETA], cst[C_V0]
     nu, normA = cst[C_NU], cst[C_NORMA]
     p = st[:P_FIELDS].copy()
     q = np.empty(P_FIELDS)
@@ -277,7 +275,7 @@ def refine_loop(
         dVd = -beta * (p[S_VD] - V0)
         d2Vd = beta * beta * (p[S_VD] - V0)
         for i in range(nc):
-            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
             g1s[i] = (
                 alpha * p[S_DV] + kappa * dVd + cg * (dde * root + p[S_DE] * dVd / (2.0 * root))
             )
@@ -288,7 +286,7 @@ def refine_loop(
         # the step the model proposes (events._refine)
         sigma = math.inf
         for i in range(nc):
-            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
             de_term = cg * p[S_DE] * root
             g = alpha * p[S_V] + kappa * p[S_VD] + de_term
             m4 = 4.0 * _margin(
@@ -336,7 +334,7 @@ def refine_loop(
         vmax = 0.0
         root_q = math.sqrt(q[S_VD])
         for i in range(nc):
-            alpha, kappa, cg = cd[i, 0], cd[i, 1], cd[i, 2] / c
+            alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
             vq[i] = alpha * q[S_V] + kappa * q[S_VD] + cg * q[S_DE] * root_q
             vmax = vq[i] if i == 0 else _pmax(vmax, vq[i])
         if vmax >= 0.0:
@@ -352,7 +350,7 @@ def refine_loop(
             cap = 0.5 * sigma
             it += 1
             continue
-        if not _certified(p, q, w2, sigma, delta, cd, cst, wH4, wmu, safety):
+        if not _certified(p, q, w2, sigma, delta, co, cst, wH4, wmu, safety):
             why = HAND_REFUSED
             break
         steps += 1

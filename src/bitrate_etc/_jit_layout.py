@@ -8,10 +8,10 @@ from __future__ import annotations
 
 #: the flow's scalars in jit.FlowData.cst
 (
-    C_C, C_BETA, C_V0, C_VD0, C_T0, C_NU, C_NORMA, C_NORMA_INF, C_NORMA2_INF,
-    C_NORMM_INF, C_NORM_H4, C_MU, C_VR_FACTOR, C_REACH_MAX,
-) = range(14)  # fmt: skip
-CST = 14
+    C_BETA, C_V0, C_VD0, C_T0, C_NU, C_NORMA, C_NORMA_INF, C_NORMA2_INF, C_NORMM_INF,
+    C_NORM_H4, C_MU, C_VR_FACTOR, C_REACH_MAX,
+) = range(13)  # fmt: skip
+CST = 13
 #: the refinement's state vector (refine_loop's ``st``): the point's fields (the first
 #: P_FIELDS: t .. Vr), then the loop's
 (

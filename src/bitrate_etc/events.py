@@ -237,7 +237,7 @@ def _scan_batched(
             if max(vb) < 0.0 and _certify(flow, conds, a, b, remaining, delta, c) < 0:
                 return None, b, steps
             if max(vb) >= 0.0:
-                found, a, k = _refine(flow, conds, a, b, vb, delta, t_ref, rtol)
+                found, a, k = _refine(flow, conds, coef, a, b, vb, delta, t_ref, rtol)
                 steps += k
                 if found is not None:
                     return found, a, steps
@@ -277,7 +277,7 @@ def _scan_batched(
             a = B.point(f)
         if gmax[f + 1] >= 0.0:  # the crossing is in (t_f, t_f + h]
             b = B.point(f + 1)
-            found, a, k = _refine(flow, conds, a, b, _values(conds, b, c), delta, t_ref, rtol)
+            found, a, k = _refine(flow, conds, coef, a, b, _values(conds, b, c), delta, t_ref, rtol)
             steps += k
             if found is not None:
                 return found, a, steps
@@ -295,21 +295,21 @@ class _Coef:
     """The conditions' coefficients as columns, for the vectorized certificate."""
 
     def __init__(self, conds: tuple[Condition, ...], c: float, beta: float) -> None:
-        self.alpha = np.array([[k.alpha] for k in conds])
-        self.kappa = np.array([[k.kappa] for k in conds])
-        self.cg = np.array([[k.gamma / c] for k in conds])
-        self.abs_kappa = np.abs(self.kappa)
-        self.kappa_b = self.kappa * beta  # κ β
-        self.kappa_b2 = self.abs_kappa * beta * beta  # |κ| β²
-        #: the same as rows, a column per condition (the compiled certificate's layout,
-        #: :mod:`bitrate_etc._jit_layout` CO_*)
+        #: a row per coefficient, a column per condition (the compiled kernels' layout,
+        #: :mod:`bitrate_etc._jit_layout` CO_*); the columns below are views of it
         self.rows = np.empty((COEF_ROWS, len(conds)))
-        for r, col in (
-            (CO_ALPHA, self.alpha), (CO_KAPPA, self.kappa), (CO_CG, self.cg),
-            (CO_ABS_KAPPA, self.abs_kappa), (CO_KAPPA_B, self.kappa_b),
-            (CO_KAPPA_B2, self.kappa_b2),
-        ):  # fmt: skip
-            self.rows[r] = col[:, 0]
+        for i, k in enumerate(conds):
+            col = self.rows[:, i]
+            col[CO_ALPHA], col[CO_KAPPA], col[CO_CG] = k.alpha, k.kappa, k.gamma / c
+            col[CO_ABS_KAPPA] = abs(k.kappa)
+            col[CO_KAPPA_B] = k.kappa * beta  # κ β
+            col[CO_KAPPA_B2] = abs(k.kappa) * beta * beta  # |κ| β²
+        self.alpha = self.rows[CO_ALPHA][:, None]
+        self.kappa = self.rows[CO_KAPPA][:, None]
+        self.cg = self.rows[CO_CG][:, None]
+        self.abs_kappa = self.rows[CO_ABS_KAPPA][:, None]
+        self.kappa_b = self.rows[CO_KAPPA_B][:, None]
+        self.kappa_b2 = self.rows[CO_KAPPA_B2][:, None]
 
 
 def _certify_batch(
@@ -360,8 +360,9 @@ def _batch_bounds(
     block bound is not asked for (the same arithmetic, element by element)."""
     d = flow.design
     V0 = d.V0
-    if not blocks and jit.data(flow) is not None:
-        return jit.batch_bounds(co.rows, B, delta, V0, _SAFETY)
+    fd = jit.data(flow)
+    if not blocks and fd is not None:
+        return jit.batch_bounds(fd, co.rows, B, delta, V0, _SAFETY)
     hc = B.hc
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
@@ -560,6 +561,7 @@ class _Newton:
 def _refine(
     flow: LinearFlow,
     conds: tuple[Condition, ...],
+    co: _Coef,
     a: Point,
     b: Point,
     vb: list[float],
@@ -586,7 +588,7 @@ def _refine(
     while it < _NEWTON_MAX:
         if fd is not None:
             r = jit.refine(
-                fd, conds, s.p, s.t_hi, s.hits, s.steps, s.boost, s.cap, it, delta, t_ref,
+                fd, co.rows, s.p, s.t_hi, s.hits, s.steps, s.boost, s.cap, it, delta, t_ref,
                 rtol, _NEWTON_MAX, _SAFETY,
             )  # fmt: skip
             s.p, s.t_hi, s.hits, s.steps, s.boost, s.cap = (

@@ -42,7 +42,6 @@ from ._linalg import FloatArray
 from .flow import Point
 
 if TYPE_CHECKING:
-    from .conditions import Condition
     from .flow import Batch, LinearFlow
 
 __all__ = ["FlowData", "Refined", "batch_bounds", "data", "enabled", "refine"]
@@ -78,6 +77,8 @@ class FlowData:
     wmu: FloatArray
     G_err: FloatArray
     reach: FloatArray
+    #: the kernels' module (:mod:`bitrate_etc._jit_kernels`), imported with the data
+    kernels: Any
 
 
 #: why the compiled loop handed a refinement back (:data:`Refined.handed`), by the
@@ -134,20 +135,20 @@ def _pack(flow: LinearFlow, f: dict[str, Any]) -> FlowData:
     d = flow.design
     k = d.constants
     cst = np.empty(L.CST)
-    cst[L.C_C], cst[L.C_BETA], cst[L.C_V0], cst[L.C_VD0], cst[L.C_T0] = (
-        d.c, k.beta, k.V0, d.Vd0, d.t0,
-    )  # fmt: skip
+    cst[L.C_BETA], cst[L.C_V0], cst[L.C_VD0], cst[L.C_T0] = k.beta, k.V0, d.Vd0, d.t0
     cst[L.C_NU], cst[L.C_NORMA], cst[L.C_NORMA_INF] = f["nu"], f["normA"], f["normA_inf"]
     cst[L.C_NORMA2_INF], cst[L.C_NORMM_INF] = f["normA2_inf"], f["normM_inf"]
     cst[L.C_NORM_H4], cst[L.C_MU], cst[L.C_VR_FACTOR] = f["norm_H4"], f["mu"], f["Vr_factor"]
     cst[L.C_REACH_MAX] = f["reach_max"]
+    from . import _jit_kernels
+
     names = ("Mpow", "Q5", "absG0", "A", "wH4", "wmu", "G_err", "reach")
-    return FlowData(cst=cst, **{name: f[name] for name in names})
+    return FlowData(cst=cst, kernels=_jit_kernels, **{name: f[name] for name in names})
 
 
 def refine(
     fd: FlowData,
-    conds: tuple[Condition, ...],
+    co_rows: FloatArray,
     p: Point,
     t_hi: float,
     hits: list[int],
@@ -163,24 +164,24 @@ def refine(
 ) -> Refined:
     """The iterations of :func:`~bitrate_etc.events._refine` from its state at the start
     of iteration ``iteration`` (``p``, ``t_hi``, ``hits``, ``steps``, ``boost``, ``cap``:
-    ``events._Newton``) while they take the common path, up to ``newton_max``;
-    ``safety``: the certificate's relative margin (``events._SAFETY``).
+    ``events._Newton``) while they take the common path, up to ``newton_max``; the
+    conditions' coefficients ``co_rows`` (``events._Coef.rows``); ``safety``: the
+    certificate's relative margin (``events._SAFETY``).
 
     See :class:`Refined`."""
-    from . import _jit_kernels as K
-
+    K = fd.kernels
     n = p.Phi.shape[0]
     st = np.empty(L.STATE)
     st[L.S_T], st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
     st[L.S_Z2], st[L.S_PHI_INF], st[L.S_VD], st[L.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
     st[L.S_IMAX], st[L.S_VR], st[L.S_T_HI] = p.imax, p.Vr, t_hi
     st[L.S_STEPS], st[L.S_BOOST], st[L.S_CAP], st[L.S_IT] = steps, boost, cap, iteration
-    cd = np.array([[k.alpha, k.kappa, k.gamma] for k in conds], dtype=float)
-    hit = np.zeros(len(conds), dtype=np.bool_)
+    nc = co_rows.shape[1]
+    hit = np.zeros(nc, dtype=np.bool_)
     hit[hits] = True
     found, why, moved, z, Phi, w2 = K.refine_loop(
         st, np.ascontiguousarray(p.z), np.ascontiguousarray(p.Phi),
-        np.array(p.w2, dtype=float), hit, cd, delta, t_ref, rtol, newton_max, safety,
+        np.array(p.w2, dtype=float), hit, co_rows, delta, t_ref, rtol, newton_max, safety,
         fd.cst, fd.Mpow, fd.Q5, fd.absG0, fd.A, fd.wH4, fd.wmu, fd.G_err, fd.reach,
     )  # fmt: skip
     if moved:
@@ -204,7 +205,7 @@ def refine(
         found=bool(found),
         p=p,
         t_hi=float(st[L.S_T_HI]),
-        hits=[i for i in range(len(conds)) if hit[i]],
+        hits=[i for i in range(nc) if hit[i]],
         steps=int(st[L.S_STEPS]),
         boost=float(st[L.S_BOOST]),
         cap=float(st[L.S_CAP]),
@@ -217,13 +218,12 @@ _NO_GROWTH = np.zeros(0)
 
 
 def batch_bounds(
-    co_rows: FloatArray, B: Batch, delta: float, V0: float, safety: float
+    fd: FlowData, co_rows: FloatArray, B: Batch, delta: float, V0: float, safety: float
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`~bitrate_etc.events._batch_bounds` of a batch without the block bound,
     compiled (:func:`bitrate_etc._jit_kernels.batch_bounds`): (max g per point, each
     condition's bound plus margin per step), the reference's values."""
-    from . import _jit_kernels as K
-
+    K = fd.kernels
     hc = B.hc
     assert hc.per_step is not None and hc.k4w_rows is not None
     grow = _NO_GROWTH if B.grow is None else B.grow

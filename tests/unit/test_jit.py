@@ -120,12 +120,12 @@ def test_the_point_fields_are_the_flows(monkeypatch: pytest.MonkeyPatch) -> None
     seen: list[tuple[Any, Any]] = []
     real = events._refine
 
-    def check(flow: Any, conds: Any, a: Any, b: Any, *rest: Any) -> Any:
-        out = real(flow, conds, a, b, *rest)
+    def check(flow: Any, conds: Any, co: Any, a: Any, b: Any, vb: Any, delta: float,
+              t_ref: float, rtol: float) -> Any:  # fmt: skip
+        out = real(flow, conds, co, a, b, vb, delta, t_ref, rtol)
         p = out[1]
         if p is not a:
-            q = flow.point(p.t, p.z, p.Phi, rest[1], rest[2])
-            seen.append((p, q))
+            seen.append((p, flow.point(p.t, p.z, p.Phi, delta, t_ref)))
         return out
 
     monkeypatch.setattr(events, "_refine", check)
@@ -173,7 +173,8 @@ def test_the_batch_bounds_are_the_reference_on_every_batch(
             broken = dataclasses.replace(
                 B, de=np.where(far, np.inf, B.de), Phi_inf=np.where(far, np.inf, B.Phi_inf)
             )
-            compiled = jit.batch_bounds(co.rows, broken, delta, flow.design.V0, events._SAFETY)
+            fd = jit.data(flow)
+            compiled = jit.batch_bounds(fd, co.rows, broken, delta, flow.design.V0, events._SAFETY)
             assert _same(compiled, _reference_bounds(flow, co, broken, delta))
             assert not (compiled[1][:, 2:] < 0.0).any()  # refused, NaN or not
             seen.append(int(B.hc.scalar))
