@@ -41,6 +41,7 @@ from ._jit_layout import (
     HAND_NONE,
     HAND_NU,
     HAND_REFUSED,
+    NU_LOG_DOMAIN,
     P_FIELDS,
     S_BOOST,
     S_CAP,
@@ -59,8 +60,6 @@ from ._jit_layout import (
     S_VR,
     S_Z2,
 )
-
-_NU_LOG_DOMAIN = 700.0  # bounds.nu_term's switch to the log domain (handed back)
 
 
 @njit(cache=True, inline="always")
@@ -116,7 +115,7 @@ def _nu_term(nu: float, rate: float, tau: float) -> float:
 
 
 @njit(cache=True)
-def _point(
+def point_into(
     t: float, z: np.ndarray, Phi: np.ndarray, delta: float, t_ref: float,
     cst: np.ndarray, Q5: np.ndarray, absG0: np.ndarray, G_err: np.ndarray,
     out: np.ndarray, w2: np.ndarray,
@@ -265,7 +264,7 @@ def refine_loop(
             dPhi += math.copysign(1.0, Phi[r, j]) * ArPhi[j]
         if nu != 0.0:
             xg = normA * (t - t_ref)
-            if xg > _NU_LOG_DOMAIN:
+            if xg > NU_LOG_DOMAIN:
                 why = HAND_NU
                 break
             dgrow = nu * math.exp(xg)
@@ -326,10 +325,10 @@ def refine_loop(
         zq = E @ z
         Phiq = np.ascontiguousarray(E[n : 2 * n, n : 2 * n]) @ Phi
         tq = t + sigma
-        if nu != 0.0 and normA * (tq - t_ref) > _NU_LOG_DOMAIN:
+        if nu != 0.0 and normA * (tq - t_ref) > NU_LOG_DOMAIN:
             why = HAND_NU
             break
-        _point(tq, zq, Phiq, delta, t_ref, cst, Q5, absG0, G_err, q, wq)
+        point_into(tq, zq, Phiq, delta, t_ref, cst, Q5, absG0, G_err, q, wq)
         # events._values
         vmax = 0.0
         root_q = math.sqrt(q[S_VD])

@@ -6,6 +6,10 @@ module-level integers as compile-time constants."""
 
 from __future__ import annotations
 
+from .bounds import NU_LOG_DOMAIN
+
+__all__ = ["NU_LOG_DOMAIN"]  # with the positions below
+
 #: the flow's scalars in jit.FlowData.cst
 (
     C_BETA, C_V0, C_VD0, C_T0, C_NU, C_NORMA, C_NORMA_INF, C_NORMA2_INF, C_NORMM_INF,
@@ -30,3 +34,6 @@ STEP_ROWS = 6
 #: the rows of events._Coef.rows (a column per condition)
 CO_ALPHA, CO_KAPPA, CO_CG, CO_ABS_KAPPA, CO_KAPPA_B, CO_KAPPA_B2 = range(6)
 COEF_ROWS = 6
+#: :attr:`LinearFlow.compiled <bitrate_etc.flow.LinearFlow.compiled>` of a flow the
+#: compiled kernels do not serve
+UNUSED = "unused"

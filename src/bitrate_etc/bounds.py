@@ -133,6 +133,10 @@ def expm1_over(rate: float, tau: float) -> float:
 NU_TERM_MAX = 2.0**500
 
 
+#: rate τ beyond which :func:`nu_term` is formed in the log domain
+NU_LOG_DOMAIN = 700.0
+
+
 def nu_term(nu: float, rate: float, tau: float) -> float:
     """ν (e^{rate τ} − 1) / rate = ν ∫₀^τ e^{rate s} ds, the disturbance's part of the
     common bound (12a) (rate ‖A‖₂) and of the modal block bounds (rate μ_g); 0 for ν = 0,
@@ -142,7 +146,7 @@ def nu_term(nu: float, rate: float, tau: float) -> float:
     if not nu:
         return 0.0
     x = rate * tau
-    if x <= 700.0:
+    if x <= NU_LOG_DOMAIN:
         return nu * expm1_over(rate, tau)
     try:
         return math.exp(x + math.log(nu) - math.log(rate))

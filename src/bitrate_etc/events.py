@@ -321,15 +321,14 @@ def _certify_batch(
     The factors that depend on the steps' lengths only come from ``B.hc``. A box beyond
     binary64 (d_e = inf) makes some terms inf · 0 = NaN: every comparison below refuses a
     NaN, so those steps are not certified and no warning is raised for them."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        ok, gmax, bad = _certify_batch_terms(flow, co, B, h, delta)
-        if flow.blocks is None or B.hc.blk_growth is None or ok.all():
-            return ok, gmax, bad
-        f = int(np.argmin(ok))
-        if gmax[f + 1] >= 0.0:  # the first step that is not certified fires: found
-            return ok, gmax, bad
-        # refused without firing: once more with the block-by-block bound of V''''
-        return _certify_batch_terms(flow, co, B, h, delta, blocks=True)
+    ok, gmax, bad = _certify_batch_terms(flow, co, B, h, delta)
+    if flow.blocks is None or B.hc.blk_growth is None or ok.all():
+        return ok, gmax, bad
+    f = int(np.argmin(ok))
+    if gmax[f + 1] >= 0.0:  # the first step that is not certified fires: found
+        return ok, gmax, bad
+    # refused without firing: once more with the block-by-block bound of V''''
+    return _certify_batch_terms(flow, co, B, h, delta, blocks=True)
 
 
 def _certify_batch_terms(
@@ -363,6 +362,20 @@ def _batch_bounds(
     fd = jit.data(flow)
     if not blocks and fd is not None:
         return jit.batch_bounds(fd, co.rows, B, delta, V0, _SAFETY)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN and inf refuse (_certify_batch)
+        return _batch_bounds_numpy(flow, co, B, h, delta, V0, blocks)
+
+
+def _batch_bounds_numpy(
+    flow: LinearFlow,
+    co: _Coef,
+    B: Batch,
+    h: float | FloatArray,
+    delta: float,
+    V0: float,
+    blocks: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_batch_bounds` with numpy (the reference)."""
     hc = B.hc
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)

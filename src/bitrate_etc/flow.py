@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.linalg import expm
 
-from ._jit_layout import F_EXP_HALF, F_H, F_H2_8, F_HALF, F_K4, F_Q_RATIO, STEP_ROWS
+from ._jit_layout import F_EXP_HALF, F_H, F_H2_8, F_HALF, F_K4, F_Q_RATIO, STEP_ROWS, UNUSED
 from ._linalg import (
     FloatArray,
     Memo,
@@ -644,8 +644,8 @@ class LinearFlow:
         absG0[:n, :n] = self._absP
         self._absG0 = absG0.ravel()
         self._Vr_factor = gamma_k(self._V_terms)
-        #: what :mod:`bitrate_etc.jit` keeps of this flow for its compiled refinement, set
-        #: at the flow's first refinement (its packed data, or ``jit.UNUSED``)
+        #: what :mod:`bitrate_etc.jit` keeps of this flow for its compiled kernels, set at
+        #: the flow's first certified batch (its packed data, or ``jit.UNUSED``)
         self.compiled: Any = None
 
     # ------------------------------------------------------------------ exponentials
@@ -1148,6 +1148,13 @@ class LinearFlow:
         }
 
     def point(self, t: float, z: FloatArray, Phi: FloatArray, delta: Any, t_ref: float) -> Point:
+        """The loop at t from its state (z, Φ), with what the trigger and its certificate
+        need (compiled where :mod:`bitrate_etc.jit` serves the flow: the same fields)."""
+        fd = self.compiled
+        if fd is not None and fd is not UNUSED:
+            p: Point | None = fd.point(t, z, Phi, delta, t_ref)
+            if p is not None:
+                return p
         d = self.design
         # V and its first three derivatives and the squared norm of z: one product
         zz = np.multiply.outer(z, z).reshape(-1)

@@ -46,9 +46,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FlowData", "Refined", "batch_bounds", "data", "enabled", "refine"]
 
-#: :attr:`LinearFlow.compiled <bitrate_etc.flow.LinearFlow.compiled>` of a flow the
-#: compiled refinement does not serve
-UNUSED = "unused"
+UNUSED = L.UNUSED
 
 
 def enabled() -> bool:
@@ -64,9 +62,9 @@ def enabled() -> bool:
 
 @dataclass(frozen=True, eq=False)
 class FlowData:
-    """What the compiled refinement needs of one :class:`~bitrate_etc.flow.LinearFlow`,
-    packed once per flow: its arrays, and its scalars in ``cst`` (the positions
-    ``C_*`` of :mod:`bitrate_etc._jit_kernels`)."""
+    """What the compiled kernels need of one :class:`~bitrate_etc.flow.LinearFlow`,
+    packed once per flow: its arrays, and its scalars in ``cst`` (the positions ``C_*``
+    of :mod:`bitrate_etc._jit_layout`); and its point, compiled (:meth:`point`)."""
 
     cst: FloatArray
     Mpow: FloatArray
@@ -79,6 +77,28 @@ class FlowData:
     reach: FloatArray
     #: the kernels' module (:mod:`bitrate_etc._jit_kernels`), imported with the data
     kernels: Any
+
+    def point(
+        self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float
+    ) -> Point | None:
+        """:meth:`LinearFlow.point <bitrate_etc.flow.LinearFlow.point>` compiled (the
+        hypercube's), the same fields bit for bit; ``None`` where the ν-term is near its
+        log domain (:func:`~bitrate_etc.bounds.nu_term`), which is the reference's."""
+        K = self.kernels
+        cst = self.cst
+        if cst[L.C_NU] != 0.0 and cst[L.C_NORMA] * (t - t_ref) > L.NU_LOG_DOMAIN:
+            return None
+        out = np.empty(L.P_FIELDS)
+        w2 = np.empty(self.wH4.shape[0])
+        K.point_into(
+            t, np.ascontiguousarray(z), np.ascontiguousarray(Phi), delta, t_ref, cst, self.Q5,
+            self.absG0, self.G_err, out, w2,
+        )  # fmt: skip
+        V, dV, d2V, d3V, z2, Phi_inf, Vd, de, imax, Vr = out[L.S_V : L.S_VR + 1].tolist()
+        return Point(
+            t=t, z=z, Phi=Phi, V=V, dV=dV, d2V=d2V, d3V=d3V, z2=z2, Phi_inf=Phi_inf, Vd=Vd,
+            de=de, imax=int(imax), Vr=Vr, w2=tuple(w2.tolist()),
+        )  # fmt: skip
 
 
 #: why the compiled loop handed a refinement back (:data:`Refined.handed`), by the

@@ -113,6 +113,64 @@ def test_random_plants_are_the_reference_bit_for_bit(
     assert calls["found"] > 10, calls
 
 
+_FIELDS = ("t", "V", "dV", "d2V", "d3V", "z2", "Phi_inf", "Vd", "de", "imax", "Vr", "w2")
+
+
+def _reference_point(flow: Any, *args: Any) -> Any:
+    kept = flow.compiled
+    flow.compiled = jit.UNUSED
+    try:
+        return flow.point(*args)
+    finally:
+        flow.compiled = kept
+
+
+def _same_point(p: Any, q: Any) -> None:
+    for f in _FIELDS:
+        assert getattr(p, f) == getattr(q, f), f
+    assert np.array_equal(p.z, q.z) and np.array_equal(p.Phi, q.Phi)
+
+
+def test_the_compiled_point_is_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """LinearFlow.point compiled, against the reference, at every point a run evaluates
+    after the flow is packed (the receptions' points, with Φ a view of e^{Aτ} on the
+    delayed channel) and at random states of a disturbed flow."""
+    from bitrate_etc.flow import LinearFlow
+
+    seen = 0
+    real = LinearFlow.point
+
+    def check(flow: Any, *args: Any) -> Any:
+        nonlocal seen
+        p = real(flow, *args)
+        if jit.data(flow) is not None:
+            _same_point(p, _reference_point(flow, *args))
+            seen += 1
+        return p
+
+    monkeypatch.setattr(LinearFlow, "point", check)
+    be.simulate(be.load_experiment(ROOT / "examples" / "paper" / "delayed-disturbed.toml"))
+    assert seen > 20
+    monkeypatch.setattr(LinearFlow, "point", real)
+    from bitrate_etc.build import design_from_experiment
+    from bitrate_etc.disturbance import Rotating
+
+    d = design_from_experiment(
+        be.load_experiment(ROOT / "examples" / "paper" / "delayed-disturbed.toml")
+    )
+    flow = LinearFlow(d, Rotating(2, 0.01, 1.0))
+    assert jit.data(flow) is not None
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        z = rng.normal(size=flow.N) * 10.0 ** rng.uniform(-6, 6)
+        E = flow.expm(float(rng.uniform(0.0, 2.0)))
+        Phi = E[2:4, 2:4]  # a view, as flow.eA gives
+        t = float(rng.uniform(0.0, 40.0))
+        _same_point(
+            flow.point(t, z, Phi, 0.3, t - 0.5), _reference_point(flow, t, z, Phi, 0.3, t - 0.5)
+        )
+
+
 def test_the_point_fields_are_the_flows(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled loop's certified points are LinearFlow.point's, field for field."""
     from bitrate_etc import events
@@ -125,16 +183,14 @@ def test_the_point_fields_are_the_flows(monkeypatch: pytest.MonkeyPatch) -> None
         out = real(flow, conds, co, a, b, vb, delta, t_ref, rtol)
         p = out[1]
         if p is not a:
-            seen.append((p, flow.point(p.t, p.z, p.Phi, delta, t_ref)))
+            seen.append((p, _reference_point(flow, p.t, p.z, p.Phi, delta, t_ref)))
         return out
 
     monkeypatch.setattr(events, "_refine", check)
     be.simulate(be.load_experiment(ROOT / "examples" / "paper" / "delayed-disturbed.toml"))
     assert len(seen) > 5
     for p, q in seen:
-        for f in ("t", "V", "dV", "d2V", "d3V", "z2", "Phi_inf", "Vd", "de", "imax", "Vr", "w2"):
-            assert getattr(p, f) == getattr(q, f), f
-        assert np.array_equal(p.z, q.z) and np.array_equal(p.Phi, q.Phi)
+        _same_point(p, q)
 
 
 def _reference_bounds(flow: Any, co: Any, B: Any, delta: float) -> Any:
