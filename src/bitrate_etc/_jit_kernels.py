@@ -449,3 +449,59 @@ def batch_bounds(
             scale = alpha * abs(V[j]) + co[CO_ABS_KAPPA, i] * Vd[j] + la
             ub[i, j] = up + _npmax(safety * scale, 2.0 * abs(alpha) * Vrmax)
     return gmax, ub
+
+
+@njit(cache=True)
+def batch_rows(
+    P: np.ndarray, PA: np.ndarray, P2: np.ndarray, PA2: np.ndarray, z: np.ndarray,
+    Phi: np.ndarray, a: np.ndarray, wa: np.ndarray, grow: np.ndarray, delta: float,
+    Q5: np.ndarray, absG0: np.ndarray, G_err: np.ndarray, Vr_factor: float,
+) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """flow.LinearFlow.batch's rows after its times (for n < 8, where _linalg.row_sums
+    adds in order): the states Z and Φ from the stacked powers P, PA (count + 1 of them)
+    and P2, PA2 (the tail's, from the last), the forms F (a row per point, as the
+    reference's before its transpose), ‖Φ‖∞, d_e (``grow``: the ν-term, empty where
+    ν = 0), V's rounding bound and the weights' ‖W z‖², the first point's own values
+    (``a``: the state layout's point fields, ``wa``) in place of its recomputation."""
+    N = z.shape[0]
+    n = Phi.shape[0]
+    c1 = P.shape[0] // N  # count + 1
+    tail = P2.shape[0] // N
+    m1 = c1 + tail
+    Z = np.empty((m1, N))
+    Z[:c1] = (P @ z).reshape(c1, N)
+    Ph = np.empty((m1, n, n))
+    Ph[:c1] = (PA @ Phi).reshape(c1, n, n)
+    if tail:
+        Z[c1:] = (P2 @ np.ascontiguousarray(Z[c1 - 1])).reshape(tail, N)
+        Ph[c1:] = (PA2 @ np.ascontiguousarray(Ph[c1 - 1])).reshape(tail, n, n)
+    ZZ = np.empty((m1, N * N))
+    for k in range(m1):
+        for i in range(N):
+            for j in range(N):
+                ZZ[k, i * N + j] = Z[k, i] * Z[k, j]
+    F = ZZ @ Q5
+    F[0, 0], F[0, 1], F[0, 2], F[0, 3], F[0, 4] = a[S_V], a[S_DV], a[S_D2V], a[S_D3V], a[S_Z2]
+    Phi_inf = np.empty(m1)
+    de = np.empty(m1)
+    for k in range(m1):
+        top = 0.0
+        for i in range(n):
+            s = abs(Ph[k, i, 0])
+            for j in range(1, n):
+                s += abs(Ph[k, i, j])
+            top = s if i == 0 else _npmax(top, s)
+        Phi_inf[k] = top
+    Phi_inf[0] = a[S_PHI_INF]
+    for k in range(m1):
+        de[k] = Phi_inf[k] * delta + grow[k] if grow.shape[0] > 0 else Phi_inf[k] * delta
+    de[0] = a[S_DE]
+    Vr = (np.abs(ZZ) @ absG0) * Vr_factor
+    Vr[0] = a[S_VR]
+    nw = F.shape[1] - 5
+    w2 = np.empty((nw, m1))
+    for i in range(nw):
+        for k in range(m1):
+            w2[i, k] = F[k, 5 + i] + G_err[i] * F[k, 4]
+        w2[i, 0] = wa[i]
+    return Z, Ph, F, Phi_inf, de, Vr, w2

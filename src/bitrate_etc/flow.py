@@ -1008,49 +1008,81 @@ class LinearFlow:
         self, a: Point, j: int, count: int, delta: float, t_ref: float, tail: int = 0
     ) -> Batch:
         """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``),
-        then ``tail`` ≤ BATCH further steps of h_{j−1} = 2 h_j (``B.h``: each step's length)."""
+        then ``tail`` ≤ BATCH further steps of h_{j−1} = 2 h_j (``B.h``: each step's length).
+        The rows after the times are compiled where :mod:`bitrate_etc.jit` serves the flow
+        and n < 8 (the same values)."""
         n = self.n
         d = self.design
-        P = self.powers(j)
-        if count < BATCH:
-            P = P[: count + 1]
         m = count + tail
-        Z = np.empty((m + 1, self.N))
-        Ph = np.empty((m + 1, n, n))
-        N = self.N
-        PA = self._powers_A(j)
-        # stacked products as one matrix-vector / matrix-matrix product each
-        np.matmul(P.reshape(-1, N), a.z, out=Z[: count + 1].reshape(-1))  # row 0: I z = z
-        np.matmul(PA[: (count + 1) * n], a.Phi, out=Ph[: count + 1].reshape(-1, n))
         t = np.empty(m + 1)
         np.add(a.t, self._hk(j)[: count + 1], out=t[: count + 1])
-        h, hc = self._step_factors(j, count, tail)
         if tail:
-            P2 = self.powers(j - 1)[1 : tail + 1].reshape(-1, N)
-            PA2 = self._powers_A(j - 1)[n : (tail + 1) * n]
-            np.matmul(P2, Z[count], out=Z[count + 1 :].reshape(-1))
-            np.matmul(PA2, Ph[count], out=Ph[count + 1 :].reshape(-1, n))
             np.add(t[count], self._hk(j - 1)[1 : tail + 1], out=t[count + 1 :])
-        # V, its first three derivatives, the squared norm and the weights' ‖W z‖²: z ⊗ z
-        # against the forms
-        ZZ = (Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1)
-        F = (ZZ @ self._Q5).T
-        Phi_inf = inf_norms(Ph)
+        h, hc = self._step_factors(j, count, tail)
         Vd = np.exp((t - d.t0) * -d.beta)
         Vd *= d.Vd0 - d.V0
         Vd += d.V0
-        # index 0 keeps the start point's own values (the ones it was certified with)
-        F[:5, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
-        Phi_inf[0], Vd[0] = a.Phi_inf, a.Vd
+        Vd[0] = a.Vd  # index 0 keeps the start point's own values (those it was certified with)
         grow: FloatArray | None = None
         if self.nu:
             # beyond binary64 the growth is inf: the certificate refuses it and the loop
             # stops at the box's range (a documented stop), so the overflow is no warning
             with np.errstate(over="ignore"):
                 grow = self.nu * (np.expm1(self.normA * (t - t_ref)) / self.normA)
-            de = Phi_inf * delta + grow
+        P = self.powers(j)[: count + 1].reshape(-1, self.N)
+        PA = self._powers_A(j)[: (count + 1) * n]
+        fd = self.compiled
+        if fd is not None and fd is not UNUSED and n < 8:
+            Z, Ph, F, Phi_inf, de, Vr, w2 = fd.batch_rows(
+                P, PA, self._tail_powers(j, tail), a, delta, grow
+            )
+            F = F.T
         else:
-            de = Phi_inf * delta
+            Z, Ph, F, Phi_inf, de, Vr, w2 = self._batch_rows(P, PA, j, count, tail, a, delta, grow)
+        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr, w2)
+
+    def _tail_powers(self, j: int, tail: int) -> tuple[FloatArray, FloatArray]:
+        """The stacked e^{M k h_{j−1}} and their x_e blocks, k = 1..tail (:meth:`batch`)."""
+        n, N = self.n, self.N
+        if not tail:
+            return np.zeros((0, N)), np.zeros((0, n))
+        return (
+            self.powers(j - 1)[1 : tail + 1].reshape(-1, N),
+            self._powers_A(j - 1)[n : (tail + 1) * n],
+        )
+
+    def _batch_rows(
+        self,
+        P: FloatArray,
+        PA: FloatArray,
+        j: int,
+        count: int,
+        tail: int,
+        a: Point,
+        delta: float,
+        grow: FloatArray | None,
+    ) -> tuple[FloatArray, ...]:
+        """:meth:`batch`'s rows with numpy (the reference of the compiled ones)."""
+        n, N = self.n, self.N
+        m = count + tail
+        Z = np.empty((m + 1, N))
+        Ph = np.empty((m + 1, n, n))
+        # stacked products as one matrix-vector / matrix-matrix product each
+        np.matmul(P, a.z, out=Z[: count + 1].reshape(-1))  # row 0: I z = z
+        np.matmul(PA, a.Phi, out=Ph[: count + 1].reshape(-1, n))
+        if tail:
+            P2, PA2 = self._tail_powers(j, tail)
+            np.matmul(P2, Z[count], out=Z[count + 1 :].reshape(-1))
+            np.matmul(PA2, Ph[count], out=Ph[count + 1 :].reshape(-1, n))
+        # V, its first three derivatives, the squared norm and the weights' ‖W z‖²: z ⊗ z
+        # against the forms
+        ZZ = (Z[:, :, None] * Z[:, None, :]).reshape(m + 1, -1)
+        F = (ZZ @ self._Q5).T
+        Phi_inf = inf_norms(Ph)
+        # index 0 keeps the start point's own values (the ones it was certified with)
+        F[:5, 0] = (a.V, a.dV, a.d2V, a.d3V, a.z2)
+        Phi_inf[0] = a.Phi_inf
+        de = Phi_inf * delta + grow if grow is not None else Phi_inf * delta
         de[0] = a.de
         # the rounding bound of V (_linalg.quadratic_form_rounding's, from z ⊗ z)
         Vr = (np.abs(ZZ) @ self._absG0) * self._Vr_factor
@@ -1058,7 +1090,7 @@ class LinearFlow:
         w2 = F[5:] + self._G_err[:, None] * F[4]
         if self.weights:
             w2[:, 0] = a.w2
-        return Batch(t, Z, Ph, F[0], F[1], F[2], F[3], F[4], Phi_inf, Vd, grow, de, h, hc, Vr, w2)
+        return Z, Ph, F, Phi_inf, de, Vr, w2
 
     def _step_factors(
         self, j: int, count: int, tail: int

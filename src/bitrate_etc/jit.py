@@ -47,6 +47,8 @@ if TYPE_CHECKING:
 __all__ = ["FlowData", "Refined", "batch_bounds", "data", "enabled", "refine"]
 
 UNUSED = L.UNUSED
+#: the ν-term of a flow without one (the kernels take an empty array)
+_NO_GROWTH = np.zeros(0)
 
 
 def enabled() -> bool:
@@ -77,6 +79,28 @@ class FlowData:
     reach: FloatArray
     #: the kernels' module (:mod:`bitrate_etc._jit_kernels`), imported with the data
     kernels: Any
+
+    def batch_rows(
+        self,
+        P: FloatArray,
+        PA: FloatArray,
+        tail: tuple[FloatArray, FloatArray],
+        a: Point,
+        delta: float,
+        grow: FloatArray | None,
+    ) -> tuple[FloatArray, ...]:
+        """The rows of :meth:`LinearFlow.batch <bitrate_etc.flow.LinearFlow.batch>` after
+        its times, compiled (:func:`bitrate_etc._jit_kernels.batch_rows`): (Z, Φ, the
+        forms a row per point, ‖Φ‖∞, d_e, V's rounding bound, the weights' ‖W z‖²)."""
+        st = np.empty(L.P_FIELDS)
+        st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = a.V, a.dV, a.d2V, a.d3V
+        st[L.S_Z2], st[L.S_PHI_INF], st[L.S_DE], st[L.S_VR] = a.z2, a.Phi_inf, a.de, a.Vr
+        out: tuple[FloatArray, ...] = self.kernels.batch_rows(
+            P, PA, tail[0], tail[1], np.ascontiguousarray(a.z), np.ascontiguousarray(a.Phi),
+            st, np.array(a.w2, dtype=float), _NO_GROWTH if grow is None else grow, delta,
+            self.Q5, self.absG0, self.G_err, float(self.cst[L.C_VR_FACTOR]),
+        )  # fmt: skip
+        return out
 
     def point(
         self, t: float, z: FloatArray, Phi: FloatArray, delta: float, t_ref: float
@@ -232,9 +256,6 @@ def refine(
         iteration=int(st[L.S_IT]),
         handed=HANDED[why],
     )
-
-
-_NO_GROWTH = np.zeros(0)
 
 
 def batch_bounds(

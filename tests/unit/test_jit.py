@@ -240,3 +240,50 @@ def test_the_batch_bounds_are_the_reference_on_every_batch(
     for name in ("paper/delayed-disturbed", "compare/real-3", "reliability/finite-late-3state"):
         be.simulate(be.load_experiment(ROOT / "examples" / f"{name}.toml"))
     assert seen.count(1) >= 3 and seen.count(0) >= 10, seen
+
+
+def test_the_batch_rows_are_the_reference_on_every_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every batch of runs with and without a disturbance, with weights, with tails:
+    LinearFlow.batch compiled against its numpy rows, array for array."""
+    from bitrate_etc.flow import LinearFlow
+
+    seen = collections.Counter()
+    real = LinearFlow.batch
+
+    def check(
+        flow: Any, a: Any, j: int, count: int, delta: float, t_ref: float, tail: int = 0
+    ) -> Any:
+        B = real(flow, a, j, count, delta, t_ref, tail)
+        if jit.data(flow) is not None:
+            kept = flow.compiled
+            flow.compiled = jit.UNUSED
+            try:
+                R = real(flow, a, j, count, delta, t_ref, tail)
+            finally:
+                flow.compiled = kept
+            for f in (
+                "t",
+                "Z",
+                "Phi",
+                "V",
+                "dV",
+                "d2V",
+                "d3V",
+                "z2",
+                "Phi_inf",
+                "Vd",
+                "de",
+                "Vr",
+                "w2",
+            ):
+                assert np.array_equal(getattr(B, f), getattr(R, f)), f
+            assert (B.grow is None) == (R.grow is None)
+            seen["tail" if tail else "equal"] += 1
+            seen["weights"] += bool(flow.weights)
+            seen["grow"] += B.grow is not None
+        return B
+
+    monkeypatch.setattr(LinearFlow, "batch", check)
+    for name in ("paper/delayed-disturbed", "compare/real-3", "reliability/finite-late-3state"):
+        be.simulate(be.load_experiment(ROOT / "examples" / f"{name}.toml"))
+    assert min(seen["tail"], seen["equal"], seen["weights"], seen["grow"]) >= 3, seen
