@@ -1,32 +1,40 @@
-"""The certified detector's inner loops compiled with numba: the refinement of
-:func:`bitrate_etc.events._refine` and the batched certificate's bounds of
-:func:`bitrate_etc.events._batch_bounds`, with the reference's arithmetic in its order,
-without Python's per-operation cost.
+"""The certified detector's inner loops compiled with numba, with the reference's
+arithmetic in its order, without Python's per-operation cost.
 
-:mod:`bitrate_etc.events` is the reference. The compiled loop
-(:func:`bitrate_etc._jit_kernels.refine_loop`) takes the refinement's common path only: a
-step proposed by the quadratic model, its point of the exact flow (the Taylor polynomial of
-:meth:`~bitrate_etc.flow.LinearFlow.step`, :meth:`~bitrate_etc.flow.LinearFlow.point` of
-the hypercube scheme), and either the values at the new point fire or the first bound of
-:func:`~bitrate_etc.events._certify` accepts the step. Anything else (a step that bound
-refuses, whose other bounds are the reference's to try; a step beyond the Taylor
-polynomial's reach; a ν-term near the log domain's threshold of
-:func:`~bitrate_etc.bounds.nu_term`) hands that iteration to the reference
-(:func:`~bitrate_etc.events._newton_iteration`) with the state the compiled loop reached,
-and the compiled loop resumes after it: the iterations are those the reference would have
-taken alone. The batched certificate's bounds are compiled whole
-(:func:`bitrate_etc._jit_kernels.batch_bounds`, element by element), but for their retry
-with the block-by-block bound of the fourth derivative of V
-(:class:`~bitrate_etc.flow.BlockBound`), which stays the reference's. Every operation is
-the reference's, in its order (IEEE binary64 without fast-math, Python's ``max``/``min``
-and numpy's ``maximum``/``minimum`` on NaN, the same BLAS products on arrays of the same
-layout), so a run is the same bit for bit with or without it (``tests/unit/test_jit.py``
-compares the two on every example and on random plants, and the bounds batch by batch).
+:mod:`bitrate_etc.events` and :mod:`bitrate_etc.flow` are the reference; four kernels
+(:mod:`bitrate_etc._jit_kernels`) do what they do for the hypercube's batched path:
 
-It is used where numba imports and the environment variable ``BITRATE_ETC_JIT`` is not
-``0`` when a flow first certifies a batch. numba caches the compiled code on disk
-(``cache=True``, beside the module or in numba's cache folder): its compilation, a few
-seconds, is paid by the first run after an installation.
+* the refinement's iterations (:func:`refine`, of :func:`bitrate_etc.events._refine`)
+  while they take the common path: a step proposed by the quadratic model, its point of
+  the exact flow (the Taylor polynomial of :meth:`~bitrate_etc.flow.LinearFlow.step`), and
+  either the values there fire or the first bound of :func:`~bitrate_etc.events._certify`
+  accepts the step. Any other iteration (a step that bound refuses, whose other bounds
+  are the reference's to try; a step beyond the Taylor polynomial's reach; a ν-term near
+  the log domain of :func:`~bitrate_etc.bounds.nu_term`) is handed to the reference
+  (:func:`~bitrate_etc.events._newton_iteration`) with the state the compiled loop
+  reached, and the compiled loop resumes after it: the iterations are those the
+  reference would have taken alone;
+* the batched certificate's bounds (:func:`batch_bounds`, of
+  :func:`bitrate_etc.events._batch_bounds`), but for their retry with the block-by-block
+  bound of the fourth derivative of V (:class:`~bitrate_etc.flow.BlockBound`), which
+  stays the reference's;
+* a batch's rows after its times (:meth:`FlowData.batch_rows`, of
+  :meth:`LinearFlow.batch <bitrate_etc.flow.LinearFlow.batch>`; for n < 8), whose times,
+  V_d and ν-term stay numpy's (numpy's own exp is not libm's);
+* a point of the flow (:meth:`FlowData.point`, of
+  :meth:`LinearFlow.point <bitrate_etc.flow.LinearFlow.point>`).
+
+Every operation is the reference's, in its order (IEEE binary64 without fast-math,
+Python's ``max``/``min`` and numpy's ``maximum``/``minimum`` on NaN, the same BLAS
+products on arrays of the same layout), so a run is the same bit for bit with or without
+them: ``tests/unit/test_jit.py`` compares the two on every example and on random plants,
+and each kernel's output with the reference's at every call of a few runs.
+
+They are used where numba imports and the environment variable ``BITRATE_ETC_JIT`` is not
+``0`` when a flow first certifies a batch (:func:`data`; n ≤ 8). numba caches the compiled
+code on disk (``cache=True``, beside the module or in numba's cache folder): their
+compilation, about 8 s, is paid by the first run after an installation; a process then
+loads them in about 0.2 s.
 """
 
 from __future__ import annotations
@@ -52,7 +60,7 @@ _NO_GROWTH = np.zeros(0)
 
 
 def enabled() -> bool:
-    """The compiled refinement is used: numba imports and ``BITRATE_ETC_JIT`` is not ``0``."""
+    """The compiled kernels are used: numba imports and ``BITRATE_ETC_JIT`` is not ``0``."""
     if os.environ.get("BITRATE_ETC_JIT", "1") == "0":
         return False
     try:
@@ -118,10 +126,11 @@ class FlowData:
             t, np.ascontiguousarray(z), np.ascontiguousarray(Phi), delta, t_ref, cst, self.Q5,
             self.absG0, self.G_err, out, w2,
         )  # fmt: skip
-        V, dV, d2V, d3V, z2, Phi_inf, Vd, de, imax, Vr = out[L.S_V : L.S_VR + 1].tolist()
+        v = out.tolist()
         return Point(
-            t=t, z=z, Phi=Phi, V=V, dV=dV, d2V=d2V, d3V=d3V, z2=z2, Phi_inf=Phi_inf, Vd=Vd,
-            de=de, imax=int(imax), Vr=Vr, w2=tuple(w2.tolist()),
+            t=t, z=z, Phi=Phi, V=v[L.S_V], dV=v[L.S_DV], d2V=v[L.S_D2V], d3V=v[L.S_D3V],
+            z2=v[L.S_Z2], Phi_inf=v[L.S_PHI_INF], Vd=v[L.S_VD], de=v[L.S_DE],
+            imax=int(v[L.S_IMAX]), Vr=v[L.S_VR], w2=tuple(w2.tolist()),
         )  # fmt: skip
 
 
