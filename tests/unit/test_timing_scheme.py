@@ -385,3 +385,36 @@ def test_the_clock_tick_round_trips_and_is_recorded() -> None:
     assert again == exp and again.channel.clock_tick == tick
     r = be.simulate(exp.with_updates({"simulation.horizon": 5.0}))
     assert r.to_dict()["design"]["channel"]["clock_tick"] == tick
+
+
+def test_the_ratio_bound_covers_the_exact_ratios_over_a_step() -> None:
+    """With a disturbance (‖z_g(t)‖ ≤ e^{μ⁺ h} ‖z_g(t_a)‖ + ν_g E(μ⁺, h), J_g(t) ≥
+    J_g(t_b)), ratio_sup is above every ratio of the exact flow of the 6-state example
+    sampled inside random steps (the exosystem's state on its orbit: ‖v‖ = ν)."""
+    from bitrate_etc.build import design_from_experiment
+    from bitrate_etc.disturbance import disturbance_from_spec
+
+    exp = be.load_experiment(EXAMPLE.parents[1] / "reliability" / "timing-6state.toml")
+    d = design_from_experiment(exp)
+    sch = d.coding
+    assert isinstance(sch, TimingScheme) and sch.nu > 0.0
+    dist, _ = disturbance_from_spec(exp.disturbance, d.n, 30.0, d.t0, 1)
+    flow = LinearFlow(d, dist)
+    n = d.n
+    rng = np.random.default_rng(11)
+    tight = 0
+    for _ in range(300):
+        t_a = float(rng.uniform(0.0, 25.0))
+        h = float(10.0 ** rng.uniform(-4.0, 0.0))
+        z = rng.normal(size=flow.N)
+        z[n : 2 * n] *= float(sch.thresholds(t_a)[0]) * 10.0 ** rng.uniform(-2.0, 0.0)
+        phase = float(rng.uniform(0.0, 2.0 * math.pi))  # the exosystem's state: ‖v‖ = ν
+        rot = np.array([[math.cos(phase), math.sin(phase)], [-math.sin(phase), math.cos(phase)]])
+        z[2 * n :] = rot @ dist.w0
+        ts = np.linspace(t_a, t_a + h, 41)
+        zs = [flow.propagate(t_a, z, np.eye(n), float(t - t_a))[0] for t in ts]
+        rs = np.array([sch.ratios(float(t), zt[n : 2 * n]) for t, zt in zip(ts, zs, strict=True)])
+        sup = sch.ratio_sup(t_a, rs[0], float(ts[-1]), rs[-1])
+        assert np.all(rs.max(axis=0) <= sup * (1.0 + 1e-12))
+        tight += int(np.any(sup < 1.5 * rs.max(axis=0)))
+    assert tight > 100  # the bound is not vacuous
