@@ -505,3 +505,10 @@ def batch_rows(
             w2[i, k] = F[k, 5 + i] + G_err[i] * F[k, 4]
         w2[i, 0] = wa[i]
     return Z, Ph, F, Phi_inf, de, Vr, w2
+
+
+@njit(cache=True)
+def product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A @ B as the kernels form it (numba's BLAS calls, through scipy's BLAS), for jit's
+    probe that the kernels' products are numpy's bit for bit."""
+    return A @ B

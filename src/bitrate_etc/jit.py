@@ -30,8 +30,10 @@ products on arrays of the same layout), so a run is the same bit for bit with or
 them: ``tests/unit/test_jit.py`` compares the two on every example and on random plants,
 and each kernel's output with the reference's at every call of a few runs.
 
-They are used where numba imports and the environment variable ``BITRATE_ETC_JIT`` is not
-``0`` when a flow first certifies a batch (:func:`data`; n ≤ 8). numba caches the compiled
+They are used where numba imports, the environment variable ``BITRATE_ETC_JIT`` is not
+``0`` and numba's BLAS products are numpy's bit for bit (:func:`blas_agrees`: numba calls
+scipy's BLAS, numpy its own), decided when a flow first certifies a batch (:func:`data`;
+n ≤ 8). numba caches the compiled
 code on disk (``cache=True``, beside the module or in numba's cache folder): their
 compilation, about 8 s, is paid by the first run after an installation; a process then
 loads them in about 0.2 s.
@@ -39,6 +41,7 @@ loads them in about 0.2 s.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -60,13 +63,40 @@ _NO_GROWTH = np.zeros(0)
 
 
 def enabled() -> bool:
-    """The compiled kernels are used: numba imports and ``BITRATE_ETC_JIT`` is not ``0``."""
+    """The compiled kernels are used: ``BITRATE_ETC_JIT`` is not ``0``, numba imports, and
+    its BLAS products are numpy's bit for bit (:func:`blas_agrees`)."""
     if os.environ.get("BITRATE_ETC_JIT", "1") == "0":
         return False
     try:
         import numba  # noqa: F401
     except ImportError:
         return False
+    return blas_agrees()
+
+
+@functools.lru_cache(maxsize=1)
+def blas_agrees() -> bool:
+    """numba's matrix products (through scipy's BLAS) equal numpy's (its own BLAS) bit for
+    bit on the shapes and layouts the kernels use: stacked powers times a state and times
+    Φ, z ⊗ z against the forms in their transposed layout. Two BLAS builds (an MKL numpy
+    beside an OpenBLAS scipy, say) may sum in other orders, and the kernels would then no
+    longer be the reference's arithmetic: they are not used there. Decided once per process
+    (the libraries loaded do not change while it runs; the one entry of this cache)."""
+    from . import _jit_kernels as K
+
+    rng = np.random.default_rng(20261224)
+    for N, n in ((4, 2), (6, 3), (8, 4), (14, 7)):
+        for rows in (1, 7, 33):
+            pairs = (
+                (rng.normal(size=(rows * N, N)), rng.normal(size=N)),  # powers times z
+                (rng.normal(size=(rows * n, n)), rng.normal(size=(n, n))),  # times Φ
+                (rng.normal(size=(rows, N * N)), rng.normal(size=(7, N * N)).T),  # the forms
+                (rng.normal(size=rows), rng.normal(size=(rows, N * N))),  # Taylor terms
+                (rng.normal(size=N * N), rng.normal(size=N * N)),  # |z ⊗ z| against |P|
+            )
+            for A, B in pairs:
+                if not np.array_equal(K.product(A, B), A @ B):
+                    return False
     return True
 
 

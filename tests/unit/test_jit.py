@@ -58,7 +58,28 @@ def _both(monkeypatch: pytest.MonkeyPatch, run: Any) -> tuple[Any, Any]:
 
 
 def test_the_switch() -> None:
-    assert jit.enabled()  # numba is a dependency
+    assert jit.enabled()  # numba is a dependency, and its products are numpy's here
+
+
+def test_the_kernels_are_not_used_where_the_blas_products_differ(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A BLAS whose products are not numpy's (one ulp on one entry) makes the probe refuse
+    the kernels: they would no longer be the reference's arithmetic."""
+    from bitrate_etc import _jit_kernels as K
+
+    real = K.product
+    assert jit.blas_agrees.__wrapped__()
+
+    def off_by_one_ulp(A: Any, B: Any) -> Any:
+        out = np.array(real(A, B), dtype=float, ndmin=1)
+        out.flat[-1] = np.nextafter(out.flat[-1], np.inf)
+        return out.reshape(np.shape(real(A, B)))
+
+    monkeypatch.setattr(K, "product", off_by_one_ulp)
+    assert not jit.blas_agrees.__wrapped__()
+    monkeypatch.setattr(jit, "blas_agrees", lambda: False)
+    assert not jit.enabled()
 
 
 def test_the_switch_off(monkeypatch: pytest.MonkeyPatch) -> None:
