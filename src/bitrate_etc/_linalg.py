@@ -16,6 +16,8 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "FACTORIZATIONS",
+    "ROWS_IN_PYTHON",
+    "SLICES_BELOW",
     "Factorization",
     "FloatArray",
     "Memo",
@@ -248,10 +250,18 @@ def inf_norm(M: FloatArray) -> float:
     return inf_norm_row(M)[0]
 
 
+#: :func:`inf_norm_row` sums the rows in Python, in order, for matrices of at most this
+#: many rows and columns (numpy's reduction beyond)
+ROWS_IN_PYTHON = 8
+#: :func:`row_sums` and :func:`row_max` go slice by slice, in order, for a last axis
+#: shorter than this (numpy's reduction, pairwise for sums, from it on)
+SLICES_BELOW = 8
+
+
 def inf_norm_row(M: FloatArray) -> tuple[float, int]:
     """(‖M‖∞, the first row whose absolute sum attains it) of a matrix; (NaN, −1) when a
     row sum is NaN."""
-    if M.shape[0] <= 8 and M.shape[1] <= 8 and M.size:  # without numpy temporaries
+    if M.shape[0] <= ROWS_IN_PYTHON and M.shape[1] <= ROWS_IN_PYTHON and M.size:
         sums = [sum(map(abs, row)) for row in M.tolist()]
         total = sum(sums)  # NaN iff some row sum is (the sums are ≥ 0)
         if total != total:
@@ -267,7 +277,7 @@ def inf_norm_row(M: FloatArray) -> tuple[float, int]:
 def row_sums(X: FloatArray) -> FloatArray:
     """Σ_j X[..., j]. For a last axis shorter than 8, slice by slice, left to right: the
     order numpy's own reduction uses there, several times faster (strided views too)."""
-    if X.shape[-1] >= 8:
+    if X.shape[-1] >= SLICES_BELOW:
         return np.asarray(X.sum(axis=-1))
     out = X[..., 0].copy()
     for j in range(1, X.shape[-1]):
@@ -277,7 +287,7 @@ def row_sums(X: FloatArray) -> FloatArray:
 
 def row_max(X: FloatArray) -> FloatArray:
     """max_j X[..., j], slice by slice for a last axis shorter than 8 (NaN propagates)."""
-    if X.shape[-1] >= 8:
+    if X.shape[-1] >= SLICES_BELOW:
         return np.asarray(X.max(axis=-1))
     out = X[..., 0].copy()
     for j in range(1, X.shape[-1]):

@@ -38,6 +38,7 @@ from scipy.linalg import expm
 
 from ._jit_layout import F_EXP_HALF, F_H, F_H2_8, F_HALF, F_K4, F_Q_RATIO, STEP_ROWS, UNUSED
 from ._linalg import (
+    SLICES_BELOW,
     FloatArray,
     Memo,
     factorization,
@@ -1010,7 +1011,8 @@ class LinearFlow:
         """The loop at t_a + k h_j, k = 0..count ≤ BATCH, vectorized (index 0 is ``a``),
         then ``tail`` ≤ BATCH further steps of h_{j−1} = 2 h_j (``B.h``: each step's length).
         The rows after the times are compiled where :mod:`bitrate_etc.jit` serves the flow
-        and n < 8 (the same values)."""
+        and n < SLICES_BELOW (where :func:`~bitrate_etc._linalg.row_sums` adds in order:
+        the same values)."""
         n = self.n
         d = self.design
         m = count + tail
@@ -1032,7 +1034,7 @@ class LinearFlow:
         P = self.powers(j)[: count + 1].reshape(-1, self.N)
         PA = self._powers_A(j)[: (count + 1) * n]
         fd = self.compiled
-        if fd is not None and fd is not UNUSED and n < 8:
+        if fd is not None and fd is not UNUSED and n < SLICES_BELOW:
             Z, Ph, F, Phi_inf, de, Vr, w2 = fd.batch_rows(
                 P, PA, self._tail_powers(j, tail), a, delta, grow
             )

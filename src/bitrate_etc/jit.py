@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import _jit_layout as L
-from ._linalg import FloatArray
+from ._linalg import ROWS_IN_PYTHON, FloatArray
 from .flow import Point
 
 if TYPE_CHECKING:
@@ -206,7 +206,7 @@ def data(flow: LinearFlow) -> FlowData | None:
     fd = flow.compiled
     if fd is None:
         fd = UNUSED
-        if flow.batched and flow.n <= 8 and enabled():
+        if flow.batched and flow.n <= ROWS_IN_PYTHON and enabled():
             inputs = flow.kernel_inputs()
             if inputs["taylor_ok"]:
                 fd = _pack(flow, inputs)
