@@ -200,9 +200,11 @@ class Refined:
 
 def data(flow: LinearFlow) -> FlowData | None:
     """The packed data of ``flow`` (made at the first call, kept by the flow), or ``None``
-    where the compiled refinement is not used: not :func:`enabled`, not the hypercube's
-    batched path (``flow.batched``), n > 8 (where :func:`~bitrate_etc._linalg.inf_norm_row`
-    sums with numpy, in numpy's order) or no Taylor polynomial (M^k overflows)."""
+    where the compiled kernels are not used: not :func:`enabled`, not the hypercube's
+    batched path (``flow.batched``), n above
+    :data:`~bitrate_etc._linalg.ROWS_IN_PYTHON` (where
+    :func:`~bitrate_etc._linalg.inf_norm_row` sums with numpy, in numpy's order) or no
+    Taylor polynomial (M^k overflows)."""
     fd = flow.compiled
     if fd is None:
         fd = UNUSED
