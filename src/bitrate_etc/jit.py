@@ -24,6 +24,9 @@ arithmetic in its order, without Python's per-operation cost.
 * a point of the flow (:meth:`FlowData.point`, of
   :meth:`LinearFlow.point <bitrate_etc.flow.LinearFlow.point>`).
 
+(The modal scheme's greedy allocation has its own kernel in the coding layer,
+:mod:`bitrate_etc.coding._modal_kernels`: scalar code, no BLAS.)
+
 Every operation is the reference's, in its order (IEEE binary64 without fast-math,
 Python's ``max``/``min`` and numpy's ``maximum``/``minimum`` on NaN, the same BLAS
 products on arrays of the same layout), so a run is the same bit for bit with or without
@@ -42,7 +45,6 @@ loads them in about 0.2 s.
 from __future__ import annotations
 
 import functools
-import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -50,6 +52,7 @@ import numpy as np
 
 from . import _jit_layout as L
 from ._linalg import ROWS_IN_PYTHON, FloatArray
+from ._numba import available
 from .flow import Point
 
 if TYPE_CHECKING:
@@ -63,15 +66,10 @@ _NO_GROWTH = np.zeros(0)
 
 
 def enabled() -> bool:
-    """The compiled kernels are used: ``BITRATE_ETC_JIT`` is not ``0``, numba imports, and
-    its BLAS products are numpy's bit for bit (:func:`blas_agrees`)."""
-    if os.environ.get("BITRATE_ETC_JIT", "1") == "0":
-        return False
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return blas_agrees()
+    """The compiled kernels are used: ``BITRATE_ETC_JIT`` is not ``0``, numba imports
+    (:func:`bitrate_etc._numba.available`), and its BLAS products are numpy's bit for bit
+    (:func:`blas_agrees`)."""
+    return available() and blas_agrees()
 
 
 @functools.lru_cache(maxsize=1)

@@ -308,3 +308,47 @@ def test_the_batch_rows_are_the_reference_on_every_batch(monkeypatch: pytest.Mon
     for name in ("paper/delayed-disturbed", "compare/real-3", "reliability/finite-late-3state"):
         be.simulate(be.load_experiment(ROOT / "examples" / f"{name}.toml"))
     assert min(seen["tail"], seen["equal"], seen["weights"], seen["grow"]) >= 3, seen
+
+
+def test_the_compiled_greedy_is_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """ModalScheme.greedy compiled (coding._modal_kernels) against its Python reference on
+    random block bounds (zeros, tiny and huge ones, inf), weights, budgets and targets,
+    both modes: the same allocation and the same numerator, bit for bit."""
+    from bitrate_etc.build import design_from_experiment
+    from bitrate_etc.coding.modal import ModalScheme
+
+    schemes = []
+    for name in ("modal-3state", "modal-units-4state", "modal-cancel-5state"):
+        d = design_from_experiment(
+            be.load_experiment(ROOT / "examples" / "reliability" / f"{name}.toml")
+        )
+        assert isinstance(d.coding, ModalScheme)
+        schemes.append(d.coding)
+    rng = np.random.default_rng(7)
+    cases = []
+    for _ in range(3000):
+        sch = schemes[int(rng.integers(len(schemes)))]
+        d = 10.0 ** rng.uniform(-30, 30, sch.G)
+        d[rng.random(sch.G) < 0.1] = 0.0
+        if rng.random() < 0.02:
+            d[int(rng.integers(sch.G))] = np.inf
+        w = None if rng.random() < 0.5 else 10.0 ** rng.uniform(-3, 3, sch.G)
+        budget = None if rng.random() < 0.2 else int(rng.integers(1, 2000))
+        target = float(rng.choice([0.0, np.inf, 10.0 ** rng.uniform(-30, 30)]))
+        fill = bool(rng.random() < 0.5)
+        cases.append((sch, d, target, budget, w, fill))
+
+    def run_all() -> list[Any]:
+        out: list[Any] = []
+        for sch, d, target, budget, w, fill in cases:
+            try:
+                alloc, reached = sch.greedy(d, target, budget, w, fill=fill)
+            except (ValueError, ZeroDivisionError) as exc:
+                out.append(type(exc).__name__)
+                continue
+            out.append((alloc, reached if reached == reached else "nan"))
+        return out
+
+    reference, compiled = _both(monkeypatch, run_all)
+    assert compiled == reference
+    assert sum(isinstance(r, tuple) and r[0] is not None for r in compiled) > 1000

@@ -144,10 +144,16 @@ def _greedy_reference(sch: ModalScheme, d, target, budget, weights=None, fill=Fa
         total = sum(sq)
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["python", "compiled"])
 @pytest.mark.parametrize("name", sorted(PLANTS))
-def test_greedy_equals_its_plain_reference(name: str) -> None:
+def test_greedy_equals_its_plain_reference(
+    name: str, compiled: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Same allocations and numerators, bit for bit, with and without budget, weights and
-    fill, on random bounds (ties included: equal bounds in several blocks)."""
+    fill, on random bounds (ties included: equal bounds in several blocks): the greedy in
+    Python (whose whole rounds are counted) and compiled (coding._modal_kernels)."""
+    if not compiled:
+        monkeypatch.setenv("BITRATE_ETC_JIT", "0")
     A = np.array(PLANTS[name])
     sch = ModalScheme(modal_form(A), 0.0, A.shape[0])
     rng = np.random.default_rng(7)
@@ -176,7 +182,8 @@ def test_greedy_equals_its_plain_reference(name: str) -> None:
         assert sch.greedy(d, target, budget, w, fill=fill) == _greedy_reference(
             sch, d, target, budget, w, fill
         )
-    assert sum(skipped) > 20  # the whole rounds were taken at once, to the same allocation
+    if not compiled:  # the whole rounds were taken at once, to the same allocation
+        assert sum(skipped) > 20
 
 
 def test_packet_round_trip_and_layout() -> None:

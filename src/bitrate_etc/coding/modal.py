@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import _numba
 from .. import bounds as bd
 from .._linalg import FloatArray
 from ..checks import Check, CheckEntry, run_checks, t_m_cap_fix
@@ -156,6 +157,12 @@ class ModalScheme(CodingScheme):
         self._m_int = [int(v) for v in self.sizes]
         self._sqrt_m_list = [math.sqrt(v) for v in self.sizes]
         self._first = [self._first_step(g) for g in range(self.G)]
+        # the same for the compiled greedy (coding._modal_kernels)
+        self._kernel_args = (
+            np.array(self._m_int, dtype=np.int64),
+            np.array(self._sqrt_m_list, dtype=float),
+            np.array(self._first, dtype=np.int64),
+        )
         self.header_bytes = self.G
         #: μ̄, the rate that the modal Lemma IV.1 constants use in place of ‖A‖₂
         self.mu_bar = modal_growth_rate(form)
@@ -234,8 +241,20 @@ class ModalScheme(CodingScheme):
         """Greedy allocation: the fewest bits with N_w(post) ≤ target (``None`` if the
         budget cannot reach it). With ``fill`` the whole budget is spent (best N_w).
 
-        Returns (alloc or None, the weighted numerator reached).
+        Returns (alloc or None, the weighted numerator reached). Compiled where
+        :func:`bitrate_etc._numba.available` (:mod:`bitrate_etc.coding._modal_kernels`,
+        the same arithmetic); this is its reference.
         """
+        if _numba.available():
+            from . import _modal_kernels as K
+
+            found, got, reached = K.greedy(
+                np.array(d, dtype=float),
+                np.ones(self.G) if weights is None else np.array(weights, dtype=float),
+                float(target), math.inf if budget is None else float(budget), fill,
+                self.scale, *self._kernel_args, P_MAX, GUARD,
+            )  # fmt: skip
+            return (tuple(got.tolist()) if found else None), float(reached)
         G = self.G
         wl = [1.0] * G if weights is None else [float(v) for v in weights]
         dl = [float(v) for v in d]
@@ -243,11 +262,12 @@ class ModalScheme(CodingScheme):
         sm = self._sqrt_m_list
         first = self._first
         alloc = [0] * G
-        sq = [(wl[g] * dl[g]) ** 2 for g in range(G)]
+        sq = [(wl[g] * dl[g]) * (wl[g] * dl[g]) for g in range(G)]  # exactly rounded squares
         total = sum(sq)
         spent = 0
         lim = math.inf if budget is None else budget
-        t2 = (target / self.scale) ** 2 if target < math.inf else math.inf
+        q = target / self.scale
+        t2 = q * q if target < math.inf else math.inf
         # each block's next step (its gain per bit, cost and new bound; None: no step),
         # which changes only when the block takes it
         nxt = [self._next_step(g, 0, sq[g], sm[g] * wl[g] * dl[g], first, ml) for g in range(G)]
