@@ -352,3 +352,27 @@ def test_the_compiled_greedy_is_the_reference(monkeypatch: pytest.MonkeyPatch) -
     reference, compiled = _both(monkeypatch, run_all)
     assert compiled == reference
     assert sum(isinstance(r, tuple) and r[0] is not None for r in compiled) > 1000
+
+
+def test_the_compiled_nu_terms_are_the_reference() -> None:
+    """coding._modal_kernels.nu_terms against bounds.nu_term, value for value: small and
+    large rates and times, either sign, ν = 0, the log domain and beyond binary64."""
+    from bitrate_etc import bounds as bd
+    from bitrate_etc.coding import _modal_kernels as K
+
+    rng = np.random.default_rng(3)
+    seen_log = seen_inf = 0
+    for _ in range(4000):
+        G = int(rng.integers(1, 6))
+        nu = 10.0 ** rng.uniform(-12, 3, G)
+        nu[rng.random(G) < 0.15] = 0.0
+        mu = rng.choice([-1.0, 1.0], G) * 10.0 ** rng.uniform(-320, 3, G)
+        tau = float(10.0 ** rng.uniform(-12, 3))
+        if rng.random() < 0.3:  # rates whose μ τ lies around the log domain and beyond
+            mu[0] = float(rng.uniform(600.0, 1000.0)) / tau
+        got = K.nu_terms(nu, mu, tau, bd.NU_LOG_DOMAIN)
+        want = np.array([bd.nu_term(float(n), float(m), tau) for n, m in zip(nu, mu, strict=True)])
+        assert np.array_equal(got, want), (nu, mu, tau, got, want)
+        seen_log += int(np.any(mu * tau > bd.NU_LOG_DOMAIN))
+        seen_inf += int(np.any(np.isinf(want)))
+    assert seen_log > 50 and seen_inf > 20

@@ -1,10 +1,12 @@
-"""The modal scheme's greedy allocation compiled with numba (imported at its first use:
-this module imports numba): :meth:`ModalScheme.greedy
+"""The modal scheme's greedy allocation and per-block ν-terms compiled with numba
+(imported at their first use: this module imports numba): :meth:`ModalScheme.greedy
 <bitrate_etc.coding.modal.ModalScheme.greedy>` with its ``_skip_periods`` and
-``_next_step``, operation for operation (Python's ``max(a, b)`` is ``b if b > a else a``
-here, its ``min`` likewise, its sums of lists in order from 0), so that its allocations and
-numerators are the reference's bit for bit (``tests/unit/test_modal.py`` compares the two
-on random blocks, weights, budgets and targets)."""
+``_next_step``, and :meth:`ModalScheme.dist <bitrate_etc.coding.modal.ModalScheme.dist>`
+(:func:`bitrate_etc.bounds.nu_term` per block), operation for operation (Python's
+``max(a, b)`` is ``b if b > a else a`` here, its ``min`` likewise, its sums of lists in
+order from 0, libm's ``exp``, ``expm1`` and ``log`` as Python's ``math`` calls them), so
+that their results are the reference's bit for bit (``tests/unit/test_jit.py`` and
+``tests/unit/test_modal.py`` compare the two on random inputs)."""
 
 from __future__ import annotations
 
@@ -162,3 +164,22 @@ def greedy(
             spent = _skip_periods(alloc, sq, gain, cost, new, live, spent, lim, wl, dl, sm,
                                   first, ml, p_max, guard)  # fmt: skip
             total = _total(sq)
+
+
+@njit(cache=True)
+def nu_terms(nu_g: np.ndarray, mu_g: np.ndarray, tau: float, log_domain: float) -> np.ndarray:
+    """ModalScheme.dist: bounds.nu_term(ν_g, μ_g, τ) of every block, in its arithmetic
+    (bounds.expm1_over below ``log_domain``, the log domain above; +inf beyond binary64)."""
+    G = nu_g.shape[0]
+    out = np.empty(G)
+    for g in range(G):
+        nu, rate = nu_g[g], mu_g[g]
+        if nu == 0.0:
+            out[g] = 0.0
+            continue
+        x = rate * tau
+        if x <= log_domain:
+            out[g] = nu * (tau if abs(rate * tau) < 1e-300 else math.expm1(rate * tau) / rate)
+        else:
+            out[g] = math.exp(x + math.log(nu) - math.log(rate))
+    return out

@@ -173,9 +173,16 @@ class ModalScheme(CodingScheme):
         return de0 * np.array(self.form.rows_Tinv_l1)
 
     def dist(self, tau: float) -> FloatArray:
-        """ν_g ∫₀^τ e^{μ_g s} ds ≥ ν_g ∫₀^τ ‖e^{J_g s}‖ ds (increasing in τ)."""
+        """ν_g ∫₀^τ e^{μ_g s} ds ≥ ν_g ∫₀^τ ‖e^{J_g s}‖ ds (increasing in τ): each block's
+        :func:`bitrate_etc.bounds.nu_term` (compiled where :func:`bitrate_etc._numba.available`:
+        :func:`bitrate_etc.coding._modal_kernels.nu_terms`, the same values)."""
         if not self.has_nu or tau <= 0.0:
             return np.zeros(self.G)
+        if _numba.available():
+            from . import _modal_kernels as K
+
+            out: FloatArray = K.nu_terms(self.nu_g, self.mu_g, float(tau), bd.NU_LOG_DOMAIN)
+            return out
         pairs = zip(self.nu_g, self.mu_g, strict=True)
         return np.array([bd.nu_term(nu, mu, tau) for nu, mu in pairs])
 
