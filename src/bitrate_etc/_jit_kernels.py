@@ -1,7 +1,7 @@
 """numba kernels of :mod:`bitrate_etc.jit` (imported at their first use only: this
 module imports numba). Each function mirrors one function of the reference, named in its
 docstring, operation for operation: Python's ``max(a, b)`` is ``b if b > a else a`` here
-(:func:`_pmax`), its ``min`` likewise, so that NaN goes where the reference sends it."""
+(:func:`pmax`), its ``min`` likewise, so that NaN goes where the reference sends it."""
 
 from __future__ import annotations
 
@@ -60,18 +60,7 @@ from ._jit_layout import (
     S_VR,
     S_Z2,
 )
-
-
-@njit(cache=True, inline="always")
-def _pmax(a: float, b: float) -> float:
-    """Python's max(a, b)."""
-    return b if b > a else a
-
-
-@njit(cache=True, inline="always")
-def _pmin(a: float, b: float) -> float:
-    """Python's min(a, b)."""
-    return b if b < a else a
+from ._jit_ops import npmax, npmin, pmax, pmin
 
 
 @njit(cache=True, inline="always")
@@ -96,7 +85,7 @@ def _inf_norm_row(M: np.ndarray) -> tuple[float, int]:
         return math.nan, -1
     top = sums[0]
     for i in range(1, rows):
-        top = _pmax(top, sums[i])
+        top = pmax(top, sums[i])
     for i in range(rows):
         if sums[i] == top:
             return top, i
@@ -144,7 +133,7 @@ def point_into(
 @njit(cache=True, inline="always")
 def _margin(scale: float, alpha: float, Vr: float, safety: float) -> float:
     """events._margin."""
-    return _pmax(safety * scale, 2.0 * abs(alpha) * Vr)
+    return pmax(safety * scale, 2.0 * abs(alpha) * Vr)
 
 
 @njit(cache=True)
@@ -162,9 +151,9 @@ def _smooth_sup(
         dl = (lb - la) / h
         sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
     q = L * h * h / 8.0
-    out = _pmax(sa, sa + 0.5 * dsa * h + q)
-    out = _pmax(out, sb)
-    return _pmax(out, sb - 0.5 * dsb * h + q)
+    out = pmax(sa, sa + 0.5 * dsa * h + q)
+    out = pmax(out, sb)
+    return pmax(out, sb - 0.5 * dsb * h + q)
 
 
 @njit(cache=True)
@@ -194,17 +183,17 @@ def _certified(
     else:  # LinearFlow.phi_sup
         old = math.sqrt(Pa * Pb) * _exp(0.5 * nA * h)
         q = nA2 * h * h / 8.0
-        sup = _pmin(old, _pmax(Pa, Pb) + q * (Pa + Pb) / (1.0 - q)) if q < 0.5 else old
+        sup = pmin(old, pmax(Pa, Pb) + q * (Pa + Pb) / (1.0 - q)) if q < 0.5 else old
         Da = Db = sup * delta + grow
     ra, rb = math.sqrt(a[S_VD]), math.sqrt(b[S_VD])
     # LinearFlow.sup_V2 without blocks
-    sup4 = cst[C_NORM_H4] * _exp(2.0 * _pmax(cst[C_MU], 0.0) * h) * a[S_Z2]
+    sup4 = cst[C_NORM_H4] * _exp(2.0 * pmax(cst[C_MU], 0.0) * h) * a[S_Z2]
     for i in range(wH4.shape[0]):
-        sup4 = _pmin(sup4, wH4[i] * _exp(2.0 * _pmax(wmu[i], 0.0) * h) * wa[i])
+        sup4 = pmin(sup4, wH4[i] * _exp(2.0 * pmax(wmu[i], 0.0) * h) * wa[i])
     K4h = sup4 * h * h / 8.0
-    base = _pmax(abs(a[S_D2V]) + 0.5 * abs(a[S_D3V]) * h, abs(b[S_D2V]) + 0.5 * abs(b[S_D3V]) * h)
+    base = pmax(abs(a[S_D2V]) + 0.5 * abs(a[S_D3V]) * h, abs(b[S_D2V]) + 0.5 * abs(b[S_D3V]) * h)
     supV2 = base + K4h
-    Vr = _pmax(a[S_VR], b[S_VR])
+    Vr = pmax(a[S_VR], b[S_VR])
     for i in range(co.shape[1]):
         alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
         la, lb = cg * Da * ra, cg * Db * rb
@@ -245,7 +234,7 @@ def refine_loop(
     why = HAND_NONE
     while it < newton_max:
         t = p[S_T]
-        tol = rtol * _pmax(1.0, abs(t))
+        tol = rtol * pmax(1.0, abs(t))
         hi = t_hi - t
         if hi <= tol:
             found = True
@@ -302,10 +291,10 @@ def refine_loop(
             g1 = g1s[i]
             den = g1 + math.sqrt(g1 * g1 - 4.0 * K * g)
             root_k = -2.0 * g / den if den > 0.0 else math.inf
-            sigma = _pmin(sigma, 0.5 * root_k if near else root_k)
+            sigma = pmin(sigma, 0.5 * root_k if near else root_k)
         if not sigma < hi:
             sigma = 0.5 * hi
-        sigma = _pmax(_pmin(sigma, cap), tol)
+        sigma = pmax(pmin(sigma, cap), tol)
         # flow.step: the Taylor polynomial (beyond its reach the reference's expm)
         x = cst[C_NORMM_INF] * abs(sigma)
         if x > cst[C_REACH_MAX]:
@@ -335,7 +324,7 @@ def refine_loop(
         for i in range(nc):
             alpha, kappa, cg = co[CO_ALPHA, i], co[CO_KAPPA, i], co[CO_CG, i]
             vq[i] = alpha * q[S_V] + kappa * q[S_VD] + cg * q[S_DE] * root_q
-            vmax = vq[i] if i == 0 else _pmax(vmax, vq[i])
+            vmax = vq[i] if i == 0 else pmax(vmax, vq[i])
         if vmax >= 0.0:
             steps += 1
             t_hi = tq
@@ -365,26 +354,6 @@ def refine_loop(
     return found, why, moved, z, Phi, w2
 
 
-@njit(cache=True, inline="always")
-def _npmax(a: float, b: float) -> float:
-    """numpy's maximum(a, b): NaN propagates."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a >= b else b
-
-
-@njit(cache=True, inline="always")
-def _npmin(a: float, b: float) -> float:
-    """numpy's minimum(a, b): NaN propagates."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a <= b else b
-
-
 @njit(cache=True)
 def batch_bounds(
     V: np.ndarray, dV: np.ndarray, d2V: np.ndarray, d3V: np.ndarray, z2: np.ndarray,
@@ -408,7 +377,7 @@ def batch_bounds(
         for i in range(nc):
             s[i, j] = co[CO_ALPHA, i] * V[j] + co[CO_KAPPA, i] * Vd[j]
             g = s[i, j] + co[CO_CG, i] * (de[j] * root[j])
-            gmax[j] = g if i == 0 else _npmax(gmax[j], g)
+            gmax[j] = g if i == 0 else npmax(gmax[j], g)
     ub = np.empty((nc, m))
     for j in range(m):
         Pa, Pb = Phi_inf[j], Phi_inf[j + 1]
@@ -417,7 +386,7 @@ def batch_bounds(
         if interp:
             R = fac[F_Q_RATIO, j] * (Pa + Pb)
             falling = (Pb < Pa) and (Pa + R <= Dphi)
-            Dphi = _npmin(Dphi, _npmax(Pa, Pb) + R)
+            Dphi = npmin(Dphi, npmax(Pa, Pb) + R)
             Ea = Eb = Dphi
             if falling:
                 Ea, Eb = Pa + R, Pb + R
@@ -426,13 +395,13 @@ def batch_bounds(
             Da, Db = Da + grow[j + 1], Db + grow[j + 1]
         K4h = fac[F_K4, j] * z2[j]
         for i in range(nw):
-            K4h = _npmin(K4h, k4w[i, j] * w2[i, j])
+            K4h = npmin(K4h, k4w[i, j] * w2[i, j])
         half = fac[F_HALF, j]
-        supV2 = _npmax(abs(d2V[j]) + half * abs(d3V[j]), abs(d2V[j + 1]) + half * abs(d3V[j + 1]))
+        supV2 = npmax(abs(d2V[j]) + half * abs(d3V[j]), abs(d2V[j + 1]) + half * abs(d3V[j + 1]))
         supV2 = supV2 + K4h
         Vd0a, Vd0b = Vd[j] - V0, Vd[j + 1] - V0
         h, h2_8 = fac[F_H, j], fac[F_H2_8, j]
-        Vrmax = _npmax(Vr[j], Vr[j + 1])
+        Vrmax = npmax(Vr[j], Vr[j + 1])
         for i in range(nc):
             alpha, kappa_b = co[CO_ALPHA, i], co[CO_KAPPA_B, i]
             q = (alpha * supV2 + co[CO_KAPPA_B2, i] * Vd0a) * h2_8
@@ -443,11 +412,9 @@ def batch_bounds(
             dl = (lb - la) / h
             sa = s[i, j] + la
             sb = s[i, j + 1] + lb
-            up = _npmax(
-                _npmax(sa, sa + half * (dsa + dl) + q), _npmax(sb, sb - half * (dsb + dl) + q)
-            )
+            up = npmax(npmax(sa, sa + half * (dsa + dl) + q), npmax(sb, sb - half * (dsb + dl) + q))
             scale = alpha * abs(V[j]) + co[CO_ABS_KAPPA, i] * Vd[j] + la
-            ub[i, j] = up + _npmax(safety * scale, 2.0 * abs(alpha) * Vrmax)
+            ub[i, j] = up + npmax(safety * scale, 2.0 * abs(alpha) * Vrmax)
     return gmax, ub
 
 
@@ -490,7 +457,7 @@ def batch_rows(
             s = abs(Ph[k, i, 0])
             for j in range(1, n):
                 s += abs(Ph[k, i, j])
-            top = s if i == 0 else _npmax(top, s)
+            top = s if i == 0 else npmax(top, s)
         Phi_inf[k] = top
     Phi_inf[0] = a[S_PHI_INF]
     for k in range(m1):

@@ -300,7 +300,7 @@ def test_no_public_name_shadows_a_submodule() -> None:
 #: The layers of docs/architecture.md, bottom to top: a module imports from its own layer or
 #: those below (``SimulationResult.plot`` reaches up to the figures, lazily: :data:`UPWARD`).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "_lazy", "_linalg", "_numba", "_version", "environment", "verdict"),
+    ("errors", "_lazy", "_linalg", "_numba", "_jit_ops", "_version", "environment", "verdict"),
     ("plant", "channel", "bounds", "conditions", "checks", "rates", "disturbance", "modal"),
     ("result",),
     ("coding", "policies"),

@@ -3,7 +3,7 @@
 <bitrate_etc.coding.modal.ModalScheme.greedy>` with its ``_skip_periods`` and
 ``_next_step``, and :meth:`ModalScheme.dist <bitrate_etc.coding.modal.ModalScheme.dist>`
 (:func:`bitrate_etc.bounds.nu_term` per block), operation for operation (Python's
-``max(a, b)`` is ``b if b > a else a`` here, its ``min`` likewise, its sums of lists in
+``max`` and ``min`` as :mod:`bitrate_etc._jit_ops` has them, its sums of lists in
 order from 0, libm's ``exp``, ``expm1`` and ``log`` as Python's ``math`` calls them), so
 that their results are the reference's bit for bit (``tests/unit/test_jit.py`` and
 ``tests/unit/test_modal.py`` compare the two on random inputs)."""
@@ -15,15 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, inline="always")
-def _pmax(a: float, b: float) -> float:
-    return b if b > a else a
-
-
-@njit(cache=True, inline="always")
-def _pmin(a: float, b: float) -> float:
-    return b if b < a else a
+from .._jit_ops import pmax, pmin
 
 
 @njit(cache=True)
@@ -66,7 +58,7 @@ def _skip_periods(
     seen = False
     for g in range(G):
         if live[g]:
-            top = gain[g] if not seen else _pmax(top, gain[g])
+            top = gain[g] if not seen else pmax(top, gain[g])
             seen = True
     if not seen:
         return spent
@@ -85,20 +77,20 @@ def _skip_periods(
     tiny_sq = 0.0
     for g in range(G):
         if cycle[g]:
-            low = gain[g] if first_c else _pmin(low, gain[g])
-            tiny_sq = sq[g] if first_c else _pmin(tiny_sq, sq[g])
+            low = gain[g] if first_c else pmin(low, gain[g])
+            tiny_sq = sq[g] if first_c else pmin(tiny_sq, sq[g])
             r = p_max - 1 - alloc[g]
             room = r if first_c else min(room, r)
             per += ml[g]
             first_c = False
         elif live[g]:
-            rest = gain[g] if first_r else _pmax(rest, gain[g])
+            rest = gain[g] if first_r else pmax(rest, gain[g])
             first_r = False
     if first_c:  # no gain above a quarter of the largest (NaN): the reference's min() of none
         raise ValueError("min() arg is an empty sequence")
     rounds = int((lim - spent) // per) if math.isfinite(lim) else p_max
     rounds = min(rounds, room)
-    tiny = _pmin(low, tiny_sq)
+    tiny = pmin(low, tiny_sq)
     rounds = min(rounds, max(0, (math.frexp(tiny)[1] + 900) // 2 - 1))
     while rounds > 0 and not rest < math.ldexp(low, -2 * (rounds - 1)):
         rounds = min(rounds - 1, max(0, (math.frexp(low)[1] - math.frexp(rest)[1]) // 2 + 1))
@@ -142,7 +134,7 @@ def greedy(
                    new, live)  # fmt: skip
     while True:
         if not fill and total <= t2:
-            return True, alloc, scale * math.sqrt(_pmax(total, 0.0))
+            return True, alloc, scale * math.sqrt(pmax(total, 0.0))
         best_g, best_gain = -1, 0.0
         for g in range(G):
             if not live[g] or spent + cost[g] > lim:
@@ -150,7 +142,7 @@ def greedy(
             if gain[g] > best_gain:
                 best_g, best_gain = g, gain[g]
         if best_g < 0:
-            reached = scale * math.sqrt(_pmax(total, 0.0))
+            reached = scale * math.sqrt(pmax(total, 0.0))
             return (fill or total <= t2), alloc, reached
         g = best_g
         c, nb = cost[g], new[g]
