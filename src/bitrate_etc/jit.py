@@ -129,8 +129,7 @@ class FlowData:
         its times, compiled (:func:`bitrate_etc._jit_kernels.batch_rows`): (Z, Φ, the
         forms a row per point, ‖Φ‖∞, d_e, V's rounding bound, the weights' ‖W z‖²)."""
         st = np.empty(L.P_FIELDS)
-        st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = a.V, a.dV, a.d2V, a.d3V
-        st[L.S_Z2], st[L.S_PHI_INF], st[L.S_DE], st[L.S_VR] = a.z2, a.Phi_inf, a.de, a.Vr
+        _pack_point(st, a)
         out: tuple[FloatArray, ...] = self.kernels.batch_rows(
             P, PA, tail[0], tail[1], np.ascontiguousarray(a.z), np.ascontiguousarray(a.Phi),
             st, np.array(a.w2, dtype=float), _NO_GROWTH if grow is None else grow, delta,
@@ -154,12 +153,23 @@ class FlowData:
             t, np.ascontiguousarray(z), np.ascontiguousarray(Phi), delta, t_ref, cst, self.Q5,
             self.absG0, self.G_err, out, w2,
         )  # fmt: skip
-        v = out.tolist()
-        return Point(
-            t=t, z=z, Phi=Phi, V=v[L.S_V], dV=v[L.S_DV], d2V=v[L.S_D2V], d3V=v[L.S_D3V],
-            z2=v[L.S_Z2], Phi_inf=v[L.S_PHI_INF], Vd=v[L.S_VD], de=v[L.S_DE],
-            imax=int(v[L.S_IMAX]), Vr=v[L.S_VR], w2=tuple(w2.tolist()),
-        )  # fmt: skip
+        return _unpack_point(out.tolist(), z, Phi, w2)
+
+
+def _pack_point(st: FloatArray, p: Point) -> None:
+    """p's fields into the head of the kernels' state layout (S_T .. S_VR)."""
+    st[L.S_T], st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
+    st[L.S_Z2], st[L.S_PHI_INF], st[L.S_VD], st[L.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
+    st[L.S_IMAX], st[L.S_VR] = p.imax, p.Vr
+
+
+def _unpack_point(v: list[float], z: FloatArray, Phi: FloatArray, w2: FloatArray) -> Point:
+    """The point whose fields a kernel wrote in the head of the state layout ``v``."""
+    return Point(
+        t=v[L.S_T], z=z, Phi=Phi, V=v[L.S_V], dV=v[L.S_DV], d2V=v[L.S_D2V], d3V=v[L.S_D3V],
+        z2=v[L.S_Z2], Phi_inf=v[L.S_PHI_INF], Vd=v[L.S_VD], de=v[L.S_DE],
+        imax=int(v[L.S_IMAX]), Vr=v[L.S_VR], w2=tuple(w2.tolist()),
+    )  # fmt: skip
 
 
 #: why the compiled loop handed a refinement back (:data:`Refined.handed`), by the
@@ -255,10 +265,9 @@ def refine(
     K = fd.kernels
     n = p.Phi.shape[0]
     st = np.empty(L.STATE)
-    st[L.S_T], st[L.S_V], st[L.S_DV], st[L.S_D2V], st[L.S_D3V] = p.t, p.V, p.dV, p.d2V, p.d3V
-    st[L.S_Z2], st[L.S_PHI_INF], st[L.S_VD], st[L.S_DE] = p.z2, p.Phi_inf, p.Vd, p.de
-    st[L.S_IMAX], st[L.S_VR], st[L.S_T_HI] = p.imax, p.Vr, t_hi
-    st[L.S_STEPS], st[L.S_BOOST], st[L.S_CAP], st[L.S_IT] = steps, boost, cap, iteration
+    _pack_point(st, p)
+    st[L.S_T_HI], st[L.S_STEPS], st[L.S_BOOST], st[L.S_CAP] = t_hi, steps, boost, cap
+    st[L.S_IT] = iteration
     nc = co_rows.shape[1]
     hit = np.zeros(nc, dtype=np.bool_)
     hit[hits] = True
@@ -268,22 +277,7 @@ def refine(
         fd.cst, fd.Mpow, fd.Q5, fd.absG0, fd.A, fd.wH4, fd.wmu, fd.G_err, fd.reach,
     )  # fmt: skip
     if moved:
-        p = Point(
-            t=float(st[L.S_T]),
-            z=z,
-            Phi=Phi.reshape(n, n),
-            V=float(st[L.S_V]),
-            dV=float(st[L.S_DV]),
-            d2V=float(st[L.S_D2V]),
-            z2=float(st[L.S_Z2]),
-            Phi_inf=float(st[L.S_PHI_INF]),
-            Vd=float(st[L.S_VD]),
-            de=float(st[L.S_DE]),
-            d3V=float(st[L.S_D3V]),
-            imax=int(st[L.S_IMAX]),
-            Vr=float(st[L.S_VR]),
-            w2=tuple(w2.tolist()),
-        )
+        p = _unpack_point(st.tolist(), z, Phi.reshape(n, n), w2)
     return Refined(
         found=bool(found),
         p=p,
