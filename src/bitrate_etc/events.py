@@ -95,6 +95,11 @@ from ._jit_layout import (
     CO_KAPPA_B,
     CO_KAPPA_B2,
     COEF_ROWS,
+    F_EXP_HALF,
+    F_H2_8,
+    F_HALF,
+    F_K4,
+    F_Q_RATIO,
 )
 from ._linalg import FloatArray, inf_norm_row, row_max
 from .coding.base import BestSpec, CodingScheme, ThresholdCoding
@@ -377,16 +382,18 @@ def _batch_bounds_numpy(
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`_batch_bounds` with numpy (the reference)."""
     hc = B.hc
+    fac = hc.per_step  # the steps' factors, a column per step (StepFactors)
+    half, h2_8 = fac[F_HALF], fac[F_H2_8]
     root = np.sqrt(B.Vd)
     s = co.alpha * B.V + co.kappa * B.Vd  # (conditions, points)
     gall = s + co.cg * (B.de * root)
     gmax = row_max(gall.T)  # over the conditions
     # D >= sup d_e on each step (phi_sup and the increasing nu-term at its right end)
     Pa, Pb = B.Phi_inf[:-1], B.Phi_inf[1:]
-    Dphi = np.sqrt(Pa * Pb) * hc.exp_half
+    Dphi = np.sqrt(Pa * Pb) * fac[F_EXP_HALF]
     Ea = Eb = Dphi  # the bound of ‖Φ‖∞ at each end of each step
     if hc.interp:
-        R = hc.q_ratio * (Pa + Pb)
+        R = fac[F_Q_RATIO] * (Pa + Pb)
         # where ‖Φ‖∞ falls, the affine bound of LinearFlow.phi_falling at both ends
         falling = (Pb < Pa) & (Pa + R <= Dphi)
         Dphi = np.minimum(Dphi, np.maximum(Pa, Pb) + R)
@@ -398,22 +405,19 @@ def _batch_bounds_numpy(
         Da, Db = Da + B.grow[1:], Db + B.grow[1:]
     # the smooth part's convex Taylor bounds (LinearFlow.smooth_sup), with the chord of
     # (gamma/c) D sqrt(V_d) as its affine part
-    K4h = hc.k4 * B.z2[:-1]
-    for i, k4w in enumerate(hc.k4w):  # the smallest bound of sup |V''''| (ModalWeight)
+    K4h = fac[F_K4] * B.z2[:-1]
+    for i, k4w in enumerate(hc.k4w_rows):  # the smallest bound of sup |V''''| (ModalWeight)
         K4h = np.minimum(K4h, k4w * B.w2[i, :-1])
     bb = flow.blocks
     if blocks and bb is not None and hc.blk_growth is not None:  # block by block
         v2 = bb.v2_rows(B.Z[:-1], B.z2[:-1])
-        K4h = np.minimum(K4h, bb.sup4_rows(v2, hc.blk_growth, hc.blk_c) * hc.h2_8)
+        K4h = np.minimum(K4h, bb.sup4_rows(v2, hc.blk_growth, hc.blk_c) * h2_8)
     d2 = np.abs(B.d2V)
     ad3 = np.abs(B.d3V)
-    if hc.scalar:
-        a2 = d2 + hc.half * ad3
-        supV2 = np.maximum(a2[:-1], a2[1:]) + K4h
-    else:  # steps of different lengths: the third derivative enters with each one's h
-        supV2 = np.maximum(d2[:-1] + hc.half * ad3[:-1], d2[1:] + hc.half * ad3[1:]) + K4h
+    # the third derivative enters with each step's own h
+    supV2 = np.maximum(d2[:-1] + half * ad3[:-1], d2[1:] + half * ad3[1:]) + K4h
     Vd0 = B.Vd - V0
-    q = (co.alpha * supV2 + co.kappa_b2 * Vd0[:-1]) * hc.h2_8
+    q = (co.alpha * supV2 + co.kappa_b2 * Vd0[:-1]) * h2_8
     ds = co.alpha * B.dV - co.kappa_b * Vd0
     la = co.cg * Da * root[:-1]
     lb = co.cg * Db * root[1:]
@@ -421,8 +425,8 @@ def _batch_bounds_numpy(
     sa = s[:, :-1] + la
     sb = s[:, 1:] + lb
     up = np.maximum(
-        np.maximum(sa, sa + hc.half * (ds[:, :-1] + dl) + q),
-        np.maximum(sb, sb - hc.half * (ds[:, 1:] + dl) + q),
+        np.maximum(sa, sa + half * (ds[:, :-1] + dl) + q),
+        np.maximum(sb, sb - half * (ds[:, 1:] + dl) + q),
     )
     scale = co.alpha * np.abs(B.V[:-1]) + co.abs_kappa * B.Vd[:-1] + la
     # _margin on arrays: the rounding bound of V at either end of each step

@@ -144,25 +144,20 @@ class Point:
 
 @dataclass(frozen=True)
 class StepFactors:
-    """What the batched certificate needs of the steps' lengths h alone (one float when
-    the steps are equal, else one per step), computed once per batch shape."""
+    """What the batched certificate needs of the steps' lengths h alone, a column per
+    step, computed once per batch shape: ``per_step``'s rows (their positions F_* of
+    :mod:`bitrate_etc._jit_layout`, read by the numpy certificate and the compiled one)
+    are h / 2, h² / 8, e^{‖A‖∞ h / 2}, q / (1 − q) with q = ‖A²‖∞ h² / 8 (q itself where
+    ``interp`` is false), ‖H4‖ e^{2 max(μ, 0) h} h² / 8 and h; ``k4w_rows`` the same bound
+    of V'''' in each weighted norm (:class:`ModalWeight`), a row per weight."""
 
-    scalar: bool
-    half: float | FloatArray  # h / 2
-    h2_8: float | FloatArray  # h² / 8
-    exp_half: float | FloatArray  # e^{‖A‖∞ h / 2}
-    interp: bool  # q = ‖A²‖∞ h² / 8 < 1/2 on every step: the interpolation bound applies
-    q_ratio: float | FloatArray  # q / (1 − q)
-    k4: float | FloatArray  # ‖H4‖ e^{2 max(μ, 0) h} h² / 8
-    k4w: tuple[float | FloatArray, ...]  # the same in each weighted norm, times its w2
+    interp: bool  # q < 1/2 on every step: the interpolation bound applies
+    per_step: FloatArray
+    k4w_rows: FloatArray
     #: the block bound's e^{μ_g⁺ h} (m × 1 or m × steps) and e^{μ⁺_max h}(e^{ē h} − 1)
     #: (:meth:`BlockBound.sup4_rows`; None without a block bound)
     blk_growth: FloatArray | None = None
     blk_c: float | FloatArray = 0.0
-    #: half, h2_8, exp_half, q_ratio, k4 and h as rows, a column per step (the compiled
-    #: certificate's layout, :mod:`bitrate_etc._jit_layout` F_*), and k4w a row per weight
-    per_step: FloatArray | None = None
-    k4w_rows: FloatArray | None = None
 
 
 @dataclass(slots=True)
@@ -1118,19 +1113,7 @@ class LinearFlow:
             per_step[F_Q_RATIO], per_step[F_K4], per_step[F_H] = q_ratio, k4, h
             k4w_rows = np.empty((len(k4w), count + tail))
             k4w_rows[:] = np.asarray(k4w, dtype=float).reshape(len(k4w), -1) if k4w else 0.0
-            hc = StepFactors(
-                scalar=not tail,
-                half=half,
-                h2_8=h2_8,
-                exp_half=exp_half,
-                interp=interp,
-                q_ratio=q_ratio,
-                k4=k4,
-                k4w=k4w,
-                **self._block_factors(h),
-                per_step=per_step,
-                k4w_rows=k4w_rows,
-            )
+            hc = StepFactors(interp, per_step, k4w_rows, **self._block_factors(h))
             hit = self._factors[key] = (h, hc)
         return hit
 

@@ -299,7 +299,6 @@ def batch_bounds(
     condition's bound plus margin per step), the reference's values."""
     K = fd.kernels
     hc = B.hc
-    assert hc.per_step is not None and hc.k4w_rows is not None
     grow = _NO_GROWTH if B.grow is None else B.grow
     out: tuple[FloatArray, FloatArray] = K.batch_bounds(
         B.V, B.dV, B.d2V, B.d3V, B.z2, B.w2, B.Vd, B.de, B.Phi_inf, grow, B.Vr,

@@ -254,7 +254,7 @@ def test_the_batch_bounds_are_the_reference_on_every_batch(
             compiled = jit.batch_bounds(fd, co.rows, broken, delta, flow.design.V0, events._SAFETY)
             assert _same(compiled, _reference_bounds(flow, co, broken, delta))
             assert not (compiled[1][:, 2:] < 0.0).any()  # refused, NaN or not
-            seen.append(int(B.hc.scalar))
+            seen.append(int(np.ndim(B.h) == 0))  # equal steps, or a tail
         return out
 
     monkeypatch.setattr(events, "_batch_bounds", check)
