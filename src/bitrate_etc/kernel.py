@@ -181,15 +181,17 @@ def disagreement(enc: CoderState, dec: CoderState) -> float:
     -------
     float
         The largest of ‖x̂_enc − x̂_dec‖∞ / max(1, ‖x̂_dec‖∞), ‖δ_enc − δ_dec‖∞ / ‖δ_enc‖∞
-        and |t_ref,enc − t_ref,dec| / max(1, |t_ref,enc|); 0 when the two agree bit for bit.
+        and |t_ref,enc − t_ref,dec| / max(1, |t_ref,enc|); 0 when the two agree bit for bit
+        (δ_enc = 0 included: a difference from a zero δ_enc is +inf).
     """
     xhat_dec = dec.xhat_r
     err = inf_norm(enc.xhat_r - xhat_dec) / max(1.0, inf_norm(xhat_dec))
     d_enc = np.atleast_1d(np.asarray(enc.delta, dtype=float))
     d_dec = np.atleast_1d(np.asarray(dec.delta, dtype=float))
+    d_diff, d_scale = inf_norm(d_enc - d_dec), inf_norm(d_enc)
     return max(
         err,
-        inf_norm(d_enc - d_dec) / inf_norm(d_enc),
+        (d_diff / d_scale if d_scale > 0.0 else math.inf) if d_diff else 0.0,
         abs(enc.t_ref - dec.t_ref) / max(1.0, abs(enc.t_ref)),
     )
 

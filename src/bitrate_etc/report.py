@@ -1253,10 +1253,12 @@ def _explanations(rep: ReproductionResult) -> list[str]:
         "header with p_k (the decoder cannot infer p_k), reported apart in result.json."
     )
     out.append(
-        "- **The δ_k guard.** The post-transmission bound is (1 + 2^-30) d_e(t_k^-)/2^{p_k} "
-        "instead of (12b)'s d_e(t_k^-)/2^{p_k}, so that binary64 rounding can never put the "
-        "error outside its box (docs/numerics.md); it changes d_e by 9.3e-10 relative, and "
-        "the trajectories as any such perturbation does."
+        "- **The guarded box.** The quantizer cuts its cells from the box of half-width "
+        "(1 + 2^-30) d_e(t_k^-) instead of (13)'s d_e(t_k^-), and the post-transmission bound "
+        "is (1 + 2^-30) d_e(t_k^-)/2^{p_k} instead of (12b)'s d_e(t_k^-)/2^{p_k}, so that "
+        "binary64 rounding can never put the error outside its box, for any p_k "
+        "(docs/numerics.md); it changes d_e and the cells by 9.3e-10 relative, and the "
+        "trajectories as any such perturbation does."
     )
     return out
 

@@ -23,7 +23,7 @@ def test_monitors_never_fire_and_decoder_replays(design: be.Design) -> None:
     reproduces the controller's x̂ at every r_k to 1e-9; inter-transmission times > 0.
 
     n = 1 included: there (12) is attained exactly, the hardest case for binary64, which
-    the guard on δ_k covers (coding.quantizer.GUARD, docs/numerics.md).
+    the guarded box covers (coding.quantizer.GUARD, docs/numerics.md).
     """
     r = be.simulate(design, horizon=4.0, grid=200)
     assert r.success, r.message

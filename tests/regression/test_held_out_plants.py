@@ -123,3 +123,35 @@ def test_timing_zoom_at_binary64_resolution_is_refused() -> None:
         be.design_from_experiment(exp)
     assert info.value.parameter == "quantizer.kind"
     assert "9.39e-13" in str(info.value)  # the cells, with the numbers
+
+
+@pytest.mark.parametrize(
+    ("trigger", "kind"),
+    [
+        ("bounded", "hypercube"),
+        ("delayed", "hypercube"),
+        ("delayed", "modal"),
+        ("bounded", "modal"),
+    ],
+)
+@pytest.mark.parametrize("event_rtol", [1e-12, 1e-14])
+def test_error_on_its_bound_stays_in_the_guarded_box(
+    trigger: str, kind: str, event_rtol: float
+) -> None:
+    """n = 1 with a constant disturbance: (12) is attained and the error reaches d_e up to
+    rounding at every transmission, with 49 bits per coordinate. With cells cut from
+    [-d_e, d_e] the error left its box at the 25th (examples/reliability/
+    edge-constant-1state.toml, campaign seed 2066): a ZeroDivisionError, V/V_d = 1.009."""
+    updates: dict[str, object] = {
+        "simulation.trigger": trigger,
+        "quantizer.kind": kind,
+        "simulation.event_rtol": event_rtol,
+    }
+    if trigger == "delayed":
+        updates |= {"channel.delay": 0.0, "channel.T_M": "auto"}
+    exp = be.load_experiment(ROOT / "examples/reliability/edge-constant-1state.toml")
+    r = be.simulate(exp.with_updates(updates))
+    assert r.success, r.message
+    assert [m.name for m in r.monitors if not m.ok] == []
+    assert len(r.transmissions) > 25
+    assert {t.bits for t in r.transmissions} == {49}

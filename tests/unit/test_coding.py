@@ -19,6 +19,7 @@ from bitrate_etc.coding import (
     pack_fields,
     unpack_fields,
 )
+from bitrate_etc.coding.quantizer import GUARD, cell, guarded, post_bound
 
 
 class _Q:
@@ -42,15 +43,29 @@ def _cells(error: list[float], d: float, p: int) -> list[int]:
 
 
 def test_cells_and_centroids() -> None:
-    c, d, p = np.array([0.0]), 1.0, 2  # cells of width 0.5 on [-1, 1]
-    assert _cells([-1.0], d, p) == [0]  # lower edge: bottom cell
-    assert _cells([-0.75], d, p) == [0]
-    assert _cells([-0.5], d, p) == [1]  # interior boundary: upper cell
-    assert _cells([0.0], d, p) == [2]
-    assert _cells([0.999], d, p) == [3]
-    assert _cells([1.0], d, p) == [3]  # upper edge: top cell
-    np.testing.assert_array_equal(Q.decode([0], c, d, p), [-0.75])
-    np.testing.assert_array_equal(Q.decode([3], c, d, p), [0.75])
+    """The tie rule of (13) on the cells themselves: 4 cells of width 0.5 on [-1, 1]."""
+    assert [cell(e, 1.0, 2)[0] for e in (-1.0, -0.75, -0.5, 0.0, 0.999, 1.0)] == [
+        0,  # lower edge: bottom cell
+        0,
+        1,  # interior boundary: upper cell
+        2,
+        3,
+        3,  # upper edge: top cell
+    ]
+    assert cell(-0.5, 1.0, 2) == (1, -0.25)
+
+
+def test_the_scheme_cuts_the_guarded_box() -> None:
+    """Encoder and decoder cut [-(1 + GUARD) d, (1 + GUARD) d]: centroids at
+    ±(1 + GUARD) d (2i + 1 − 2^p) / 2^p, and the error left is at most δ_k = post_bound."""
+    c, d, p = np.array([0.0]), 1.0, 2
+    w = guarded(d)
+    assert w == 1.0 + GUARD
+    assert _cells([-1.0], d, p) == [0] and _cells([1.0], d, p) == [3]
+    assert _cells([-0.5], d, p) == [1] and _cells([-0.5 * w], d, p) == [1]
+    np.testing.assert_array_equal(Q.decode([0], c, d, p), [-0.75 * w])
+    np.testing.assert_array_equal(Q.decode([3], c, d, p), [0.75 * w])
+    assert post_bound(d, p) == 0.25 * w
 
 
 def test_outside_the_box_is_clipped() -> None:
@@ -67,24 +82,38 @@ def test_quantization_error_is_half_a_cell(n: int, p: int, d: float, seed: int) 
     assert all(0 <= i < 2**p for i in idx)
     xq = Q.decode(idx, c, d, p)
     slack = 8 * np.finfo(float).eps * (np.max(np.abs(c)) + d)
-    assert np.max(np.abs(c + e - xq)) <= math.ldexp(d, -p) + slack
-    # the residual is exact to its own rounding: no slack at all against half a cell
-    assert np.max(np.abs(res)) <= math.ldexp(d, -p)
+    assert np.max(np.abs(c + e - xq)) <= post_bound(d, p) + slack
+    # the residual is exact to its own rounding: no slack at all against δ_k
+    assert np.max(np.abs(res)) <= post_bound(d, p)
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(1, 200), st.floats(1e-300, 1e300), st.floats(-1.0, 1.0))
 def test_cells_are_exact_for_any_p(p: int, d: float, frac: float) -> None:
     """Any p up to the header's 255 bits: the residual e − centroid is exact (one rounding),
-    within half a cell, and the index is the one exact arithmetic gives."""
+    within δ_k, and the index is the one exact arithmetic gives."""
     e = frac * d
     (i,), (r,) = Q.encode(np.array([e]), d, p)
     assert 0 <= i < 2**p
-    assert abs(r) <= math.ldexp(d, -p)
+    assert abs(r) <= post_bound(d, p)
     from fractions import Fraction
 
-    exact = Fraction(e) - Fraction(d) * (2 * i + 1 - 2**p) / 2**p
+    exact = Fraction(e) - Fraction(guarded(d)) * (2 * i + 1 - 2**p) / 2**p
     assert r == float(exact)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 255), st.floats(1e-200, 1e200), st.integers(-4096, 4096))
+def test_an_error_ulps_outside_its_bound_stays_within_delta(p: int, d: float, ulps: int) -> None:
+    """Where (12) is attained (n = 1, a constant disturbance along the worst direction) the
+    flow's x_e and the bound d_e are two roundings of one number: x_e may exceed d_e by a
+    few ulps. The guarded box contains it for any p, so the residual is within δ_k; with
+    cells of [-d_e, d_e] it was half a cell plus the excess, over δ_k from p ≈ 20 (the
+    campaign plant of examples/reliability/edge-constant-1state.toml)."""
+    e = d * (1.0 + ulps * 2.0**-52)
+    for x in (e, -e):
+        (_,), (r,) = Q.encode(np.array([x]), d, p)
+        assert abs(r) <= post_bound(d, p)
 
 
 @pytest.mark.parametrize("widths", [[1], [3, 3], [7, 7, 7], [12, 12], [13] * 5, [52, 52]])

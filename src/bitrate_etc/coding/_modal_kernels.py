@@ -42,7 +42,7 @@ def _next_step(
         live[g] = False
         return
     c = ml[g] * (p1 - p0)
-    nb = math.ldexp(scaled, -p1) * (1.0 + guard)  # quantizer.post_bound
+    nb = math.ldexp(scaled * (1.0 + guard), -p1)  # quantizer.post_bound
     gain[g], cost[g], new[g], live[g] = (sq - nb * nb) / c, c, nb, True
 
 

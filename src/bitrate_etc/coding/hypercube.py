@@ -26,7 +26,7 @@ from .._linalg import FloatArray, inf_norm, inf_norms, two_norm
 from ..conditions import Condition, affine_channel_condition
 from ..policies import BitContext, checked_bits
 from .base import Allocation, BestSpec, BitRequest, CodingScheme, Encoded, NoAllocation, wire_stop
-from .quantizer import GUARD, P_MAX, cell, post_bound
+from .quantizer import GUARD, P_MAX, cell, guarded, post_bound
 from .wire import HEADER_BITS, Packet
 
 if TYPE_CHECKING:
@@ -128,8 +128,9 @@ class HypercubeScheme(CodingScheme):
 
     # 5. quantize
     def encode(self, error: FloatArray, box: Any, alloc: Sequence[int]) -> Encoded:
-        """The cells of x = x̂ + error (:func:`~bitrate_etc.coding.quantizer.cell`, exact for
-        any p ≤ P_MAX) and the error left after their centroids, x_e(t_k) of (13)."""
+        """The cells of x = x̂ + error in the guarded box of half-width (1 + GUARD) d_e
+        (:func:`~bitrate_etc.coding.quantizer.cell`, exact for any p ≤ P_MAX) and the error
+        left after their centroids, x_e(t_k) of (13), at most δ_k = :meth:`post`."""
         half, p = float(box), int(alloc[0])
         if not (half > 0 and math.isfinite(half)):
             raise ValueError(f"the quantization box needs 0 < d_e < inf; got {half!r}")
@@ -138,7 +139,8 @@ class HypercubeScheme(CodingScheme):
         es = np.asarray(error, dtype=float).tolist()
         if not all(math.isfinite(e) for e in es):
             raise ValueError(f"the state to quantize is not finite: {es}")
-        cells = [cell(e, half, p) for e in es]
+        grid = guarded(half)
+        cells = [cell(e, grid, p) for e in es]
         excess = inf_norm(np.asarray(error)) - half
         # the paper's d_e(t0) = 2 ||x(t0) - xhat(t0)||, and the same tie for n = 1, put a
         # coordinate on the box's edge: an ulp outside by rounding is not a violation
@@ -151,8 +153,9 @@ class HypercubeScheme(CodingScheme):
     def decode(
         self, indices: Sequence[int], center: FloatArray, box: Any, alloc: Sequence[int]
     ) -> FloatArray:
-        """centroid = x̂ − d_e + (i + 1/2) 2 d_e / 2^p = x̂ + d_e (2 i + 1 − 2^p) / 2^p."""
-        half, p = float(box), int(alloc[0])
+        """centroid = x̂ + w (2 i + 1 − 2^p) / 2^p, w = (1 + GUARD) d_e the guarded box's
+        half-width (:func:`~bitrate_etc.coding.quantizer.guarded`)."""
+        half, p = guarded(float(box)), int(alloc[0])
         two_p = 1 << p
         cs = np.asarray(center, dtype=float).tolist()
         # 2i + 1 − 2^p is an exact integer (a double for p ≤ 52), scaled exactly by 2^-p

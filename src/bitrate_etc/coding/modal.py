@@ -9,11 +9,12 @@ and the ε-numerator (the quantity that replaces the paper's d_e in ε = d_e / (
 
     N(t) = ‖T‖₂ ‖d(t)‖₂ / √n    (so that ‖x_e‖₂ ≤ √n N(t), as ‖x_e‖₂ ≤ √n d_e for the paper).
 
-**Quantizer.** Block g with p_g ≥ 1 bits per coordinate: the box [−d_g, d_g]^{m_g} around
-ŷ_g (it contains the ball) is cut into 2^{p_g} cells per coordinate, with the hypercube
-quantizer's tie rule; after it the block's error is at most √m_g d_g / 2^{p_g} in the
-2-norm (exact for scalar blocks: d_g / 2^{p_g}). A block with p_g = 0 is not sent; its
-bound carries over unchanged.
+**Quantizer.** Block g with p_g ≥ 1 bits per coordinate: the box [−w_g, w_g]^{m_g} around
+ŷ_g, w_g = (1 + GUARD) d_g (it contains the ball with the hypercube quantizer's margin for
+rounding, :func:`~bitrate_etc.coding.quantizer.guarded`), is cut into 2^{p_g} cells per
+coordinate, with the hypercube quantizer's tie rule; after it the block's error is at most
+√m_g w_g / 2^{p_g} in the 2-norm (exact for scalar blocks: w_g / 2^{p_g}). A block with
+p_g = 0 is not sent; its bound carries over unchanged.
 
 **Allocation.** The fewest bits Σ m_g p_g with N_post ≤ target (weights w_g for the
 delayed trigger, where the bound must hold T_M later): greedy, each step giving one more
@@ -45,7 +46,7 @@ from ..conditions import Condition, best_channel_condition
 from ..errors import InvalidExperiment
 from ..modal import ModalForm, modal_constants, modal_form, modal_growth_rate
 from .base import Allocation, BestSpec, BitRequest, CodingScheme, Encoded, NoAllocation, wire_stop
-from .quantizer import GUARD, cell, post_bound
+from .quantizer import GUARD, cell, guarded, post_bound
 from .quantizer import P_MAX as QUANTIZER_P_MAX
 from .wire import pack_fields, unpack_fields
 
@@ -375,7 +376,8 @@ class ModalScheme(CodingScheme):
     def quantize(
         self, error: FloatArray, d: FloatArray, alloc: Sequence[int]
     ) -> tuple[list[int], float, FloatArray]:
-        """Cell indices of y = T⁻¹ x_e (x_e = x − center) in the boxes of half-width d_g.
+        """Cell indices of y = T⁻¹ x_e (x_e = x − center) in the boxes of half-width
+        (1 + GUARD) d_g.
 
         Returns the indices, the largest excess ‖y_g‖₂ − d_g (≤ 0 when the bound holds)
         and the error left after the centroids, T (y − ŷ): each cell is decided exactly and
@@ -391,7 +393,7 @@ class ModalScheme(CodingScheme):
             p = alloc[g]
             if p == 0:
                 continue
-            half = float(d[g])
+            half = guarded(float(d[g]))
             for j in range(a, b):
                 i, y_res[j] = cell(float(y[j]), half, p)
                 out.append(i)
@@ -409,7 +411,7 @@ class ModalScheme(CodingScheme):
             if p == 0:
                 continue
             num = np.array([2 * next(it) + 1 - (1 << p) for _ in range(b - a)], dtype=float)
-            y[a:b] = y[a:b] + float(d[g]) * np.ldexp(num, -p)
+            y[a:b] = y[a:b] + guarded(float(d[g])) * np.ldexp(num, -p)
         out: FloatArray = self.form.T @ y
         return out
 

@@ -1,8 +1,10 @@
 """The cells of the hypercube quantizer (13), exact: an error → its cell index and residual.
 
-The box S(x̂(t_k^-), d_e(t_k^-)) = {ξ : ‖ξ − x̂‖∞ ≤ d_e} is cut, along each coordinate,
-into 2^p equal cells; the encoder sends the index of the cell that holds x_i(t_k),
-counted from the lower edge x̂_i − d_e, and both ends take its centroid.
+The box S(x̂(t_k^-), d_e(t_k^-)) = {ξ : ‖ξ − x̂‖∞ ≤ d_e}, widened by the relative
+:data:`GUARD` (:func:`guarded`), is cut, along each coordinate, into 2^p equal cells; the
+encoder sends the index of the cell that holds x_i(t_k), counted from the lower edge, and
+both ends take its centroid. The error left is then at most half a cell,
+(1 + GUARD) d_e / 2^p (:func:`post_bound`, (12b) guarded).
 
 Tie rule (the common deterministic rule the paper asks for): a coordinate on an interior
 cell boundary goes to the upper cell; the upper edge x̂_i + d_e belongs to the top cell.
@@ -14,24 +16,31 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["GUARD", "P_MAX", "cell", "post_bound"]
+__all__ = ["GUARD", "P_MAX", "cell", "guarded", "post_bound"]
 
 #: The most bits per coordinate a packet's header can carry (one unsigned byte).
 P_MAX = 255
 
-#: Relative inflation of the post-transmission bound, δ_k = (1 + GUARD) d_e(t_k^-) / 2^{p_k}.
-#: When (12) is attained exactly (n = 1, or a diagonal A), the error sits on its bound and the
-#: quantizer shifts p bits out of its relative position at each transmission, so after about
-#: 53/p transmissions binary64 rounding puts it an ulp outside, an excess the next
-#: transmissions multiply by 2^p. The guard keeps the error 2^-30 inside its bound, far above
-#: rounding; encoder and decoder apply it alike, and the triggers and the p_k bounds account
-#: for it (docs/numerics.md).
+#: Relative widening of the box the cells cut, (1 + GUARD) d_e(t_k^-), and so of the
+#: post-transmission bound δ_k = (1 + GUARD) d_e(t_k^-) / 2^{p_k}. When (12) is attained
+#: (n = 1, a diagonal A, a constant disturbance along the worst direction) the error reaches
+#: d_e(t_k^-) up to rounding: x_e and d_e are computed along different paths (the flow, and
+#: ‖e^{Aτ}‖∞ δ_k plus the ν-term), and their ratio exceeds 1 by a few ulps. The widened box
+#: contains such an error with a margin of 2^-30 of d_e, for any p_k, so the residual never
+#: exceeds δ_k; encoder and decoder cut the same box, and the triggers and the p_k bounds
+#: account for the factor (docs/numerics.md).
 GUARD = 2.0**-30
 
 
+def guarded(bound: float) -> float:
+    """The half-width of the box the cells cut: (1 + GUARD) bound."""
+    return bound * (1.0 + GUARD)
+
+
 def post_bound(bound: float, p: int) -> float:
-    """A bound after quantizing with p bits: (1 + GUARD) bound / 2^p, (12b) guarded."""
-    return math.ldexp(bound, -p) * (1.0 + GUARD)
+    """A bound after quantizing with p bits: half a cell of the guarded box,
+    (1 + GUARD) bound / 2^p, (12b) guarded."""
+    return math.ldexp(guarded(bound), -p)
 
 
 def cell(e: float, half: float, p: int) -> tuple[int, float]:
