@@ -36,6 +36,8 @@ __all__ = [
     "single_threaded_blas",
     "small_expm",
     "two_norm",
+    "two_norm_2x2",
+    "two_norms_2x2",
 ]
 
 _K = TypeVar("_K")
@@ -237,6 +239,24 @@ def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> Fl
 def two_norm(M: FloatArray) -> float:
     """Induced 2-norm (largest singular value); ``||v||_2`` for vectors."""
     return float(np.linalg.norm(M, 2)) if M.ndim == 2 else float(np.linalg.norm(M))
+
+
+def two_norm_2x2(a: float, b: float, c: float, d: float) -> float:
+    """‖[[a, b], [c, d]]‖₂ in closed form: (|(a + d) + i(c − b)| + |(a − d) + i(b + c)|) / 2.
+
+    The matrix is z₁ w + z₂ w̄ as a map of w ∈ ℂ, with z₁ = ((a + d) + i(c − b)) / 2 and
+    z₂ = ((a − d) + i(b + c)) / 2, so its singular values are |z₁| ± |z₂|. Sums of squares
+    only (``math.hypot``): within a few ulps of the largest entry, as LAPACK's SVD, at a
+    fraction of its cost.
+    """
+    return 0.5 * (math.hypot(a + d, c - b) + math.hypot(a - d, b + c))
+
+
+def two_norms_2x2(Y: FloatArray) -> FloatArray:
+    """:func:`two_norm_2x2` of every matrix of a stack (R, 2, 2)."""
+    a, b, c, d = Y[:, 0, 0], Y[:, 0, 1], Y[:, 1, 0], Y[:, 1, 1]
+    out: FloatArray = 0.5 * (np.hypot(a + d, c - b) + np.hypot(a - d, b + c))
+    return out
 
 
 def inf_norm(M: FloatArray) -> float:

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from . import bounds as bd
-from ._linalg import FloatArray, Memo
+from ._linalg import FloatArray, Memo, two_norm_2x2, two_norms_2x2
 from .errors import InfeasibleDesign
 
 __all__ = ["ModalForm", "modal_constants", "modal_form"]
@@ -67,10 +67,7 @@ class ModalForm:
         Y = self.Tinv @ Phi @ self.T
         out = np.empty(self.G)
         for g, (a, b) in enumerate(self.blocks):
-            if b - a == 1:
-                out[g] = abs(Y[a, a])
-            else:
-                out[g] = float(np.linalg.norm(Y[a:b, a:b], 2))
+            out[g] = _block_norm(Y[a:b, a:b])
         return out
 
     def block_norms_rows(self, Phis: FloatArray) -> FloatArray:
@@ -80,6 +77,8 @@ class ModalForm:
         for g, (a, b) in enumerate(self.blocks):
             if b - a == 1:
                 out[:, g] = np.abs(Y[:, a, a])
+            elif b - a == 2:
+                out[:, g] = two_norms_2x2(Y[:, a:b, a:b])
             else:
                 out[:, g] = np.linalg.norm(Y[:, a:b, a:b], 2, axis=(1, 2))
         return out
@@ -88,9 +87,19 @@ class ModalForm:
         """‖e^{J_g τ}‖₂ computed from the blocks themselves."""
         out = np.empty(self.G)
         for g, (a, b) in enumerate(self.blocks):
-            E = expm(self.J[a:b, a:b] * tau)
-            out[g] = abs(E[0, 0]) if b - a == 1 else float(np.linalg.norm(E, 2))
+            out[g] = _block_norm(expm(self.J[a:b, a:b] * tau))
         return out
+
+
+def _block_norm(Y: FloatArray) -> float:
+    """‖Y‖₂ of a square block: |y| for 1×1, the closed form for 2×2 (a complex pair, a
+    Jordan pair: :func:`~bitrate_etc._linalg.two_norm_2x2`), LAPACK's SVD beyond."""
+    m = Y.shape[0]
+    if m == 1:
+        return abs(float(Y[0, 0]))
+    if m == 2:
+        return two_norm_2x2(float(Y[0, 0]), float(Y[0, 1]), float(Y[1, 0]), float(Y[1, 1]))
+    return float(np.linalg.norm(Y, 2))
 
 
 def _clusters(lam: np.ndarray, tol: float) -> list[list[int]]:

@@ -7,10 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.linalg import expm
 
 import bitrate_etc as be
 from bitrate_etc import bounds as bd
+from bitrate_etc._linalg import two_norm_2x2, two_norms_2x2
 from bitrate_etc.coding.modal import ModalPacket, ModalScheme, modal_design
 from bitrate_etc.errors import InfeasibleDesign
 from bitrate_etc.modal import modal_form
@@ -41,6 +44,40 @@ def test_block_form_reconstructs_A_and_bounds_block_growth(name: str) -> None:
                 assert math.isclose(
                     np.linalg.norm(expm(f.J[lo:hi, lo:hi] * tau), 2), math.exp(mu * tau)
                 )
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4),
+    st.lists(st.integers(-150, 150), min_size=4, max_size=4),
+    st.sampled_from(["any", "rotation", "jordan"]),
+)
+def test_two_norm_2x2_is_within_two_ulps_of_the_exact_value(
+    m: list[float], exps: list[int], kind: str
+) -> None:
+    """The closed form of the 2×2 blocks' ‖·‖₂ (complex pairs, Jordan pairs) against the
+    exact σ_max = √((F² + √(F⁴ − 4 det²)) / 2) in 60 digits: within 2 ulps at any scale
+    (LAPACK's SVD, which it replaces there, is within about 4)."""
+    import mpmath as mp
+
+    if kind == "rotation":  # e^{στ} times a rotation: the complex pair's e^{J τ}
+        th, r = math.pi * m[0], 2.0 ** exps[0]
+        M = [r * math.cos(th), -r * math.sin(th), r * math.sin(th), r * math.cos(th)]
+    elif kind == "jordan":
+        M = [m[0], math.ldexp(m[1], exps[1] // 2), 0.0, m[0]]
+    else:
+        M = [math.ldexp(v, e) for v, e in zip(m, exps, strict=True)]
+    got = two_norm_2x2(*M)
+    with mp.workdps(60):
+        a, b, c, d = (mp.mpf(v) for v in M)
+        F2, det = a * a + b * b + c * c + d * d, a * d - b * c
+        exact = mp.sqrt((F2 + mp.sqrt(F2 * F2 - 4 * det * det)) / 2)
+        if exact == 0:
+            assert got == 0.0
+            return
+        assert abs(mp.mpf(got) - exact) <= 2 * 2.0**-52 * exact
+    Y = np.array([M]).reshape(1, 2, 2)
+    assert two_norms_2x2(Y)[0] == got
 
 
 def test_block_kinds() -> None:
