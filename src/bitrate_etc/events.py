@@ -60,10 +60,16 @@ long (and a fired one inflates K fourfold). The event is placed at p once a step
 1e-12): about four and a half evaluations per event. If the model does not converge in 40
 steps, the dyadic walk takes over from p.
 
-**The other schemes and the numerical flow** keep the step-by-step dyadic walk: a step that
-fires or is not certified is halved (a secant of max g skips levels on fired steps) until
-it is below ``rtol`` max(1, |t|) (``rtol`` = :data:`RTOL` = 1e-12), and the event is placed
-at t_a.
+**The other schemes and the numerical flow** walk one dyadic step at a time: a step that
+is not certified is halved (the event is placed at t_a once it is below ``rtol``
+max(1, |t|), ``rtol`` = :data:`RTOL` = 1e-12); a step that fires hands the crossing to
+:func:`_approach`, certified steps of any length from the last certified point p that aim
+at g = −4·margin on the secant of each fired condition between p and the nearest time it
+fired (regula falsi, with the Illinois rule after two certified steps in a row), within
+4 margins at half the way to g = 0; a refused step caps the next at half its length, and
+the event is placed at p as above. The scheme's bound of N over a step is first order in
+h, so near the crossing the gap halves about every two evaluations (the modal scheme: 16
+per event on the modal runs of a wide campaign, against 51 for the dyadic walk's halving).
 
 Both place the event at a point where g is still negative (notes for implementers,
 item 3); every earlier step was certified, so no crossing is skipped and none is late.
@@ -685,6 +691,145 @@ def _newton_iteration(
     return None
 
 
+def _certify_single(
+    flow: Flow,
+    conds: tuple[Condition, ...],
+    a: Point,
+    b: Point,
+    h: float,
+    delta: float,
+    t_ref: float,
+    c: float,
+) -> int:
+    """−1 if every condition's upper bound over [t_a, t_b] (h = t_b − t_a) is below −margin,
+    else the index of the first that is not: the step-by-step walk's certificate, with
+    D ≥ sup N on the step from the scheme's
+    :meth:`~bitrate_etc.coding.base.CodingScheme.step_sup` and the smooth part's convex
+    Taylor bound (:meth:`~bitrate_etc.flow.LinearFlow.smooth_sup`)."""
+    de_sup, best_sup = flow.scheme.step_sup(a, b, delta, b.t - t_ref, h, flow.best)
+    root_a = math.sqrt(a.Vd)
+    # the exact flow's bound of sup |V''|, the same for every condition, and its bound of
+    # V'''' block by block (BlockBound), asked for only once a condition is refused
+    # without it
+    exact = flow if isinstance(flow, LinearFlow) else None
+    supV2 = exact.sup_V2(a, b, h) if exact is not None else None
+    tightened = exact is None or exact.blocks is None
+    i = 0
+    while i < len(conds):
+        k = conds[i]
+        if exact is None:
+            s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
+        else:
+            s_up = exact.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)
+        de_term = (k.gamma / c) * de_sup * root_a
+        if k.gamma_best:
+            de_term += (k.gamma_best / c) * best_sup * root_a
+        scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
+        if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
+            i += 1
+            continue
+        # refused (NaN too): once more, block by block
+        if not tightened and exact is not None and supV2 is not None:
+            tightened = True
+            tighter = exact.sup_V2(a, b, h, blocks=True)
+            if tighter < supV2:
+                supV2 = tighter
+                continue
+        return i
+    return -1
+
+
+#: the most steps :func:`_approach` takes before it hands back to the dyadic walk
+_APPROACH_MAX = 60
+#: the shortest step :func:`_approach` tries, relative to the tolerance
+_BELOW_TOL = 2.0**-6
+
+
+def _approach(
+    flow: Flow,
+    conds: tuple[Condition, ...],
+    a: Point,
+    b: Point,
+    vb: list[float],
+    delta: float,
+    t_ref: float,
+    rtol: float,
+) -> tuple[Found | None, Point, float, int]:
+    """From a certified ``a`` (every earlier step certified) and ``b`` where some condition
+    fired: walk to the crossing by certified steps of any length, for the step-by-step
+    walk (:func:`_scan_single`), the way :func:`_refine` does for the batched one.
+
+    The step from the last certified point p aims at g = −4·margin on the secant of each
+    fired condition between p and the nearest time t_hi where it fired (regula falsi with
+    the Illinois rule: after two certified steps in a row the values at t_hi are halved, so
+    that the gap also closes from above); within 4 margins of the crossing at half the
+    secant's way to g = 0. A step that fires becomes t_hi; one that is refused caps the
+    next at half its length. The event is placed at p once a step of at most
+    ``rtol`` max(1, |t_p|) fires or cannot be certified, or t_hi is that close.
+
+    A predictor only: every step it proposes is evaluated and certified, so no crossing is
+    skipped and none is late. Returns (event, p, t_hi, steps), or (None, p, t_hi, steps)
+    to hand back to the dyadic walk from the certified p after :data:`_APPROACH_MAX`
+    steps."""
+    c = flow.design.c
+    p, t_hi = a, b.t
+    g_hi = list(vb)
+    hits = [i for i, v in enumerate(vb) if v >= 0.0]
+    steps, cap, run = 0, math.inf, 0
+    while steps < _APPROACH_MAX:
+        tol = rtol * max(1.0, abs(p.t))
+        hi = t_hi - p.t
+        if hi <= tol:
+            return Found(point=p, reason=_reason(conds, hits), steps=steps), p, t_hi, steps
+        gp = _values(conds, p, c)
+        root = math.sqrt(p.Vd)
+        sigma = math.inf
+        for i in hits:
+            k = conds[i]
+            de_term = (k.gamma / c) * p.de * root
+            if k.gamma_best:
+                de_term += (k.gamma_best / c) * p.de_best * root
+            m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+            rise = g_hi[i] - gp[i]
+            if not rise > 0.0:
+                continue
+            # the secant's way to g = −4 margins; within them, half its way to g = 0
+            near = gp[i] + m4 >= 0.0
+            u = 0.5 * hi * (-gp[i]) / rise if near else hi * (-m4 - gp[i]) / rise
+            sigma = min(sigma, u)
+        if not sigma < hi:
+            sigma = 0.5 * hi
+        # at least the tolerance, unless refused steps capped it below (see below)
+        sigma = max(min(sigma, cap), min(tol, cap))
+        if isinstance(flow, LinearFlow):  # e^{Mσ} from its Taylor polynomial where short
+            zq, Phiq = flow.advance(p.z, p.Phi, flow.step(sigma))
+        else:
+            zq, Phiq = flow.propagate(p.t, p.z, p.Phi, sigma)
+        q = flow.point(p.t + sigma, zq, Phiq, delta, t_ref)
+        steps += 1
+        vq = _values(conds, q, c)
+        if max(vq) >= 0.0:
+            t_hi, g_hi, run = q.t, vq, 0
+            hits = [i for i, v in enumerate(vq) if v >= 0.0]
+            if sigma <= tol:
+                return Found(point=p, reason=_reason(conds, hits), steps=steps), p, t_hi, steps
+            cap = 0.5 * sigma
+            continue
+        worst = _certify_single(flow, conds, p, q, sigma, delta, t_ref, c)
+        if worst >= 0:
+            # the scheme's bound over a step is first order in its length: a step of the
+            # tolerance can be refused from more than the tolerance away, so shorter ones
+            # are tried down to 1/64 of it (the event then lies within the tolerance)
+            if sigma <= tol * _BELOW_TOL:
+                return Found(point=p, reason=conds[worst].reason, steps=steps), p, t_hi, steps
+            cap = 0.5 * sigma
+            continue
+        p, cap, run = q, math.inf, run + 1
+        if run >= 2:  # Illinois: the values at t_hi halved, the secant moves up to it
+            g_hi = [0.5 * v for v in g_hi]
+    return None, p, t_hi, steps
+
+
 def _scan_single(
     flow: Flow,
     conds: tuple[Condition, ...],
@@ -696,10 +841,9 @@ def _scan_single(
     rtol: float = 1e-12,
 ) -> tuple[Found | None, Point, int]:
     """The walk one step at a time (the numerical flow, schemes without the batched
-    capability): D ≥ sup N on each step from the scheme's
-    :meth:`~bitrate_etc.coding.base.CodingScheme.step_sup`."""
+    capability), each step certified by :func:`_certify_single`; a step that fires hands
+    the crossing to :func:`_approach`."""
     c = flow.design.c
-    scheme = flow.scheme
     a = start
     j = _J0
     grow_ok = True
@@ -720,44 +864,18 @@ def _scan_single(
         b = flow.point(tb, zb, Phib, delta, t_ref)
         steps += 1
         vb = _values(conds, b, c)
-        fired = max(vb) >= 0.0
-        certified = False
-        worst = -1
-        if not fired:
-            certified = True
-            de_sup, best_sup = scheme.step_sup(a, b, delta, tb - t_ref, h, flow.best)
-            root_a = math.sqrt(a.Vd)
-            # the exact flow's bound of sup |V''|, the same for every condition, and its
-            # bound of V'''' block by block (BlockBound), asked for only once a condition
-            # is refused without it
-            exact = flow if isinstance(flow, LinearFlow) else None
-            supV2 = exact.sup_V2(a, b, h) if exact is not None else None
-            tightened = exact is None or exact.blocks is None
-            i = 0
-            while i < len(conds):
-                k = conds[i]
-                if exact is None:
-                    s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
-                else:
-                    s_up = exact.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)
-                de_term = (k.gamma / c) * de_sup * root_a
-                if k.gamma_best:
-                    de_term += (k.gamma_best / c) * best_sup * root_a
-                scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
-                if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
-                    i += 1
-                    continue
-                # refused (NaN too): once more, block by block
-                if not tightened and exact is not None and supV2 is not None:
-                    tightened = True
-                    tighter = exact.sup_V2(a, b, h, blocks=True)
-                    if tighter < supV2:
-                        supV2 = tighter
-                        continue
-                certified = False
-                worst = i
-                break
-        if certified:
+        if max(vb) >= 0.0:
+            found, a, t_hi, k = _approach(flow, conds, a, b, vb, delta, t_ref, rtol)
+            steps += k
+            if found is not None:
+                return found, a, steps
+            # not converged: the dyadic walk from the certified a, below the span to t_hi
+            while j + 1 < LEVELS and flow.h(j) > 0.5 * (t_hi - a.t):
+                j += 1
+            grow_ok = False
+            continue
+        worst = _certify_single(flow, conds, a, b, h, delta, t_ref, c)
+        if worst < 0:
             a = b
             if last:
                 return None, a, steps
@@ -765,19 +883,10 @@ def _scan_single(
                 j -= 1
             grow_ok = True
             continue
-        # fired or uncertain: halve, unless the step is already below the tolerance
+        # uncertain: halve, unless the step is already below the tolerance
         if h <= rtol * max(1.0, abs(a.t)) or j + 1 >= LEVELS:
-            hits = [i for i, v in enumerate(vb) if v >= 0.0] if fired else [worst]
-            return Found(point=a, reason=_reason(conds, hits), steps=steps), a, steps
-        if fired:
-            # jump straight to the scale of the crossing: the secant of max g between t_a
-            # and t_b estimates how far it is; the certificate still vets every step
-            ga, gb = max(_values(conds, a, c)), max(vb)
-            frac = ga / (ga - gb) if gb > ga else 0.5
-            skip = math.ceil(-math.log2(max(0.9 * frac, 2.0**-30))) if frac < 0.5 else 1
-            j = min(j + max(1, skip), LEVELS - 1)
-        else:
-            j += 1
+            return Found(point=a, reason=conds[worst].reason, steps=steps), a, steps
+        j += 1
         grow_ok = False
 
 

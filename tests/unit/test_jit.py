@@ -14,6 +14,7 @@ import pytest
 import bitrate_etc as be
 from bitrate_etc import jit
 from bitrate_etc.experiment import parse_experiment
+from bitrate_etc.paper import scenario_path
 from bitrate_etc.sweep.campaign import CampaignSpec, campaign_runs
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -376,3 +377,45 @@ def test_the_compiled_nu_terms_are_the_reference() -> None:
         seen_log += int(np.any(mu * tau > bd.NU_LOG_DOMAIN))
         seen_inf += int(np.any(np.isinf(want)))
     assert seen_log > 50 and seen_inf > 20
+
+
+def test_the_compiled_nu_terms_rows_are_the_reference() -> None:
+    """coding._modal_kernels.nu_terms_rows (the dense output's ν-terms, ModalScheme.dist_rows)
+    against bounds.nu_term row by row: τ ≤ 0 rows of zeros, the log domain, +inf."""
+    from bitrate_etc import bounds as bd
+    from bitrate_etc.coding import _modal_kernels as K
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        G, R = int(rng.integers(1, 6)), int(rng.integers(0, 40))
+        nu = 10.0 ** rng.uniform(-12, 3, G)
+        nu[rng.random(G) < 0.15] = 0.0
+        mu = rng.choice([-1.0, 1.0], G) * 10.0 ** rng.uniform(-320, 3, G)
+        taus = 10.0 ** rng.uniform(-12, 3, R)
+        taus[rng.random(R) < 0.1] = 0.0
+        got = K.nu_terms_rows(nu, mu, taus, bd.NU_LOG_DOMAIN)
+        want = np.array(
+            [
+                [
+                    bd.nu_term(float(n), float(m), float(t)) if t > 0 else 0.0
+                    for n, m in zip(nu, mu, strict=True)
+                ]
+                for t in taus
+            ]
+        ).reshape(R, G)
+        assert np.array_equal(got, want), (nu, mu, taus)
+
+
+def test_modal_dense_rows_are_the_same_either_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    """ModalScheme.dist_rows compiled and its reference (dist at every row) give the same
+    dense output on a disturbed modal run."""
+    exp = be.load_experiment(scenario_path("delayed-disturbed")).with_updates(
+        {"quantizer.kind": "modal", "simulation.horizon": 10.0, "channel.T_M": "auto"}
+    )
+
+    def run() -> Any:
+        r = be.simulate(exp)
+        return r.trajectory.N.tobytes(), r.trajectory.de.tobytes(), len(r.transmissions)
+
+    reference, compiled = _both(monkeypatch, run)
+    assert compiled == reference

@@ -158,20 +158,38 @@ def greedy(
             total = _total(sq)
 
 
+@njit(cache=True, inline="always")
+def _nu_term(nu: float, rate: float, tau: float, log_domain: float) -> float:
+    """bounds.nu_term(ν, μ, τ) in its arithmetic (bounds.expm1_over below ``log_domain``,
+    the log domain above; +inf beyond binary64)."""
+    if nu == 0.0:
+        return 0.0
+    x = rate * tau
+    if x <= log_domain:
+        return nu * (tau if abs(rate * tau) < 1e-300 else math.expm1(rate * tau) / rate)
+    return math.exp(x + math.log(nu) - math.log(rate))
+
+
 @njit(cache=True)
 def nu_terms(nu_g: np.ndarray, mu_g: np.ndarray, tau: float, log_domain: float) -> np.ndarray:
-    """ModalScheme.dist: bounds.nu_term(ν_g, μ_g, τ) of every block, in its arithmetic
-    (bounds.expm1_over below ``log_domain``, the log domain above; +inf beyond binary64)."""
+    """ModalScheme.dist: bounds.nu_term(ν_g, μ_g, τ) of every block."""
     G = nu_g.shape[0]
     out = np.empty(G)
     for g in range(G):
-        nu, rate = nu_g[g], mu_g[g]
-        if nu == 0.0:
-            out[g] = 0.0
-            continue
-        x = rate * tau
-        if x <= log_domain:
-            out[g] = nu * (tau if abs(rate * tau) < 1e-300 else math.expm1(rate * tau) / rate)
-        else:
-            out[g] = math.exp(x + math.log(nu) - math.log(rate))
+        out[g] = _nu_term(nu_g[g], mu_g[g], tau, log_domain)
+    return out
+
+
+@njit(cache=True)
+def nu_terms_rows(
+    nu_g: np.ndarray, mu_g: np.ndarray, taus: np.ndarray, log_domain: float
+) -> np.ndarray:
+    """ModalScheme.dist_rows: :func:`nu_terms` at every τ (a row of zeros where τ ≤ 0)."""
+    G, R = nu_g.shape[0], taus.shape[0]
+    out = np.zeros((R, G))
+    for r in range(R):
+        tau = taus[r]
+        if tau > 0.0:
+            for g in range(G):
+                out[r, g] = _nu_term(nu_g[g], mu_g[g], tau, log_domain)
     return out

@@ -187,6 +187,18 @@ class ModalScheme(CodingScheme):
         pairs = zip(self.nu_g, self.mu_g, strict=True)
         return np.array([bd.nu_term(nu, mu, tau) for nu, mu in pairs])
 
+    def dist_rows(self, taus: FloatArray) -> FloatArray:
+        """:meth:`dist` at every τ of ``taus``, as an (R, G) array (compiled where
+        :func:`bitrate_etc._numba.available`: :func:`~._modal_kernels.nu_terms_rows`, the
+        same values)."""
+        ts = np.asarray(taus, dtype=float)
+        if _numba.available():
+            from . import _modal_kernels as K
+
+            out: FloatArray = K.nu_terms_rows(self.nu_g, self.mu_g, ts, bd.NU_LOG_DOMAIN)
+            return out
+        return np.array([self.dist(t) for t in ts.tolist()]).reshape(ts.size, self.G)
+
     def range_end(self) -> tuple[float, str]:
         ends = [bd.nu_term_end(nu, mu) for nu, mu in zip(self.nu_g, self.mu_g, strict=True)]
         g = int(np.argmin(ends))
@@ -451,8 +463,7 @@ class ModalScheme(CodingScheme):
             D[i : i + m] *= np.asarray(delta, dtype=float)
             i += m
         if self.has_nu:
-            for r, ta in enumerate(np.asarray(taus, dtype=float).tolist()):
-                D[r] += self.dist(ta)
+            D += self.dist_rows(taus)
         return _floored(D, self.leak)
 
     def rows_numerator(
