@@ -22,7 +22,6 @@ every block's initial box so that each active block starts below its threshold (
 from __future__ import annotations
 
 import heapq
-import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -626,14 +625,14 @@ def box_norm(T: FloatArray, blocks: Sequence[tuple[int, int]], M: Sequence[float
         return extra
     if len(scal) > 16:
         return float(sum(np.linalg.norm(v) for v in scal)) + extra
-    first, rest = scal[0], scal[1:]
-    best = 0.0
-    for signs in itertools.product((1.0, -1.0), repeat=len(rest)):
-        v = base + first
-        for s, u in zip(signs, rest, strict=True):
-            v = v + s * u
-        best = max(best, float(np.linalg.norm(v)))
-    return best + extra
+    # every Σ s_g M_g T_g at once, summed in block order as one vector at a time would be
+    # (v ± u is exact negation-wise: the same roundings); the largest ‖v‖₂ = √ of the
+    # largest v·v (sqrt is monotone), each v·v the product np.linalg.norm takes
+    V = (base + scal[0])[None, :]
+    for u in scal[1:]:
+        V = np.concatenate((V + u, V - u))
+    best = max(float(v.dot(v)) for v in V)
+    return math.sqrt(best) + extra
 
 
 def zoom_post_bound(d0: float, size: int, bits: int, mu: float, nu_g: float, gamma: float) -> float:

@@ -170,10 +170,11 @@ class TimingScheme(CodingScheme, ThresholdCoding):
 
     def ratio_step(self, t: float, r: FloatArray) -> FloatArray:
         out = np.full(self.G, math.inf)
+        Js = self.thresholds(t).tolist() if self.nu else None
         for i in range(self.G):
             ri = float(r[i])
-            if self.nu:
-                J = float(self.thresholds(t)[i])
+            if Js is not None:
+                J = Js[i]
                 rate = self.theta[i] * ri + self.nu_g[i] / J
                 out[i] = max(1.0 - ri, 0.0) / rate if rate > 0 else math.inf
             elif ri > 0.0 and self.theta[i] > 0:
