@@ -66,10 +66,12 @@ max(1, |t|), ``rtol`` = :data:`RTOL` = 1e-12); a step that fires hands the cross
 :func:`_approach`, certified steps of any length from the last certified point p that aim
 at g = −4·margin on the secant of each fired condition between p and the nearest time it
 fired (regula falsi, with the Illinois rule after two certified steps in a row), within
-4 margins at half the way to g = 0; a refused step caps the next at half its length, and
-the event is placed at p as above. The scheme's bound of N over a step is first order in
-h, so near the crossing the gap halves about every two evaluations (the modal scheme: 16
-per event on the modal runs of a wide campaign, against 51 for the dyadic walk's halving).
+4 margins at half the way to g = 0; a refused step caps the next at half its length; the
+event is placed at p once a step of the tolerance fires, one of 1/64 of it cannot be
+certified, or one is refused from within 4 margins of the crossing. The scheme's bound
+of N over a step is first order in h, so near the crossing the gap halves about every two
+evaluations (the modal scheme: 16 per event on the modal runs of a wide campaign, against
+51 for the dyadic walk's halving).
 
 Both place the event at a point where g is still negative (notes for implementers,
 item 3); every earlier step was certified, so no crossing is skipped and none is late.
@@ -745,6 +747,15 @@ _APPROACH_MAX = 60
 _BELOW_TOL = 2.0**-6
 
 
+def _four_margins(k: Condition, p: Point, root: float, c: float) -> float:
+    """4 × :func:`_margin` of condition k's terms at p (``root`` = √V_d(t_p)): how close to
+    its crossing the certificate can place a step."""
+    de_term = (k.gamma / c) * p.de * root
+    if k.gamma_best:
+        de_term += (k.gamma_best / c) * p.de_best * root
+    return 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+
+
 def _approach(
     flow: Flow,
     conds: tuple[Condition, ...],
@@ -765,7 +776,9 @@ def _approach(
     that the gap also closes from above); within 4 margins of the crossing at half the
     secant's way to g = 0. A step that fires becomes t_hi; one that is refused caps the
     next at half its length. The event is placed at p once a step of at most
-    ``rtol`` max(1, |t_p|) fires or cannot be certified, or t_hi is that close.
+    ``rtol`` max(1, |t_p|) fires, t_hi is that close, a step of 1/64 of it cannot be
+    certified, or a step is refused from within 4 margins of the crossing (the
+    certificate's resolution).
 
     A predictor only: every step it proposes is evaluated and certified, so no crossing is
     skipped and none is late. Returns (event, p, t_hi, steps), or (None, p, t_hi, steps)
@@ -785,11 +798,7 @@ def _approach(
         root = math.sqrt(p.Vd)
         sigma = math.inf
         for i in hits:
-            k = conds[i]
-            de_term = (k.gamma / c) * p.de * root
-            if k.gamma_best:
-                de_term += (k.gamma_best / c) * p.de_best * root
-            m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+            m4 = _four_margins(conds[i], p, root, c)
             rise = g_hi[i] - gp[i]
             if not rise > 0.0:
                 continue
@@ -817,10 +826,12 @@ def _approach(
             continue
         worst = _certify_single(flow, conds, p, q, sigma, delta, t_ref, c)
         if worst >= 0:
-            # the scheme's bound over a step is first order in its length: a step of the
-            # tolerance can be refused from more than the tolerance away, so shorter ones
-            # are tried down to 1/64 of it (the event then lies within the tolerance)
-            if sigma <= tol * _BELOW_TOL:
+            # p within 4 margins of the crossing: the certificate's resolution, the event
+            # is p; else the scheme's bound over a step is first order in its length, a
+            # step of the tolerance can be refused from more than the tolerance away, and
+            # shorter ones are tried down to 1/64 of it (the event then lies within it)
+            near = gp[worst] + _four_margins(conds[worst], p, root, c) >= 0.0
+            if near or sigma <= tol * _BELOW_TOL:
                 return Found(point=p, reason=conds[worst].reason, steps=steps), p, t_hi, steps
             cap = 0.5 * sigma
             continue
