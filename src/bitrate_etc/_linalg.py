@@ -253,7 +253,8 @@ def two_norm_2x2(a: float, b: float, c: float, d: float) -> float:
 
 
 def two_norms_2x2(Y: FloatArray) -> FloatArray:
-    """:func:`two_norm_2x2` of every matrix of a stack (R, 2, 2)."""
+    """The closed form of :func:`two_norm_2x2` on every matrix of a stack (R, 2, 2), with
+    numpy's ``hypot`` (within an ulp of Python's, not always equal to it)."""
     a, b, c, d = Y[:, 0, 0], Y[:, 0, 1], Y[:, 1, 0], Y[:, 1, 1]
     out: FloatArray = 0.5 * (np.hypot(a + d, c - b) + np.hypot(a - d, b + c))
     return out

@@ -656,7 +656,7 @@ def _newton_iteration(
         # it, at half the way to the predicted crossing (g = 0), so that the gap halves
         # per step rather than closing by the tolerance (a margin of V's rounding can be
         # thousands of tolerance steps wide)
-        m4 = 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
+        m4 = _four_margins(k, p, root, c)
         near = g + m4 >= 0.0
         if not near:
             g += m4

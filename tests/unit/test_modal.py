@@ -75,9 +75,12 @@ def test_two_norm_2x2_is_within_two_ulps_of_the_exact_value(
         if exact == 0:
             assert got == 0.0
             return
-        assert abs(mp.mpf(got) - exact) <= 2 * 2.0**-52 * exact
-    Y = np.array([M]).reshape(1, 2, 2)
-    assert two_norms_2x2(Y)[0] == got
+        # 2 ulps, or a few of the subnormal range's absolute spacing 2^-1074
+        allowed = 2 * 2.0**-52 * exact + 4 * 2.0**-1074
+        assert abs(mp.mpf(got) - exact) <= allowed
+        # the rows' version (numpy's hypot, not always Python's to the last bit)
+        Y = np.array([M]).reshape(1, 2, 2)
+        assert abs(mp.mpf(float(two_norms_2x2(Y)[0])) - exact) <= allowed
 
 
 def test_block_kinds() -> None:
