@@ -946,45 +946,53 @@ def scan_thresholds(
     """
     n = flow.n
     mask = np.asarray(armed) > 0.0
-    a = start
     steps = 0
-    ra = coding.ratios(a.t, a.z[n : 2 * n])
+    # the last certified point as (t, z, Φ); its Point (what the loop goes on from) is
+    # formed only where the walk returns it, from the same state
+    a_t, a_z, a_Phi = start.t, start.z, start.Phi
+    a_point: Point | None = start
+
+    def last_point() -> Point:
+        return a_point if a_point is not None else flow.point(a_t, a_z, a_Phi, delta, t_ref)
+
+    ra = coding.ratios(a_t, a_z[n : 2 * n])
     if mask.any() and float(np.max(ra[mask])) >= 1.0 - THRESHOLD_SAFETY:
         idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
-        return ThresholdFound(point=a, index=idx, steps=0), a, 0
+        return ThresholdFound(point=start, index=idx, steps=0), start, 0
     cap = math.inf
     limit = 4.0 * flow.h(flow.j_min)
     while True:
-        remaining = t_end - a.t
+        remaining = t_end - a_t
         if remaining <= 0.0:
-            return None, a, steps
-        tol = rtol * max(1.0, abs(a.t))
-        pred = coding.ratio_step(a.t, ra)[mask] if mask.any() else np.array([math.inf])
+            return None, last_point(), steps
+        tol = rtol * max(1.0, abs(a_t))
+        pred = coding.ratio_step(a_t, ra)[mask] if mask.any() else np.array([math.inf])
         sigma = min((1.0 - _SHORT) * float(np.min(pred)), cap, limit)
         if sigma <= tol and mask.any():
             sup_idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
-            return ThresholdFound(point=a, index=sup_idx, steps=steps), a, steps
+            p = last_point()
+            return ThresholdFound(point=p, index=sup_idx, steps=steps), p, steps
         sigma = max(sigma, tol)
         last = sigma >= remaining
         if last:
             sigma = remaining
-            zb, Phib = flow.propagate(a.t, a.z, a.Phi, sigma)
+            zb, Phib = flow.propagate(a_t, a_z, a_Phi, sigma)
         else:  # a step at most σ from the cached exponentials
             sigma, E = flow.step_at_most(sigma)
-            zb, Phib = flow.advance(a.z, a.Phi, E)
-        tb = t_end if last else a.t + sigma
-        b = flow.point(tb, zb, Phib, delta, t_ref)
+            zb, Phib = flow.advance(a_z, a_Phi, E)
+        tb = t_end if last else a_t + sigma
         steps += 1
-        rb = coding.ratios(b.t, zb[n : 2 * n])
+        rb = coding.ratios(tb, zb[n : 2 * n])
         ok = True
         if mask.any():
-            sup = coding.ratio_sup(a.t, ra, b.t, rb)
+            sup = coding.ratio_sup(a_t, ra, tb, rb)
             ok = bool(np.all(sup[mask] < 1.0 - THRESHOLD_SAFETY))  # NaN is refused too
         if ok:
-            a, ra = b, rb
+            a_t, a_z, a_Phi, a_point, ra = tb, zb, Phib, None, rb
             cap = math.inf
             continue
         if sigma <= tol:
             idx = int(np.flatnonzero(mask)[np.argmax(sup[mask])])
-            return ThresholdFound(point=a, index=idx, steps=steps), a, steps
+            p = last_point()
+            return ThresholdFound(point=p, index=idx, steps=steps), p, steps
         cap = 0.5 * sigma
