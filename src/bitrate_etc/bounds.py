@@ -98,8 +98,9 @@ class LemmaConstants:
     T: float
     pbar: int
     #: the growth factor of the ε numerator in place of ‖e^{Aτ}‖∞ (the modal scheme's
-    #: max_g ‖e^{J_g τ}‖₂, memoized by the scheme); ``None``: the paper's ‖e^{Aτ}‖∞, from
-    #: the factorization of A (:func:`bitrate_etc._linalg.factorization`)
+    #: max_g ‖e^{J_g τ}‖₂ of modal_form(A), memoized by the scheme); a function of A alone,
+    #: as :func:`T_star` relies on; ``None``: the paper's ‖e^{Aτ}‖∞, from the factorization
+    #: of A (:func:`bitrate_etc._linalg.factorization`)
     growth: Callable[[float], float] | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -428,13 +429,12 @@ def T_star(k: LemmaConstants) -> float:
     """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A)).
 
     A root search over φ: kept with the factorization of A (its
-    :meth:`~bitrate_etc._linalg.Factorization.slot`, keyed by the other constants), so the
-    designs of one plant that differ only in x(t0) (an ensemble, a sweep over x0) find it
-    once; with the modal scheme's ``growth`` it is computed each time."""
-    if k.growth is not None:
-        return _T_star(k)
+    :meth:`~bitrate_etc._linalg.Factorization.slot`, keyed by the other constants and by
+    whether a scheme's ``growth`` replaces ‖e^{Aτ}‖∞, which is a function of A alone), so
+    the designs of one plant that differ only in x(t0) (an ensemble, a sweep over x0), and
+    a modal design's probe, checks and final build, find it once."""
     rest = [getattr(k, f.name) for f in dataclasses.fields(k) if f.name not in ("A", "growth")]
-    key = ("T_star", *rest)
+    key = ("T_star", k.growth is not None, *rest)
     value: float = factorization(k.A).slot(key, lambda: _T_star(k))
     return value
 
