@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray, as_matrix
+from ._linalg import FloatArray, as_matrix, factorization
 from .errors import InfeasibleDesign, InvalidExperiment
 
 __all__ = ["Plant", "design_gain"]
@@ -104,10 +104,11 @@ def design_gain(
     """Design ``K`` (with ``u = K x``, so ``A + B K`` is Hurwitz) with python-control.
 
     ``control.place`` and ``control.lqr`` return ``K`` for ``u = -K x``; the sign is
-    flipped here to match the paper's convention ``Abar = A + B K``.
+    flipped here to match the paper's convention ``Abar = A + B K``. A gain is kept with
+    the factorization of A (:meth:`~bitrate_etc._linalg.Factorization.slot`, keyed by B
+    and the poles or the weights), so the designs of one plant (an ensemble, a sweep, a
+    campaign's triggers and quantizers) compute it once; each call returns its own copy.
     """
-    import control  # lazy: python-control is slow to import
-
     if (poles is None) == (lqr is None):
         raise InvalidExperiment(
             "give exactly one of `controller.poles` or `controller.lqr`", parameter="controller"
@@ -118,24 +119,47 @@ def design_gain(
                 f"`controller.poles` must have n = {plant.n} entries; got {len(poles)}",
                 parameter="controller.poles",
             )
-        try:
-            with warnings.catch_warnings():  # its accuracy is judged below, in one line
-                warnings.simplefilter("ignore")
-                K = -np.asarray(control.place(plant.A, plant.B, poles), dtype=float)
-        except Exception as exc:  # python-control raises several types here
-            raise InfeasibleDesign(
-                f"`controller.poles` = {poles} cannot be placed: {exc}",
-                parameter="controller.poles",
-                rule="pole placement",
-            ) from exc
-        K = K.reshape(plant.m, plant.n)
-        _check_placed(plant, K, poles)
-        return K
+        key_p = ("gain: poles", _key(plant.B), tuple(complex(z) for z in poles))
+        placed: FloatArray = factorization(plant.A).slot(key_p, lambda: _placed(plant, poles))
+        return placed.copy()
     if lqr is None:  # unreachable: exactly one of the two was checked above
         raise InvalidExperiment("`controller.lqr` is missing", parameter="controller.lqr")
     Qc, Rc = lqr
     _check_lqr_weight(Qc, "controller.lqr.Q", definite=False)
     _check_lqr_weight(Rc, "controller.lqr.R", definite=True)
+    key = ("gain: lqr", _key(plant.B), _key(Qc), _key(Rc))
+    optimal: FloatArray = factorization(plant.A).slot(key, lambda: _lqr(plant, Qc, Rc))
+    return optimal.copy()
+
+
+def _key(M: FloatArray) -> tuple[bytes, tuple[int, ...]]:
+    X = np.ascontiguousarray(M, dtype=float)
+    return X.tobytes(), X.shape
+
+
+def _placed(plant: Plant, poles: list[complex]) -> FloatArray:
+    """K of ``control.place`` (sign flipped), its accuracy checked."""
+    import control  # lazy: python-control is slow to import
+
+    try:
+        with warnings.catch_warnings():  # its accuracy is judged below, in one line
+            warnings.simplefilter("ignore")
+            K = -np.asarray(control.place(plant.A, plant.B, poles), dtype=float)
+    except Exception as exc:  # python-control raises several types here
+        raise InfeasibleDesign(
+            f"`controller.poles` = {poles} cannot be placed: {exc}",
+            parameter="controller.poles",
+            rule="pole placement",
+        ) from exc
+    K = K.reshape(plant.m, plant.n)
+    _check_placed(plant, K, poles)
+    return K
+
+
+def _lqr(plant: Plant, Qc: FloatArray, Rc: FloatArray) -> FloatArray:
+    """K of ``control.lqr`` (sign flipped)."""
+    import control  # lazy: python-control is slow to import
+
     try:
         Kl, _, _ = control.lqr(plant.A, plant.B, Qc, Rc)
     except Exception as exc:
