@@ -78,8 +78,9 @@ class Factorization:
 
     * :meth:`expm` τ ↦ e^{Mτ} (:func:`expm_small`) and :meth:`expm_inf` τ ↦ ‖e^{Mτ}‖∞,
       each a :class:`Memo` of 4096 values;
-    * :meth:`slot`: the data a user of M derives from it alone (the flow's dyadic ladder
-      and its powers, keyed by the user), made once and kept with the factorization.
+    * :meth:`slot`: the data a user derives from M and what its key names (the flow's
+      dyadic ladder and its powers; T* of the constants; the gain of B and the poles or
+      weights), made once and kept with the factorization.
 
     Get one with :func:`factorization`: one object per matrix in a process, owned by
     :data:`FACTORIZATIONS`.
