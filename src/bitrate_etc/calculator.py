@@ -12,6 +12,7 @@ depends on it is computed. A coding scheme adds its own entries
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -148,8 +149,12 @@ class Quantities:
 
     @cached_property
     def P(self) -> FloatArray:
-        """P of (6): Āᵀ P + P Ā = −Q."""
-        P = solve_continuous_lyapunov(self.Abar.T, -self.Q)
+        """P of (6): Āᵀ P + P Ā = −Q. scipy's warning for an eigenvalue pair of Ā summing to
+        about 0 is not passed on: P_positive_definite and P_conditioning judge the P it
+        returns, and say why."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            P = solve_continuous_lyapunov(self.Abar.T, -self.Q)
         return 0.5 * (P + P.T)
 
     @cached_property
@@ -440,6 +445,26 @@ def q_positive_definite(q: Quantities) -> Check:
     )
 
 
+def p_positive_definite(q: Quantities) -> Check:
+    """P of (6) positive definite as computed: A + BK Hurwitz and Q positive definite make
+    it so exactly, but a Lyapunov solve near a mode on the imaginary axis can lose it in
+    binary64, and nothing of Lemma IV.1 (c, V0 of (15b): √λm(P)) exists without it."""
+    lmP = q.lamP[0]
+    eigs = np.linalg.eigvals(q.Abar)
+    return Check(
+        name="P_positive_definite",
+        rule="(6)",
+        value=lmP,
+        limit=0.0,
+        relation=">",
+        ok=lmP > 0.0,  # NaN is refused too
+        detail=f"P of (6), solved in binary64, is not positive definite: lambda_min(P) = "
+        f"{lmP:.3g}; A + BK has eigenvalues {_eigs_text(eigs)}, and one within rounding of "
+        "the imaginary axis (a mode of A that B does not reach, or a gain that barely "
+        "stabilizes it) leaves (6) without a positive definite solution in binary64",
+    )
+
+
 def p_conditioning(q: Quantities) -> Check:
     lmP, lMP = q.lamP
     kappa = lMP / lmP if lmP > 0 else math.inf
@@ -709,6 +734,7 @@ PAPER_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(stabilizable, "plant"),
     CheckEntry(abar_hurwitz, "controller.K", gate=True),
     CheckEntry(q_positive_definite, "performance.Q", gate=True),
+    CheckEntry(p_positive_definite, "controller", gate=True),
     CheckEntry(p_conditioning, "controller"),
     CheckEntry(w_positive, "performance.beta", gate=True),
     CheckEntry(prop_III2_hypothesis, "plant.A"),

@@ -155,3 +155,18 @@ def test_error_on_its_bound_stays_in_the_guarded_box(
     assert [m.name for m in r.monitors if not m.ok] == []
     assert len(r.transmissions) > 25
     assert {t.bits for t in r.transmissions} == {49}
+
+
+def test_p_not_positive_definite_gates_the_design() -> None:
+    """Two modes of A at 0 that B does not reach, left within rounding of 0 by the gain:
+    A + BK passes as Hurwitz, P of (6) has lambda_min = -3.4e13. Strict: the stabilizability
+    refusal; not strict (the campaign generator's probe), the P_positive_definite gate, not
+    the ValueError of a square root of lambda_min(P) in V0 of (15b)
+    (examples/reliability/unreachable-zero-7state.toml, wide campaign seed 2077)."""
+    exp = be.load_experiment(ROOT / "examples/reliability/unreachable-zero-7state.toml")
+    with pytest.raises(InfeasibleDesign) as strict:
+        be.design_from_experiment(exp)
+    assert strict.value.parameter == "plant"
+    with pytest.raises(InfeasibleDesign, match="P of \\(6\\), solved in binary64") as loose:
+        be.design_from_experiment(exp, strict=False)
+    assert loose.value.parameter == "controller" and loose.value.rule == "(6)"

@@ -18,11 +18,13 @@ from bitrate_etc.paper import scenario_path
 from bitrate_etc.sweep.campaign import CampaignSpec, campaign_runs
 
 ROOT = Path(__file__).resolve().parents[2]
+#: the examples of a refusal (nothing to run; tests/regression/test_held_out_plants.py)
+REFUSALS = {"timing-precision-3state.toml", "unreachable-zero-7state.toml"}
 EXAMPLES = sorted(
     p
     for folder in ("paper", "compare", "reliability", "tutorial")
     for p in (ROOT / "examples" / folder).glob("*.toml")
-    if "precision" not in p.name  # a refusal: nothing to run
+    if p.name not in REFUSALS
 )
 
 
