@@ -29,6 +29,7 @@ __all__ = [
     "inf_norm_row",
     "inf_norms",
     "is_hurwitz",
+    "matrix_key",
     "quadratic_form_rounding",
     "remember",
     "row_max",
@@ -107,11 +108,16 @@ class Factorization:
 FACTORIZATIONS: dict[bytes, Factorization] = {}
 
 
+def matrix_key(M: Any) -> bytes:
+    """The key of a matrix in the package's caches: its binary64 entries and its shape."""
+    X = np.ascontiguousarray(M, dtype=float)
+    return X.tobytes() + str(X.shape).encode()
+
+
 def factorization(M: FloatArray) -> Factorization:
     """The :class:`Factorization` of M (see :data:`FACTORIZATIONS`)."""
     M = np.ascontiguousarray(M, dtype=float)
-    key = M.tobytes() + str(M.shape).encode()
-    return remember(FACTORIZATIONS, key, lambda: Factorization(M), 64)
+    return remember(FACTORIZATIONS, matrix_key(M), lambda: Factorization(M), 64)
 
 
 _EXPM_DEG = 18
@@ -123,7 +129,7 @@ _EXPM_POWERS: dict[bytes, tuple[float, FloatArray]] = {}
 
 def _expm_powers(A: FloatArray) -> tuple[float, FloatArray]:
     """‖A‖∞ and the normalized powers (A/‖A‖∞)^k, k ≤ 18, stacked (memoized per matrix)."""
-    key = A.tobytes() + str((A.shape, A.dtype.str)).encode()
+    key = matrix_key(A)
 
     def make() -> tuple[float, FloatArray]:
         n = A.shape[0]

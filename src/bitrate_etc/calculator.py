@@ -137,6 +137,11 @@ class Quantities:
         return self.inp.plant.A + self.inp.plant.B @ self.inp.K
 
     @cached_property
+    def Abar_eigs(self) -> Any:
+        """The eigenvalues of Ā = A + BK (what the checks report of it)."""
+        return np.linalg.eigvals(self.Abar)
+
+    @cached_property
     def q_eigs(self) -> FloatArray:
         Q = self.inp.Q
         out: FloatArray = np.asarray(np.linalg.eigvalsh(0.5 * (Q + Q.T)), dtype=float)
@@ -404,7 +409,7 @@ def stabilizable(q: Quantities) -> Check:
 
 
 def abar_hurwitz(q: Quantities) -> Check:
-    eigs = np.linalg.eigvals(q.Abar)
+    eigs = q.Abar_eigs
     ok = is_hurwitz(q.Abar)
     return Check(
         name="Abar_hurwitz",
@@ -450,7 +455,6 @@ def p_positive_definite(q: Quantities) -> Check:
     it so exactly, but a Lyapunov solve near a mode on the imaginary axis can lose it in
     binary64, and nothing of Lemma IV.1 (c, V0 of (15b): √λm(P)) exists without it."""
     lmP = q.lamP[0]
-    eigs = np.linalg.eigvals(q.Abar)
     return Check(
         name="P_positive_definite",
         rule="(6)",
@@ -459,7 +463,8 @@ def p_positive_definite(q: Quantities) -> Check:
         relation=">",
         ok=lmP > 0.0,  # NaN is refused too
         detail=f"P of (6), solved in binary64, is not positive definite: lambda_min(P) = "
-        f"{lmP:.3g}; A + BK has eigenvalues {_eigs_text(eigs)}, and one within rounding of "
+        f"{lmP:.3g}; A + BK has eigenvalues {_eigs_text(q.Abar_eigs)}, and one within "
+        "rounding of "
         "the imaginary axis (a mode of A that B does not reach, or a gain that barely "
         "stabilizes it) leaves (6) without a positive definite solution in binary64",
     )

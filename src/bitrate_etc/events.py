@@ -709,7 +709,7 @@ def _certify_single(
     :meth:`~bitrate_etc.coding.base.CodingScheme.step_sup` and the smooth part's convex
     Taylor bound (:meth:`~bitrate_etc.flow.LinearFlow.smooth_sup`)."""
     de_sup, best_sup = flow.scheme.step_sup(a, b, delta, b.t - t_ref, h, flow.best)
-    root_a = math.sqrt(a.Vd)
+    root_a = math.sqrt(a.Vd)  # √V_d falls: its value at t_a bounds it on the step
     # the exact flow's bound of sup |V''|, the same for every condition, and its bound of
     # V'''' block by block (BlockBound), asked for only once a condition is refused
     # without it
@@ -723,9 +723,7 @@ def _certify_single(
             s_up = flow.smooth_sup(k.alpha, k.kappa, a, b, h)
         else:
             s_up = exact.smooth_sup(k.alpha, k.kappa, a, b, h, supV2=supV2)
-        de_term = (k.gamma / c) * de_sup * root_a
-        if k.gamma_best:
-            de_term += (k.gamma_best / c) * best_sup * root_a
+        de_term = _d_term(k, de_sup, best_sup, root_a, c)
         scale = abs(k.alpha * a.V) + abs(k.kappa * a.Vd) + de_term
         if s_up + de_term + _margin(scale, k.alpha, max(a.Vr, b.Vr)) < 0.0:
             i += 1
@@ -747,12 +745,19 @@ _APPROACH_MAX = 60
 _BELOW_TOL = 2.0**-6
 
 
+def _d_term(k: Condition, de: float, de_best: float, root: float, c: float) -> float:
+    """Condition k's term of the numerator N (``de``) and, for the modal scheme's channel
+    conditions, of the best allocation's (``de_best``), at √V_d = ``root``."""
+    out = (k.gamma / c) * de * root
+    if k.gamma_best:
+        out += (k.gamma_best / c) * de_best * root
+    return out
+
+
 def _four_margins(k: Condition, p: Point, root: float, c: float) -> float:
     """4 × :func:`_margin` of condition k's terms at p (``root`` = √V_d(t_p)): how close to
     its crossing the certificate can place a step."""
-    de_term = (k.gamma / c) * p.de * root
-    if k.gamma_best:
-        de_term += (k.gamma_best / c) * p.de_best * root
+    de_term = _d_term(k, p.de, p.de_best, root, c)
     return 4.0 * _margin(abs(k.alpha * p.V) + abs(k.kappa * p.Vd) + de_term, k.alpha, p.Vr)
 
 
@@ -785,7 +790,7 @@ def _approach(
     to hand back to the dyadic walk from the certified p after :data:`_APPROACH_MAX`
     steps."""
     c = flow.design.c
-    p, t_hi = a, b.t
+    p, gp, t_hi = a, _values(conds, a, c), b.t
     g_hi = list(vb)
     hits = [i for i, v in enumerate(vb) if v >= 0.0]
     steps, cap, run = 0, math.inf, 0
@@ -794,7 +799,6 @@ def _approach(
         hi = t_hi - p.t
         if hi <= tol:
             return Found(point=p, reason=_reason(conds, hits), steps=steps), p, t_hi, steps
-        gp = _values(conds, p, c)
         root = math.sqrt(p.Vd)
         sigma = math.inf
         for i in hits:
@@ -835,7 +839,7 @@ def _approach(
                 return Found(point=p, reason=conds[worst].reason, steps=steps), p, t_hi, steps
             cap = 0.5 * sigma
             continue
-        p, cap, run = q, math.inf, run + 1
+        p, gp, cap, run = q, vq, math.inf, run + 1
         if run >= 2:  # Illinois: the values at t_hi halved, the secant moves up to it
             g_hi = [0.5 * v for v in g_hi]
     return None, p, t_hi, steps

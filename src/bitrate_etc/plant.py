@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._linalg import FloatArray, as_matrix, factorization
+from ._linalg import FloatArray, as_matrix, factorization, matrix_key
 from .errors import InfeasibleDesign, InvalidExperiment
 
 __all__ = ["Plant", "design_gain"]
@@ -119,7 +119,7 @@ def design_gain(
                 f"`controller.poles` must have n = {plant.n} entries; got {len(poles)}",
                 parameter="controller.poles",
             )
-        key_p = ("gain: poles", _key(plant.B), tuple(complex(z) for z in poles))
+        key_p = ("gain: poles", matrix_key(plant.B), tuple(complex(z) for z in poles))
         placed: FloatArray = factorization(plant.A).slot(key_p, lambda: _placed(plant, poles))
         return placed.copy()
     if lqr is None:  # unreachable: exactly one of the two was checked above
@@ -127,14 +127,9 @@ def design_gain(
     Qc, Rc = lqr
     _check_lqr_weight(Qc, "controller.lqr.Q", definite=False)
     _check_lqr_weight(Rc, "controller.lqr.R", definite=True)
-    key = ("gain: lqr", _key(plant.B), _key(Qc), _key(Rc))
+    key = ("gain: lqr", matrix_key(plant.B), matrix_key(Qc), matrix_key(Rc))
     optimal: FloatArray = factorization(plant.A).slot(key, lambda: _lqr(plant, Qc, Rc))
     return optimal.copy()
-
-
-def _key(M: FloatArray) -> tuple[bytes, tuple[int, ...]]:
-    X = np.ascontiguousarray(M, dtype=float)
-    return X.tobytes(), X.shape
 
 
 def _placed(plant: Plant, poles: list[complex]) -> FloatArray:
