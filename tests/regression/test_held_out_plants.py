@@ -157,16 +157,29 @@ def test_error_on_its_bound_stays_in_the_guarded_box(
     assert {t.bits for t in r.transmissions} == {49}
 
 
-def test_p_not_positive_definite_gates_the_design() -> None:
-    """Two modes of A at 0 that B does not reach, left within rounding of 0 by the gain:
-    A + BK passes as Hurwitz, P of (6) has lambda_min = -3.4e13. Strict: the stabilizability
-    refusal; not strict (the campaign generator's probe), the P_positive_definite gate, not
-    the ValueError of a square root of lambda_min(P) in V0 of (15b)
-    (examples/reliability/unreachable-zero-7state.toml, wide campaign seed 2077)."""
+def test_p_not_positive_definite_gates_the_design(monkeypatch: pytest.MonkeyPatch) -> None:
+    """P of (6) not positive definite as computed: a non-strict design stops at the
+    P_positive_definite gate (rule (6)) instead of taking √λm(P) in c and V0 of (15b), a
+    ValueError (wide campaign seed 2077, the generator's non-strict V0 probe)."""
+    from bitrate_etc import calculator as calc
+
+    not_definite = np.diag([1.0, -1.0])
+    monkeypatch.setattr(calc.Quantities, "P", property(lambda self: not_definite))
+    exp = be.load_experiment(scenario_path("inst-p12"))
+    for strict in (True, False):
+        with pytest.raises(InfeasibleDesign, match="P of \\(6\\), solved in binary64") as info:
+            be.design_from_experiment(exp, strict=strict)
+        assert info.value.parameter == "controller" and info.value.rule == "(6)"
+
+
+def test_unreachable_modes_at_zero_are_refused_strict_or_not() -> None:
+    """Two modes of A at 0 that B does not reach, left within rounding of 0 by the gain
+    (examples/reliability/unreachable-zero-7state.toml): refused, strict or not, by
+    whichever check the rounding reaches first (the LQR solve, the PBH test, A + BK
+    Hurwitz or P of (6) positive definite: it depends on the BLAS kernel), never by an
+    internal error."""
     exp = be.load_experiment(ROOT / "examples/reliability/unreachable-zero-7state.toml")
-    with pytest.raises(InfeasibleDesign) as strict:
-        be.design_from_experiment(exp)
-    assert strict.value.parameter == "plant"
-    with pytest.raises(InfeasibleDesign, match="P of \\(6\\), solved in binary64") as loose:
-        be.design_from_experiment(exp, strict=False)
-    assert loose.value.parameter == "controller" and loose.value.rule == "(6)"
+    for strict in (True, False):
+        with pytest.raises(InfeasibleDesign) as info:
+            be.design_from_experiment(exp, strict=strict)
+        assert info.value.parameter in ("plant", "controller.lqr", "controller.K", "controller")
