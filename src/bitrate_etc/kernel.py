@@ -642,9 +642,9 @@ def dense(
     # the scheme's ε-numerator N(t) on every row, and its bound on ‖x_e‖∞ (the d_e column)
     coding = design.coding
     deltas = [seg.delta for seg, _, _ in spans]
-    N_flow = coding.rows_numerator(Phf, deltas, counts, tau)
+    N_flow, E_flow = coding.rows_columns(Phf, deltas, counts, tau)
     D_parts = [N_flow]
-    E_parts = [coding.inf_bound_rows(N_flow, Phf, deltas, counts, tau)]
+    E_parts = [E_flow]
     nflow = sum(len(p) for p in T_parts)
     rank = np.full(nflow + 2 * len(jumps), _PHASE_ORDER["flow"])
     if jumps:

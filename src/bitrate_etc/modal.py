@@ -93,13 +93,15 @@ class ModalForm:
 
 def _block_norm(Y: FloatArray) -> float:
     """‖Y‖₂ of a square block: |y| for 1×1, the closed form for 2×2 (a complex pair, a
-    Jordan pair: :func:`~bitrate_etc._linalg.two_norm_2x2`), LAPACK's SVD beyond."""
+    Jordan pair: :func:`~bitrate_etc._linalg.two_norm_2x2`), LAPACK's SVD beyond (its
+    largest singular value, which is what ``np.linalg.norm(Y, 2)`` returns, without its
+    axis handling)."""
     m = Y.shape[0]
     if m == 1:
         return abs(float(Y[0, 0]))
     if m == 2:
         return two_norm_2x2(float(Y[0, 0]), float(Y[0, 1]), float(Y[1, 0]), float(Y[1, 1]))
-    return float(np.linalg.norm(Y, 2))
+    return float(np.linalg.svd(Y, compute_uv=False)[0])
 
 
 def _clusters(lam: np.ndarray, tol: float) -> list[list[int]]:

@@ -280,6 +280,15 @@ class CodingScheme(ABC):
         ε-numerator N and, as for :meth:`rows_numerator`, their Φ, δ per segment and τ
         (filled only when the scheme declares :attr:`inf_needs_boxes`)."""
 
+    def rows_columns(
+        self, Phis: FloatArray, deltas: Sequence[Bound], counts: Sequence[int], taus: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The trajectory's N and d_e columns on output rows from their boxes:
+        :meth:`rows_numerator`, then :meth:`inf_bound_rows` from it (a scheme whose two
+        share their work computes it once)."""
+        N = self.rows_numerator(Phis, deltas, counts, taus)
+        return N, self.inf_bound_rows(N, Phis, deltas, counts, taus)
+
     # 8. baseline -------------------------------------------------------------------
     @abstractmethod
     def periodic_alloc(self, h: float, beta: float, pbar: int) -> tuple[int, ...] | None:

@@ -469,9 +469,19 @@ class ModalScheme(CodingScheme):
     def rows_numerator(
         self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
     ) -> FloatArray:
-        D = self.rows_bounds(Phis, deltas, counts, taus)
+        return self._rows_numerator(self.rows_bounds(Phis, deltas, counts, taus))
+
+    def _rows_numerator(self, D: FloatArray) -> FloatArray:
+        """:meth:`numerator` of every row of the block bounds D."""
         out: FloatArray = self.scale * np.sqrt(np.einsum("ij,ij->i", D, D))
         return out
+
+    def rows_columns(
+        self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """N and the bound on ‖x_e‖∞ from one :meth:`rows_bounds`."""
+        D = self.rows_bounds(Phis, deltas, counts, taus)
+        return self._rows_numerator(D), self._rows_inf_bound(D)
 
     def channel_condition(self, cond: PostCondition, pbar: int) -> Condition:
         """The channel condition with ε_best of the greedy allocation in its own term."""
@@ -561,7 +571,10 @@ class ModalScheme(CodingScheme):
     ) -> FloatArray:
         """‖x_e‖∞ ≤ max_i Σ_g ‖T_(i,g)‖₂ d_g(t): x_e = T ξ with ‖ξ_g‖₂ ≤ d_g, and
         |x_e,i| ≤ Σ_g ‖T_(i,g)‖₂ ‖ξ_g‖₂ (Cauchy-Schwarz on row i of T, block g's columns)."""
-        D = self.rows_bounds(Phis, deltas, counts, taus)
+        return self._rows_inf_bound(self.rows_bounds(Phis, deltas, counts, taus))
+
+    def _rows_inf_bound(self, D: FloatArray) -> FloatArray:
+        """max_i Σ_g ‖T_(i,g)‖₂ D_g on every row of the block bounds D."""
         out: FloatArray = (D @ self.T_rows.T).max(axis=1) if len(D) else np.empty(0)
         return out
 
