@@ -41,6 +41,7 @@ __all__ = [
     "TimingDesign",
     "TimingMode",
     "admissible_gamma",
+    "block_column_norms",
     "box_norm",
     "canonical_codewords",
     "cell_width",
@@ -593,7 +594,21 @@ def canonical_codewords(lengths: Sequence[int]) -> tuple[str, ...]:
 
 
 # ============================================================================ §6 envelope
-def box_norm(T: FloatArray, blocks: Sequence[tuple[int, int]], M: Sequence[float]) -> float:
+def block_column_norms(T: FloatArray, blocks: Sequence[tuple[int, int]]) -> tuple[float, ...]:
+    """‖T_g‖₂ of the columns of every block g of size ≥ 2 (0 for a scalar block): the
+    factors of those blocks in :func:`box_norm`, which a caller evaluating it for many M
+    computes once."""
+    return tuple(
+        0.0 if hi - lo == 1 else float(np.linalg.norm(T[:, lo:hi], 2)) for lo, hi in blocks
+    )
+
+
+def box_norm(
+    T: FloatArray,
+    blocks: Sequence[tuple[int, int]],
+    M: Sequence[float],
+    norms: Sequence[float] | None = None,
+) -> float:
     """Φ(M) = max ‖T z‖₂ over ‖z_g‖₂ ≤ M_g for every block g (upper bound, §6).
 
     Parameters
@@ -604,6 +619,8 @@ def box_norm(T: FloatArray, blocks: Sequence[tuple[int, int]], M: Sequence[float
         Column ranges of the blocks.
     M : sequence of float
         Bounds M_g ≥ 0.
+    norms : sequence of float, optional
+        :func:`block_column_norms` of T and ``blocks`` (computed when omitted).
 
     Returns
     -------
@@ -613,14 +630,16 @@ def box_norm(T: FloatArray, blocks: Sequence[tuple[int, int]], M: Sequence[float
         inequality, M_g ‖T_g‖₂.
     """
     n = T.shape[0]
+    if norms is None:
+        norms = block_column_norms(T, blocks)
     base = np.zeros(n)
     extra = 0.0
     scal: list[FloatArray] = []
-    for (lo, hi), m in zip(blocks, M, strict=True):
+    for (lo, hi), m, norm in zip(blocks, M, norms, strict=True):
         if hi - lo == 1:
             scal.append(float(m) * T[:, lo])
         else:
-            extra += float(m) * float(np.linalg.norm(T[:, lo:hi], 2))
+            extra += float(m) * norm
     if not scal:
         return extra
     if len(scal) > 16:
@@ -897,6 +916,7 @@ def zoom_allocation(
     """
     G = len(modes)
     target = (1.0 - ENVELOPE_MARGIN) * budget
+    norms = block_column_norms(form.T, form.blocks)
     sq_vdg = math.sqrt(vd(t0 + gamma, Vd0=Vd0, V0=V0, beta=beta, t0=t0))
 
     def nu_term(md: TimingMode) -> float:
@@ -909,9 +929,21 @@ def zoom_allocation(
     def j_min(md: TimingMode, p: int) -> float:
         return zoom_post_bound(md.d0, md.size, p, md.lam, md.nu_g, gamma) / sq_vdg
 
-    def env(md: TimingMode, p: int, scale: float = 1.0) -> float:
-        if md.active:
-            return scale * j_min(md, p) * math.exp(md.theta * L_max) + nu_term(md)
+    # the parts of env that depend on (block, bits) alone, made once per call: the active
+    # blocks' j_min and the passive blocks' envelope (the greedy asks for the same ones
+    # again and again, with one block's bits changed)
+    growth = [math.exp(md.theta * L_max) for md in modes]
+    nu_terms = [nu_term(md) for md in modes]
+    parts: dict[tuple[int, int], float] = {}
+
+    def part(g: int, p: int) -> float:
+        hit = parts.get((g, p))
+        if hit is None:
+            md = modes[g]
+            hit = parts[(g, p)] = j_min(md, p) if md.active else passive_env(md, p)
+        return hit
+
+    def passive_env(md: TimingMode, p: int) -> float:
         e0 = _zoom_cell_error(md.d0, md.size, p)
         if md.nu_g == 0.0:
             return e0 / math.sqrt(Vd0)
@@ -919,12 +951,17 @@ def zoom_allocation(
             return math.inf
         return math.sqrt(2.0) * max(e0 / math.sqrt(Vd0 - V0), md.nu_g / (-md.lam * math.sqrt(V0)))
 
+    def env(g: int, p: int, scale: float = 1.0) -> float:
+        if modes[g].active:
+            return scale * part(g, p) * growth[g] + nu_terms[g]
+        return part(g, p)
+
     def phi(p: Sequence[int], scale: float = 1.0) -> float:
-        M = [env(md, pg, scale) for md, pg in zip(modes, p, strict=True)]
+        M = [env(g, pg, scale) for g, pg in enumerate(p)]
         if not all(math.isfinite(v) for v in M):
             return math.inf
         with np.errstate(over="ignore"):  # a box beyond binary64 is inf: above any target
-            return box_norm(form.T, form.blocks, M)
+            return box_norm(form.T, form.blocks, M, norms)
 
     p = [0] * G
     cur = phi(p)
@@ -967,9 +1004,9 @@ def zoom_allocation(
             if hi - lo <= 1e-13 * lo:
                 break
         scale = lo
-    j = tuple(scale * j_min(md, pg) if md.active else 0.0 for md, pg in zip(modes, p, strict=True))
-    m = tuple(env(md, pg, scale) for md, pg in zip(modes, p, strict=True))
-    return tuple(p), j, m, box_norm(form.T, form.blocks, m)
+    j = tuple(scale * part(g, pg) if modes[g].active else 0.0 for g, pg in enumerate(p))
+    m = tuple(env(g, pg, scale) for g, pg in enumerate(p))
+    return tuple(p), j, m, box_norm(form.T, form.blocks, m, norms)
 
 
 # ============================================================================ §7 design
