@@ -909,6 +909,10 @@ def _scan_single(
 #: relative margin of the threshold certificate (r_g ≤ 1 − this on every accepted step),
 #: far above the rounding of r_g (a few ulps)
 THRESHOLD_SAFETY = 1e-12
+#: where the threshold walk's steps aim the certificate's bound: below its acceptance
+#: level 1 − THRESHOLD_SAFETY (aimed at 1, the steps near a crossing would be refused and
+#: halved down to the tolerance)
+_THRESHOLD_AIM = 1.0 - 2.0 * THRESHOLD_SAFETY
 #: a proposed step stops this fraction short of the predicted crossing, so that the gap
 #: to the crossing shrinks geometrically (by this factor per step when the prediction is
 #: exact, as without disturbance and with V0 = 0)
@@ -942,7 +946,9 @@ def scan_thresholds(
     **The certificate.** A step [t_a, t_b] is accepted only when the scheme's upper bound
     of every armed r_g over the whole step, :meth:`~ThresholdCoding.ratio_sup` from the
     values at both ends, is below 1 − :data:`THRESHOLD_SAFETY`. Steps come from the
-    scheme's predictor :meth:`~ThresholdCoding.ratio_step`, shortened by the factor
+    scheme's predictor :meth:`~ThresholdCoding.ratio_step`, aimed at the bound reaching
+    1 − 2 :data:`THRESHOLD_SAFETY` (below the acceptance level, so that near a crossing the
+    steps are accepted rather than refused and halved) and shortened by the factor
     1 − 10⁻³ (the gap shrinks a thousandfold per step where the prediction is exact); a
     refused step is halved. The event is placed at the last certified point once the
     proposed step is below ``rtol`` max(1, |t|): every earlier step was certified, so no
@@ -970,7 +976,9 @@ def scan_thresholds(
         if remaining <= 0.0:
             return None, last_point(), steps
         tol = rtol * max(1.0, abs(a_t))
-        pred = coding.ratio_step(a_t, ra)[mask] if mask.any() else np.array([math.inf])
+        pred = (
+            coding.ratio_step(a_t, ra, _THRESHOLD_AIM)[mask] if mask.any() else np.array([math.inf])
+        )
         sigma = min((1.0 - _SHORT) * float(np.min(pred)), cap, limit)
         if sigma <= tol and mask.any():
             sup_idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])

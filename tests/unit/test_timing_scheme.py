@@ -418,3 +418,37 @@ def test_the_ratio_bound_covers_the_exact_ratios_over_a_step() -> None:
         assert np.all(rs.max(axis=0) <= sup * (1.0 + 1e-12))
         tight += int(np.any(sup < 1.5 * rs.max(axis=0)))
     assert tight > 100  # the bound is not vacuous
+
+
+@pytest.mark.parametrize("target", [1.0, 1.0 - 2e-12])
+def test_the_disturbed_step_predictor_stays_within_the_ratio_bound(target: float) -> None:
+    """ratio_step with a disturbance proposes, per threshold, a step whose ratio_sup (its
+    ν-branch reads the start only) is at most ``target`` (to rounding), and not far below
+    it: the step to the bound's own crossing of ``target`` is at most 1.6 times longer (it
+    is the root of an upper model of that bound); 0 where the ratio is at the target, and a
+    positive step below it, however close."""
+    from bitrate_etc.build import design_from_experiment
+
+    exp = be.load_experiment(EXAMPLE.parents[1] / "reliability" / "timing-6state.toml")
+    sch = design_from_experiment(exp).coding
+    assert isinstance(sch, TimingScheme) and sch.nu > 0.0
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        t = float(rng.uniform(0.0, 25.0))
+        gap = 10.0 ** rng.uniform(-11.0, 0.0)
+        r = np.full(sch.G, target) - gap * rng.uniform(0.0, 1.0, size=sch.G)
+        steps = sch.ratio_step(t, r, target)
+        assert np.all(steps > 0.0)
+        for g in range(sch.G):
+            h = float(steps[g])
+
+            def sup(s: float, g: int = g, t: float = t, r: np.ndarray = r) -> float:
+                return float(sch.ratio_sup(t, r, t + s, r)[g]) - target
+
+            # to rounding (V_d at both ends, a few ulps of t): far below the 1e-12 the walk
+            # aims below its acceptance level
+            assert sup(h) <= 1e-14
+            if sup(h) < 0.0 < sup(4.0 * h):
+                assert brentq(sup, h, 4.0 * h, xtol=1e-15 * h) <= 1.6 * h
+    at = sch.ratio_step(1.0, np.full(sch.G, target), target)
+    assert np.all(at == 0.0)

@@ -374,9 +374,10 @@ class ThresholdCoding(ABC):
         """Upper bounds of r_g over [t_a, t_b] from the values at both ends."""
 
     @abstractmethod
-    def ratio_step(self, t: float, r: FloatArray) -> FloatArray:
-        """Per threshold, a step after which r_g is predicted to be about 1 (a predictor
-        only; ``inf`` where it does not grow)."""
+    def ratio_step(self, t: float, r: FloatArray, target: float = 1.0) -> FloatArray:
+        """Per threshold, a step after which :meth:`ratio_sup` is predicted to reach about
+        ``target`` (a predictor only; 0 where r_g is there already, ``inf`` where it does
+        not grow)."""
 
     @abstractmethod
     def threshold_sensor(self) -> ThresholdSensor:

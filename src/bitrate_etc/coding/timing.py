@@ -87,6 +87,12 @@ class _Bound:
     t_ref: float
 
 
+#: Newton iterations of :meth:`TimingScheme.ratio_step`'s disturbed model at most, and
+#: the share of the gap to its root (in ln r, from h = 0) at which they stop
+_NEWTON_STEPS = 8
+_NEWTON_TOL = 1e-3
+
+
 class TimingScheme(CodingScheme, ThresholdCoding):
     """The timing scheme of a :class:`~._timing_math.TimingDesign` (shared by both ends)."""
 
@@ -168,17 +174,45 @@ class TimingScheme(CodingScheme, ThresholdCoding):
             sup[i] = math.exp(min(la + th * s, lb - mu * (h - s)))
         return sup
 
-    def ratio_step(self, t: float, r: FloatArray) -> FloatArray:
+    def ratio_step(self, t: float, r: FloatArray, target: float = 1.0) -> FloatArray:
+        """Without disturbance, ln(target / r_g) / θ_g (ln r_g rises at most at θ_g).
+
+        With one, the root of the convex upper model e^{θ⁺ h} (r_g + k_g h) = target of
+        :meth:`ratio_sup`'s bound (θ⁺ = μ_g⁺ + β/2 bounds the growth of e^{μ⁺h} J_g(t)/J_g(t + h),
+        k_g = ν_g / J_g(t) and E(μ⁺, h) ≤ h e^{μ⁺h} its ν-term's): Newton's iterates on
+        its logarithm, which is concave in h, stay below the root, so the bound of the step
+        proposed is at most ``target`` and the step is not refused for the model's sake."""
         out = np.full(self.G, math.inf)
-        Js = self.thresholds(t).tolist() if self.nu else None
+        if self.nu:
+            Js = self.thresholds(t).tolist()
+            log_target = math.log(target)
+            for i in range(self.G):
+                ri = float(r[i])
+                if ri >= target:
+                    out[i] = 0.0
+                    continue
+                th = max(float(self.mu[i]), 0.0) + 0.5 * self.beta
+                k = float(self.nu_g[i]) / Js[i]
+                if ri <= 0.0:  # no log at h = 0: the linear model's step (a predictor)
+                    out[i] = target / k if k > 0.0 else math.inf
+                    continue
+                if th <= 0.0 and k <= 0.0:
+                    continue
+                h = 0.0
+                f = f0 = math.log(ri) - log_target  # < 0
+                for _ in range(_NEWTON_STEPS):
+                    h -= f / (th + k / (ri + k * h))
+                    f = th * h + math.log(ri + k * h) - log_target
+                    if f >= _NEWTON_TOL * f0:
+                        break
+                out[i] = h
+            return out
         for i in range(self.G):
             ri = float(r[i])
-            if Js is not None:
-                J = Js[i]
-                rate = self.theta[i] * ri + self.nu_g[i] / J
-                out[i] = max(1.0 - ri, 0.0) / rate if rate > 0 else math.inf
+            if ri >= target:
+                out[i] = 0.0
             elif ri > 0.0 and self.theta[i] > 0:
-                out[i] = -math.log(ri) / self.theta[i]
+                out[i] = math.log(target / ri) / self.theta[i]
         return out
 
     def threshold_sensor(self) -> TimingSensor:
