@@ -430,6 +430,7 @@ class BlockBound:
         T, W = form.T, form.Tinv
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(W))):
             return None
+        # each block's basis columns are contiguous (lo .. hi − 1): sliced below
         blocks = [tuple(range(lo, hi)) for lo, hi in form.blocks]
         f = _inverse_error(T, W)
         if f is None:
@@ -446,8 +447,8 @@ class BlockBound:
         off = np.zeros((m, m))
         for g, bg in enumerate(blocks):
             for k, bk in enumerate(blocks):
-                Xgk = X[np.ix_(bg, bk)]
-                err = float(np.linalg.norm(x_err[np.ix_(bg, bk)])) + far
+                Xgk = X[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1]
+                err = float(np.linalg.norm(x_err[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1])) + far
                 if g == k:
                     sym = 0.5 * (Xgk + Xgk.T)
                     top = float(np.max(np.linalg.eigvalsh(sym)))
@@ -463,13 +464,13 @@ class BlockBound:
         for g, bg in enumerate(blocks):
             for k, bk in enumerate(blocks):
                 B[g, k] = (
-                    float(np.linalg.norm(Y[np.ix_(bg, bk)], 2))
-                    + float(np.linalg.norm(Y_err[np.ix_(bg, bk)]))
+                    float(np.linalg.norm(Y[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1], 2))
+                    + float(np.linalg.norm(Y_err[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1]))
                 ) * (1.0 + 1e-12)
         G = np.empty((m, N, N))
         G_err = np.empty(m)
         for g, bg in enumerate(blocks):
-            G[g], G_err[g] = _gram(W[list(bg), :])
+            G[g], G_err[g] = _gram(W[bg[0] : bg[-1] + 1, :])
         finite = [spill, e_off, *mu.tolist(), *B.ravel().tolist(), *G_err.tolist()]
         if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
             return None
