@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.linalg import expm
 
-from .._linalg import FloatArray, factorization, inf_norms, two_norm
+from .._linalg import FloatArray, Memo, factorization, inf_norms, two_norm
 from ..channel import UnknownDelay, clock_reading
 from ..checks import Check
 from ..errors import InfeasibleDesign, InvalidExperiment
@@ -123,6 +123,9 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         self.G = len(self.active)
         self.slices = [form.blocks[m.block] for m in self.active]
         self.j = np.array([m.j for m in self.active])
+        #: J(t) at the last few times asked (a pure function of t: :class:`Memo`'s rule,
+        #: the oldest of 8 goes)
+        self._thresholds = Memo(self._make_thresholds, 8)
         self.mu = np.array([m.lam for m in self.active])
         self.theta = np.array([m.theta for m in self.active])
         self.nu_g = np.array([m.nu_g for m in self.active])
@@ -139,8 +142,14 @@ class TimingScheme(CodingScheme, ThresholdCoding):
         return tm.vd(t, Vd0=self.Vd0, V0=self.V0, beta=self.beta, t0=self.t0)
 
     def thresholds(self, t: float) -> FloatArray:
-        """J_g(t) = j_g √V_d(t) of every active block."""
+        """J_g(t) = j_g √V_d(t) of every active block (read-only: the threshold walk asks
+        for each step's end four times, and :attr:`_thresholds` keeps the last few)."""
+        out: FloatArray = self._thresholds(t)
+        return out
+
+    def _make_thresholds(self, t: float) -> FloatArray:
         out: FloatArray = self.j * math.sqrt(self.Vd(t))
+        out.setflags(write=False)
         return out
 
     # ------------------------------------------------------------------ 9. own thresholds
@@ -342,14 +351,15 @@ class TimingScheme(CodingScheme, ThresholdCoding):
     def rows_numerator(
         self, Phis: FloatArray, deltas: Sequence[Any], counts: Sequence[int], taus: FloatArray
     ) -> FloatArray:
-        norms = inf_norms(Phis) if len(Phis) else np.zeros(0)
-        out = np.empty(len(taus))
+        norms = (inf_norms(Phis) if len(Phis) else np.zeros(0)).tolist()
+        tau_list = taus.tolist()
+        N = self._N
+        out: list[float] = []
         i = 0
         for d, c in zip(deltas, counts, strict=True):
-            for r in range(i, i + c):
-                out[r] = self._N(float(norms[r]), d, float(taus[r]))
+            out += [N(norms[r], d, tau_list[r]) for r in range(i, i + c)]
             i += c
-        return out
+        return np.array(out, dtype=float).reshape(len(taus))
 
     # 3.-6. the paper's trigger, bits, quantizer and wire: not this scheme's (item 9)
     def channel_condition(self, cond: PostCondition, pbar: int) -> Condition:
