@@ -109,15 +109,15 @@ from ._jit_layout import (
     F_K4,
     F_Q_RATIO,
 )
-from ._linalg import FloatArray, inf_norm_row, row_max
+from ._linalg import FloatArray, gamma_k, inf_norm_row, row_max
 from .coding.base import BestSpec, CodingScheme, ThresholdCoding
 from .conditions import Condition, Reason
-from .flow import BATCH, HEADROOM, LEVELS, Batch, LinearFlow, Point
+from .flow import BATCH, HEADROOM, LEVELS, Batch, LinearFlow, Point, taylor_sup
 
 if TYPE_CHECKING:
     from .design import Design
 
-__all__ = ["Flow", "Found", "ThresholdFound", "scan", "scan_thresholds"]
+__all__ = ["Flow", "Found", "ThresholdCurvature", "ThresholdFound", "scan", "scan_thresholds"]
 
 
 class Flow(Protocol):
@@ -913,6 +913,9 @@ THRESHOLD_SAFETY = 1e-12
 #: level 1 − THRESHOLD_SAFETY (aimed at 1, the steps near a crossing would be refused and
 #: halved down to the tolerance)
 _THRESHOLD_AIM = 1.0 - 2.0 * THRESHOLD_SAFETY
+#: the largest armed ratio from which the threshold walk also asks the curvature
+#: certificate for a step (below, the first certificate's steps are as long)
+_CURVATURE_NEAR = 0.99
 #: a proposed step stops this fraction short of the predicted crossing, so that the gap
 #: to the crossing shrinks geometrically (by this factor per step when the prediction is
 #: exact, as without disturbance and with V0 = 0)
@@ -928,6 +931,154 @@ class ThresholdFound:
     steps: int
 
 
+class ThresholdCurvature:
+    """The threshold walk's second-order certificate, for a scheme whose ratios are
+    r_g = ‖W_g x_e‖₂ / (j_g √V_d(t)) (:meth:`~ThresholdCoding.norm_ratios`), on the exact
+    flow of a disturbance with an exosystem.
+
+    The error and the exosystem's state evolve alone: y = (x_e, w), ẏ = M_e y (the flow's M
+    without its x rows and columns). With f_g = ‖W_g x_e‖² = yᵀ G_g y and
+    ρ = 1 − 2 :data:`THRESHOLD_SAFETY`, ψ_g = f_g − ρ² j_g² V_d is below 0 on a step exactly
+    where r_g < ρ; ψ_g' = yᵀ G1_g y + ρ² j_g² β (V_d − V0), G1_g = M_eᵀ G_g + G_g M_e, and
+    |ψ_g''| ≤ ‖G2_g‖₂ e^{2μ⁺h} ‖y(t_a)‖² + ρ² j_g² β² |V_d(t_a) − V0| on a step of length h
+    (G2_g = M_eᵀ G1_g + G1_g M_e, μ the log-norm of M_e; |V_d − V0| is largest at t_a).
+    A step is certified for threshold g where the convex Taylor bound of ψ_g from both ends
+    (:func:`~bitrate_etc.flow.taylor_sup`), with the rounding of ψ' and of the values, is
+    below 0. The worst-case bound of :meth:`~ThresholdCoding.ratio_sup` spends the whole ν
+    of the disturbance on every step, and near a crossing closes the gap by a fixed factor
+    per step; this one is second order in the step, and closes it quadratically.
+
+    Every constant bounds the exact quantity: ‖G2_g‖₂ of the computed product plus the
+    bound of its formation error (three levels of products, each within γ of the same
+    products of absolute values), ψ' evaluated within γ_{m²+1} of its absolute form plus
+    G1_g's formation error, μ with 4 ε ‖M_e‖ for its eigenvalue's rounding.
+    """
+
+    def __init__(self, coding: ThresholdCoding, flow: LinearFlow) -> None:
+        forms = coding.norm_ratios()
+        assert forms is not None
+        rows, j = forms
+        n = flow.n
+        Me = np.ascontiguousarray(flow.M[n:, n:])
+        m = Me.shape[0]
+        aMe = np.abs(Me)
+        self.n = n
+        eps = float(np.finfo(float).eps)
+        G1s, c2, e1 = [], [], []
+        for W in rows:
+            Wy = np.zeros((W.shape[0], m))
+            Wy[:, :n] = W
+            G = Wy.T @ Wy
+            aG = np.abs(Wy).T @ np.abs(Wy)
+            G1 = Me.T @ G + G @ Me
+            aG1 = aMe.T @ aG + aG @ aMe
+            G2 = Me.T @ G1 + G1 @ Me
+            aG2 = aMe.T @ aG1 + aG1 @ aMe
+            g = gamma_k(2 * m + W.shape[0] + 2)
+            c2.append(
+                (float(np.linalg.norm(G2, 2)) + 4.0 * g * float(np.linalg.norm(aG2)))
+                * (1.0 + 1e-12)
+            )
+            e1.append((gamma_k(m * m + 1) + 2.0 * g) * float(np.linalg.norm(aG1, 2)) * 1.01)
+            G1s.append(G1.reshape(-1))
+        #: the forms G1_g as rows, for one product with y ⊗ y
+        self.G1 = np.array(G1s).reshape(len(rows), m * m)
+        self.c2 = np.array(c2)
+        self.e1 = np.array(e1)
+        self.j2 = np.asarray(j, dtype=float) ** 2
+        mu = float(np.max(np.linalg.eigvalsh(0.5 * (Me + Me.T))))
+        self.mu = max(mu + 4.0 * eps * float(np.linalg.norm(Me, 2)), 0.0)
+        self.rho2 = (1.0 - 2.0 * THRESHOLD_SAFETY) ** 2
+        design = flow.design
+        self.beta, self.V0 = float(design.beta), float(design.V0)
+        self._Vd = design.Vd
+        self._c2 = self.c2.tolist()
+        self._e1 = self.e1.tolist()
+        self._j2 = self.j2.tolist()
+
+    @classmethod
+    def of(cls, coding: ThresholdCoding, flow: LinearFlow) -> ThresholdCurvature | None:
+        """The certificate where it applies: ratios of the norm form and a disturbance
+        (without one, :meth:`~ThresholdCoding.ratio_sup`'s bound is exact for the
+        scheme's blocks)."""
+        if coding.norm_ratios() is None or not flow.q or not flow.design.nu:
+            return None
+        return cls(coding, flow)
+
+    def at(self, t: float, z: FloatArray, r: FloatArray) -> _CurvaturePoint:
+        """At one point: ψ_g and ψ_g' (computed, one per threshold), ‖y‖² and V_d(t)."""
+        y = z[self.n :]
+        Vd = self._Vd(t)
+        dpsi = (self.G1 @ np.multiply.outer(y, y).reshape(-1)).tolist()
+        dv = self.beta * (Vd - self.V0)
+        rho2, j2s = self.rho2, self._j2
+        psi, d = [], []
+        for g, rg in enumerate(r.tolist()):
+            J2 = j2s[g] * Vd
+            psi.append(rg * rg * J2 - rho2 * J2)
+            d.append(dpsi[g] + rho2 * j2s[g] * dv)
+        return psi, d, float(y @ y), Vd
+
+    def _L(self, g: int, y2a: float, Vda: float, h: float) -> float:
+        """The bound of |ψ_g''| on a step of length h from t_a."""
+        x = 2.0 * self.mu * h
+        grow = math.exp(x) if x < 709.0 else math.inf
+        return self._c2[g] * (grow * y2a) + self.rho2 * self._j2[g] * (
+            self.beta * self.beta * abs(Vda - self.V0)
+        )
+
+    def _slack(self, g: int, psi: float, Vd: float) -> float:
+        """The rounding of a computed ψ_g (f from r J, J² = j² V_d): 16 ε of its terms."""
+        J2 = self.rho2 * self._j2[g] * Vd
+        return _EPS16 * ((psi + J2) + J2)
+
+    def certified(self, a: _CurvaturePoint, b: _CurvaturePoint, h: float) -> NDArray[np.bool_]:
+        """Per threshold, whether r_g < ρ on the step [t_a, t_a + h] (values from :meth:`at`)."""
+        psa, dpa, y2a, Vda = a
+        psb, dpb, y2b, Vdb = b
+        y2 = max(y2a, y2b)
+        out = np.zeros(len(psa), dtype=bool)
+        for g in range(len(psa)):
+            up = taylor_sup(
+                psa[g] + self._slack(g, psa[g], Vda), dpa[g],
+                psb[g] + self._slack(g, psb[g], Vdb), dpb[g],
+                self._L(g, y2a, Vda, h), h,
+            )  # fmt: skip
+            out[g] = up + 0.5 * h * self._e1[g] * y2 < 0.0  # ψ' within e1 ‖y‖² at either end
+        return out
+
+    def step(self, a: _CurvaturePoint) -> FloatArray:
+        """Per threshold, a step whose Taylor model from t_a, ψ_a + ψ'_a s + L s²/2 with L
+        the bound of |ψ''| on that step, stays below 0 (a predictor: ``inf`` where it
+        never reaches 0)."""
+        psa, dpa, y2a, Vda = a
+        out = np.empty(len(psa))
+        for g in range(len(psa)):
+            c = psa[g] + self._slack(g, psa[g], Vda)
+            b = dpa[g] + self._e1[g] * y2a
+            s = _quadratic_root(c, b, self._L(g, y2a, Vda, 0.0))
+            if 0.0 < s < math.inf:  # L grows with the step: once more with L at that step
+                s = _quadratic_root(c, b, self._L(g, y2a, Vda, s))
+            out[g] = s
+        return out
+
+
+#: 16 ε: the rounding allowance of a computed ψ relative to its terms
+_EPS16 = 16.0 * float(np.finfo(float).eps)
+#: what :meth:`ThresholdCurvature.at` gives of a point: ψ_g and ψ_g' per threshold, ‖y‖²
+#: and V_d
+_CurvaturePoint = tuple[list[float], list[float], float, float]
+
+
+def _quadratic_root(c: float, b: float, L: float) -> float:
+    """The positive root of c + b s + L s²/2 (c < 0, L ≥ 0), in the stable form
+    2(−c)/(b + √(b² − 2Lc)); 0 where c ≥ 0, ``inf`` where there is none."""
+    if not c < 0.0:
+        return 0.0
+    den = b + math.sqrt(b * b - 2.0 * L * c)
+    return 2.0 * (-c) / den if den > 0.0 else math.inf
+
+
 def scan_thresholds(
     flow: LinearFlow,
     coding: ThresholdCoding,
@@ -938,6 +1089,7 @@ def scan_thresholds(
     t_end: float,
     *,
     rtol: float = RTOL,
+    curvature: ThresholdCurvature | None = None,
 ) -> tuple[ThresholdFound | None, Point, int]:
     """The first crossing r_g(t) = 1 of an armed threshold after ``start`` (a scheme with
     the ``threshold_trigger`` capability: r_g = :meth:`~ThresholdCoding.ratios` of the
@@ -950,7 +1102,10 @@ def scan_thresholds(
     1 − 2 :data:`THRESHOLD_SAFETY` (below the acceptance level, so that near a crossing the
     steps are accepted rather than refused and halved) and shortened by the factor
     1 − 10⁻³ (the gap shrinks a thousandfold per step where the prediction is exact); a
-    refused step is halved. The event is placed at the last certified point once the
+    refused step is halved. With ``curvature`` (:class:`ThresholdCurvature`, a disturbance
+    with an exosystem) a step is also accepted where its second-order certificate holds
+    for every armed threshold that the first refuses, and the step proposed is the longer
+    of the two predictors'. The event is placed at the last certified point once the
     proposed step is below ``rtol`` max(1, |t|): every earlier step was certified, so no
     crossing is skipped and none is late.
     """
@@ -971,14 +1126,23 @@ def scan_thresholds(
         return ThresholdFound(point=start, index=idx, steps=0), start, 0
     cap = math.inf
     limit = 4.0 * flow.h(flow.j_min)
+    if not mask.any():
+        curvature = None
+    ca: _CurvaturePoint | None = None  # the curvature certificate's values at a, once asked
     while True:
         remaining = t_end - a_t
         if remaining <= 0.0:
             return None, last_point(), steps
         tol = rtol * max(1.0, abs(a_t))
-        pred = (
-            coding.ratio_step(a_t, ra, _THRESHOLD_AIM)[mask] if mask.any() else np.array([math.inf])
-        )
+        if mask.any():
+            pred = coding.ratio_step(a_t, ra, _THRESHOLD_AIM)
+            if curvature is not None and float(np.max(ra[mask])) >= _CURVATURE_NEAR:
+                if ca is None:
+                    ca = curvature.at(a_t, a_z, ra)
+                pred = np.maximum(pred, curvature.step(ca))
+            pred = pred[mask]
+        else:
+            pred = np.array([math.inf])
         sigma = min((1.0 - _SHORT) * float(np.min(pred)), cap, limit)
         if sigma <= tol and mask.any():
             sup_idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
@@ -996,11 +1160,19 @@ def scan_thresholds(
         steps += 1
         rb = coding.ratios(tb, zb[n : 2 * n])
         ok = True
+        cb: _CurvaturePoint | None = None
         if mask.any():
             sup = coding.ratio_sup(a_t, ra, tb, rb)
-            ok = bool(np.all(sup[mask] < 1.0 - THRESHOLD_SAFETY))  # NaN is refused too
+            fine = sup < 1.0 - THRESHOLD_SAFETY  # NaN is refused too
+            ok = bool(np.all(fine[mask]))
+            if not ok and curvature is not None:
+                if ca is None:
+                    ca = curvature.at(a_t, a_z, ra)
+                cb = curvature.at(tb, zb, rb)
+                fine |= curvature.certified(ca, cb, tb - a_t)
+                ok = bool(np.all(fine[mask]))
         if ok:
-            a_t, a_z, a_Phi, a_point, ra = tb, zb, Phib, None, rb
+            a_t, a_z, a_Phi, a_point, ra, ca = tb, zb, Phib, None, rb, cb
             cap = math.inf
             continue
         if sigma <= tol:

@@ -142,6 +142,15 @@ class Point:
     w2: tuple[float, ...] = ()
 
 
+def taylor_sup(fa: float, dfa: float, fb: float, dfb: float, L: float, h: float) -> float:
+    """An upper bound of a C² function f on [t_a, t_b] (h = t_b − t_a) with |f''| ≤ L from
+    its values and slopes at both ends: the Taylor bounds from each end are convex, so on
+    each half of the step their largest value is at the half's ends,
+    max(f_a, f_a + f'_a h/2 + L h²/8, f_b, f_b − f'_b h/2 + L h²/8)."""
+    q = L * h * h / 8.0
+    return max(fa, fa + 0.5 * dfa * h + q, fb, fb - 0.5 * dfb * h + q)
+
+
 @dataclass(frozen=True)
 class StepFactors:
     """What the batched certificate needs of the steps' lengths h alone, a column per
@@ -955,8 +964,7 @@ class LinearFlow:
         elif la or lb:
             dl = (lb - la) / h
             sa, sb, dsa, dsb = sa + la, sb + lb, dsa + dl, dsb + dl
-        q = L * h * h / 8.0
-        return max(sa, sa + 0.5 * dsa * h + q, sb, sb - 0.5 * dsb * h + q)
+        return taylor_sup(sa, dsa, sb, dsb, L, h)
 
     def de_product(
         self, a: Point, b: Point, h: float, delta: float

@@ -29,7 +29,7 @@ from .coding.base import ThresholdCoding, ThresholdDecoder, ThresholdSensor
 from .design import Design
 from .disturbance import CallableDisturbance, Disturbance
 from .errors import InfeasibleDesign, InvalidExperiment
-from .events import Found, ThresholdFound, scan_thresholds
+from .events import Found, ThresholdCurvature, ThresholdFound, scan_thresholds
 from .flow import LinearFlow, Point
 from .kernel import TOL_XE, LoopState, Track, Worst
 from .result import Jump, Monitor, Trajectory, Transmission
@@ -85,6 +85,8 @@ class ThresholdLoop(LoopState):
     flying: list[_Record] = field(default_factory=list)
     residual: Worst = field(default_factory=Worst)
     window: Worst = field(default_factory=Worst)
+    #: the detector's second-order certificate (None: no disturbance, or not of its form)
+    curvature: ThresholdCurvature | None = None
 
     @property
     def out_of_box(self) -> list[tuple[int, float]]:
@@ -116,7 +118,7 @@ class ThresholdLoop(LoopState):
         assert isinstance(scheme, ThresholdCoding)
         return scan_thresholds(
             self.flow, scheme, self.sensor.armed(), self.point, track.delta,
-            track.t_ref, t_end, rtol=self.event_rtol,
+            track.t_ref, t_end, rtol=self.event_rtol, curvature=self.curvature,
         )  # fmt: skip
 
     def send(self, rec: _Record, t_s: float) -> None:
@@ -246,6 +248,7 @@ def start_threshold_loop(
         event_rtol=event_rtol,
         point=flow.point(t0, z0, eye, delta0, t0),
         seed=seed,
+        curvature=ThresholdCurvature.of(scheme, flow),
     )
     zoom = loop.sensor.start(t0, z0[n : 2 * n])
     loop.records.append(_threshold_record(loop, 1, loop.point, zoom, (), "zoom"))

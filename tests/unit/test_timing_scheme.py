@@ -452,3 +452,69 @@ def test_the_disturbed_step_predictor_stays_within_the_ratio_bound(target: float
                 assert brentq(sup, h, 4.0 * h, xtol=1e-15 * h) <= 1.6 * h
     at = sch.ratio_step(1.0, np.full(sch.G, target), target)
     assert np.all(at == 0.0)
+
+
+@pytest.mark.parametrize("example", ["timing-6state", "campaign-1state"])
+def test_the_curvature_certificate_covers_the_exact_ratios_over_a_step(example: str) -> None:
+    """Where ThresholdCurvature certifies a step for threshold g, every ratio r_g of the
+    exact flow sampled inside it is below 1 − 2 THRESHOLD_SAFETY: on random steps of the
+    6-state example and of a scalar plant whose error the disturbance drives (a wide
+    campaign's, seed 91, plant 36), from states near the threshold and far below it; and
+    the certificate is not vacuous there (it certifies most near-threshold steps of the
+    length its predictor proposes)."""
+    from bitrate_etc.build import design_from_experiment
+    from bitrate_etc.disturbance import disturbance_from_spec
+    from bitrate_etc.events import THRESHOLD_SAFETY, ThresholdCurvature
+
+    if example == "timing-6state":
+        exp = be.load_experiment(EXAMPLE.parents[1] / "reliability" / "timing-6state.toml")
+    else:
+        from bitrate_etc.experiment import parse_experiment
+        from bitrate_etc.sweep.campaign import CampaignSpec, campaign_runs
+
+        spec = CampaignSpec(seed=91, plants=40, horizon=10.0, families="wide", timing=True, n_max=8)
+        exp = parse_experiment({"title": "plant 36", **campaign_runs(spec)[251]})
+        assert exp.plant.A == [[1.492281531234813]]
+    d = design_from_experiment(exp)
+    sch = d.coding
+    assert isinstance(sch, TimingScheme) and sch.nu > 0.0
+    dist, _ = disturbance_from_spec(exp.disturbance, d.n, 30.0, d.t0, 1)
+    flow = LinearFlow(d, dist)
+    curv = ThresholdCurvature.of(sch, flow)
+    assert curv is not None
+    n = d.n
+    rho = 1.0 - 2.0 * THRESHOLD_SAFETY
+    rng = np.random.default_rng(23)
+    certified = proposed = 0
+    for trial in range(300):
+        t_a = float(rng.uniform(0.0, 25.0))
+        z = rng.normal(size=flow.N)
+        g = int(rng.integers(sch.G))
+        lo, hi = sch.slices[g]
+        # x_e with block g at a ratio near or well below 1, the others below it
+        near = trial % 2 == 0
+        target = 1.0 - 10.0 ** rng.uniform(-9.0, -2.0) if near else float(rng.uniform(0.1, 0.9))
+        zeta = rng.normal(size=n) * 0.1
+        zeta[lo:hi] = rng.normal(size=hi - lo)
+        zeta[lo:hi] *= target / np.linalg.norm(zeta[lo:hi])
+        xe = sch.T @ (zeta * float(sch.thresholds(t_a)[g]) / 1.0)
+        z[n : 2 * n] = xe
+        phase = float(rng.uniform(0.0, 2.0 * math.pi))
+        rot = np.array([[math.cos(phase), math.sin(phase)], [-math.sin(phase), math.cos(phase)]])
+        z[2 * n :] = rot @ dist.w0
+        ra = sch.ratios(t_a, z[n : 2 * n])
+        ca = curv.at(t_a, z, ra)
+        h_pred = float(curv.step(ca)[g])
+        h = h_pred if near and math.isfinite(h_pred) else float(10.0 ** rng.uniform(-5.0, -1.0))
+        ts = np.linspace(t_a, t_a + h, 41)
+        zs = [flow.propagate(t_a, z, np.eye(n), float(t - t_a))[0] for t in ts]
+        rs = np.array([sch.ratios(float(t), zt[n : 2 * n]) for t, zt in zip(ts, zs, strict=True)])
+        cb = curv.at(float(ts[-1]), zs[-1], rs[-1])
+        ok = curv.certified(ca, cb, float(ts[-1]) - t_a)
+        for k in range(sch.G):
+            if ok[k]:
+                assert float(rs[:, k].max()) < rho
+        if near and math.isfinite(h_pred):
+            proposed += 1
+            certified += int(ok[g])
+    assert proposed > 50 and certified >= 0.8 * proposed

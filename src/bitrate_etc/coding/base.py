@@ -379,6 +379,12 @@ class ThresholdCoding(ABC):
         ``target`` (a predictor only; 0 where r_g is there already, ``inf`` where it does
         not grow)."""
 
+    def norm_ratios(self) -> tuple[list[FloatArray], FloatArray] | None:
+        """Where r_g = ‖W_g x_e‖₂ / (j_g √V_d(t)) for every threshold (V_d of (7)): the rows W_g and
+        the scales j_g, for the detector's second-order certificate
+        (:class:`bitrate_etc.events.ThresholdCurvature`); ``None``: not of that form."""
+        return None
+
     @abstractmethod
     def threshold_sensor(self) -> ThresholdSensor:
         """A fresh sensor (with its own replica of the decoder)."""

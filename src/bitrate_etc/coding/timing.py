@@ -224,6 +224,10 @@ class TimingScheme(CodingScheme, ThresholdCoding):
                 out[i] = math.log(target / ri) / self.theta[i]
         return out
 
+    def norm_ratios(self) -> tuple[list[FloatArray], FloatArray]:
+        """r_g = ‖(T⁻¹ x_e)_g‖₂ / (j_g √V_d): the rows of T⁻¹ of each active block."""
+        return [self.Tinv[lo:hi, :] for lo, hi in self.slices], self.j
+
     def threshold_sensor(self) -> TimingSensor:
         return TimingSensor(self)
 
