@@ -42,7 +42,9 @@ The tightened bounds are second order in h (the others are first order), which t
 Newton steps below need to approach a crossing quadratically.
 
 **The exact flow with the hypercube** (:class:`~bitrate_etc.flow.LinearFlow` with a scheme
-of the ``batched`` capability, whose N is d_e of (26a); an optimisation of the
+of the ``batched`` capability, whose N is d_e of (26a), or with any scheme where no
+condition has a term in N, the finite trigger's (19), through
+:meth:`~bitrate_etc.flow.LinearFlow.smooth_view`; an optimisation of the
 step-by-step walk below, with the same certificate on arrays): the forward walk certifies
 up to 32 dyadic steps h_j = h_top / 2^j per numpy batch (the powers e^{M k h_j} are cached
 with the ladder; a walk's first batch, and every batch after a certified one, goes on with
@@ -198,12 +200,27 @@ def scan(
     *,
     rtol: float | None = None,
 ) -> tuple[Found | None, Point, int]:
-    """Walk from ``start`` to ``t_end``; return (event or None, last point, steps).
+    """Walk from ``start`` to ``t_end``; return (event or None, last point, steps): the
+    batched walk on the exact flow of the hypercube, and of any scheme where the
+    conditions have no term in its N (:meth:`~bitrate_etc.flow.LinearFlow.smooth_view`);
+    else the walk one step at a time.
 
     ``rtol``: the events' time tolerance relative to max(1, |t|); default :data:`RTOL`."""
+    rt = RTOL if rtol is None else rtol
     if flow.batched:  # the exact flow of a scheme with the batched capability
-        rt = RTOL if rtol is None else rtol
         return _scan_batched(flow, conds, start, delta, t_ref, t_end, rtol=rt)  # type: ignore[arg-type]
+    if isinstance(flow, LinearFlow) and all(not k.gamma and not k.gamma_best for k in conds):
+        # no term in N (the finite trigger): the batched walk serves any scheme; the
+        # points it returns are formed again with the scheme's box
+        found, last, steps = _scan_batched(
+            flow.smooth_view(), conds, start, 0.0, t_ref, t_end, rtol=rt
+        )
+        last = flow.point(last.t, last.z, last.Phi, delta, t_ref)
+        if found is not None:
+            p = found.point
+            p = last if p.t == last.t else flow.point(p.t, p.z, p.Phi, delta, t_ref)
+            found = Found(point=p, reason=found.reason, steps=found.steps)
+        return found, last, steps
     return _scan_single(
         flow, conds, start, delta, t_ref, t_end, rtol=RTOL if rtol is None else rtol
     )

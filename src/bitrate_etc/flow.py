@@ -28,6 +28,7 @@ derivatives on an interval (used to certify that no crossing is skipped).
 from __future__ import annotations
 
 import bisect
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -140,6 +141,20 @@ class Point:
     #: ‖W z‖² in the norm of each of the flow's :class:`ModalWeight` s (empty: the bound
     #: of V'''' uses ``z2`` alone)
     w2: tuple[float, ...] = ()
+
+
+class _NoNumerator:
+    """The scheme of :meth:`LinearFlow.smooth_view`: N = 0 at every point."""
+
+    batched = True
+
+    def point_values(
+        self, Phi: FloatArray, Phi_inf: float, delta: Any, tau: float, best: BestSpec | None
+    ) -> tuple[float, float, Any]:
+        return 0.0, 0.0, None
+
+
+_NO_NUMERATOR = _NoNumerator()
 
 
 def taylor_sup(fa: float, dfa: float, fb: float, dfb: float, L: float, h: float) -> float:
@@ -653,6 +668,26 @@ class LinearFlow:
         #: what :mod:`bitrate_etc.jit` keeps of this flow for its compiled kernels, set at
         #: the flow's first certified batch (its packed data, or ``jit.UNUSED``)
         self.compiled: Any = None
+        self._smooth_view: LinearFlow | None = None
+
+    def smooth_view(self) -> LinearFlow:
+        """This flow for a walk whose conditions have no term in the scheme's ε-numerator N
+        (every γ = 0: the finite trigger's (19)), whatever the scheme: the batched walk of
+        the hypercube, its N taken as 0 (no ν-term, a scheme whose points have N = 0). It
+        shares this flow's exponentials and caches (the same M), and is made once and kept
+        here; the points it gives have no box (the caller forms those it returns with this
+        flow's own :meth:`point`)."""
+        view = self._smooth_view
+        if view is None:
+            view = copy.copy(self)
+            view.nu = 0.0
+            view.scheme = _NO_NUMERATOR  # type: ignore[assignment]
+            view.batched = True
+            view.best = None
+            view.compiled = None  # jit.data decides for the view itself
+            view._smooth_view = view
+            self._smooth_view = view
+        return view
 
     # ------------------------------------------------------------------ exponentials
     def _expm(self, tau: float) -> FloatArray:
@@ -1115,8 +1150,12 @@ class LinearFlow:
             half, h2_8 = 0.5 * h, h * h / 8.0
             exp_half = _exps(0.5 * self.normA_inf * h)
             q_ratio = qf / (1.0 - qf) if interp else qf
-            k4 = self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0
-            k4w = tuple(w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights)
+            with np.errstate(over="ignore"):  # beyond binary64 the bound is inf: it certifies
+                # nothing, and the other bounds of V'''' (weighted, block by block) may
+                k4 = self.norm_H4 * _exps(2.0 * max(self.mu, 0.0) * h) * h * h / 8.0
+                k4w = tuple(
+                    w.H4 * _exps(2.0 * max(w.mu, 0.0) * h) * h * h / 8.0 for w in self.weights
+                )
             per_step = np.empty((STEP_ROWS, count + tail))
             per_step[F_HALF], per_step[F_H2_8], per_step[F_EXP_HALF] = half, h2_8, exp_half
             per_step[F_Q_RATIO], per_step[F_K4], per_step[F_H] = q_ratio, k4, h

@@ -1115,8 +1115,10 @@ def test_single_near_tangential(rel: float) -> None:
 @pytest.mark.parametrize("rtol", [RTOL, *LOOSE])
 @pytest.mark.parametrize("which", ["performance", "channel", "both"])
 def test_single_modal_scheme(which: str, rtol: float) -> None:
-    """The paper's plant with the modal quantizer (single path): N(t) = ‖T‖₂/√n
-    ‖(e^{2τ} δ_1, e^{3τ} δ_2)‖₂ (scalar blocks)."""
+    """The paper's plant with the modal quantizer: N(t) = ‖T‖₂/√n
+    ‖(e^{2τ} δ_1, e^{3τ} δ_2)‖₂ (scalar blocks); the walk one step at a time, but for the
+    performance condition alone (no term in N), which the batched walk serves through
+    LinearFlow.smooth_view."""
     s = paper_setup(modal=True)
     assert s.flow.scheme is not None
     if which == "performance":
@@ -1224,3 +1226,32 @@ def test_property_scalar_plants(
     conds = (perf, chan)
     t_end = 6.0
     check_event(ref, conds, scan(flow, conds, start, delta, 0.0, t_end, rtol=rtol), t_end, rtol)
+
+
+def test_a_condition_without_n_takes_the_batched_walk_with_any_scheme(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The finite trigger's condition has no term in N: with the modal scheme the batched
+    walk finds its crossing (the same as the walk one step at a time within the
+    tolerance: both lie in [t* − rtol, t*]), and the points it returns carry the scheme's
+    own box (N and the block norms of flow.point), not the view's."""
+    from bitrate_etc import events
+
+    s = paper_setup(modal=True)
+    flows: list[Any] = []
+    batched = events._scan_batched
+
+    def spy(flow: Any, *args: Any, **kw: Any) -> Any:
+        flows.append(flow)
+        return batched(flow, *args, **kw)
+
+    monkeypatch.setattr(events, "_scan_batched", spy)
+    found, last, _ = scan(s.flow, (PERF,), s.start, s.delta, s.t_ref, 3.0)
+    assert flows == [s.flow.smooth_view()] and flows[0] is not s.flow
+    one, _, _ = events._scan_single(s.flow, (PERF,), s.start, s.delta, s.t_ref, 3.0, rtol=RTOL)
+    assert found is not None and one is not None
+    assert abs(found.point.t - one.point.t) <= RTOL * max(1.0, one.point.t)
+    for p in (found.point, last):
+        own = s.flow.point(p.t, p.z, p.Phi, s.delta, s.t_ref)
+        assert p.de == own.de > 0.0 and p.aux is not None
+        assert np.array_equal(p.aux, own.aux)
