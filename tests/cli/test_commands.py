@@ -142,12 +142,16 @@ def test_simulate_writes_csv_json_netcdf_mat(cli, example, tmp_path):
     import pandas as pd
 
     # the files hold shortest round-trip floats: read them back exactly (pandas < 3 parses
-    # with a faster, inexact float parser by default)
-    txs = pd.read_csv(out / "transmissions.csv", float_precision="round_trip")
+    # with a faster, inexact float parser by default; pandas 3 parses exactly, and has
+    # deprecated the option)
+    exact: dict[str, str] = {}
+    if int(pd.__version__.split(".")[0]) < 3:
+        exact["float_precision"] = "round_trip"
+    txs = pd.read_csv(out / "transmissions.csv", **exact)
     assert len(txs) == count
     assert {"k", "t", "r", "p", "p_lower", "bits", "payload"} <= set(txs.columns)
     np.testing.assert_allclose(txs["t"], [t["t"] for t in res["transmissions"]], rtol=0, atol=0)
-    traj = pd.read_csv(out / "trajectory.csv", float_precision="round_trip")
+    traj = pd.read_csv(out / "trajectory.csv", **exact)
     assert list(traj.columns[:2]) == ["t", "phase"]
 
     import xarray as xr
