@@ -981,7 +981,9 @@ class ThresholdCurvature:
         aMe = np.abs(Me)
         self.n = n
         eps = float(np.finfo(float).eps)
-        G1s, c2, e1 = [], [], []
+        G1s: list[FloatArray] = []
+        c2: list[float] = []
+        e1: list[float] = []
         for W in rows:
             Wy = np.zeros((W.shape[0], m))
             Wy[:, :n] = W
@@ -1000,18 +1002,17 @@ class ThresholdCurvature:
             G1s.append(G1.reshape(-1))
         #: the forms G1_g as rows, for one product with y ⊗ y
         self.G1 = np.array(G1s).reshape(len(rows), m * m)
-        self.c2 = np.array(c2)
-        self.e1 = np.array(e1)
-        self.j2 = np.asarray(j, dtype=float) ** 2
+        #: per threshold: the bound of ‖G2_g‖₂, the bound of the error of the computed
+        #: ψ_g' relative to ‖y‖², and j_g²
+        self._c2: list[float] = c2
+        self._e1: list[float] = e1
+        self._j2: list[float] = [float(v) ** 2 for v in np.asarray(j, dtype=float)]
         mu = float(np.max(np.linalg.eigvalsh(0.5 * (Me + Me.T))))
         self.mu = max(mu + 4.0 * eps * float(np.linalg.norm(Me, 2)), 0.0)
         self.rho2 = (1.0 - 2.0 * THRESHOLD_SAFETY) ** 2
         design = flow.design
         self.beta, self.V0 = float(design.beta), float(design.V0)
         self._Vd = design.Vd
-        self._c2 = self.c2.tolist()
-        self._e1 = self.e1.tolist()
-        self._j2 = self.j2.tolist()
 
     @classmethod
     def of(cls, coding: ThresholdCoding, flow: LinearFlow) -> ThresholdCurvature | None:
