@@ -966,19 +966,20 @@ def zoom_allocation(
     p = [0] * G
     cur = phi(p)
     while cur > target:
-        best_g, best_gain = -1, 0.0
+        best_g, best_gain, best_phi = -1, 0.0, cur
         for g in range(G):
             if p[g] >= ZOOM_BITS_MAX:
                 continue
             p[g] += 1
-            gain = (cur - phi(p)) / modes[g].size
+            cand = phi(p)
+            gain = (cur - cand) / modes[g].size
             p[g] -= 1
             if gain > best_gain:
-                best_g, best_gain = g, gain
+                best_g, best_gain, best_phi = g, gain, cand
         if best_g < 0:
             return None
         p[best_g] += 1
-        cur = phi(p)
+        cur = best_phi  # Φ of the allocation just chosen, as its candidate computed it
     changed = True
     while changed:  # drop any bit the envelope does not need
         changed = False
