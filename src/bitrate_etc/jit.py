@@ -38,7 +38,7 @@ They are used where numba imports, the environment variable ``BITRATE_ETC_JIT`` 
 scipy's BLAS, numpy its own), decided when a flow first certifies a batch (:func:`data`;
 n ≤ 8). numba caches the compiled
 code on disk (``cache=True``, beside the module or in numba's cache folder): their
-compilation, about 8 s, is paid by the first run after an installation; a process then
+compilation, 8 to 11 s, is paid by the first run after an installation; a process then
 loads them in about 0.2 s.
 """
 
