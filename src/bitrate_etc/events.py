@@ -221,9 +221,7 @@ def scan(
             p = last if p.t == last.t else flow.point(p.t, p.z, p.Phi, delta, t_ref)
             found = Found(point=p, reason=found.reason, steps=found.steps)
         return found, last, steps
-    return _scan_single(
-        flow, conds, start, delta, t_ref, t_end, rtol=RTOL if rtol is None else rtol
-    )
+    return _scan_single(flow, conds, start, delta, t_ref, t_end, rtol=rt)
 
 
 def _reason(conds: tuple[Condition, ...], hits: list[int]) -> Reason:
@@ -971,10 +969,8 @@ class ThresholdCurvature:
     G1_g's formation error, μ with 4 ε ‖M_e‖ for its eigenvalue's rounding.
     """
 
-    def __init__(self, coding: ThresholdCoding, flow: LinearFlow) -> None:
-        forms = coding.norm_ratios()
-        assert forms is not None
-        rows, j = forms
+    def __init__(self, rows: list[FloatArray], j: FloatArray, flow: LinearFlow) -> None:
+        """``rows`` and ``j`` of :meth:`~ThresholdCoding.norm_ratios`."""
         n = flow.n
         Me = np.ascontiguousarray(flow.M[n:, n:])
         m = Me.shape[0]
@@ -1019,9 +1015,10 @@ class ThresholdCurvature:
         """The certificate where it applies: ratios of the norm form and a disturbance
         (without one, :meth:`~ThresholdCoding.ratio_sup`'s bound is exact for the
         scheme's blocks)."""
-        if coding.norm_ratios() is None or not flow.q or not flow.design.nu:
+        forms = coding.norm_ratios()
+        if forms is None or not flow.q or not flow.design.nu:
             return None
-        return cls(coding, flow)
+        return cls(*forms, flow)
 
     def at(self, t: float, z: FloatArray, r: FloatArray) -> _CurvaturePoint:
         """At one point: ψ_g and ψ_g' (computed, one per threshold), ‖y‖² and V_d(t)."""

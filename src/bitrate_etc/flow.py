@@ -146,8 +146,6 @@ class Point:
 class _NoNumerator:
     """The scheme of :meth:`LinearFlow.smooth_view`: N = 0 at every point."""
 
-    batched = True
-
     def point_values(
         self, Phi: FloatArray, Phi_inf: float, delta: Any, tau: float, best: BestSpec | None
     ) -> tuple[float, float, Any]:
