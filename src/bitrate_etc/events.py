@@ -244,7 +244,7 @@ def _scan_batched(
     The forward walk applies the certificate to up to BATCH dyadic steps at once (numpy);
     a fired step is refined by :func:`_refine` (certified Newton steps)."""
     c = flow.design.c
-    coef = _Coef(conds, c, flow.design.beta)
+    coef = _Coef.of(flow, conds)
     a = start
     j = _J0
     grow_ok = True
@@ -338,6 +338,16 @@ class _Coef:
         self.abs_kappa = self.rows[CO_ABS_KAPPA][:, None]
         self.kappa_b = self.rows[CO_KAPPA_B][:, None]
         self.kappa_b2 = self.rows[CO_KAPPA_B2][:, None]
+        self.rows.setflags(write=False)
+
+    @classmethod
+    def of(cls, flow: LinearFlow, conds: tuple[Condition, ...]) -> _Coef:
+        """The coefficients of ``conds`` in ``flow``'s loop, made once and kept in the
+        slots of the flow's factorization (:meth:`~bitrate_etc._linalg.Factorization.slot`:
+        the trigger's conditions are the same at every event of a run)."""
+        d = flow.design
+        c, beta = d.c, d.beta
+        return flow.slot(("coef", conds, c, beta), lambda: cls(conds, c, beta))
 
 
 def _certify_batch(

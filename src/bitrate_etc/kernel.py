@@ -186,9 +186,12 @@ def disagreement(enc: CoderState, dec: CoderState) -> float:
     """
     xhat_dec = dec.xhat_r
     err = inf_norm(enc.xhat_r - xhat_dec) / max(1.0, inf_norm(xhat_dec))
-    d_enc = np.atleast_1d(np.asarray(enc.delta, dtype=float))
-    d_dec = np.atleast_1d(np.asarray(dec.delta, dtype=float))
-    d_diff, d_scale = inf_norm(d_enc - d_dec), inf_norm(d_enc)
+    if isinstance(enc.delta, float) and isinstance(dec.delta, float):  # the hypercube's d_e
+        d_diff, d_scale = abs(enc.delta - dec.delta), abs(enc.delta)
+    else:
+        d_enc = np.atleast_1d(np.asarray(enc.delta, dtype=float))
+        d_dec = np.atleast_1d(np.asarray(dec.delta, dtype=float))
+        d_diff, d_scale = inf_norm(d_enc - d_dec), inf_norm(d_enc)
     return max(
         err,
         (d_diff / d_scale if d_scale > 0.0 else math.inf) if d_diff else 0.0,
@@ -290,7 +293,7 @@ def post_point(
     could then never be left (the finite trigger fired at one instant for ever)."""
     p = flow.point(r, z, Phi, delta, t_ref)
     n = flow.n
-    if r == ev.t and np.array_equal(z[:n], ev.z[:n]):
+    if r == ev.t and z[:n].tolist() == ev.z[:n].tolist():
         p.V, p.Vr = ev.V, ev.Vr
     return p
 

@@ -81,6 +81,9 @@ class _Endpoint:
         self.t_ref = shared.t0
         self.delta: Any = self.scheme.initial(shared.de0)
         self._eA, self._eAbar = _exponentials(shared)
+        #: the last box computed: (τ, the δ it was computed from, the box); the box is a
+        #: pure function of (τ, δ), so it is valid while δ is the same object
+        self._last_box: tuple[float, Any, Any] | None = None
 
     def xhat(self, t: float) -> FloatArray:
         """x̂(t) for t ≥ r_k, eq. (4a)."""
@@ -90,7 +93,14 @@ class _Endpoint:
         """The quantization box at t ≥ r_k (the hypercube: d_e(t) of (26a), = (12a) when
         communication is instantaneous)."""
         tau = t - self.t_ref
-        return self.scheme.box(self._eA(tau), self.delta, tau)
+        last = self._last_box
+        if last is not None and last[0] == tau and last[1] is self.delta:
+            return last[2]  # the sensor asks at t_k for ε, the bits and the encoding
+        box = self.scheme.box(self._eA(tau), self.delta, tau)
+        if isinstance(box, np.ndarray):
+            box.setflags(write=False)  # shared by the callers at t
+        self._last_box = (tau, self.delta, box)
+        return box
 
     def de(self, t: float) -> float:
         """The ε-numerator N(t) of the box at t (the hypercube: d_e(t))."""
