@@ -10,7 +10,8 @@ skipped). The other revision's ``src/bitrate_etc`` is exported with
 package imports itself only relatively), so both run in this process, on the same machine
 state, in interleaved rounds; each runs the scenario files of its own revision. Reported:
 per scenario, the median time of each and their ratio (this tree / REV; below 1 is
-faster), and the events of both.
+faster), and the events of both. ``--ensemble``: the reproduction's ensemble (its first
+21 members, 11 interleaved rounds) by both, the CPU time per run.
 """
 
 from __future__ import annotations
@@ -133,9 +134,36 @@ def examples(rev: str, rounds: int = 5) -> None:
     print(f"the ratios {geo:.2f})")
 
 
+def ensemble(rev: str, members: int = 21, rounds: int = 11) -> None:
+    """The reproduction's ensemble (its first ``members`` members, every scenario each,
+    in this process: ``report.run_ensemble(workers=1)``) by both revisions, interleaved;
+    the CPU time per run of each and their ratio."""
+    import bitrate_etc.report as new
+
+    old = importlib.import_module(_import_revision(rev).__name__ + ".report")
+    mods = {"new": new, "old": old}
+    chosen = {k: m.ensemble()[:members] for k, m in mods.items()}  # type: ignore[attr-defined]
+    for k, m in mods.items():  # warm: imports, compiled kernels, the revision's caches
+        m.run_ensemble(members=chosen[k][:2], workers=1)  # type: ignore[attr-defined]
+    times: dict[str, list[float]] = {"new": [], "old": []}
+    for i in range(rounds):
+        for k in ("new", "old") if i % 2 == 0 else ("old", "new"):
+            t0 = time.process_time()
+            mods[k].run_ensemble(members=chosen[k], workers=1)  # type: ignore[attr-defined]
+            times[k].append(time.process_time() - t0)
+    runs = members * len(SCENARIOS)
+    mn, mo = statistics.median(times["new"]), statistics.median(times["old"])
+    print(f"ensemble of {members} members x {len(SCENARIOS)} scenarios, CPU per run:")
+    print(f"  {rev}: {1e3 * mo / runs:.2f} ms, this tree: {1e3 * mn / runs:.2f} ms", end="")
+    print(f", ratio {mn / mo:.2f}")
+
+
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--examples"]
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    rev = args[0] if args else "HEAD"
     if "--examples" in sys.argv[1:]:
-        examples(args[0] if args else "HEAD")
+        examples(rev)
+    elif "--ensemble" in sys.argv[1:]:
+        ensemble(rev)
     else:
-        main(args[0] if args else "HEAD")
+        main(rev)

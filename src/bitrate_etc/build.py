@@ -71,6 +71,7 @@ def build_design(
     trigger: TriggerKind = "bounded",
     title: str = "",
     strict: bool = True,
+    parts: calc.PlantParts | None = None,
 ) -> Design:
     """Compute every constant of the paper for one scenario and check every assumption.
 
@@ -78,7 +79,10 @@ def build_design(
     defaults to :class:`~bitrate_etc.channel.Instantaneous`; for ``trigger="delayed"``
     pass e.g. ``ConstantDelay(1.1e-3)``. With ``strict`` (the default) the first failed
     assumption raises :class:`~bitrate_etc.errors.InfeasibleDesign`; otherwise the
-    failures are only recorded in ``Design.checks``.
+    failures are only recorded in ``Design.checks``. ``parts``: the plant-level quantities
+    and checks of earlier designs of the same plant, gain and performance parameters
+    (:class:`~bitrate_etc.calculator.PlantParts`; the caller's, which this design's join):
+    the same design, computed once per plant.
     """
     if trigger not in ("finite", "bounded", "delayed"):
         raise InvalidExperiment(
@@ -91,9 +95,11 @@ def build_design(
         pbar=pbar, T=T, T_fraction=T_fraction, T_M=T_M, channel=channel, trigger=trigger,
     )  # fmt: skip
     q = calc.Quantities(inp, choose_T_M)
-    checks = run_checks(calc.PAPER_CHECKS, q, trigger, strict)
+    kept = None if parts is None else parts.seed(q, trigger, strict)
+    plant_checks = run_checks(calc.PLANT_CHECKS, q, trigger, strict) if kept is None else kept
+    checks = [*plant_checks, *run_checks(calc.INITIAL_CHECKS, q, trigger, strict)]
     T_M_val, T_M_rule = q.T_M
-    return Design(
+    design = Design(
         title=title,
         plant=inp.plant,
         K=inp.K,
@@ -115,6 +121,9 @@ def build_design(
         coding=HypercubeScheme(inp.plant.A, inp.nu),
         T_M_rule=T_M_rule,
     )
+    if parts is not None and kept is None:
+        parts.keep(q, trigger, strict, plant_checks)
+    return design
 
 
 def choose_T_M(
@@ -176,12 +185,15 @@ def choose_T_M(
     return value, f"auto: 0.8 x the largest feasible T_M {t_max:.6g} s ({why})"
 
 
-def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
+def design_from_experiment(
+    exp: Experiment, *, strict: bool = True, parts: calc.PlantParts | None = None
+) -> Design:
     """Build the design an experiment file describes (``[quantizer] kind`` included).
 
     The design keeps ``exp`` (:attr:`~bitrate_etc.design.Design.experiment`):
     ``simulate(design)`` is then ``simulate(exp)``, the same disturbance, horizon, grid,
-    seed and bit policy.
+    seed and bit policy. ``parts``: :func:`build_design`'s (a caller building designs of
+    one plant at many initial conditions keeps its plant-level part once).
 
     Raises
     ------
@@ -194,19 +206,21 @@ def design_from_experiment(exp: Experiment, *, strict: bool = True) -> Design:
     kind = exp.quantizer.kind
     scheme_entry(kind)  # an unknown scheme is refused before any computation
     if exp.channel.delay in UNKNOWN_DELAYS or exp.simulation.trigger == "threshold":
-        design = _threshold_design(exp, strict)
+        design = _threshold_design(exp, strict, parts)
     elif kind == "hypercube":
-        design = paper_design(exp, strict=strict)
+        design = paper_design(exp, strict=strict, parts=parts)
     elif exp.simulation.trigger == "delayed" and exp.channel.T_M == "auto":
-        design = _scheme_auto_T_M(exp, strict)
+        design = _scheme_auto_T_M(exp, strict, parts)
     else:
-        design = adapt(kind, paper_design(exp, strict=strict), strict=strict)
+        design = adapt(kind, paper_design(exp, strict=strict, parts=parts), strict=strict)
     return dataclasses.replace(design, experiment=exp)
 
 
-def paper_design(exp: Experiment, *, strict: bool = True) -> Design:
+def paper_design(
+    exp: Experiment, *, strict: bool = True, parts: calc.PlantParts | None = None
+) -> Design:
     """The paper's design (the hypercube quantizer, no scheme's adaptation) of an
-    :class:`~bitrate_etc.experiment.Experiment`."""
+    :class:`~bitrate_etc.experiment.Experiment` (``parts``: :func:`build_design`'s)."""
     plant = Plant(np.asarray(exp.plant.A, dtype=float), np.asarray(exp.plant.B, dtype=float))
     ctl = exp.controller
     if ctl.K is not None:
@@ -265,6 +279,7 @@ def paper_design(exp: Experiment, *, strict: bool = True) -> Design:
         T_M=ch.T_M,
         trigger=sim.trigger,
         title=exp.title,
+        parts=parts,
     )
     if ch.delay == "T_M":
         if sim.trigger != "delayed":
@@ -280,7 +295,7 @@ def paper_design(exp: Experiment, *, strict: bool = True) -> Design:
     return build_design(plant, K, perf.Q, channel=channel, strict=strict, **kwargs)
 
 
-def _threshold_design(exp: Experiment, strict: bool) -> Design:
+def _threshold_design(exp: Experiment, strict: bool, parts: calc.PlantParts | None) -> Design:
     """A scheme with its own thresholds over a channel of unknown delay (the timing
     scheme): the three go together. The paper's constants are those of Lemma IV.1, so the
     paper's design is built with the finite trigger's checks and an instantaneous channel
@@ -314,13 +329,13 @@ def _threshold_design(exp: Experiment, strict: bool) -> Design:
             "channel.clock_tick": None,
         }
     )
-    paper = paper_design(base, strict=strict)
+    paper = paper_design(base, strict=strict, parts=parts)
     tick = None if ch.clock_tick is None else float(ch.clock_tick)
     unknown = UnknownDelay(float(ch.delay_bound), str(ch.delay), tick)
     return adapt(kind, dataclasses.replace(paper, channel=unknown), strict=strict)
 
 
-def _scheme_auto_T_M(exp: Experiment, strict: bool) -> Design:
+def _scheme_auto_T_M(exp: Experiment, strict: bool, parts: calc.PlantParts | None) -> Design:
     """``T_M = "auto"`` for a coding scheme with its own constants: :func:`choose_T_M` with
     the scheme's constants and its ε(t0) (the modal bound of the initial box is larger than
     the hypercube's by up to κ(T)), so that the scheme's own checks on T_M hold; then the
@@ -332,7 +347,7 @@ def _scheme_auto_T_M(exp: Experiment, strict: bool) -> Design:
     # the checks that do not depend on T_M speak first (a strict probe refuses with them);
     # at T_M = 0 the conditions on T_M are the easiest to meet, and "auto" chooses 0
     # itself where they fail there (Gamma2~ = 0)
-    probe = adapt(kind, paper_design(at_zero, strict=strict), strict=strict)
+    probe = adapt(kind, paper_design(at_zero, strict=strict, parts=parts), strict=strict)
     k = probe.constants
     eps0 = probe.coding.numerator(probe.coding.initial(probe.de0)) / (
         probe.c * math.sqrt(probe.Vd0)
@@ -345,7 +360,7 @@ def _scheme_auto_T_M(exp: Experiment, strict: bool) -> Design:
     )
     d = adapt(
         kind,
-        paper_design(exp.with_updates({"channel.T_M": T_M}), strict=strict),
+        paper_design(exp.with_updates({"channel.T_M": T_M}), strict=strict, parts=parts),
         strict=strict,
     )
     return dataclasses.replace(d, T_M_rule=why.replace("auto:", f"auto ({kind} constants):", 1))

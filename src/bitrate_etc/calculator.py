@@ -11,9 +11,10 @@ depends on it is computed. A coding scheme adds its own entries
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Literal
@@ -22,14 +23,23 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from . import bounds as bd
-from ._linalg import FloatArray, as_matrix, inf_norm, is_hurwitz, two_norm
+from ._linalg import FloatArray, as_matrix, inf_norm, is_hurwitz, matrix_key, remember, two_norm
 from .channel import Channel, Instantaneous
 from .checks import Check, CheckEntry, t_m_cap_fix
 from .coding.quantizer import GUARD
 from .errors import InfeasibleDesign, InvalidExperiment
 from .plant import Plant
 
-__all__ = ["KAPPA_P_MAX", "PAPER_CHECKS", "Inputs", "Quantities", "validate"]
+__all__ = [
+    "INITIAL_CHECKS",
+    "KAPPA_P_MAX",
+    "PAPER_CHECKS",
+    "PLANT_CHECKS",
+    "Inputs",
+    "PlantParts",
+    "Quantities",
+    "validate",
+]
 
 #: The largest condition number of P the design accepts: beyond it the loop's quadratic
 #: forms and ‖PBK‖ lose the precision the simulation needs (measured on random-plant
@@ -126,6 +136,14 @@ class Quantities:
     Each property is one equation of the paper; a property that cannot exist (no P
     without A + BK Hurwitz and Q > 0) is reached only after the check that guards it.
     """
+
+    #: the properties that depend neither on the initial condition (x(t0), x̂(t0),
+    #: V_d(t0), d_e(t0), t0) nor on the channel and T_M: the plant, the gain, Q and the
+    #: performance parameters alone (:class:`PlantParts` keeps them between designs)
+    PLANT_LEVEL = (
+        "Abar", "Abar_eigs", "q_eigs", "Q", "P", "lamP", "beta", "normA", "c", "sqrtV0_min",
+        "V0", "c1_c2", "g1", "T", "k", "T_star",
+    )  # fmt: skip
 
     def __init__(self, inp: Inputs, choose_T_M: Callable[..., tuple[float, str]]) -> None:
         self.inp = inp
@@ -734,8 +752,10 @@ def hbar_ch_t0(q: Quantities) -> Check:
 _INSTANT = frozenset({"finite", "bounded"})
 _DELAYED = frozenset({"delayed"})
 
-#: The paper's assumptions, in the order the calculator checks them.
-PAPER_CHECKS: tuple[CheckEntry, ...] = (
+#: The paper's assumptions on the plant, the gain and the performance parameters (they read
+#: only :attr:`Quantities.PLANT_LEVEL` and those inputs), in the order the calculator checks
+#: them; :data:`INITIAL_CHECKS` follow.
+PLANT_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(stabilizable, "plant"),
     CheckEntry(abar_hurwitz, "controller.K", gate=True),
     CheckEntry(q_positive_definite, "performance.Q", gate=True),
@@ -746,6 +766,11 @@ PAPER_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(v0_condition, "performance.V0"),
     CheckEntry(lemma_IV2_derivative, "performance.V0"),
     CheckEntry(gamma1_positive, "performance"),
+)
+
+#: The paper's assumptions on the initial condition and the channel, checked after
+#: :data:`PLANT_CHECKS`.
+INITIAL_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(v_x0_le_Vd0, "performance.Vd0"),
     CheckEntry(vd0_ge_V0, "performance.Vd0"),
     CheckEntry(encoding_error_t0, "initial.de0"),
@@ -756,3 +781,62 @@ PAPER_CHECKS: tuple[CheckEntry, ...] = (
     CheckEntry(btilde_t0, "channel.T_M", _DELAYED),
     CheckEntry(hbar_ch_t0, "channel.pbar", _DELAYED),
 )
+
+#: The paper's assumptions, in the order the calculator checks them.
+PAPER_CHECKS: tuple[CheckEntry, ...] = PLANT_CHECKS + INITIAL_CHECKS
+
+
+class PlantParts:
+    """What a caller that builds many designs of one plant keeps between them: the values
+    of :attr:`Quantities.PLANT_LEVEL` and the results of :data:`PLANT_CHECKS`, which do not
+    depend on the initial condition or the channel (an ensemble over x(t0), a sweep of
+    the delay).
+
+    The caller owns it and passes it to :func:`~bitrate_etc.build.build_design` (or
+    :func:`~bitrate_etc.build.design_from_experiment`); an entry is keyed by every input
+    those quantities and checks read (A, B, K, Q, β or its fraction, a, σ, V0, ν, p̄, T or
+    its fraction) and the trigger and strictness the checks ran with. At most ``size``
+    entries are kept; once full, the oldest goes (:func:`~bitrate_etc._linalg.remember`).
+    Only the parts of a design that was built are kept.
+    """
+
+    def __init__(self, size: int = 16) -> None:
+        self._size = size
+        self._parts: dict[bytes, tuple[dict[str, Any], tuple[Check, ...]]] = {}
+
+    @staticmethod
+    def key(inp: Inputs, trigger: str, strict: bool) -> bytes:
+        """The key of ``inp``'s plant-level part."""
+        scalars = (
+            inp.beta, inp.beta_fraction, inp.a, inp.sigma, inp.V0, inp.nu, inp.pbar, inp.T,
+            inp.T_fraction, trigger, strict,
+        )  # fmt: skip
+        mats = (inp.plant.A, inp.plant.B, inp.K, inp.Q)
+        return b"|".join(matrix_key(M) for M in mats) + repr(scalars).encode()
+
+    def seed(self, q: Quantities, trigger: str, strict: bool) -> tuple[Check, ...] | None:
+        """Give ``q`` the kept plant-level values of its inputs and return the kept results
+        of :data:`PLANT_CHECKS`; ``None`` where nothing is kept for them."""
+        hit = self._parts.get(self.key(q.inp, trigger, strict))
+        if hit is None:
+            return None
+        values, checks = hit
+        plant_A = q.inp.plant.A
+        for name, v in values.items():  # every design its own arrays
+            if isinstance(v, np.ndarray):
+                v = v.copy()
+            elif isinstance(v, bd.LemmaConstants):
+                v = dataclasses.replace(v, A=plant_A)
+            q.__dict__[name] = v
+        return checks
+
+    def keep(self, q: Quantities, trigger: str, strict: bool, checks: Sequence[Check]) -> None:
+        """Keep the plant-level values ``q`` computed and the results ``checks`` of
+        :data:`PLANT_CHECKS` (after a design of ``q`` was built)."""
+        kept = {
+            name: (v.copy() if isinstance(v, np.ndarray) else v)
+            for name in q.PLANT_LEVEL
+            if (v := q.__dict__.get(name)) is not None
+        }
+        key = self.key(q.inp, trigger, strict)
+        remember(self._parts, key, lambda: (kept, tuple(checks)), self._size)

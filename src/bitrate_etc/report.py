@@ -33,7 +33,10 @@ from typing import Any
 import numpy as np
 
 from . import plots
+from ._linalg import single_threaded_blas
 from ._version import __version__
+from .build import design_from_experiment
+from .calculator import PlantParts
 from .environment import numerical_environment
 from .experiment import Experiment, loads_experiment
 from .export import FIGURE_SUFFIXES, atomic_dir, simulation_owned, write_simulation
@@ -457,11 +460,13 @@ def run_scenarios(
     member: Member | None = None,
     step: int = 0,
     experiments: Mapping[str, Experiment] | None = None,
+    parts: PlantParts | None = None,
 ) -> dict[str, Any]:
     """Simulate every Section VI scenario from its shipped experiment file (at one
     ``member`` of the ensemble, or at ``event_rtol``, or as shipped); ``experiments``: the
-    files parsed already (:func:`scenario_experiments`), for a caller that runs many
-    members."""
+    files parsed already (:func:`scenario_experiments`), and ``parts`` the scenarios'
+    plant-level design parts (:class:`~bitrate_etc.calculator.PlantParts`), for a caller
+    that runs many members."""
     if experiments is None:
         experiments = scenario_experiments()
     out: dict[str, SimulationResult] = {}
@@ -477,7 +482,9 @@ def run_scenarios(
         exp = experiments[sc.name]
         if member is not None and member.moves_x0:
             exp = exp.with_updates({"initial.x0": member.x0(exp.initial.x0)})
-        out[sc.name] = simulate(exp, event_rtol=event_rtol)
+        with single_threaded_blas():  # as simulate(exp) builds it
+            design = design_from_experiment(exp, parts=parts)
+        out[sc.name] = simulate(design, event_rtol=event_rtol)
     return out
 
 
@@ -532,8 +539,10 @@ class Ensemble:
 def summarize_members(members: Sequence[Member]) -> list[MemberSummary]:
     """The summaries of every scenario's runs at each of ``members`` (importable by name:
     the task :func:`run_ensemble` gives its workers)."""
-    exps = scenario_experiments()
-    return [MemberSummary.of(run_scenarios(member=m, experiments=exps)) for m in members]
+    exps, parts = scenario_experiments(), PlantParts()
+    return [
+        MemberSummary.of(run_scenarios(member=m, experiments=exps, parts=parts)) for m in members
+    ]
 
 
 def run_ensemble(
@@ -561,14 +570,16 @@ def run_ensemble(
     total = per * len(members) if total is None else total
     if not members:
         return Ensemble(members, {}, ())
-    default = run_scenarios(progress, total, member=members[0])
+    exps, parts = scenario_experiments(), PlantParts()
+    default = run_scenarios(progress, total, member=members[0], experiments=exps, parts=parts)
     summaries = [MemberSummary.of(default)]
     rest = members[1:]
     with open_executor(workers) as handle:
         if handle.executor is None or len(rest) < 2:
-            exps = scenario_experiments()
             for i, m in enumerate(rest, start=1):
-                res = run_scenarios(progress, total, member=m, step=i * per, experiments=exps)
+                res = run_scenarios(
+                    progress, total, member=m, step=i * per, experiments=exps, parts=parts
+                )
                 summaries.append(MemberSummary.of(res))
             if meanwhile is not None:
                 meanwhile(default)

@@ -345,3 +345,63 @@ def test_rate_limited_overhead_bits_enter_the_delay_and_the_design() -> None:
     slow = fast.with_updates({"channel.overhead_bits": 10_000})
     with pytest.raises(be.InfeasibleDesign, match="Delta"):
         be.design_from_experiment(slow)
+
+
+def _fields(d: be.Design) -> dict[str, object]:
+    """Every field of a design as comparable values (arrays by their bytes, the coding
+    scheme by its own attributes)."""
+    import dataclasses
+
+    def value(v: object) -> object:
+        if isinstance(v, np.ndarray):
+            return (v.shape, v.tobytes())
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return tuple(value(getattr(v, f.name)) for f in dataclasses.fields(v))
+        if isinstance(v, tuple | list):
+            return tuple(value(x) for x in v)
+        if type(v).__module__.startswith("bitrate_etc") and hasattr(v, "__dict__"):
+            return tuple(sorted((k, value(x)) for k, x in vars(v).items()))
+        return v
+
+    return {f.name: value(getattr(d, f.name)) for f in dataclasses.fields(d)}
+
+
+@pytest.mark.parametrize("name", ["inst-p12", "delayed-disturbed", "delayed-sim2"])
+def test_plant_parts_give_the_design_built_from_scratch(name: str) -> None:
+    """Designs at other x(t0) built with the plant-level part of the first are the designs
+    built alone, field by field, and none shares an array with another."""
+    from bitrate_etc.calculator import PlantParts
+
+    exp = base(name)
+    parts = PlantParts()
+    kept = []
+    for f in (1.0, 1.3, 0.7, 1.0 + 2**-40):
+        moved = exp.with_updates({"initial.x0": [f * v for v in exp.initial.x0]})
+        d = be.design_from_experiment(moved, parts=parts)
+        assert _fields(d) == _fields(be.design_from_experiment(moved))
+        kept.append(d)
+    assert len(parts._parts) == 1  # one plant: its part was computed once
+    assert not np.shares_memory(kept[0].P, kept[1].P)
+    kept[0].P[0, 0] += 1.0  # a user's change to one design stays in it
+    assert kept[1].P[0, 0] != kept[0].P[0, 0]
+
+
+def test_plant_parts_still_check_the_initial_condition_and_key_every_plant_input() -> None:
+    """With a kept plant-level part the initial condition's assumptions are checked anew,
+    and an input the plant-level quantities read (β, the gain) is a different part."""
+    from bitrate_etc.calculator import PlantParts
+
+    parts = PlantParts()
+    exp = base()
+    be.design_from_experiment(exp, parts=parts)
+    with pytest.raises(InfeasibleDesign, match=r"exceeds d_e\(t0\) = 1"):
+        be.design_from_experiment(
+            exp.with_updates({"initial.de0": 1.0, "initial.de0_factor": None}), parts=parts
+        )
+    other = exp.with_updates({"performance.beta_fraction": 0.5})
+    assert _fields(be.design_from_experiment(other, parts=parts)) == _fields(
+        be.design_from_experiment(other)
+    )
+    assert len(parts._parts) == 2
+    with pytest.raises(InfeasibleDesign, match=r"h_ch"):
+        be.design_from_experiment(exp.with_updates({"channel.pbar": 3}), parts=parts)
