@@ -83,17 +83,21 @@ def test_a_built_design_keeps_the_documented_defaults() -> None:
 
 
 def test_the_sweep_runner_runs_what_simulate_runs() -> None:
+    from bitrate_etc.calculator import PlantParts
     from bitrate_etc.sweep.runner import _one_run
 
     exp = be.load_experiment(scenario_path("delayed-disturbed")).with_updates(
         {"simulation.horizon": 8.0}
     )
     settings = {"output_grid": exp.simulation.grid, "horizon": 8.0, "keep_transmissions": True}
-    tx: dict[str, list] = {k: [] for k in ("run_id", "k", "t", "r", "p", "bits")}
-    row = _one_run(exp, {}, 0, settings, tx, "r0", [0.0])
-    ref = be.simulate(exp)
-    assert row["count"] == ref.summary.count and row["total_bits"] == ref.summary.total_bits
-    assert tx["t"] == [t.t for t in ref.transmissions]
+    parts = PlantParts()
+    for i, x0 in enumerate(([6.0, -4.0], [6.3, -3.8])):  # the second from the first's part
+        moved = exp.with_updates({"initial.x0": x0})
+        tx: dict[str, list] = {k: [] for k in ("run_id", "k", "t", "r", "p", "bits")}
+        row = _one_run(moved, {}, 0, settings, tx, f"r{i}", [0.0], parts)
+        ref = be.simulate(moved)
+        assert row["count"] == ref.summary.count and row["total_bits"] == ref.summary.total_bits
+        assert tx["t"] == [t.t for t in ref.transmissions]
 
 
 def test_the_cli_runs_what_simulate_runs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

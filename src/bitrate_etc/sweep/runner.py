@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..build import design_from_experiment
+from ..calculator import PlantParts
 from ..environment import environment_id, numerical_environment
 from ..errors import BitrateEtcError, InfeasibleDesign, InvalidExperiment
 from ..experiment import Experiment
@@ -127,14 +129,16 @@ def _one_run(
     tx: dict[str, list[Any]],
     run_id: str,
     clock: list[float],
+    parts: PlantParts,
 ) -> dict[str, Any]:
     try:
         exp = base.with_updates(params) if params else base
         sim_seed = None if exp.simulation.seed is not None else seed
         t0 = time.perf_counter()
         try:
+            design = design_from_experiment(exp, parts=parts)  # simulate(exp)'s design
             result = simulate(
-                exp, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
+                design, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
             )
         finally:
             clock[0] += time.perf_counter() - t0
@@ -186,12 +190,13 @@ def execute_batch(
     rows: list[dict[str, Any]] = []
     tx: dict[str, list[Any]] = {k: [] for k in ("run_id", "k", "t", "r", "p", "bits")}
     clock = [0.0]
+    parts = PlantParts()  # the task's runs of one plant share its plant-level design part
     for run_id, point, replicate, seed, params in runs:
         row: dict[str, Any] = {"run_id": run_id, "point": point, "replicate": replicate}
         for key, kind in kinds.items():
             row[key] = column_value(kind, params[key])
         row["seed"] = seed
-        row.update(_one_run(base, params, seed, settings, tx, run_id, clock))
+        row.update(_one_run(base, params, seed, settings, tx, run_id, clock, parts))
         row["environment"] = environment_key
         rows.append(row)
     return BatchResult(
