@@ -795,9 +795,11 @@ class PlantParts:
     The caller owns it and passes it to :func:`~bitrate_etc.build.build_design` (or
     :func:`~bitrate_etc.build.design_from_experiment`); an entry is keyed by every input
     those quantities and checks read (A, B, K, Q, β or its fraction, a, σ, V0, ν, p̄, T or
-    its fraction) and the trigger and strictness the checks ran with. At most ``size``
-    entries are kept; once full, the oldest goes (:func:`~bitrate_etc._linalg.remember`).
-    Only the parts of a design that was built are kept.
+    its fraction), the checks that apply to the trigger (all of them, for every trigger)
+    and the strictness they ran with: the designs of one plant under every trigger and
+    scheme share one entry. At most ``size`` entries are kept; once full, the oldest goes
+    (:func:`~bitrate_etc._linalg.remember`). Only the parts of a design that was built are
+    kept.
     """
 
     def __init__(self, size: int = 16) -> None:
@@ -807,9 +809,10 @@ class PlantParts:
     @staticmethod
     def key(inp: Inputs, trigger: str, strict: bool) -> bytes:
         """The key of ``inp``'s plant-level part."""
+        applies = tuple(i for i, e in enumerate(PLANT_CHECKS) if trigger in e.triggers)
         scalars = (
             inp.beta, inp.beta_fraction, inp.a, inp.sigma, inp.V0, inp.nu, inp.pbar, inp.T,
-            inp.T_fraction, trigger, strict,
+            inp.T_fraction, applies, strict,
         )  # fmt: skip
         mats = (inp.plant.A, inp.plant.B, inp.K, inp.Q)
         return b"|".join(matrix_key(M) for M in mats) + repr(scalars).encode()

@@ -403,5 +403,14 @@ def test_plant_parts_still_check_the_initial_condition_and_key_every_plant_input
         be.design_from_experiment(other)
     )
     assert len(parts._parts) == 2
+    delayed = base("delayed-disturbed")
+    for trig in ("delayed", "bounded", "finite"):  # one plant's part serves every trigger
+        other = delayed
+        if trig != "delayed":
+            other = delayed.with_updates({"simulation.trigger": trig, "channel.delay": 0.0})
+        assert _fields(be.design_from_experiment(other, parts=parts)) == _fields(
+            be.design_from_experiment(other)
+        )
+    assert len(parts._parts) == 3
     with pytest.raises(InfeasibleDesign, match=r"h_ch"):
         be.design_from_experiment(exp.with_updates({"channel.pbar": 3}), parts=parts)
