@@ -902,8 +902,8 @@ class LinearFlow:
         h: float,
     ) -> tuple[FloatArray, FloatArray]:
         """The loop at ``offsets[s] + k h``, k < ``counts[s]``, after each start (z_s, Φ_s),
-        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; the
-        latter a transposed view). Offsets are below h or so (:meth:`steps`).
+        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; both
+        views of one gathered array). Offsets are below h or so (:meth:`steps`).
 
         Two levels of powers: row k = L c + r of a segment is e^{M r h} (e^{M L h})^c
         applied to its start, with L ≤ 64 (a power of 2 near the mean segment length, so
@@ -952,18 +952,17 @@ class LinearFlow:
         K = Ych.shape[0]
         # every row of every chunk in one product: out[k, col, r, :] = e^{M r h} Y_k[:, col]
         out = (Ych.reshape(K * (1 + n), N) @ PrT).reshape(K, 1 + n, L, N)
-        # the rows to keep, the first m of each segment's chunks, gathered in one copy
-        ks, rs = [], []
-        base = 0
-        for m in counts:
-            if m:
-                ks.append(base + np.arange(m) // L)
-                rs.append(np.arange(m) % L)
-                base += -(-m // L)
-        k_idx, r_idx = np.concatenate(ks), np.concatenate(rs)
-        Z = out[k_idx, 0, r_idx, :]
-        PhT = out[k_idx, 1:, r_idx, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
-        return Z, PhT.transpose(0, 2, 1)
+        # the rows to keep, the first m of each segment's chunks, gathered in one copy: row
+        # i of a segment whose chunks start at chunk b is chunk b + i // L, row i % L
+        cnt = np.asarray(counts, dtype=np.intp)
+        first = np.cumsum(cnt) - cnt  # each segment's first row among all
+        chunk0 = np.cumsum(-(-cnt // L)) - (-(-cnt // L))  # and its first chunk
+        local = np.arange(total) - np.repeat(first, cnt)
+        k_idx = np.repeat(chunk0, cnt) + local // L
+        r_idx = local % L
+        rows = out[k_idx, :, r_idx, :]  # one gather: (row, column of Y, state)
+        PhT = rows[:, 1:, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
+        return rows[:, 0, :], PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
         """e^{Aτ} (the x_e block of e^{Mτ})."""

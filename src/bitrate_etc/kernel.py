@@ -611,10 +611,12 @@ def dense(
     ts[-1] = horizon
     hg = (horizon - t0) / grid
     spans: list[tuple[Segment, int, int]] = []
-    for si, seg in enumerate(segments):
-        lastseg = si == len(segments) - 1
-        lo = int(np.searchsorted(ts, seg.t0, side="left"))
-        hi = int(np.searchsorted(ts, seg.t1, side="right" if lastseg else "left"))
+    # a segment's rows are the grid's in [t0, t1), the last segment's in [t0, t1]
+    los = np.searchsorted(ts, [seg.t0 for seg in segments], side="left").tolist()
+    his = np.searchsorted(ts, [seg.t1 for seg in segments], side="left").tolist()
+    if segments:
+        his[-1] = int(np.searchsorted(ts, segments[-1].t1, side="right"))
+    for seg, lo, hi in zip(segments, los, his, strict=True):
         if hi > lo:
             spans.append((seg, lo, hi))
     T_parts: list[FloatArray] = [ts[lo:hi] for _, lo, hi in spans]
