@@ -342,12 +342,15 @@ class _Coef:
 
     @classmethod
     def of(cls, flow: LinearFlow, conds: tuple[Condition, ...]) -> _Coef:
-        """The coefficients of ``conds`` in ``flow``'s loop, made once and kept in the
-        slots of the flow's factorization (:meth:`~bitrate_etc._linalg.Factorization.slot`:
-        the trigger's conditions are the same at every event of a run)."""
-        d = flow.design
-        c, beta = d.c, d.beta
-        return flow.slot(("coef", conds, c, beta), lambda: cls(conds, c, beta))
+        """The coefficients of ``conds`` in ``flow``'s loop (c and β are its design's),
+        kept by the flow for the next walk of the same tuple (``flow.coef_memo``)."""
+        memo = flow.coef_memo
+        if memo is not None and memo[0] is conds:
+            coef: _Coef = memo[1]
+            return coef
+        coef = cls(conds, flow.design.c, flow.design.beta)
+        flow.coef_memo = (conds, coef)
+        return coef
 
 
 def _certify_batch(

@@ -32,7 +32,7 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -54,7 +54,6 @@ if TYPE_CHECKING:
     from .design import Design
 
 __all__ = ["Batch", "LinearFlow", "ModalWeight", "Point"]
-_V = TypeVar("_V")
 
 #: levels of the ladder above its natural scale (16 / ‖M‖, or one time unit of the flow in
 #: a norm where it is nearly normal): a quiet stretch is walked in steps up to 2^HEADROOM
@@ -668,14 +667,9 @@ class LinearFlow:
         #: the flow's first certified batch (its packed data, or ``jit.UNUSED``)
         self.compiled: Any = None
         self._smooth_view: LinearFlow | None = None
-
-    def slot(self, key: Any, make: Callable[[], _V]) -> _V:
-        """The value a caller derives from this loop kept under ``key``, made by ``make()``
-        the first time: a slot of the factorization of M
-        (:meth:`~bitrate_etc._linalg.Factorization.slot`, at most 64 keys, the oldest
-        goes), so ``key`` must name whatever else the value depends on."""
-        out: _V = self._fac.slot(key, make)
-        return out
+        #: the conditions the batched walk last walked and their coefficients, (conds,
+        #: ``events._Coef``): the trigger's are the same tuple at every event of a run
+        self.coef_memo: tuple[Any, Any] | None = None
 
     def smooth_view(self) -> LinearFlow:
         """This flow for a walk whose conditions have no term in the scheme's ε-numerator N

@@ -177,7 +177,7 @@ def _unpack_point(v: list[float], z: FloatArray, Phi: FloatArray, w2: FloatArray
 HANDED = (None, "nan", "nu-term", "expm", "refused")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Refined:
     """The state of a refinement after the compiled iterations (:func:`refine`).
 
