@@ -17,6 +17,7 @@ scanned on a sub-grid before the root is refined, and the first sign change is t
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -108,9 +109,9 @@ class LemmaConstants:
         """Minus the coefficient of b0 in ρ_T of (18): (w+θ) / (W (e^{(w+θ)T} − 1))."""
         return (self.w + self.theta) / (self.W * math.expm1((self.w + self.theta) * self.T))
 
-    @property
+    @functools.cached_property
     def theta_bar(self) -> float:
-        """θ̄ = ‖A‖∞ + β/2 (Section V, before Corollary V.6)."""
+        """θ̄ = ‖A‖∞ + β/2 (Section V, before Corollary V.6); computed once per record."""
         return float(np.max(np.sum(np.abs(self.A), axis=1))) + self.beta / 2.0
 
 

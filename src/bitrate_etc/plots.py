@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from .bounds import post_condition
 from .rates import sufficient_bits_cor57
 
 if TYPE_CHECKING:
@@ -238,9 +239,11 @@ def cor57_bound(result: SimulationResult) -> np.ndarray:
     With instantaneous communication T_M = 0.
     """
     d = result.design
+    k, T_M, t0, eps0 = d.constants, d.T_M, d.t0, d.eps0
+    cond = post_condition(k, "delayed", T_M)
     return np.array(
         [
-            sufficient_bits_cor57(d.constants, d.T_M, tx.t, d.t0, tx.b, tx.eps_minus, d.eps0)
+            sufficient_bits_cor57(k, T_M, tx.t, t0, tx.b, tx.eps_minus, eps0, cond=cond)
             for tx in result.transmissions
         ],
         dtype=float,

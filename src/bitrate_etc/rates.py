@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .bounds import LemmaConstants, alpha, post_condition
+from .bounds import LemmaConstants, PostCondition, alpha, post_condition
 
 __all__ = [
     "LOG2E",
@@ -90,11 +90,17 @@ def sufficient_bits_cor57(
     b_minus: float,
     eps_minus: float,
     eps0: float,
+    *,
+    cond: PostCondition | None = None,
 ) -> float:
     """Corollary V.7: n(p̲_k + Σ_{i<k} p_i) ≤ n[log2(e^{θ̄T_M}/ρ_T(b̃(T_M, b(t_k^-), ε(t_k^-))))
-    + 1 + θ̄ log2(e)(t_k − t0) + log2 ε(t0)] (no disturbance)."""
+    + 1 + θ̄ log2(e)(t_k − t0) + log2 ε(t0)] (no disturbance). ``cond``: the delayed
+    trigger's post-transmission condition at T_M, ``post_condition(k, "delayed", T_M)``,
+    for a caller that evaluates the bound at every transmission of a run."""
     tb = k.theta_bar
-    r = post_condition(k, "delayed", T_M).room(b_minus, eps_minus)  # α(T_M) = 0 here
+    if cond is None:
+        cond = post_condition(k, "delayed", T_M)
+    r = cond.room(b_minus, eps_minus)  # α(T_M) = 0 here
     return k.n * (
         math.log2(math.exp(tb * T_M) / r) + 1.0 + tb * LOG2E * (t_k - t0) + math.log2(eps0)
     )
