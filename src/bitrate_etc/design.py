@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -127,12 +128,12 @@ class Design:
     def pbar(self) -> int:
         return self.constants.pbar
 
-    @property
+    @cached_property
     def gamma1(self) -> float:
-        """Γ1(1, 1) of (17)."""
+        """Γ1(1, 1) of (17) (computed once per record, as the scalars below)."""
         return bd.gamma1(self.constants, 1.0, 1.0)
 
-    @property
+    @cached_property
     def T_star(self) -> float:
         """T* = min{τ ≥ 0 : φ(τ, 1/2^p̄) = 1} (Section V, before Assumption (A))."""
         return bd.T_star(self.constants)
@@ -150,7 +151,7 @@ class Design:
     def n(self) -> int:
         return self.plant.n
 
-    @property
+    @cached_property
     def normA(self) -> float:
         """‖A‖₂ of the plant (the modal scheme's constants use its modal rate μ̄ in its
         place: :attr:`mu_bar`)."""
@@ -162,7 +163,7 @@ class Design:
         ‖A‖₂ (docs/theory/modal-quantizer.md); ``None`` for the paper's hypercube."""
         return getattr(self.coding, "mu_bar", None)
 
-    @property
+    @cached_property
     def normA_inf(self) -> float:
         """‖A‖∞."""
         return inf_norm(self.A)
