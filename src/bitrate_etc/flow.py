@@ -896,8 +896,8 @@ class LinearFlow:
         h: float,
     ) -> tuple[FloatArray, FloatArray]:
         """The loop at ``offsets[s] + k h``, k < ``counts[s]``, after each start (z_s, Φ_s),
-        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; both
-        views of one gathered array). Offsets are below h or so (:meth:`steps`).
+        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; the
+        latter a transposed view). Offsets are below h or so (:meth:`steps`).
 
         Two levels of powers: row k = L c + r of a segment is e^{M r h} (e^{M L h})^c
         applied to its start, with L ≤ 64 (a power of 2 near the mean segment length, so
@@ -954,9 +954,9 @@ class LinearFlow:
         local = np.arange(total) - np.repeat(first, cnt)
         k_idx = np.repeat(chunk0, cnt) + local // L
         r_idx = local % L
-        rows = out[k_idx, :, r_idx, :]  # one gather: (row, column of Y, state)
-        PhT = rows[:, 1:, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
-        return rows[:, 0, :], PhT.transpose(0, 2, 1)
+        Z = out[k_idx, 0, r_idx, :]
+        PhT = out[k_idx, 1:, r_idx, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
+        return Z, PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
         """e^{Aτ} (the x_e block of e^{Mτ})."""
