@@ -122,14 +122,15 @@ def Exosystem(S: Any, E: Any, w0: Any, nu: float, *, horizon: float = 40.0) -> D
             "`disturbance.S` must be q x q, `E` n x q and `w0` of length q",
             parameter="disturbance.S",
         )
-    ts = np.linspace(0.0, horizon, 2001)
-    step = expm(S * (ts[1] - ts[0]))
-    w = w0.copy()
-    worst = 0.0
-    for _ in ts:
-        worst = max(worst, float(np.linalg.norm(E @ w)))
-        w = step @ w
-    if worst > nu * (1 + 1e-9):
+    # w(t) at 2001 times evenly spread over [0, horizon]: rows w_k = e^{S k h} w0, the
+    # rows known so far advanced by e^{S m h}, m doubling
+    rows, power = w0[None, :], expm(S * (horizon / 2000))
+    while rows.shape[0] < 2001:
+        rows = np.vstack([rows, rows @ power.T])
+        power = power @ power
+    norms = np.linalg.norm(rows[:2001] @ E.T, axis=1)
+    worst = float(norms.max()) if norms.size and not np.isnan(norms).any() else math.nan
+    if not worst <= nu * (1 + 1e-9):
         raise InvalidExperiment(
             f"the exosystem's ||v(t)||_2 reaches {worst:.6g} > nu = {nu:.6g} on [0, {horizon}] "
             "((3) requires ||v(t)||_2 <= nu)",

@@ -162,6 +162,14 @@ def test_disturbances_are_exact_and_bounded() -> None:
 def test_exosystem_bound_is_checked() -> None:
     with pytest.raises(be.InvalidExperiment, match=r"reaches .* > nu"):
         Exosystem([[0.0, 1.0], [-1.0, 0.0]], np.eye(2), [1.0, 0.0], 0.01)
+    # a growing exosystem, e^{0.01 t}: the bound holds up to t = 18.2 (nu = 1.2), so it
+    # is checked up to the horizon's end, and the largest value found is e^{0.01 horizon}
+    grow = ([[0.01]], [[1.0]], [1.0])
+    Exosystem(*grow, 1.2, horizon=18.0)
+    with pytest.raises(be.InvalidExperiment, match=r"reaches 1\.20925 > nu = 1\.2 on \[0, 19"):
+        Exosystem(*grow, 1.2, horizon=19.0)
+    with pytest.raises(be.InvalidExperiment, match=r"reaches nan"):
+        Exosystem([[0.0]], [[1.0]], [math.nan], 1.0)
 
 
 def test_random_disturbance_is_seeded_and_recorded() -> None:
