@@ -3,9 +3,12 @@
 Not a test: prints two markdown tables (for docs/performance.md) and draws
 ``docs/images/performance-scaling.png``.
 
-* **Horizon.** Section VI's delayed-disturbed scenario (ν = 0.01: V_d settles at V0, the
-  loop keeps transmitting) at horizons 40, 400 and 4000 s: wall time, transmissions, time per
-  transmission and per simulated second. Linear cost is a constant time per transmission.
+* **Horizon.** Two loops that keep transmitting at horizons 40, 400 and 4000 s: Section
+  VI's delayed-disturbed scenario (Theorem V.4, ν = 0.01: V_d settles at V0), and its
+  instantaneous p̄ = 12 scenario (Theorem IV.7, no disturbance) with the same V0 > 0 in
+  place of 0, beside the same loop by ``scipy.integrate.solve_ivp`` (as below; the baseline
+  has no delayed trigger and no disturbance). Wall time, transmissions, time per
+  transmission and per simulated second: linear cost is a constant time per transmission.
 * **Dimension.** Random plants of the campaign's generator (``random_experiment``, n_max =
   10) with the bounded trigger, the hypercube quantizer and no disturbance, ``PER_N``
   accepted designs per n in ``DIMS`` over a 20 s horizon; beside each, the same loop with
@@ -59,14 +62,35 @@ def _median_time(fn, repeat: int) -> tuple[float, object]:  # type: ignore[no-un
     return statistics.median(ts), out
 
 
-def horizon_table(repeat: int) -> list[tuple[float, float, int]]:
-    exp = be.load_experiment(scenario_path("delayed-disturbed"))
-    rows = []
-    for h in HORIZONS:
-        e = exp.with_updates({"simulation.horizon": h})
-        t, r = _median_time(lambda e=e: be.simulate(e), repeat)
-        assert r.success, r.message  # type: ignore[attr-defined]
-        rows.append((h, t, r.summary.count))  # type: ignore[attr-defined]
+#: the horizon table's loops: (label, scenario, whether solve_ivp runs it beside)
+HORIZON_LOOPS = (
+    ("delayed-disturbed", "delayed-disturbed", False),
+    ("inst-p12, V0 > 0", "inst-p12", True),
+)
+
+
+def horizon_table(repeat: int) -> list[tuple[str, float, float, int, float | None, int]]:
+    """(loop, horizon, simulate's median wall time, its transmissions, solve_ivp's wall time
+    or None, its transmissions) for every loop of :data:`HORIZON_LOOPS` and horizon."""
+    # V_d settles at delayed-disturbed's V0 (the smallest (15b) allows with nu = 0.01): the
+    # instantaneous loop without disturbance keeps sending too (its "auto" V0 is 0, and
+    # V_d would leave binary64's range before 4000 s)
+    V0 = be.design_from_experiment(be.load_experiment(scenario_path("delayed-disturbed"))).V0
+    rows: list[tuple[str, float, float, int, float | None, int]] = []
+    for label, name, baseline in HORIZON_LOOPS:
+        exp = be.load_experiment(scenario_path(name))
+        if baseline:
+            exp = exp.with_updates({"performance.V0": V0})
+        for h in HORIZONS:
+            e = exp.with_updates({"simulation.horizon": h})
+            t, r = _median_time(lambda e=e: be.simulate(e), repeat)
+            assert r.success, r.message  # type: ignore[attr-defined]
+            t_b, k_b = None, 0
+            if baseline:
+                d = be.design_from_experiment(e)
+                t_b, times = _median_time(lambda d=d, h=h: solve_ivp_loop(d, h), 1)
+                k_b = len(times)  # type: ignore[arg-type]
+            rows.append((label, h, t, r.summary.count, t_b, k_b))  # type: ignore[attr-defined]
     return rows
 
 
@@ -153,10 +177,19 @@ def main(argv: list[str] | None = None) -> int:
         hrows = horizon_table(args.repeat)
         erows = examples_table(args.repeat)
         nrows = dimension_table(args.repeat)
-    print("| horizon (s) | wall (s) | transmissions | ms per transmission | ms per simulated s |")
-    print("|---|---|---|---|---|")
-    for h, t, k in hrows:
-        print(f"| {h:g} | {t:.3f} | {k} | {1e3 * t / k:.2f} | {1e3 * t / h:.2f} |")
+    print(
+        "| loop | horizon (s) | wall (s) | transmissions | ms per transmission "
+        "| ms per simulated s | solve_ivp: wall (s) | transmissions | ms per transmission "
+        "| ratio per transmission |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, h, t, k, t_b, k_b in hrows:
+        ours = f"| {label} | {h:g} | {t:.3f} | {k} | {1e3 * t / k:.2f} | {1e3 * t / h:.2f} |"
+        if t_b is None:
+            print(ours + " | | | |")
+        else:
+            ratio = (t_b / max(k_b, 1)) / (t / k)
+            print(ours + f" {t_b:.2f} | {k_b} | {1e3 * t_b / max(k_b, 1):.2f} | {ratio:.1f}x |")
     print()
     print("| example | n | wall (ms) | transmissions | ms per transmission |")
     print("|---|---|---|---|---|")
@@ -174,11 +207,16 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(8.0, 3.2), layout="constrained")
-    a.loglog([h for h, _, _ in hrows], [t for _, t, _ in hrows], "o-", label="simulate")
+    for i, (label, _, baseline) in enumerate(HORIZON_LOOPS):  # a loop's two lines, one colour
+        rs = [r for r in hrows if r[0] == label]
+        hs, color = [r[1] for r in rs], f"C{i}"
+        a.loglog(hs, [r[2] for r in rs], "o-", color=color, label=f"simulate, {label}")
+        if baseline:
+            a.loglog(hs, [r[4] for r in rs], "s--", color=color, label=f"solve_ivp, {label}")
     a.set_xlabel("horizon (s)")
     a.set_ylabel("wall time (s)")
-    a.set_title("delayed-disturbed, ν = 0.01")
-    a.legend()
+    a.set_title("Section VI's loops, V_d settling at V0")
+    a.legend(fontsize="small")
     b.semilogy([r[0] for r in nrows], [1e3 * r[1] for r in nrows], "o-", label="simulate")
     b.semilogy([r[0] for r in nrows], [1e3 * r[2] for r in nrows], "s--", label="solve_ivp RK45")
     b.set_xlabel("state dimension n")
