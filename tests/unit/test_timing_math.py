@@ -355,6 +355,28 @@ def test_box_norm_bounds_every_error_in_the_box(seed: int, which: str) -> None:
 
 
 @FAST
+@given(seed=st.integers(0, 2**31), G=st.integers(4, 9), spread=st.integers(0, 12))
+def test_box_norm_of_many_scalar_blocks_is_its_largest_vertex_bit_for_bit(
+    seed: int, G: int, spread: int
+) -> None:
+    """Beyond 8 sign vectors box_norm takes v·v only of those an einsum leaves in
+    contention: the same float as v·v of every vertex Σ s_g M_g T_g (summed in block
+    order, s_0 = +1), whatever the bounds' spread (near-ties included)."""
+    rng = np.random.default_rng(seed)
+    T = rng.normal(size=(G, G))
+    if seed % 3 == 0:  # two columns nearly equal: vertices whose norms nearly tie
+        T[:, 1] = T[:, 0] * (1.0 + 1e-15)
+    blocks = [(g, g + 1) for g in range(G)]
+    M = [float(v) for v in rng.uniform(0.5, 1.0, G) * 10.0 ** rng.integers(-spread, spread + 1, G)]
+    V = (np.zeros(G) + M[0] * T[:, 0])[None, :]
+    for g in range(1, G):
+        u = M[g] * T[:, g]
+        V = np.concatenate((V + u, V - u))
+    expected = math.sqrt(max(float(v.dot(v)) for v in V))
+    assert tm.box_norm(T, blocks, M) == expected
+
+
+@FAST
 @given(
     d0=st.floats(0.1, 100.0),
     p=st.integers(0, 30),

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import bounds as bd
+from .._linalg import gamma_k
 from ..checks import Check
 from ..modal import ModalForm, modal_form
 from .modal import leak_factors
@@ -603,6 +604,11 @@ def block_column_norms(T: FloatArray, blocks: Sequence[tuple[int, int]]) -> tupl
     )
 
 
+#: :func:`box_norm` takes v·v of every sign vector in Python up to this many, beyond it
+#: only of those an einsum of them all leaves in contention
+_ROWS_PRUNED = 8
+
+
 def box_norm(
     T: FloatArray,
     blocks: Sequence[tuple[int, int]],
@@ -650,6 +656,15 @@ def box_norm(
     V = (base + scal[0])[None, :]
     for u in scal[1:]:
         V = np.concatenate((V + u, V - u))
+    if V.shape[0] > _ROWS_PRUNED:
+        # only the rows whose v·v can be the largest: two roundings of a sum of n squares
+        # are each within γ_{n+1} of its exact value, whatever their order (Higham, §3.1),
+        # so the row of the largest v.dot(v) has an einsum value of at least
+        # (1 − γ)² / (1 + γ)² > 1 − 4γ times the largest; the margin is twice that
+        sq = np.einsum("ij,ij->i", V, V)
+        top = float(sq.max())
+        if math.isfinite(top):  # NaN or inf: every row, as below
+            V = V[sq >= top * (1.0 - 8.0 * gamma_k(n + 1))]
     best = max(float(v.dot(v)) for v in V)
     return math.sqrt(best) + extra
 
