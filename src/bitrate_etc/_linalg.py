@@ -90,7 +90,7 @@ class Factorization:
     def __init__(self, M: FloatArray) -> None:
         self.M = M
         step = small_expm(M)
-        self.expm: Memo = Memo(step, 4096)
+        self.expm: Memo = Memo(_read_only(step), 4096)
         self.expm_inf: Memo = Memo(lambda tau: inf_norm(step(tau)), 4096)
         self._slots: dict[Any, Any] = {}
 
@@ -106,6 +106,17 @@ class Factorization:
 #: the bounds of the same loop share them, so a sweep of runs of one design factors its
 #: matrices once.
 FACTORIZATIONS: dict[bytes, Factorization] = {}
+
+
+def _read_only(fn: Callable[[float], FloatArray]) -> Callable[[float], FloatArray]:
+    """``fn`` whose arrays cannot be written: a memoized value is every caller's."""
+
+    def out(tau: float) -> FloatArray:
+        E = fn(tau)
+        E.setflags(write=False)
+        return E
+
+    return out
 
 
 def matrix_key(M: Any) -> bytes:

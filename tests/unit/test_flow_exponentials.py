@@ -89,3 +89,17 @@ def test_the_large_gain_plant_keeps_its_controller_state() -> None:
     assert r.status == "success", r.message
     assert all(m.ok for m in r.monitors)
     assert next(m for m in r.monitors if m.name == "controller_state").worst < 1e-10
+
+
+def test_a_memoized_exponential_cannot_be_written() -> None:
+    """e^{Mτ} of a factorization is every caller's (its memo): read-only, so that no
+    caller can change what the next one reads."""
+    from bitrate_etc._linalg import factorization
+
+    M = np.array([[1.0, -2.0], [1.0, 4.0]])
+    fac = factorization(M)
+    E = fac.expm(0.37)
+    assert fac.expm(0.37) is E
+    with pytest.raises(ValueError, match="read-only"):
+        E[0, 0] = 0.0
+    assert not fac.expm(0.0).flags.writeable
