@@ -571,32 +571,30 @@ def run_ensemble(
     if not members:
         return Ensemble(members, {}, ())
     exps, parts = scenario_experiments(), PlantParts()
+    default = run_scenarios(progress, total, member=members[0], experiments=exps, parts=parts)
+    summaries = [MemberSummary.of(default)]
     rest = members[1:]
     with open_executor(workers) as handle:
-        ex = handle.executor
-        chunks: list[tuple[Member, ...]] = []
-        futures = []
-        if ex is not None and len(rest) >= 2:
-            # the workers start on the others while this process runs the default member
-            size = max(1, math.ceil(len(rest) / (4 * handle.slots)))  # 4 tasks per worker
-            chunks = [rest[i : i + size] for i in range(0, len(rest), size)]
-            futures = [ex.submit(summarize_members, c) for c in chunks]
-        default = run_scenarios(progress, total, member=members[0], experiments=exps, parts=parts)
-        summaries = [MemberSummary.of(default)]
-        if not chunks:
+        if handle.executor is None or len(rest) < 2:
             for i, m in enumerate(rest, start=1):
                 res = run_scenarios(
                     progress, total, member=m, step=i * per, experiments=exps, parts=parts
                 )
                 summaries.append(MemberSummary.of(res))
-        if meanwhile is not None:
-            meanwhile(default)
-        done = 1
-        for chunk, fut in zip(chunks, futures, strict=True):
-            summaries += fut.result()
-            done += len(chunk)
-            if progress is not None:
-                progress(done * per, total, f"simulating the ensemble ({done} runs)")
+            if meanwhile is not None:
+                meanwhile(default)
+        else:
+            size = max(1, math.ceil(len(rest) / (4 * handle.slots)))  # 4 tasks per worker
+            chunks = [rest[i : i + size] for i in range(0, len(rest), size)]
+            futures = [handle.executor.submit(summarize_members, c) for c in chunks]
+            if meanwhile is not None:
+                meanwhile(default)
+            done = 1
+            for chunk, fut in zip(chunks, futures, strict=True):
+                summaries += fut.result()
+                done += len(chunk)
+                if progress is not None:
+                    progress(done * per, total, f"simulating the ensemble ({done} runs)")
     return Ensemble(members, default, tuple(summaries))
 
 
