@@ -128,8 +128,7 @@ def Exosystem(S: Any, E: Any, w0: Any, nu: float, *, horizon: float = 40.0) -> D
     while rows.shape[0] < 2001:
         rows = np.vstack([rows, rows @ power.T])
         power = power @ power
-    norms = np.linalg.norm(rows[:2001] @ E.T, axis=1)
-    worst = float(norms.max()) if norms.size and not np.isnan(norms).any() else math.nan
+    worst = float(np.linalg.norm(rows[:2001] @ E.T, axis=1).max())  # NaN where a row is
     if not worst <= nu * (1 + 1e-9):
         raise InvalidExperiment(
             f"the exosystem's ||v(t)||_2 reaches {worst:.6g} > nu = {nu:.6g} on [0, {horizon}] "

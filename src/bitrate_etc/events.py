@@ -1139,6 +1139,7 @@ def scan_thresholds(
     """
     n = flow.n
     mask = np.asarray(armed) > 0.0
+    any_armed = bool(mask.any())
     steps = 0
     # the last certified point as (t, z, Φ); its Point (what the loop goes on from) is
     # formed only where the walk returns it, from the same state
@@ -1149,12 +1150,12 @@ def scan_thresholds(
         return a_point if a_point is not None else flow.point(a_t, a_z, a_Phi, delta, t_ref)
 
     ra = coding.ratios(a_t, a_z[n : 2 * n])
-    if mask.any() and float(np.max(ra[mask])) >= 1.0 - THRESHOLD_SAFETY:
+    if any_armed and float(np.max(ra[mask])) >= 1.0 - THRESHOLD_SAFETY:
         idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
         return ThresholdFound(point=start, index=idx, steps=0), start, 0
     cap = math.inf
     limit = 4.0 * flow.h(flow.j_min)
-    if not mask.any():
+    if not any_armed:
         curvature = None
     ca: _CurvaturePoint | None = None  # the curvature certificate's values at a, once asked
     while True:
@@ -1162,7 +1163,7 @@ def scan_thresholds(
         if remaining <= 0.0:
             return None, last_point(), steps
         tol = rtol * max(1.0, abs(a_t))
-        if mask.any():
+        if any_armed:
             pred = coding.ratio_step(a_t, ra, _THRESHOLD_AIM)
             if curvature is not None and float(np.max(ra[mask])) >= _CURVATURE_NEAR:
                 if ca is None:
@@ -1172,7 +1173,7 @@ def scan_thresholds(
         else:
             pred = np.array([math.inf])
         sigma = min((1.0 - _SHORT) * float(np.min(pred)), cap, limit)
-        if sigma <= tol and mask.any():
+        if sigma <= tol and any_armed:
             sup_idx = int(np.flatnonzero(mask)[np.argmax(ra[mask])])
             p = last_point()
             return ThresholdFound(point=p, index=sup_idx, steps=steps), p, steps
@@ -1189,7 +1190,7 @@ def scan_thresholds(
         rb = coding.ratios(tb, zb[n : 2 * n])
         ok = True
         cb: _CurvaturePoint | None = None
-        if mask.any():
+        if any_armed:
             sup = coding.ratio_sup(a_t, ra, tb, rb)
             fine = sup < 1.0 - THRESHOLD_SAFETY  # NaN is refused too
             ok = bool(np.all(fine[mask]))

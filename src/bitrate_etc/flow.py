@@ -452,8 +452,7 @@ class BlockBound:
         T, W = form.T, form.Tinv
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(W))):
             return None
-        # each block's basis columns are contiguous (lo .. hi − 1): sliced below
-        blocks = [tuple(range(lo, hi)) for lo, hi in form.blocks]
+        spans = [slice(lo, hi) for lo, hi in form.blocks]  # each block's basis columns
         f = _inverse_error(T, W)
         if f is None:
             return None
@@ -464,13 +463,13 @@ class BlockBound:
         x_err = 2.0 * gamma_k(N) * (aW @ aM @ aT)
         nX = float(np.linalg.norm(X, 2)) * (1.0 + 1e-12) + float(np.linalg.norm(x_err))
         far = spill * nX  # ‖J − X‖₂ ≤ ‖F‖/(1 − ‖F‖) ‖X‖
-        m = len(blocks)
+        m = len(spans)
         mu = np.empty(m)
         off = np.zeros((m, m))
-        for g, bg in enumerate(blocks):
-            for k, bk in enumerate(blocks):
-                Xgk = X[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1]
-                err = float(np.linalg.norm(x_err[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1])) + far
+        for g, bg in enumerate(spans):
+            for k, bk in enumerate(spans):
+                Xgk = X[bg, bk]
+                err = float(np.linalg.norm(x_err[bg, bk])) + far
                 if g == k:
                     sym = 0.5 * (Xgk + Xgk.T)
                     top = float(np.max(np.linalg.eigvalsh(sym)))
@@ -483,20 +482,20 @@ class BlockBound:
         Y = T.T @ H4 @ T
         Y_err = aT.T @ (2.0 * gamma_k(N) * np.abs(H4) + gamma_k(8 * N + 16) * H4_abs) @ aT
         B = np.empty((m, m))
-        for g, bg in enumerate(blocks):
-            for k, bk in enumerate(blocks):
+        for g, bg in enumerate(spans):
+            for k, bk in enumerate(spans):
                 B[g, k] = (
-                    float(np.linalg.norm(Y[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1], 2))
-                    + float(np.linalg.norm(Y_err[bg[0] : bg[-1] + 1, bk[0] : bk[-1] + 1]))
+                    float(np.linalg.norm(Y[bg, bk], 2)) + float(np.linalg.norm(Y_err[bg, bk]))
                 ) * (1.0 + 1e-12)
         G = np.empty((m, N, N))
         G_err = np.empty(m)
-        for g, bg in enumerate(blocks):
-            G[g], G_err[g] = _gram(W[bg[0] : bg[-1] + 1, :])
+        for g, bg in enumerate(spans):
+            G[g], G_err[g] = _gram(W[bg, :])
         finite = [spill, e_off, *mu.tolist(), *B.ravel().tolist(), *G_err.tolist()]
         if not (all(math.isfinite(v) for v in finite) and np.all(np.isfinite(G))):
             return None
-        return cls(tuple(blocks), G, G_err, spill, mu, e_off, B)
+        blocks = tuple(tuple(range(lo, hi)) for lo, hi in form.blocks)
+        return cls(blocks, G, G_err, spill, mu, e_off, B)
 
     @property
     def forms(self) -> FloatArray:
