@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -54,6 +54,9 @@ from .result import Jump, SimulationResult, Transmission
 from .threshold_loop import start_threshold_loop
 from .triggers import conditions_for
 
+if TYPE_CHECKING:
+    from .calculator import PlantParts
+
 __all__ = ["Loop", "SensorSampling", "next_event", "run", "simulate", "start_loop"]
 
 
@@ -70,6 +73,7 @@ def simulate(
     event_rtol: float | None = None,
     sensor_period: float | None = None,
     sensor_lookahead: float | None = None,
+    parts: PlantParts | None = None,
 ) -> SimulationResult:
     """Run the closed loop of the paper, exactly, with real packets.
 
@@ -104,10 +108,13 @@ def simulate(
         ``simulation.sensor_period`` (None: the sensor sees x continuously).
     sensor_lookahead : the lateness budget (s) the sampled sensor certifies beyond the next
         sample; default ``simulation.sensor_lookahead`` (0).
+    parts : with an experiment, the plant-level design parts of earlier designs of its
+        plant (:class:`~bitrate_etc.calculator.PlantParts`, the caller's: an ensemble or a
+        sweep over the initial condition or the channel builds them once); the same design.
     """
     if isinstance(experiment, Experiment):
         with single_threaded_blas():  # the design's expm calls are tiny too
-            design = design_from_experiment(experiment)
+            design = design_from_experiment(experiment, parts=parts)
     elif isinstance(experiment, Design):
         design = experiment
     else:

@@ -33,9 +33,7 @@ from typing import Any
 import numpy as np
 
 from . import plots
-from ._linalg import single_threaded_blas
 from ._version import __version__
-from .build import design_from_experiment
 from .calculator import PlantParts
 from .environment import numerical_environment
 from .experiment import Experiment, loads_experiment
@@ -482,9 +480,7 @@ def run_scenarios(
         exp = experiments[sc.name]
         if member is not None and member.moves_x0:
             exp = exp.with_updates({"initial.x0": member.x0(exp.initial.x0)})
-        with single_threaded_blas():  # as simulate(exp) builds it
-            design = design_from_experiment(exp, parts=parts)
-        out[sc.name] = simulate(design, event_rtol=event_rtol)
+        out[sc.name] = simulate(exp, event_rtol=event_rtol, parts=parts)
     return out
 
 

@@ -102,11 +102,10 @@ def test_failed_and_invalid_runs_are_rows(write_sweep, monkeypatch):
     text = SMALL.replace("[2, 12, 20]", "[0, 12, 20]").replace("runs = 3", "runs = 2")
     real = sim_module.simulate
 
-    def flaky(design, **kw):  # the runner simulates the design of each run's experiment
-        exp = design.experiment
+    def flaky(exp, **kw):
         if exp.channel.pbar == 20 and exp.performance.beta_fraction == 0.8:
             raise RuntimeError("boom")
-        return real(design, **kw)
+        return real(exp, **kw)
 
     monkeypatch.setattr(importlib.import_module("bitrate_etc.sweep.runner"), "simulate", flaky)
     out = write_sweep(text).parent / "fail"

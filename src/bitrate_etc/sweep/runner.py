@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..build import design_from_experiment
 from ..calculator import PlantParts
 from ..environment import environment_id, numerical_environment
 from ..errors import BitrateEtcError, InfeasibleDesign, InvalidExperiment
@@ -136,9 +135,12 @@ def _one_run(
         sim_seed = None if exp.simulation.seed is not None else seed
         t0 = time.perf_counter()
         try:
-            design = design_from_experiment(exp, parts=parts)  # simulate(exp)'s design
             result = simulate(
-                design, grid=settings["output_grid"], horizon=settings["horizon"], seed=sim_seed
+                exp,
+                grid=settings["output_grid"],
+                horizon=settings["horizon"],
+                seed=sim_seed,
+                parts=parts,
             )
         finally:
             clock[0] += time.perf_counter() - t0
