@@ -94,6 +94,9 @@ def test_bit_policy_callable_receives_context() -> None:
     assert r.success and len(seen) == r.summary.count
     assert [t.p for t in r.transmissions] == [min(20, c.p_lower + 1) for c in seen]
     assert seen[1].history == (r.transmissions[0].p,)
+    ps = tuple(t.p for t in r.transmissions)
+    assert [c.history for c in seen] == [ps[:k] for k in range(len(ps))]
+    assert all(type(c.history) is tuple for c in seen)
 
 
 @pytest.mark.parametrize(

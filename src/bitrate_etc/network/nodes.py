@@ -100,6 +100,9 @@ class SensorNode:
         self.policy = as_policy(bits)
         self.key = key
         self.transmissions: list[Transmission] = []
+        #: p_k of the first records of :attr:`transmissions`, as :meth:`history` last
+        #: returned them (extended there: records are appended, and one replaced keeps its p)
+        self._p_known: tuple[int, ...] = ()
         #: the transmission in flight: (sequence number, r_k)
         self.pending: tuple[int, float] | None = None
         self.recovery = recovery
@@ -312,6 +315,17 @@ class SensorNode:
             )
         return self.recovery
 
+    def history(self) -> tuple[int, ...]:
+        """p_1, …, p_k of the transmissions so far (a bit policy's
+        :attr:`~bitrate_etc.policies.BitContext.history`). Each call extends the last
+        one's tuple by the records appended since, so that a run's k-th transmission
+        costs a copy of k pointers, not k attribute reads."""
+        known, txs = self._p_known, self.transmissions
+        if len(known) < len(txs):
+            known += tuple(tx.p for tx in txs[len(known) :])
+            self._p_known = known
+        return known
+
     def transmit_packet(
         self, t_k: float, error: FloatArray, V: float, Vd: float, reason: str
     ) -> tuple[int, bytes]:
@@ -352,7 +366,7 @@ class SensorNode:
             budget=d.n * d.pbar if bounded else None,
             pbar=d.pbar if bounded else None,
             policy=self.policy,
-            history=tuple(tx.p for tx in self.transmissions),
+            history=self.history(),
             weights=d.coding.best_weights(d.trigger, d.T_M),
         )
         try:
