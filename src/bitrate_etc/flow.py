@@ -952,9 +952,13 @@ class LinearFlow:
         chunk0 = np.cumsum(-(-cnt // L)) - (-(-cnt // L))  # and its first chunk
         local = np.arange(total) - np.repeat(first, cnt)
         k_idx = np.repeat(chunk0, cnt) + local // L
-        r_idx = local % L
-        Z = out[k_idx, 0, r_idx, :]
-        PhT = out[k_idx, 1:, r_idx, n : 2 * n]  # (rows, column j, state i) = Φ[i, j]
+        # as rows of out.reshape(-1, N), (k, col, r) is row (k (1 + n) + col) L + r: one
+        # integer index per row, which np.take gathers without advanced indexing's machinery
+        flat = out.reshape(-1, N)
+        base = k_idx * ((1 + n) * L) + local % L
+        Z = np.take(flat, base, axis=0)
+        cols = base[:, None] + L * np.arange(1, n + 1)  # (row, column j of Φ)
+        PhT = np.take(flat, cols, axis=0)[:, :, n : 2 * n]  # (row, j, state i) = Φ[i, j]
         return Z, PhT.transpose(0, 2, 1)
 
     def eA(self, tau: float) -> FloatArray:
