@@ -895,8 +895,8 @@ class LinearFlow:
         h: float,
     ) -> tuple[FloatArray, FloatArray]:
         """The loop at ``offsets[s] + k h``, k < ``counts[s]``, after each start (z_s, Φ_s),
-        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ; the
-        latter a transposed view). Offsets are below h or so (:meth:`steps`).
+        all segments at once: (Σ counts × N states, Σ counts × n × n matrices Φ), both
+        C-contiguous. Offsets are below h or so (:meth:`steps`).
 
         Two levels of powers: row k = L c + r of a segment is e^{M r h} (e^{M L h})^c
         applied to its start, with L ≤ 64 (a power of 2 near the mean segment length, so
@@ -953,13 +953,13 @@ class LinearFlow:
         local = np.arange(total) - np.repeat(first, cnt)
         k_idx = np.repeat(chunk0, cnt) + local // L
         # as rows of out.reshape(-1, N), (k, col, r) is row (k (1 + n) + col) L + r: one
-        # integer index per row, which np.take gathers without advanced indexing's machinery
-        flat = out.reshape(-1, N)
+        # integer index per row (and per entry of Φ, in Φ's own layout), which np.take
+        # gathers without advanced indexing's machinery
         base = k_idx * ((1 + n) * L) + local % L
-        Z = np.take(flat, base, axis=0)
-        cols = base[:, None] + L * np.arange(1, n + 1)  # (row, column j of Φ)
-        PhT = np.take(flat, cols, axis=0)[:, :, n : 2 * n]  # (row, j, state i) = Φ[i, j]
-        return Z, PhT.transpose(0, 2, 1)
+        Z = np.take(out.reshape(-1, N), base, axis=0)
+        ij = (L * N) * np.arange(1, n + 1)[None, :] + np.arange(n, 2 * n)[:, None]  # Φ[i, j]
+        Phi = np.take(out.reshape(-1), (base * N)[:, None, None] + ij)
+        return Z, Phi
 
     def eA(self, tau: float) -> FloatArray:
         """e^{Aτ} (the x_e block of e^{Mτ})."""

@@ -663,7 +663,7 @@ def dense(
     t_all = np.concatenate(T_parts)
     order = np.lexsort((rank, t_all))  # by time, then pre < post < flow
     t_arr = t_all[order]
-    Z = np.concatenate(Z_parts)[order]
+    Z = np.take(np.concatenate(Z_parts), order, axis=0)  # rows: take, not advanced indexing
     x = Z[:, :n]
     xe = Z[:, n : 2 * n]
     xhat = x - xe
