@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import io
+import os
 import statistics
 import subprocess
 import sys
@@ -27,6 +28,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))

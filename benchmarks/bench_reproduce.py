@@ -23,12 +23,17 @@ Run: ``PYTHONPATH=src python benchmarks/bench_reproduce.py [--repeat 3]``
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 
 def _spin(n: int) -> int:

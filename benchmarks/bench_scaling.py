@@ -28,6 +28,7 @@ Run: ``python benchmarks/bench_scaling.py [--repeat 3]``
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -35,6 +36,10 @@ from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
+
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))

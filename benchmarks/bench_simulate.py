@@ -28,6 +28,7 @@ are not compared with each other.
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import sys
 import time
@@ -36,6 +37,10 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 from threadpoolctl import threadpool_limits
+
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # exact_loop

@@ -33,6 +33,10 @@ import tempfile
 import time
 from pathlib import Path
 
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
+
 SWEEP = """
 title = "benchmark: pbar x beta x 50 initial states"
 base = "paper:inst-p12"

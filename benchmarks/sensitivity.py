@@ -9,8 +9,13 @@ trajectory sensitivity that quantization creates (docs/numerics.md).
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
+
+# the compiled kernels as a benchmark measures them: compiled here where numba's cache
+# lacks them, not left to a background compilation (bitrate_etc._numba)
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 

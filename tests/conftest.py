@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,12 @@ from hypothesis import settings
 
 import bitrate_etc as be
 from helpers import PAPER_A, PAPER_B
+
+# The suite runs the compiled kernels where numba's cache lacks them, compiling them in
+# its processes (BITRATE_ETC_JIT=1), as it did before their background compilation
+# existed: which path a test takes does not depend on what a background process has done
+# yet. tests/unit/test_jit_warm.py runs the default (unset) in processes of its own.
+os.environ.setdefault("BITRATE_ETC_JIT", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 

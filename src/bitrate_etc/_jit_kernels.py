@@ -479,3 +479,8 @@ def product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A @ B as the kernels form it (numba's BLAS calls, through scipy's BLAS), for jit's
     probe that the kernels' products are numpy's bit for bit."""
     return A @ B
+
+
+#: the kernels called from Python (:func:`bitrate_etc._numba.ready` asks numba's cache
+#: for each)
+ENTRY_POINTS = (batch_bounds, batch_rows, point_into, product, refine_loop)

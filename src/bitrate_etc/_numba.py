@@ -1,21 +1,161 @@
-"""Whether the package's compiled kernels may run: numba imports and the environment
-variable ``BITRATE_ETC_JIT`` is not ``0`` (read at each call, so a test or a user can
-switch them off for the runs that follow). Each kernel module adds its own conditions
-(:func:`bitrate_etc.jit.enabled`: numba's BLAS products equal numpy's)."""
+"""Whether the package's compiled kernels may run, and whether they run now.
+
+The kernels (:mod:`bitrate_etc._jit_kernels`, :mod:`bitrate_etc.coding._modal_kernels`)
+compute what their numpy references compute, bit for bit, so that whether a run uses them
+changes its speed only. numba compiles them at their first use after an installation (8
+to 11 s) and keeps them on disk; a later process loads them in about 0.2 s. The
+environment variable ``BITRATE_ETC_JIT`` (read at each call, so a test or a user can
+switch them for the runs that follow) says when they run:
+
+* ``0``: never (the reference alone);
+* ``1``: always (compiled in this process at their first use if numba's cache lacks them);
+* unset, or any other value: as soon as numba's cache on disk holds them for this machine
+  and these sources (:func:`ready`). Until then the reference runs, and one background
+  process (:func:`start_warming`, ``python -m bitrate_etc.warm_kernels``, niced) compiles
+  them into numba's cache: the first command after an installation does not wait for the
+  compiler, and the processes that follow (or the later runs of the same one) find them.
+
+Each caller adds its own conditions (:func:`bitrate_etc.jit.enabled`: numba's BLAS
+products equal numpy's)."""
 
 from __future__ import annotations
 
+import hashlib
+import math
 import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-__all__ = ["available"]
+__all__ = ["available", "cached", "mode", "ready", "start_warming", "warm_lock"]
+
+#: a background compilation not finished after this long (s) is taken for dead
+WARM_STALE = 1800.0
+#: how long (s) a negative :func:`ready` is kept before the cache is read again
+RECHECK = 2.0
+
+#: the owner of :func:`ready`'s answers in this process, by kernel module: a positive
+#: answer is kept for the process's life (the kernels are then loaded at their first call),
+#: a negative one (the time it was given) for :data:`RECHECK` seconds
+_READY: set[str] = set()
+_MISSED: dict[str, float] = {}
+
+
+def mode() -> str:
+    """``"0"``, ``"1"`` or ``"auto"``: ``BITRATE_ETC_JIT`` as the module docstring reads it."""
+    value = os.environ.get("BITRATE_ETC_JIT", "auto")
+    return value if value in ("0", "1") else "auto"
 
 
 def available() -> bool:
     """numba imports and ``BITRATE_ETC_JIT`` is not ``0``."""
-    if os.environ.get("BITRATE_ETC_JIT", "1") == "0":
+    if mode() == "0":
         return False
     try:
         import numba  # noqa: F401
     except ImportError:
+        return False
+    return True
+
+
+def ready(module: str, entry_points: Sequence[Any]) -> bool:
+    """Whether the kernels of ``module`` (its dispatchers called from Python,
+    ``entry_points``) run now: always with ``BITRATE_ETC_JIT=1``; otherwise once numba's
+    disk cache holds each of them for this machine and these sources. When it does not,
+    the background compilation is started (:func:`start_warming`) and ``False`` returned;
+    ``True`` where no background compilation can be had (then the kernels compile here at
+    their first use, as with ``1``)."""
+    if mode() == "1" or module in _READY:
+        return True
+    now = time.monotonic()
+    if now - _MISSED.get(module, -math.inf) < RECHECK:
+        return False
+    if all(cached(d) for d in entry_points) or not start_warming():
+        _READY.add(module)
+        _MISSED.pop(module, None)
+        return True
+    _MISSED[module] = now
+    return False
+
+
+def cached(dispatcher: Any) -> bool:
+    """numba's disk cache holds a compilation of ``dispatcher`` that this machine and the
+    function's present source can load (or it is loaded in this process already). Read
+    through numba's cache objects (``numba.core.caching``, not a public interface): where
+    they are not as expected, ``True`` (the kernels then compile at their first use)."""
+    try:
+        if dispatcher.signatures:
+            return True
+        cache = dispatcher._cache
+        index = cache._cache_file._load_index()  # {} where stale (source changed) or absent
+        codegen = dispatcher.targetctx.codegen()
+        return any(cache._index_key(key[0], codegen) == key for key in index)
+    except Exception:  # another numba's internals: behave as before
+        return True
+
+
+def warm_lock() -> Path:
+    """The file that marks the background compilation of this installation's kernels (in
+    the temporary folder, named after the package's folder, numba's and Python's versions):
+    present while it runs; left with ``failed`` in it where it could not fill the cache."""
+    import numba
+
+    here = str(Path(__file__).resolve().parent)
+    user = os.getuid() if hasattr(os, "getuid") else ""
+    key = f"{here}|{numba.__version__}|{sys.version_info[:2]}|{user}"
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / f"bitrate_etc-kernels-{digest}.lock"
+
+
+def start_warming() -> bool:
+    """Make sure one background process compiles the kernels into numba's cache: start it
+    (``python -m bitrate_etc.warm_kernels LOCK``) unless one is running (its lock file,
+    :func:`warm_lock`, younger than :data:`WARM_STALE`). Returns whether the kernels can be
+    waited for: ``False`` where a background process cannot be had (not POSIX, the lock
+    cannot be written, the process does not start) or an earlier one failed."""
+    if os.name != "posix":
+        return False
+    lock = warm_lock()
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except FileExistsError:
+        try:
+            failed = lock.read_text(encoding="utf-8").startswith("failed")
+            age = time.time() - lock.stat().st_mtime
+        except OSError:  # removed meanwhile: it finished
+            return True
+        if failed:
+            return False
+        if age < WARM_STALE:
+            return True  # running
+        lock.unlink(missing_ok=True)  # a dead one's: start again
+        return start_warming()
+    except OSError:
+        return False
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(f"running since {time.time():.0f}\n")
+    # this package, whatever put it on this process's path
+    paths = (str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", ""))
+    path = os.pathsep.join(p for p in paths if p)
+    env = dict(os.environ, BITRATE_ETC_JIT="1", PYTHONPATH=path)
+    try:
+        subprocess.Popen(
+            [sys.executable, "-m", "bitrate_etc.warm_kernels", str(lock)],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            # its own process group, so that a Ctrl-C at the terminal leaves it running; the
+            # same session, so that its nice value ranks it below this process's work
+            # (with the scheduler's autogroups, each session shares the CPU as one)
+            process_group=0,
+            close_fds=True,
+        )
+    except OSError:
+        lock.write_text("failed: the process did not start\n", encoding="utf-8")
         return False
     return True

@@ -34,12 +34,14 @@ them: ``tests/unit/test_jit.py`` compares the two on every example and on random
 and each kernel's output with the reference's at every call of a few runs.
 
 They are used where numba imports, the environment variable ``BITRATE_ETC_JIT`` is not
-``0`` and numba's BLAS products are numpy's bit for bit (:func:`blas_agrees`: numba calls
-scipy's BLAS, numpy its own), decided when a flow first certifies a batch (:func:`data`;
-n ≤ 8). numba caches the compiled
-code on disk (``cache=True``, beside the module or in numba's cache folder): their
-compilation, 8 to 11 s, is paid by the first run after an installation; a process then
-loads them in about 0.2 s.
+``0``, they run now (:func:`bitrate_etc._numba.ready`) and numba's BLAS products are
+numpy's bit for bit (:func:`blas_agrees`: numba calls scipy's BLAS, numpy its own),
+decided when a flow first certifies a batch (:func:`data`; n ≤ 8). numba caches the
+compiled code on disk (``cache=True``, beside the module or in numba's cache folder).
+Their compilation takes 8 to 11 s: after an installation a background process does it
+(:mod:`bitrate_etc.warm_kernels`) while the runs take the reference, unless
+``BITRATE_ETC_JIT=1`` (compiled at their first use, in the process); a process then loads
+them in about 0.2 s.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ import numpy as np
 
 from . import _jit_layout as L
 from ._linalg import ROWS_IN_PYTHON, FloatArray
-from ._numba import available
+from ._numba import available, ready
 from .flow import Point
 
 if TYPE_CHECKING:
@@ -67,9 +69,14 @@ _NO_GROWTH = np.zeros(0)
 
 def enabled() -> bool:
     """The compiled kernels are used: ``BITRATE_ETC_JIT`` is not ``0``, numba imports
-    (:func:`bitrate_etc._numba.available`), and its BLAS products are numpy's bit for bit
-    (:func:`blas_agrees`)."""
-    return available() and blas_agrees()
+    (:func:`bitrate_etc._numba.available`), they run now (:func:`bitrate_etc._numba.ready`:
+    numba's disk cache holds them, or ``BITRATE_ETC_JIT=1``), and numba's BLAS products
+    are numpy's bit for bit (:func:`blas_agrees`)."""
+    if not available():
+        return False
+    from . import _jit_kernels
+
+    return ready(_jit_kernels.__name__, _jit_kernels.ENTRY_POINTS) and blas_agrees()
 
 
 @functools.lru_cache(maxsize=1)

@@ -274,7 +274,7 @@ def test_matplotlib_is_imported_only_when_plotting(example):
         [sys.executable, "-c", code],
         capture_output=True,
         text=True,
-        env={"PYTHONPATH": src, "PATH": ""},
+        env={"PYTHONPATH": src, "PATH": "", "BITRATE_ETC_JIT": "1"},
         check=True,
     )
     assert out.stdout.strip().splitlines()[-1] == "False"
@@ -288,7 +288,7 @@ def test_console_script_runs(example):
         [sys.executable, "-c", code, "design", "/nonexistent.toml"],
         capture_output=True,
         text=True,
-        env={"PYTHONPATH": src, "PATH": ""},
+        env={"PYTHONPATH": src, "PATH": "", "BITRATE_ETC_JIT": "1"},
     )
     assert bad.returncode == 2
     assert re.fullmatch(r"bitrate-etc: error: .*no such file\n", bad.stderr)

@@ -56,7 +56,7 @@ def calls(monkeypatch: pytest.MonkeyPatch) -> collections.Counter[str]:
 def _both(monkeypatch: pytest.MonkeyPatch, run: Any) -> tuple[Any, Any]:
     monkeypatch.setenv("BITRATE_ETC_JIT", "0")
     reference = run()
-    monkeypatch.delenv("BITRATE_ETC_JIT")
+    monkeypatch.setenv("BITRATE_ETC_JIT", "1")
     return reference, run()
 
 

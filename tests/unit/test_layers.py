@@ -310,7 +310,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "network.udp", "network.errors"),
     ("_jit_layout", "flow", "numerical", "_jit_kernels", "jit", "events", "kernel", "loop",
      "threshold_loop", "timetriggered"),
-    ("comparison", "report", "paper", "plots", "export", "sweep", "examples",
+    ("comparison", "report", "paper", "plots", "export", "sweep", "examples", "warm_kernels",
      "network.runtime", "network.node", "network.roles", "network.processes", "network.launcher",
      "network.budget"),
     ("cli",),

@@ -193,3 +193,8 @@ def nu_terms_rows(
             for g in range(G):
                 out[r, g] = _nu_term(nu_g[g], mu_g[g], tau, log_domain)
     return out
+
+
+#: the kernels called from Python (:func:`bitrate_etc._numba.ready` asks numba's cache
+#: for each)
+ENTRY_POINTS = (greedy, nu_terms, nu_terms_rows)

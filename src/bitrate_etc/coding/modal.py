@@ -122,6 +122,17 @@ class ModalPacket:
         return sum(p * m for p, m in zip(self.alloc, sizes, strict=True))
 
 
+def _kernels() -> Any:
+    """The compiled kernels (:mod:`bitrate_etc.coding._modal_kernels`) where they run now
+    (:func:`bitrate_etc._numba.available` and :func:`~bitrate_etc._numba.ready`), else
+    ``None`` (the reference below, the same values)."""
+    if not _numba.available():
+        return None
+    from . import _modal_kernels as K
+
+    return K if _numba.ready(K.__name__, K.ENTRY_POINTS) else None
+
+
 class ModalScheme(CodingScheme):
     """The modal coding scheme (shared by both ends): per-block bounds in the real
     block-diagonal form of A."""
@@ -175,13 +186,12 @@ class ModalScheme(CodingScheme):
 
     def dist(self, tau: float) -> FloatArray:
         """ν_g ∫₀^τ e^{μ_g s} ds ≥ ν_g ∫₀^τ ‖e^{J_g s}‖ ds (increasing in τ): each block's
-        :func:`bitrate_etc.bounds.nu_term` (compiled where :func:`bitrate_etc._numba.available`:
+        :func:`bitrate_etc.bounds.nu_term` (compiled where :func:`_kernels`:
         :func:`bitrate_etc.coding._modal_kernels.nu_terms`, the same values)."""
         if not self.has_nu or tau <= 0.0:
             return np.zeros(self.G)
-        if _numba.available():
-            from . import _modal_kernels as K
-
+        K = _kernels()
+        if K is not None:
             out: FloatArray = K.nu_terms(self.nu_g, self.mu_g, float(tau), bd.NU_LOG_DOMAIN)
             return out
         pairs = zip(self.nu_g, self.mu_g, strict=True)
@@ -189,12 +199,11 @@ class ModalScheme(CodingScheme):
 
     def dist_rows(self, taus: FloatArray) -> FloatArray:
         """:meth:`dist` at every τ of ``taus``, as an (R, G) array (compiled where
-        :func:`bitrate_etc._numba.available`: :func:`~._modal_kernels.nu_terms_rows`, the
+        :func:`_kernels`: :func:`~._modal_kernels.nu_terms_rows`, the
         same values)."""
         ts = np.asarray(taus, dtype=float)
-        if _numba.available():
-            from . import _modal_kernels as K
-
+        K = _kernels()
+        if K is not None:
             out: FloatArray = K.nu_terms_rows(self.nu_g, self.mu_g, ts, bd.NU_LOG_DOMAIN)
             return out
         return np.array([self.dist(t) for t in ts.tolist()]).reshape(ts.size, self.G)
@@ -262,12 +271,11 @@ class ModalScheme(CodingScheme):
         budget cannot reach it). With ``fill`` the whole budget is spent (best N_w).
 
         Returns (alloc or None, the weighted numerator reached). Compiled where
-        :func:`bitrate_etc._numba.available` (:mod:`bitrate_etc.coding._modal_kernels`,
+        :func:`_kernels` (:mod:`bitrate_etc.coding._modal_kernels`,
         the same arithmetic); this is its reference.
         """
-        if _numba.available():
-            from . import _modal_kernels as K
-
+        K = _kernels()
+        if K is not None:
             found, got, reached = K.greedy(
                 np.array(d, dtype=float),
                 np.ones(self.G) if weights is None else np.array(weights, dtype=float),
