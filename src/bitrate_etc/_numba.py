@@ -114,9 +114,10 @@ def warm_lock() -> Path:
 def start_warming() -> bool:
     """Make sure one background process compiles the kernels into numba's cache: start it
     (``python -m bitrate_etc.warm_kernels LOCK``) unless one is running (its lock file,
-    :func:`warm_lock`, younger than :data:`WARM_STALE`). Returns whether the kernels can be
-    waited for: ``False`` where a background process cannot be had (not POSIX, the lock
-    cannot be written, the process does not start) or an earlier one failed."""
+    :func:`warm_lock`, younger than :data:`WARM_STALE` and naming a process that exists).
+    Returns whether the kernels can be waited for: ``False`` where a background process
+    cannot be had (not POSIX, the lock cannot be written, the process does not start) or an
+    earlier one failed."""
     if os.name != "posix":
         return False
     lock = warm_lock()
@@ -124,26 +125,26 @@ def start_warming() -> bool:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
     except FileExistsError:
         try:
-            failed = lock.read_text(encoding="utf-8").startswith("failed")
+            text = lock.read_text(encoding="utf-8")
             age = time.time() - lock.stat().st_mtime
         except OSError:  # removed meanwhile: it finished
             return True
-        if failed:
+        if text.startswith("failed"):
             return False
-        if age < WARM_STALE:
+        if age < WARM_STALE and _alive(text):
             return True  # running
         lock.unlink(missing_ok=True)  # a dead one's: start again
         return start_warming()
     except OSError:
         return False
     with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(f"running since {time.time():.0f}\n")
+        f.write(f"starting since {time.time():.0f}\n")
     # this package, whatever put it on this process's path
     paths = (str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", ""))
     path = os.pathsep.join(p for p in paths if p)
     env = dict(os.environ, BITRATE_ETC_JIT="1", PYTHONPATH=path)
     try:
-        subprocess.Popen(
+        proc = subprocess.Popen(
             [sys.executable, "-m", "bitrate_etc.warm_kernels", str(lock)],
             env=env,
             stdin=subprocess.DEVNULL,
@@ -158,4 +159,20 @@ def start_warming() -> bool:
     except OSError:
         lock.write_text("failed: the process did not start\n", encoding="utf-8")
         return False
+    lock.write_text(f"running pid {proc.pid} since {time.time():.0f}\n", encoding="utf-8")
+    return True
+
+
+def _alive(text: str) -> bool:
+    """The process a lock's ``running pid P ...`` names still exists (a lock without a
+    pid, just made, counts as alive)."""
+    words = text.split()
+    if len(words) < 3 or words[:2] != ["running", "pid"] or not words[2].isdigit():
+        return True
+    try:
+        os.kill(int(words[2]), 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's: it exists
+        return True
     return True

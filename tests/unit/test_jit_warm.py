@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -91,6 +92,38 @@ def test_one_background_compilation_at_a_time(tmp_path: Path) -> None:
     path.write_text("running since 0\n")
     probe = _probe(env)
     assert probe["enabled"] is False and probe["lock"] == "running since 0\n"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="the background compilation is POSIX only")
+def test_the_lock_of_a_dead_compilation_is_taken_over(tmp_path: Path) -> None:
+    """A lock naming a process that no longer exists (killed) does not hold the kernels
+    back: the next process starts a compilation of its own, which SIGTERM stops (it then
+    removes its lock, so that the process after it starts again)."""
+    env = _env(tmp_path)
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    code = (
+        "import sys; from bitrate_etc import _numba, _jit_kernels as K; "
+        "lock = _numba.warm_lock(); lock.write_text(f'running pid {sys.argv[1]} since 0'); "
+        "print(_numba.ready(K.__name__, K.ENTRY_POINTS)); print(lock.read_text())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(gone.pid)], env=env, capture_output=True, text=True,
+        check=True,
+    ).stdout.splitlines()  # fmt: skip
+    assert out[0] == "False"  # a compilation runs: the reference meanwhile
+    words = out[1].split()
+    assert words[:2] == ["running", "pid"] and int(words[2]) != gone.pid
+    pid = int(words[2])
+    os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        assert time.monotonic() < deadline, "the background compilation did not stop"
+        time.sleep(0.2)
 
 
 @pytest.mark.skipif(os.name != "posix", reason="the background compilation is POSIX only")
