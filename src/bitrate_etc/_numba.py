@@ -14,6 +14,8 @@ switch them for the runs that follow) says when they run:
   process (:func:`start_warming`, ``python -m bitrate_etc.warm_kernels``, niced) compiles
   them into numba's cache: the first command after an installation does not wait for the
   compiler, and the processes that follow (or the later runs of the same one) find them.
+  A process that has spent :data:`JOIN_AFTER` s of CPU on the reference meanwhile (a long
+  job) compiles them itself.
 
 Each caller adds its own conditions (:func:`bitrate_etc.jit.enabled`: numba's BLAS
 products equal numpy's)."""
@@ -37,12 +39,19 @@ __all__ = ["available", "cached", "mode", "ready", "start_warming", "warm_lock"]
 WARM_STALE = 1800.0
 #: how long (s) a negative :func:`ready` is kept before the cache is read again
 RECHECK = 2.0
+#: the CPU time (s) a process spends on the reference, from its first look at a cache
+#: without the kernels, after which it compiles them itself rather than wait on: about
+#: twice their compilation, so that a long job waits at most that long for them and a
+#: short one never pays the compiler (the ski-rental rule)
+JOIN_AFTER = 20.0
 
 #: the owner of :func:`ready`'s answers in this process, by kernel module: a positive
 #: answer is kept for the process's life (the kernels are then loaded at their first call),
-#: a negative one (the time it was given) for :data:`RECHECK` seconds
+#: a negative one (the time it was given) for :data:`RECHECK` seconds, and the process's
+#: CPU time at the first negative one for the process's life
 _READY: set[str] = set()
 _MISSED: dict[str, float] = {}
+_FIRST_MISS: dict[str, float] = {}
 
 
 def mode() -> str:
@@ -67,14 +76,20 @@ def ready(module: str, entry_points: Sequence[Any]) -> bool:
     ``entry_points``) run now: always with ``BITRATE_ETC_JIT=1``; otherwise once numba's
     disk cache holds each of them for this machine and these sources. When it does not,
     the background compilation is started (:func:`start_warming`) and ``False`` returned;
-    ``True`` where no background compilation can be had (then the kernels compile here at
-    their first use, as with ``1``)."""
+    ``True`` where no background compilation can be had, or once this process has spent
+    :data:`JOIN_AFTER` s of CPU since it first found them missing (then the kernels compile
+    here at their first use, as with ``1``)."""
     if mode() == "1" or module in _READY:
         return True
     now = time.monotonic()
     if now - _MISSED.get(module, -math.inf) < RECHECK:
         return False
-    if all(cached(d) for d in entry_points) or not start_warming():
+    first = _FIRST_MISS.setdefault(module, time.process_time())
+    if (
+        all(cached(d) for d in entry_points)
+        or not start_warming()
+        or time.process_time() - first > JOIN_AFTER
+    ):
         _READY.add(module)
         _MISSED.pop(module, None)
         return True

@@ -155,3 +155,28 @@ def test_the_switch_reads_0_1_and_the_default(monkeypatch: pytest.MonkeyPatch) -
     assert _numba.ready("anything", ())  # 1: always, without asking the cache
     monkeypatch.setenv("BITRATE_ETC_JIT", "0")
     assert not _numba.available()
+
+
+@pytest.mark.skipif(os.name != "posix", reason="the background compilation is POSIX only")
+def test_a_long_job_compiles_the_kernels_itself_after_join_after(tmp_path: Path) -> None:
+    """While a background compilation runs, a process takes the reference; once it has
+    spent JOIN_AFTER s of CPU on it (a long job), it compiles the kernels itself."""
+    env = _env(tmp_path)
+    (tmp_path / "kern.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x + 1.0\n"
+    )
+    code = (
+        "import sys, time; sys.path.insert(0, sys.argv[1]); import kern\n"
+        "from bitrate_etc import _numba\n"
+        "_numba.warm_lock().write_text('running since 0')\n"
+        "_numba.RECHECK, _numba.JOIN_AFTER = 0.0, 0.05\n"
+        "first = _numba.ready('kern', (kern.f,))\n"
+        "t = time.process_time()\n"
+        "while time.process_time() - t < 0.1: pass\n"
+        "print(first, _numba.ready('kern', (kern.f,)), _numba.warm_lock().read_text())\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)], env=env, capture_output=True, text=True,
+        check=True,
+    ).stdout.split()  # fmt: skip
+    assert out[:2] == ["False", "True"] and " ".join(out[2:]) == "running since 0"
