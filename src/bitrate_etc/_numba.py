@@ -29,8 +29,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 __all__ = ["available", "cached", "mode", "ready", "start_warming", "warm_lock"]
@@ -71,14 +71,15 @@ def available() -> bool:
     return True
 
 
-def ready(module: str, entry_points: Sequence[Any]) -> bool:
-    """Whether the kernels of ``module`` (its dispatchers called from Python,
-    ``entry_points``) run now: always with ``BITRATE_ETC_JIT=1``; otherwise once numba's
+def ready(kernels: ModuleType) -> bool:
+    """Whether the kernel module ``kernels`` (its dispatchers called from Python,
+    ``kernels.ENTRY_POINTS``) runs now: always with ``BITRATE_ETC_JIT=1``; otherwise once numba's
     disk cache holds each of them for this machine and these sources. When it does not,
     the background compilation is started (:func:`start_warming`) and ``False`` returned;
     ``True`` where no background compilation can be had, or once this process has spent
     :data:`JOIN_AFTER` s of CPU since it first found them missing (then the kernels compile
     here at their first use, as with ``1``)."""
+    module = kernels.__name__
     if mode() == "1" or module in _READY:
         return True
     now = time.monotonic()
@@ -86,7 +87,7 @@ def ready(module: str, entry_points: Sequence[Any]) -> bool:
         return False
     first = _FIRST_MISS.setdefault(module, time.process_time())
     if (
-        all(cached(d) for d in entry_points)
+        all(cached(d) for d in kernels.ENTRY_POINTS)
         or not start_warming()
         or time.process_time() - first > JOIN_AFTER
     ):
@@ -142,13 +143,20 @@ def start_warming() -> bool:
         try:
             text = lock.read_text(encoding="utf-8")
             age = time.time() - lock.stat().st_mtime
-        except OSError:  # removed meanwhile: it finished
+        except FileNotFoundError:  # removed meanwhile: it finished
             return True
+        except OSError:  # not ours to read
+            return False
         if text.startswith("failed"):
             return False
         if age < WARM_STALE and _alive(text):
             return True  # running
-        lock.unlink(missing_ok=True)  # a dead one's: start again
+        try:
+            lock.unlink()  # a dead one's: start again
+        except FileNotFoundError:
+            pass
+        except OSError:  # not ours to remove
+            return False
         return start_warming()
     except OSError:
         return False

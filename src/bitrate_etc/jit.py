@@ -76,7 +76,7 @@ def enabled() -> bool:
         return False
     from . import _jit_kernels
 
-    return ready(_jit_kernels.__name__, _jit_kernels.ENTRY_POINTS) and blas_agrees()
+    return ready(_jit_kernels) and blas_agrees()
 
 
 @functools.lru_cache(maxsize=1)

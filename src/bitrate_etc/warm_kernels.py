@@ -39,21 +39,17 @@ def warm() -> None:
         simulate(exp, horizon=HORIZON)
 
 
-def entry_points() -> dict[str, tuple[object, ...]]:
-    """The dispatchers called from Python, by kernel module (what :func:`warm` fills)."""
+def entry_points() -> tuple[object, ...]:
+    """The dispatchers called from Python of every kernel module (what :func:`warm`
+    fills)."""
     from . import _jit_kernels
     from .coding import _modal_kernels
 
-    return {
-        "bitrate_etc._jit_kernels": _jit_kernels.ENTRY_POINTS,
-        "bitrate_etc.coding._modal_kernels": _modal_kernels.ENTRY_POINTS,
-    }
+    return (*_jit_kernels.ENTRY_POINTS, *_modal_kernels.ENTRY_POINTS)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Warm the kernels, then settle the lock file ``argv[0]``: removed, or ``failed``."""
-    from ._numba import cached
-
     args = sys.argv[1:] if argv is None else argv
     lock = Path(args[0]) if args else None
     if hasattr(os, "nice"):
@@ -61,12 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     try:
         warm()
-        missing = [
-            getattr(d, "__name__", repr(d))
-            for points in entry_points().values()
-            for d in points
-            if not _cached_on_disk(d, cached)
-        ]
+        missing = [getattr(d, "__name__", repr(d)) for d in entry_points() if not _on_disk(d)]
     except Exception as exc:  # recorded in the lock for the processes that follow
         missing = [f"{type(exc).__name__}: {exc}"]
     except BaseException:  # stopped (SIGTERM, SIGINT): the next process starts it again
@@ -81,13 +72,14 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if missing else 0
 
 
-def _cached_on_disk(dispatcher: object, cached: object) -> bool:
+def _on_disk(dispatcher: object) -> bool:
     """:func:`bitrate_etc._numba.cached` of a fresh dispatcher of the same function (the
     one of this process has compiled it, which says nothing of the disk)."""
     from numba import njit
 
-    fresh = njit(cache=True)(dispatcher.py_func)  # type: ignore[attr-defined]
-    return bool(cached(fresh))  # type: ignore[operator]
+    from ._numba import cached
+
+    return cached(njit(cache=True)(dispatcher.py_func))  # type: ignore[attr-defined]
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import pytest
@@ -105,7 +106,7 @@ def test_the_lock_of_a_dead_compilation_is_taken_over(tmp_path: Path) -> None:
     code = (
         "import sys; from bitrate_etc import _numba, _jit_kernels as K; "
         "lock = _numba.warm_lock(); lock.write_text(f'running pid {sys.argv[1]} since 0'); "
-        "print(_numba.ready(K.__name__, K.ENTRY_POINTS)); print(lock.read_text())"
+        "print(_numba.ready(K)); print(lock.read_text())"
     )
     out = subprocess.run(
         [sys.executable, "-c", code, str(gone.pid)], env=env, capture_output=True, text=True,
@@ -137,7 +138,7 @@ def test_a_failed_background_compilation_falls_back_to_compiling_in_the_process(
     code = (
         "from bitrate_etc import _numba, _jit_kernels as K; lock = _numba.warm_lock(); "
         "lock.write_text('failed: a test'); "
-        "print(_numba.ready(K.__name__, K.ENTRY_POINTS), lock.read_text())"
+        "print(_numba.ready(K), lock.read_text())"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
@@ -152,7 +153,7 @@ def test_the_switch_reads_0_1_and_the_default(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.delenv("BITRATE_ETC_JIT")
     assert _numba.mode() == "auto"
     monkeypatch.setenv("BITRATE_ETC_JIT", "1")
-    assert _numba.ready("anything", ())  # 1: always, without asking the cache
+    assert _numba.ready(types.ModuleType("anything"))  # 1: always, without asking the cache
     monkeypatch.setenv("BITRATE_ETC_JIT", "0")
     assert not _numba.available()
 
@@ -163,17 +164,18 @@ def test_a_long_job_compiles_the_kernels_itself_after_join_after(tmp_path: Path)
     spent JOIN_AFTER s of CPU on it (a long job), it compiles the kernels itself."""
     env = _env(tmp_path)
     (tmp_path / "kern.py").write_text(
-        "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x + 1.0\n"
+        "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x + 1.0\n\n"
+        "ENTRY_POINTS = (f,)\n"
     )
     code = (
         "import sys, time; sys.path.insert(0, sys.argv[1]); import kern\n"
         "from bitrate_etc import _numba\n"
         "_numba.warm_lock().write_text('running since 0')\n"
         "_numba.RECHECK, _numba.JOIN_AFTER = 0.0, 0.05\n"
-        "first = _numba.ready('kern', (kern.f,))\n"
+        "first = _numba.ready(kern)\n"
         "t = time.process_time()\n"
         "while time.process_time() - t < 0.1: pass\n"
-        "print(first, _numba.ready('kern', (kern.f,)), _numba.warm_lock().read_text())\n"
+        "print(first, _numba.ready(kern), _numba.warm_lock().read_text())\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code, str(tmp_path)], env=env, capture_output=True, text=True,

@@ -130,7 +130,7 @@ def _kernels() -> Any:
         return None
     from . import _modal_kernels as K
 
-    return K if _numba.ready(K.__name__, K.ENTRY_POINTS) else None
+    return K if _numba.ready(K) else None
 
 
 class ModalScheme(CodingScheme):
